@@ -1,0 +1,339 @@
+"""Every tunable value of tfnmpc_ros, defined once.
+
+Defaults are the paper's Table 1 (vehicle) and Table 2 (guidance). YAML files in `config/` only
+override them. Files use the ROS 2 params-file layout (`<node or /**>: ros__parameters: {...}`) so the
+same files drive the ROS nodes and the ROS-free `tfnmpc` command. Parameter names are
+`<section>.<field>`, e.g. `guidance.horizon_steps`.
+
+Types are strict, as in ROS: a float field must be written as a float (`5.0`, not `5`), so a file that
+loads here also loads in a node.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = [
+    "ConfigError",
+    "VehicleParams",
+    "GuidanceParams",
+    "TerrainParams",
+    "SimParams",
+    "Config",
+    "config_dir",
+    "load_config",
+    "read_params_file",
+]
+
+
+class ConfigError(ValueError):
+    """A parameter file or value is invalid. The message names the file and/or the parameter."""
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{_section(obj)}.{name} must be a finite number > 0, got {value!r}")
+
+
+def _section(obj: Any) -> str:
+    return getattr(obj, "SECTION", type(obj).__name__)
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Table 1 of the paper. Thrust limits feed the input bounds of eq (26)-(27)."""
+
+    SECTION = "vehicle"
+    mass_kg: float = 18.7
+    nominal_speed_mps: float = 25.0
+    nominal_drag_n: float = 22.9
+    nominal_lift_n: float = 172.6
+    rear_thrust_min_n: float = 0.0
+    rear_thrust_max_n: float = 75.0
+    front_thrust_min_n: float = 0.0
+    front_thrust_max_n: float = 45.0
+    min_speed_mps: float = 22.0
+    gravity_mps2: float = 9.81
+
+    def __post_init__(self) -> None:
+        _positive(self, "mass_kg", "nominal_speed_mps", "min_speed_mps", "gravity_mps2")
+        for lo, hi in (("rear_thrust_min_n", "rear_thrust_max_n"),
+                       ("front_thrust_min_n", "front_thrust_max_n")):
+            a, b = getattr(self, lo), getattr(self, hi)
+            if not (math.isfinite(a) and math.isfinite(b) and a < b):
+                raise ConfigError(f"vehicle.{lo} ({a}) must be finite and < vehicle.{hi} ({b})")
+        for name in ("nominal_drag_n", "nominal_lift_n"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"vehicle.{name} must be finite")
+        if self.min_speed_mps > self.nominal_speed_mps:
+            raise ConfigError(
+                f"vehicle.min_speed_mps ({self.min_speed_mps}) exceeds "
+                f"vehicle.nominal_speed_mps ({self.nominal_speed_mps})")
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    """Table 2 of the paper plus solver settings."""
+
+    SECTION = "guidance"
+    step_s: float = 0.1
+    horizon_steps: int = 20
+    clearance_m: float = 30.0
+    weight_speed: float = 0.01
+    weight_altitude: float = 1.0
+    weight_u1: float = 0.0016
+    weight_u2: float = 0.0016
+    # The OCP has this many + 1 cosine-coefficient parameter slots; smaller fits are zero-padded,
+    # so a re-fit never rebuilds the solver.
+    max_terrain_order: int = 63
+    solver: str = "ipopt"
+    tolerance: float = 1e-10
+    max_iterations: int = 200
+
+    SOLVERS = ("ipopt",)
+
+    def __post_init__(self) -> None:
+        _positive(self, "step_s", "clearance_m", "tolerance")
+        for name in ("horizon_steps", "max_iterations"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"guidance.{name} must be >= 1, got {getattr(self, name)}")
+        if self.max_terrain_order < 0:
+            raise ConfigError(f"guidance.max_terrain_order must be >= 0, got {self.max_terrain_order}")
+        for name in ("weight_speed", "weight_altitude", "weight_u1", "weight_u2"):
+            w = getattr(self, name)
+            if not (math.isfinite(w) and w >= 0):
+                raise ConfigError(f"guidance.{name} must be finite and >= 0, got {w!r}")
+        if self.solver not in self.SOLVERS:
+            raise ConfigError(f"guidance.solver must be one of {self.SOLVERS}, got {self.solver!r}")
+
+
+DEFAULT_DEM_FILE = "jacksboro_fault_dem.tif"
+# Default 2.7 km path over the bundled DEM (lon, lat pairs in EPSG:4326), see config/README.md.
+DEFAULT_WAYPOINTS = (-84.2550, 36.5640, -84.2250, 36.5640)
+
+
+@dataclass(frozen=True)
+class TerrainParams:
+    """Terrain model of paper section 2.2: DEM, horizontal path, sample count M, series order n."""
+
+    SECTION = "terrain"
+    dem_file: str = DEFAULT_DEM_FILE
+    # Flat list x0, y0, x1, y1, ... in the DEM's coordinate reference system (ROS parameters have no
+    # nested arrays). Geographic DEMs take lon, lat in degrees.
+    waypoints: tuple = DEFAULT_WAYPOINTS
+    num_samples: int = 31
+    order: int = 31
+    check_spacing_m: float = 5.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "waypoints", tuple(float(v) for v in self.waypoints))
+        if len(self.waypoints) % 2 or len(self.waypoints) < 4:
+            raise ConfigError(
+                "terrain.waypoints must hold at least two x, y pairs (an even count >= 4), "
+                f"got {len(self.waypoints)} values")
+        if not all(math.isfinite(v) for v in self.waypoints):
+            raise ConfigError(f"terrain.waypoints must be finite, got {self.waypoints}")
+        if self.num_samples < 2:
+            raise ConfigError(f"terrain.num_samples must be >= 2, got {self.num_samples}")
+        if self.order < 0:
+            raise ConfigError(f"terrain.order must be >= 0, got {self.order}")
+        _positive(self, "check_spacing_m")
+        if not self.dem_file:
+            raise ConfigError("terrain.dem_file must not be empty")
+
+    def waypoint_array(self):
+        import numpy as np
+
+        return np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
+
+    def resolved_dem_file(self, base: Path | None = None) -> Path:
+        """Absolute DEM path: as given if absolute, else relative to `base`, else the config dir."""
+        p = Path(os.path.expanduser(self.dem_file))
+        if p.is_absolute():
+            return p
+        if base is not None and (base / p).exists():
+            return base / p
+        return config_dir() / p
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Closed-loop simulator. The initial state is [0, h_t(0) + clearance, speed, path angle]."""
+
+    SECTION = "sim"
+    substeps: int = 10
+    initial_speed_mps: float = 25.0
+    initial_flight_path_rad: float = 0.0
+    initial_altitude_offset_m: float = 0.0
+    max_time_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        if self.substeps < 1:
+            raise ConfigError(f"sim.substeps must be >= 1, got {self.substeps}")
+        _positive(self, "initial_speed_mps", "max_time_s")
+        for name in ("initial_flight_path_rad", "initial_altitude_offset_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"sim.{name} must be finite")
+
+
+SECTIONS = {cls.SECTION: cls for cls in (VehicleParams, GuidanceParams, TerrainParams, SimParams)}
+
+
+def _check_type(cls: type, name: str, value: Any, where: str) -> Any:
+    default = getattr(cls(), name) if name != "waypoints" else DEFAULT_WAYPOINTS
+    qual = f"{cls.SECTION}.{name}"
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, float)
+        if not ok and isinstance(value, int) and not isinstance(value, bool):
+            raise ConfigError(f"{where}: {qual} must be a float (write {value}.0, not {value})")
+    elif isinstance(default, str):
+        ok = isinstance(value, str)
+    elif isinstance(default, tuple):
+        ok = isinstance(value, (list, tuple)) and all(isinstance(v, float) for v in value)
+        if not ok:
+            raise ConfigError(f"{where}: {qual} must be a list of floats (write 1.0, not 1), got {value!r}")
+    else:  # pragma: no cover - every field has a typed default
+        ok = True
+    if not ok:
+        raise ConfigError(
+            f"{where}: {qual} must be {type(default).__name__}, got {type(value).__name__} {value!r}")
+    return tuple(value) if isinstance(default, tuple) else value
+
+
+def section_from_flat(cls: type, values: Mapping[str, Any], where: str = "parameters"):
+    """Build section dataclass `cls` from {field: value}; unknown or mistyped fields are errors."""
+    names = {f.name for f in fields(cls)}
+    kwargs = {}
+    for key, value in values.items():
+        if key not in names:
+            raise ConfigError(f"{where}: unknown parameter {cls.SECTION}.{key} "
+                              f"(known: {', '.join(sorted(names))})")
+        kwargs[key] = _check_type(cls, key, value, where)
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Config:
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    guidance: GuidanceParams = field(default_factory=GuidanceParams)
+    terrain: TerrainParams = field(default_factory=TerrainParams)
+    sim: SimParams = field(default_factory=SimParams)
+    base_dir: Path | None = None  # directory relative file names are resolved against
+
+    @classmethod
+    def from_flat(cls, flat: Mapping[str, Any], where: str = "parameters",
+                  base_dir: Path | None = None) -> "Config":
+        grouped: dict[str, dict[str, Any]] = {name: {} for name in SECTIONS}
+        for key, value in flat.items():
+            section, _, name = key.partition(".")
+            if section not in SECTIONS or not name:
+                raise ConfigError(f"{where}: unknown parameter {key!r} "
+                                  f"(sections: {', '.join(SECTIONS)})")
+            grouped[section][name] = value
+        built = {s: section_from_flat(SECTIONS[s], grouped[s], where) for s in SECTIONS}
+        return cls(base_dir=base_dir, **built)
+
+    def replace(self, **changes) -> "Config":
+        return dataclasses.replace(self, **changes)
+
+    def dem_path(self) -> Path:
+        return self.terrain.resolved_dem_file(self.base_dir)
+
+
+def _flatten(prefix: str, tree: Mapping[str, Any], out: dict[str, Any], where: str) -> None:
+    for key, value in tree.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            _flatten(name, value, out, where)
+        else:
+            out[name] = value
+
+
+def read_params_file(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """Read a ROS 2 params file into {node key: {dotted parameter: value}}."""
+    import yaml
+
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read parameter file: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    if doc is None:
+        return {}
+    if not isinstance(doc, Mapping):
+        raise ConfigError(f"{path}: expected a mapping of node names to 'ros__parameters'")
+    result: dict[str, dict[str, Any]] = {}
+    for node, body in doc.items():
+        if not isinstance(body, Mapping) or set(body) != {"ros__parameters"}:
+            raise ConfigError(f"{path}: entry {node!r} must hold exactly one key 'ros__parameters'")
+        flat: dict[str, Any] = {}
+        _flatten("", body["ros__parameters"] or {}, flat, str(path))
+        result[str(node)] = flat
+    return result
+
+
+# Keys that ROS nodes use for themselves and the core ignores.
+ROS_ONLY_PREFIXES = ("use_sim_time", "ros.", "node.", "qos_overrides.")
+
+
+def load_config(paths: list[str | os.PathLike] | tuple = ()) -> Config:
+    """Merge the parameters of every node entry of every file (later wins) over the defaults.
+
+    Only parameters of the core sections are taken; node-specific ROS keys (see ROS_ONLY_PREFIXES
+    and `node.*`) are ignored here and validated by the nodes themselves.
+    """
+    flat: dict[str, Any] = {}
+    origin: dict[str, str] = {}
+    base_dir = None
+    for p in paths:
+        for _node, params in read_params_file(p).items():
+            for key, value in params.items():
+                if key.startswith(ROS_ONLY_PREFIXES) or key == "use_sim_time":
+                    continue
+                flat[key] = value
+                origin[key] = str(p)
+        base_dir = Path(p).resolve().parent
+    where = ", ".join(str(p) for p in paths) or "defaults"
+    # Validate section by section so the message names the file that set the bad value.
+    for key in flat:
+        section = key.partition(".")[0]
+        if section not in SECTIONS:
+            raise ConfigError(f"{origin[key]}: unknown parameter {key!r} "
+                              f"(sections: {', '.join(SECTIONS)}, or node.* for node settings)")
+    return Config.from_flat(flat, where=where, base_dir=base_dir)
+
+
+def config_dir() -> Path:
+    """Directory holding the bundled config and DEM.
+
+    Order: $TFNMPC_CONFIG_DIR, the source tree's `config/`, then `<prefix>/share/tfnmpc_ros/config`
+    (pip install / colcon install).
+    """
+    env = os.environ.get("TFNMPC_CONFIG_DIR")
+    if env:
+        return Path(env)
+    src = Path(__file__).resolve().parents[2] / "config"
+    if (src / DEFAULT_DEM_FILE).exists():
+        return src
+    for prefix in [sys.prefix, *os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)]:
+        cand = Path(prefix) / "share" / "tfnmpc_ros" / "config"
+        if (cand / DEFAULT_DEM_FILE).exists():
+            return cand
+    return src
