@@ -1,0 +1,9 @@
+import os
+import sys
+from pathlib import Path
+
+# Tests import the package from the source tree; installed copies must not shadow it.
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MPLBACKEND", "Agg")

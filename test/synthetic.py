@@ -1,0 +1,22 @@
+"""Synthetic terrain models for tests (no DEM needed)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tfnmpc_ros.core.series import cosine_series
+
+
+@dataclass(frozen=True)
+class SeriesTerrain:
+    length_m: float
+    coefficients: np.ndarray
+
+    def h_t(self, p_x):
+        return cosine_series(np.clip(np.asarray(p_x, dtype=float) / self.length_m, 0.0, 1.0),
+                             self.coefficients)
+
+
+GENTLE = SeriesTerrain(2700.0, np.array([300.0, -10.0, 4.0, 2.0]))
+# Rough enough to drive the inputs onto their bounds.
+ROUGH = SeriesTerrain(2700.0, np.array([350.0, -40.0, 25.0, -15.0, 10.0, 8.0, -6.0]))

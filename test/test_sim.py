@@ -1,0 +1,61 @@
+"""Closed-loop simulator and run metrics on synthetic terrain."""
+
+import numpy as np
+import pytest
+
+from synthetic import GENTLE
+from tfnmpc_ros.core.metrics import compute_metrics, format_metrics
+from tfnmpc_ros.core.model import f, input_bounds, rk4_step
+from tfnmpc_ros.core.ocp import reference_altitude
+from tfnmpc_ros.core.params import Config, VehicleParams
+from tfnmpc_ros.core.sim import PointMassModel, Simulator, initial_guidance_state, run_closed_loop
+
+
+def test_simulator_zero_order_hold_and_substeps():
+    v = VehicleParams()
+    sim = Simulator(PointMassModel(v), 0.1, 10)
+    x0 = np.array([0.0, 300.0, 25.0, 0.05])
+    u = np.array([5.0, 10.0])
+    x = x0
+    for _ in range(10):
+        x = rk4_step(lambda a, b: f(a, b, v.mass_kg), x, u, 0.01)
+    np.testing.assert_array_equal(sim.advance(x0, u, 0.1), x)
+    # Chunked integration (the ROS sim publishes at 50 Hz) is bit-identical.
+    y = x0
+    for _ in range(5):
+        y = sim.advance(y, u, 0.02)
+    np.testing.assert_array_equal(y, x)
+    with pytest.raises(ValueError, match="multiple"):
+        sim.advance(x0, u, 0.015)
+
+
+def test_closed_loop_gentle_terrain_tracks():
+    cfg = Config()
+    log = run_closed_loop(cfg, GENTLE)
+    assert log.reached_end
+    np.testing.assert_allclose(log.x[0], initial_guidance_state(cfg, GENTLE))
+    assert log.x[0, 1] == pytest.approx(GENTLE.h_t(0.0) + 30.0)
+    h_r = reference_altitude(log.x[:, 0], GENTLE.length_m, 30.0, GENTLE.coefficients)
+    lo, hi = input_bounds(cfg.vehicle)
+    m = compute_metrics(log.x[:, 0], log.x[:, 1], log.x[:, 2], log.u, h_r, GENTLE.h_t(log.x[:, 0]),
+                        log.solve_time_s, lo, hi, 22.0)
+    assert m["altitude_error_rms_m"] < 0.5
+    assert not m["bound_violated"]
+    assert m["max_input_violation_n"] <= 1e-6 and m["max_speed_violation_mps"] <= 1e-6
+    assert log.success.all()
+    assert m["distance_m"] >= 2700.0
+    assert "RMS" in format_metrics(m)
+
+
+def test_metrics_detect_violations_and_bounds():
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    p = np.array([0.0, 1.0, 2.0])
+    m = compute_metrics(p, [10.0, 12.0, 10.0], [25.0, 21.5, 25.0], [[0.5, 0.0], [0.0, 1.5]],
+                        [10.0, 10.0, 10.0], [0.0, 3.0, 0.0], [0.001, 0.003], lo, hi, 22.0)
+    assert m["altitude_error_max_m"] == 2.0
+    assert m["min_clearance_m"] == 9.0
+    assert m["on_bound_fraction"] == 0.5
+    assert m["max_input_violation_n"] == pytest.approx(0.5)
+    assert m["max_speed_violation_mps"] == pytest.approx(0.5)
+    assert m["bound_violated"]
+    assert m["solve_time_median_ms"] == pytest.approx(2.0)
