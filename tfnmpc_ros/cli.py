@@ -1,0 +1,235 @@
+"""`tfnmpc`: the guidance stack without ROS, plus the ROS mission launcher.
+
+  tfnmpc fit     DEM + path -> terrain profile JSON (L, coefficients, samples, residuals, fit quality)
+  tfnmpc solve   one NMPC step for a state and a profile JSON -> JSON (u0, thrusts, prediction, status)
+  tfnmpc run     closed loop over the path -> CSV + metrics (+ figures)
+  tfnmpc mission the ROS 2 system as separate processes (see launcher.py)
+
+Every command takes `--params FILE` (repeatable; ROS params-file YAML, e.g. config/*.yaml) and exits 2
+with a one-line message naming the file/field/value on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .core.params import Config, ConfigError, load_config
+
+CSV_COLUMNS = ["t_s", "p_x_m", "h_m", "V_T_mps", "gamma_rad", "h_r_m", "h_dem_m", "u1_n", "u2_n",
+               "T_R_n", "T_F_n", "solve_time_ms", "iterations", "status"]
+
+
+def _config(args) -> Config:
+    cfg = load_config(args.params or [])
+    terrain = {}
+    if getattr(args, "dem", None):
+        terrain["dem_file"] = str(Path(args.dem).resolve())
+    if getattr(args, "waypoints", None):
+        terrain["waypoints"] = tuple(args.waypoints)
+    if getattr(args, "samples", None) is not None:
+        terrain["num_samples"] = args.samples
+    if getattr(args, "order", None) is not None:
+        terrain["order"] = args.order
+    if terrain:
+        import dataclasses
+
+        try:
+            cfg = cfg.replace(terrain=dataclasses.replace(cfg.terrain, **terrain))
+        except ConfigError as exc:
+            raise ConfigError(f"command line: {exc}") from None
+    return cfg
+
+
+def _fit(cfg: Config):
+    from .core.terrain import fit_from_params
+
+    return fit_from_params(cfg.terrain, cfg.base_dir)
+
+
+def _write_json(obj, out: str | None) -> None:
+    text = json.dumps(obj, indent=2)
+    if out:
+        Path(out).write_text(text + "\n")
+    else:
+        print(text)
+
+
+def cmd_fit(args) -> int:
+    cfg = _config(args)
+    fit = _fit(cfg)
+    doc = fit.to_dict()
+    doc["clearance_m"] = cfg.guidance.clearance_m
+    _write_json(doc, args.output)
+    return 0
+
+
+class _Profile:
+    """Terrain model read back from `tfnmpc fit` JSON."""
+
+    def __init__(self, path: str):
+        try:
+            doc = json.loads(Path(path).read_text())
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read profile: {exc.strerror}") from None
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{path}: not valid JSON: {exc}") from None
+        for key in ("length_m", "coefficients"):
+            if key not in doc:
+                raise ConfigError(f"{path}: profile has no field {key!r} (write it with `tfnmpc fit`)")
+        self.length_m = float(doc["length_m"])
+        self.coefficients = np.asarray(doc["coefficients"], dtype=float)
+        if self.coefficients.ndim != 1 or self.coefficients.size == 0:
+            raise ConfigError(f"{path}: field 'coefficients' must be a non-empty list of numbers")
+        self.clearance_m = doc.get("clearance_m")
+
+
+def cmd_solve(args) -> int:
+    from .core.model import STATE_NAMES, thrusts
+    from .core.ocp import GuidanceOCP
+
+    cfg = _config(args)
+    profile = _Profile(args.profile)
+    ocp = GuidanceOCP(cfg.vehicle, cfg.guidance)
+    sol = ocp.solve(np.array(args.state, dtype=float), profile)
+    _write_json({
+        "state": dict(zip(STATE_NAMES, map(float, sol.X[0]))),
+        "u0": sol.u0.tolist(),
+        "thrust_n": dict(zip(("T_R", "T_F"), thrusts(sol.u0, cfg.vehicle).tolist())),
+        "U": sol.U.tolist(),
+        "X": sol.X.tolist(),
+        "h_r": sol.h_r.tolist(),
+        "cost": sol.cost,
+        "status": sol.status,
+        "success": sol.success,
+        "iterations": sol.iterations,
+        "solve_time_s": sol.solve_time_s,
+    }, args.output)
+    return 0 if sol.success else 1
+
+
+def run_columns(log, fit, cfg):
+    """Per-tick arrays of a RunLog: h_r, true DEM elevation, thrusts."""
+    from .core.model import thrusts
+    from .core.ocp import reference_altitude
+    from .core.terrain import dem_elevation_along
+
+    p_x = log.x[:, 0]
+    h_r = reference_altitude(p_x, fit.model.length_m, cfg.guidance.clearance_m, fit.model.coefficients)
+    return h_r, dem_elevation_along(fit, p_x), thrusts(log.u, cfg.vehicle)
+
+
+def write_run_csv(path: Path, log, h_r, h_dem, thrust) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for k in range(len(log.t)):
+            row = [f"{log.t[k]:.3f}", *(repr(float(v)) for v in log.x[k]), repr(float(h_r[k])),
+                   repr(float(h_dem[k]))]
+            if k < len(log.u):
+                row += [repr(float(log.u[k, 0])), repr(float(log.u[k, 1])), repr(float(thrust[k, 0])),
+                        repr(float(thrust[k, 1])), f"{log.solve_time_s[k] * 1e3:.3f}", str(log.iterations[k]),
+                        log.status[k]]
+            else:
+                row += [""] * 7
+            w.writerow(row)
+
+
+def cmd_run(args) -> int:
+    from .core.metrics import format_metrics, metrics_for_run
+    from .core.sim import run_closed_loop
+
+    cfg = _config(args)
+    fit = _fit(cfg)
+    print(f"terrain: L = {fit.model.length_m:.1f} m, M = {len(fit.sample_p_x)}, "
+          f"n = {len(fit.model.coefficients) - 1}, rank {fit.rank}, dense residual RMS "
+          f"{fit.residual_rms_m:.2f} m / max {fit.residual_max_m:.2f} m", flush=True)
+    log = run_closed_loop(cfg, fit.model)
+    h_r, h_dem, thrust = run_columns(log, fit, cfg)
+    out = Path(args.out)
+    write_run_csv(out / "run.csv", log, h_r, h_dem, thrust)
+    metrics = metrics_for_run(log, fit, cfg)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    print("closed-loop metrics:")
+    print(format_metrics(metrics))
+    if not args.no_figures:
+        from .figures import run_figures
+
+        for p in run_figures(out, fit, log.x[:, 0], log.x[:, 1], log.x[:, 2], log.u, h_r, h_dem, cfg):
+            print(f"figure: {p}")
+    print(f"wrote {out / 'run.csv'} and {out / 'metrics.json'}")
+    return 0 if log.reached_end and not metrics["bound_violated"] else 1
+
+
+def cmd_mission(args, rest) -> int:
+    from .launcher import main as launch
+
+    return launch(rest)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tfnmpc", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    def common(p, terrain=True):
+        p.add_argument("--params", action="append", metavar="FILE",
+                       help="ROS params-file YAML overriding the defaults (repeatable)")
+        if terrain:
+            p.add_argument("--dem", help="DEM file (.tif/.tiff, .asc, .npz); default: bundled DEM")
+            p.add_argument("--waypoints", type=float, nargs="+", metavar="V",
+                           help="path as x0 y0 x1 y1 ... in the DEM's coordinates")
+            p.add_argument("--samples", type=int, help="number of fit samples M")
+            p.add_argument("--order", type=int, help="cosine-series order n")
+
+    p = sub.add_parser("fit", help="fit the terrain model along a path, print JSON")
+    common(p)
+    p.add_argument("-o", "--output", help="write JSON here instead of stdout")
+    p.set_defaults(func=cmd_fit)
+
+    p = sub.add_parser("solve", help="solve one NMPC step, print JSON")
+    common(p, terrain=False)
+    p.add_argument("--profile", required=True, help="profile JSON written by `tfnmpc fit`")
+    p.add_argument("--state", type=float, nargs=4, required=True, metavar=("P_X", "H", "V_T", "GAMMA"),
+                   help="state [m, m, m/s, rad]")
+    p.add_argument("-o", "--output", help="write JSON here instead of stdout")
+    p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("run", help="closed loop to the end of the path: CSV, metrics, figures")
+    common(p)
+    p.add_argument("--out", default="out/run", help="output folder (default out/run)")
+    p.add_argument("--no-figures", action="store_true")
+    p.set_defaults(func=cmd_run)
+
+    sub.add_parser("mission", help="run the ROS 2 system (options: tfnmpc mission --help)", add_help=False)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "mission":
+        return cmd_mission(None, argv[1:])
+    args = build_parser().parse_args(argv)
+    from .core.ocp import GuidanceError
+
+    try:
+        return args.func(args)
+    except (ConfigError, GuidanceError, *_input_errors()) as exc:
+        print(f"tfnmpc {args.cmd}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _input_errors() -> tuple:
+    from .core.dem import DemError
+    from .core.terrain import TerrainError
+
+    return (DemError, TerrainError)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
