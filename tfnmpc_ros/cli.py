@@ -147,9 +147,9 @@ def cmd_run(args) -> int:
 
     cfg = _config(args)
     fit = _fit(cfg)
-    print(f"terrain: L = {fit.model.length_m:.1f} m, M = {len(fit.sample_p_x)}, "
+    print(f"terrain: L = {fit.model.length_m:.1f} m, M = {len(fit.sample_p_x_m)}, "
           f"n = {len(fit.model.coefficients) - 1}, rank {fit.rank}, dense residual RMS "
-          f"{fit.residual_rms_m:.2f} m / max {fit.residual_max_m:.2f} m", flush=True)
+          f"{fit.rms_error_m:.2f} m / max {fit.max_error_m:.2f} m", flush=True)
     log = run_closed_loop(cfg, fit.model)
     h_r, h_dem, thrust = run_columns(log, fit, cfg)
     out = Path(args.out)

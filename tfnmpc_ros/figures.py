@@ -31,8 +31,8 @@ def fig_tracking(out: Path, p_x_m, h_m, h_r_m, h_dem_m, V_T_mps, V_min_mps: floa
     """Fig 3: altitude with reference and terrain, true airspeed, altitude error e_h = h_r - h."""
     fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     axs[0].plot(p_x_m, h_dem_m, color="0.5", lw=1, label="terrain (DEM)")
-    axs[0].plot(p_x_m, h_r_m, "--", color="C1", lw=1.2, label="reference h_r")
     axs[0].plot(p_x_m, h_m, color="C0", lw=1.4, label="altitude h")
+    axs[0].plot(p_x_m, h_r_m, "--", color="C1", lw=1.2, label="reference h_r")
     axs[0].set_ylabel("altitude [m]")
     axs[0].legend()
     axs[1].plot(p_x_m, V_T_mps, color="C0")
@@ -81,9 +81,9 @@ def run_figures(out_dir: Path, fit, p_x_m, h_m, V_T_mps, u_n, h_r_m, h_dem_m, co
     model_px = np.linspace(0.0, fit.model.length_m, 1000)
     u_lo, u_hi = input_bounds(config.vehicle)
     return [
-        fig_terrain(out_dir / "fig2_terrain.png", fit.sample_p_x, fit.sample_h_t, fit.dense_p_x, fit.dense_h_t,
-                    model_px, fit.model.h_t(model_px),
-                    title=f"Elevation model: L = {fit.model.length_m:.0f} m, M = {len(fit.sample_p_x)}, "
+        fig_terrain(out_dir / "fig2_terrain.png", fit.sample_p_x_m, fit.sample_h_t_m, fit.dense_p_x_m,
+                    fit.dense_dem_m, model_px, fit.model.h_t(model_px),
+                    title=f"Elevation model: L = {fit.model.length_m:.0f} m, M = {len(fit.sample_p_x_m)}, "
                           f"n = {len(fit.model.coefficients) - 1}"),
         fig_tracking(out_dir / "fig3_tracking.png", p_x_m, h_m, h_r_m, h_dem_m, V_T_mps,
                      config.vehicle.min_speed_mps, config.vehicle.nominal_speed_mps),

@@ -117,7 +117,7 @@ class GuidanceParams:
 
 DEFAULT_DEM_FILE = "jacksboro_fault_dem.tif"
 # Default 2.7 km path over the bundled DEM (lon, lat pairs in EPSG:4326), see config/README.md.
-DEFAULT_WAYPOINTS = (-84.2550, 36.5640, -84.2250, 36.5640)
+DEFAULT_WAYPOINTS = (-84.1585, 36.603, -84.18750668, 36.596293504)
 
 
 @dataclass(frozen=True)
