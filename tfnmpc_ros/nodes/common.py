@@ -1,0 +1,100 @@
+"""Parameter handling and the executable entry point shared by the tfnmpc_ros nodes.
+
+Every node accepts all core sections (`vehicle.`, `guidance.`, `terrain.`, `sim.`) and a `node.`
+section with its own settings (a frozen dataclass with SECTION = "node"). Parameters are declared
+from the overrides (params files, `-p`, in-process `parameter_overrides`), so defaults live only in
+the dataclasses. Any unknown key, wrong type or inconsistent value raises ConfigError naming the
+parameter; as an executable the node then logs it and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import array
+import sys
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from ..core.params import Config, ConfigError, section_from_flat
+
+# Parameters rclpy declares by itself.
+_ROS_KEYS = {"use_sim_time", "start_type_description_service"}
+_ROS_PREFIXES = ("qos_overrides.",)
+
+EXIT_CONFIG_ERROR = 2
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, array.array):
+        return list(value)
+    return value
+
+
+def node_parameters(node) -> tuple[dict[str, Any], dict[str, Any]]:
+    """All parameters of `node` split into ({core key: value}, {node-section field: value})."""
+    core, own = {}, {}
+    for name, param in node.get_parameters_by_prefix("").items():
+        if name in _ROS_KEYS or name.startswith(_ROS_PREFIXES):
+            continue
+        if param.type_ == Parameter.Type.NOT_SET:
+            continue
+        value = _plain(param.value)
+        if name.startswith("node."):
+            own[name[len("node."):]] = value
+        else:
+            core[name] = value
+    return core, own
+
+
+def load_node_config(node, settings_cls) -> tuple[Config, Any]:
+    """(Config, node settings) from the node's parameters; raises ConfigError naming the parameter."""
+    core, own = node_parameters(node)
+    where = f"node {node.get_name()}"
+    config = Config.from_flat(core, where=where, base_dir=None)
+    settings = section_from_flat(settings_cls, own, where=where)
+    return config, settings
+
+
+def overrides(values: dict[str, Any] | None) -> list[Parameter]:
+    """{name: value} -> rclpy Parameters for in-process construction (tests, composition)."""
+    return [Parameter(k, value=v) for k, v in (values or {}).items()]
+
+
+def run_node(factory, name: str, argv=None) -> int:
+    """Entry point: init rclpy from argv, build the node, spin a SingleThreadedExecutor.
+
+    Exits 0 on SIGINT/SIGTERM or when the node sets `finished` (its `exit_code` is returned), 2 on a
+    configuration error.
+    """
+    args = sys.argv if argv is None else argv
+    rclpy.init(args=args)
+    logger = rclpy.logging.get_logger(name)
+    node = None
+    executor = None
+    try:
+        try:
+            node = factory()
+        except (ConfigError, ValueError, OSError) as exc:
+            logger.error(f"start-up failed: {exc}")
+            return EXIT_CONFIG_ERROR
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not getattr(node, "finished", False):
+            executor.spin_once(timeout_sec=0.1)
+        return int(getattr(node, "exit_code", 0)) if getattr(node, "finished", False) else 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def package_root() -> Path:
+    """Directory containing the tfnmpc_ros package (for child processes' PYTHONPATH)."""
+    return Path(__file__).resolve().parents[2]

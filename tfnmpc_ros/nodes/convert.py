@@ -1,0 +1,203 @@
+"""Message <-> array conversions and topic/QoS definitions shared by every tfnmpc_ros node.
+
+Frames: `tfnmpc_path` is the path frame (x = downrange p_x along the horizontal path, y = 0,
+z = altitude h; metres, REP 103, z up). `base_link` is the vehicle; it holds attitude (the point-mass
+model has none), so base_link is aligned with tfnmpc_path and velocities are the same in both.
+
+Topics (all reliable):
+  /tfnmpc/state           nav_msgs/Odometry           volatile depth 10   sim -> guidance
+      pose.position.x = p_x, .z = h (m); orientation identity;
+      twist.linear.x = V_T cos(gamma), .z = V_T sin(gamma) (m/s); stamp = sim time of the state
+  /tfnmpc/command         geometry_msgs/WrenchStamped volatile depth 10   guidance -> sim
+      wrench.force.x = u1, .z = u2 (N); stamp = stamp of the state it was computed from
+  /tfnmpc/thrust          geometry_msgs/WrenchStamped volatile depth 10   force.x = T_R, .z = T_F (N)
+  /tfnmpc/predicted_path  nav_msgs/Path               volatile depth 10   N+1 predicted states
+  /tfnmpc/reference_path  nav_msgs/Path               transient_local 1   h_r = h_t + h_c along the path
+  /tfnmpc/terrain_model   std_msgs/Float64MultiArray  transient_local 1   [L, h_c, c_0 .. c_n]
+  /tfnmpc/set_path        nav_msgs/Path               volatile depth 10   new waypoints (DEM coordinates)
+  /diagnostics            diagnostic_msgs/DiagnosticArray
+  /clock                  rosgraph_msgs/Clock         (sim, accelerated mode)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry, Path
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from builtin_interfaces.msg import Time
+
+PATH_FRAME = "tfnmpc_path"
+BODY_FRAME = "base_link"
+
+STATE_TOPIC = "/tfnmpc/state"
+COMMAND_TOPIC = "/tfnmpc/command"
+THRUST_TOPIC = "/tfnmpc/thrust"
+PREDICTED_PATH_TOPIC = "/tfnmpc/predicted_path"
+REFERENCE_PATH_TOPIC = "/tfnmpc/reference_path"
+TERRAIN_MODEL_TOPIC = "/tfnmpc/terrain_model"
+SET_PATH_TOPIC = "/tfnmpc/set_path"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+CLOCK_TOPIC = "/clock"
+
+STREAM_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Latched: a late subscriber still gets the current terrain model / reference profile.
+LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+# Stamps closer than this are the same instant (ns round-off of float seconds).
+STAMP_TOL_NS = 1000
+
+
+# --- time -------------------------------------------------------------------------------------
+def ns_to_time(t_ns: int) -> Time:
+    t_ns = int(t_ns)
+    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+def time_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def s_to_ns(t_s: float) -> int:
+    return int(round(t_s * 1e9))
+
+
+# --- state ------------------------------------------------------------------------------------
+def state_to_odometry(x, stamp_ns: int) -> Odometry:
+    """x = [p_x, h, V_T, gamma] -> Odometry in tfnmpc_path."""
+    p_x, h, V_T, gamma = (float(v) for v in x)
+    msg = Odometry()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = PATH_FRAME
+    msg.child_frame_id = BODY_FRAME
+    msg.pose.pose.position.x = p_x
+    msg.pose.pose.position.z = h
+    msg.pose.pose.orientation.w = 1.0
+    msg.twist.twist.linear.x = V_T * math.cos(gamma)
+    msg.twist.twist.linear.z = V_T * math.sin(gamma)
+    return msg
+
+
+def odometry_to_state(msg: Odometry) -> tuple[np.ndarray, int]:
+    """Odometry -> ([p_x, h, V_T, gamma], stamp_ns)."""
+    vx, vz = msg.twist.twist.linear.x, msg.twist.twist.linear.z
+    x = np.array([msg.pose.pose.position.x, msg.pose.pose.position.z, math.hypot(vx, vz), math.atan2(vz, vx)])
+    return x, time_to_ns(msg.header.stamp)
+
+
+# --- command / thrust -------------------------------------------------------------------------
+def vector_to_wrench(v, stamp_ns: int, frame_id: str = BODY_FRAME) -> WrenchStamped:
+    """[a, b] -> WrenchStamped with force.x = a, force.z = b (N)."""
+    msg = WrenchStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.wrench.force.x = float(v[0])
+    msg.wrench.force.z = float(v[1])
+    return msg
+
+
+def wrench_to_vector(msg: WrenchStamped) -> tuple[np.ndarray, int]:
+    return np.array([msg.wrench.force.x, msg.wrench.force.z]), time_to_ns(msg.header.stamp)
+
+
+# --- paths ------------------------------------------------------------------------------------
+def profile_to_path(p_x, h, stamps_ns, frame_id: str = PATH_FRAME) -> Path:
+    """Points (p_x, 0, h) in the path frame; `stamps_ns` one per point or a single header stamp."""
+    p_x = np.asarray(p_x, dtype=float).reshape(-1)
+    h = np.asarray(h, dtype=float).reshape(-1)
+    stamps = np.broadcast_to(np.asarray(stamps_ns, dtype=np.int64), p_x.shape)
+    msg = Path()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = ns_to_time(int(stamps[0]) if stamps.size else 0)
+    for x, z, t in zip(p_x, h, stamps):
+        pose = PoseStamped()
+        pose.header.frame_id = frame_id
+        pose.header.stamp = ns_to_time(int(t))
+        pose.pose.position.x = float(x)
+        pose.pose.position.z = float(z)
+        pose.pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+def path_to_points(msg: Path) -> np.ndarray:
+    """(K, 3) positions of a Path's poses."""
+    return np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in msg.poses],
+                    dtype=float).reshape(-1, 3)
+
+
+def waypoints_to_path(waypoints, frame_id: str = "dem") -> Path:
+    """(K, 2) DEM-coordinate waypoints -> Path for /tfnmpc/set_path (position.x/.y)."""
+    msg = Path()
+    msg.header.frame_id = frame_id
+    for x, y in np.asarray(waypoints, dtype=float).reshape(-1, 2):
+        pose = PoseStamped()
+        pose.header.frame_id = frame_id
+        pose.pose.position.x = float(x)
+        pose.pose.position.y = float(y)
+        pose.pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+# --- terrain model ----------------------------------------------------------------------------
+def encode_terrain_model(length_m: float, clearance_m: float, coefficients) -> Float64MultiArray:
+    """data = [L, h_c, c_0 .. c_n], with labelled layout dims."""
+    c = [float(v) for v in np.asarray(coefficients, dtype=float).reshape(-1)]
+    n1 = len(c)
+    msg = Float64MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label="length_m", size=1, stride=n1 + 2),
+        MultiArrayDimension(label="clearance_m", size=1, stride=n1 + 1),
+        MultiArrayDimension(label="coefficients", size=n1, stride=n1),
+    ]
+    msg.layout.data_offset = 0
+    msg.data = [float(length_m), float(clearance_m)] + c
+    return msg
+
+
+def decode_terrain_model(msg: Float64MultiArray) -> tuple[float, float, np.ndarray]:
+    """Inverse of encode_terrain_model -> (L, h_c, c). Raises ValueError if malformed."""
+    labels = [d.label for d in msg.layout.dim]
+    if labels != ["length_m", "clearance_m", "coefficients"]:
+        raise ValueError(f"terrain model layout labels must be [length_m, clearance_m, coefficients], "
+                         f"got {labels}")
+    data = np.asarray(msg.data, dtype=float)
+    n1 = int(msg.layout.dim[2].size)
+    if n1 < 1 or data.size != n1 + 2:
+        raise ValueError(f"terrain model has {data.size} values, layout says {n1} coefficients + 2")
+    if not np.all(np.isfinite(data)) or data[0] <= 0:
+        raise ValueError(f"terrain model must be finite with L > 0, got L = {data[0]}")
+    return float(data[0]), float(data[1]), data[2:].copy()
+
+
+# --- diagnostics ------------------------------------------------------------------------------
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def diagnostic(name: str, level, message: str, values: dict, stamp_ns: int) -> DiagnosticArray:
+    """A DiagnosticArray with one status named `name` (e.g. tfnmpc/guidance)."""
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id="tfnmpc")
+    status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    arr = DiagnosticArray()
+    arr.header.stamp = ns_to_time(stamp_ns)
+    arr.status = [status]
+    return arr
+
+
+def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}

@@ -1,0 +1,123 @@
+"""Run metrics from the ROS topics: a reusable collector plus a small monitor node.
+
+`MetricsCollector` is ROS-free: feed it states, commands, solve times and the terrain model
+(stamps in ns), then `metrics(config, fit)` returns core `compute_metrics` for the run, sampled at the
+command stamps as the core closed loop is (state x_k at each command stamp, plus the final state).
+`RunMonitor` is an rclpy node that subscribes /tfnmpc/state, /tfnmpc/command, /diagnostics and
+/tfnmpc/terrain_model and fills a collector.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+
+from ..core.metrics import compute_metrics
+from ..core.model import input_bounds
+from ..core.ocp import reference_altitude
+from . import convert as cv
+
+# Deep enough that a monitor slower than the 50 Hz state stream loses nothing.
+_DEEP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class MetricsCollector:
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.states: dict[int, np.ndarray] = {}
+        self.commands: dict[int, np.ndarray] = {}
+        self.solve_time_s: dict[int, float] = {}
+        self.terrain: tuple[float, float, np.ndarray] | None = None
+        self.sim_finished = False
+
+    def add_state(self, stamp_ns: int, x) -> None:
+        with self._lock:
+            self.states[int(stamp_ns)] = np.asarray(x, dtype=float)
+
+    def add_command(self, stamp_ns: int, u) -> None:
+        with self._lock:
+            self.commands[int(stamp_ns)] = np.asarray(u, dtype=float)
+
+    def add_solve_time(self, stamp_ns: int, solve_time_s: float) -> None:
+        with self._lock:
+            self.solve_time_s[int(stamp_ns)] = float(solve_time_s)
+
+    def set_terrain(self, length_m: float, clearance_m: float, coefficients) -> None:
+        with self._lock:
+            self.terrain = (float(length_m), float(clearance_m), np.asarray(coefficients, dtype=float))
+
+    def series(self):
+        """(t_s (K+1,), x (K+1, 4), u (K, 2), solve_time_s (K,)) aligned at the command stamps."""
+        with self._lock:
+            states, commands, times = dict(self.states), dict(self.commands), dict(self.solve_time_s)
+        if not states:
+            raise ValueError("no state received")
+        final = max(states)
+        stamps = [t for t in sorted(commands) if t in states and t < final]
+        xs = [states[t] for t in stamps] + [states[final]]
+        us = [commands[t] for t in stamps]
+        ts = [times.get(t, float("nan")) for t in stamps]
+        t_s = np.array(stamps + [final], dtype=float) * 1e-9
+        return t_s, np.array(xs), np.array(us).reshape(-1, 2), np.array(ts)
+
+    def metrics(self, config, fit=None) -> dict:
+        """Core metrics; h_r from the received terrain model, true DEM elevation from `fit` (core)."""
+        if self.terrain is None:
+            raise ValueError("no terrain model received")
+        L, h_c, c = self.terrain
+        t_s, x, u, times = self.series()
+        p_x = x[:, 0]
+        h_r = reference_altitude(p_x, L, h_c, c)
+        if fit is not None:
+            from ..core.terrain import dem_elevation_along
+
+            h_dem = dem_elevation_along(fit, p_x)
+        else:
+            h_dem = h_r - h_c
+        u_lo, u_hi = input_bounds(config.vehicle)
+        m = compute_metrics(p_x, x[:, 1], x[:, 2], u, h_r, h_dem, times, u_lo, u_hi,
+                            config.vehicle.min_speed_mps, clearance_m=h_c)
+        m["reached_end"] = bool(p_x[-1] >= L)
+        m["flight_time_s"] = float(t_s[-1] - t_s[0])
+        return m
+
+
+class RunMonitor(Node):
+    """Subscribes the mission topics and fills `self.collector`."""
+
+    def __init__(self, *, context=None, name: str = "tfnmpc_monitor"):
+        super().__init__(name, context=context)
+        self.collector = MetricsCollector()
+        self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state, _DEEP_QOS)
+        self.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, self._on_command, _DEEP_QOS)
+        self.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, self._on_diag, _DEEP_QOS)
+        self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
+
+    def _on_state(self, msg: Odometry) -> None:
+        x, stamp = cv.odometry_to_state(msg)
+        self.collector.add_state(stamp, x)
+
+    def _on_command(self, msg: WrenchStamped) -> None:
+        u, stamp = cv.wrench_to_vector(msg)
+        self.collector.add_command(stamp, u)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            values = cv.diagnostic_values(status)
+            if status.name == "tfnmpc/guidance" and "stamp_ns" in values and "solve_time_ms" in values:
+                self.collector.add_solve_time(int(values["stamp_ns"]), float(values["solve_time_ms"]) * 1e-3)
+            elif status.name == "tfnmpc/sim" and values.get("finished") == "True":
+                self.collector.sim_finished = True
+
+    def _on_model(self, msg: Float64MultiArray) -> None:
+        try:
+            self.collector.set_terrain(*cv.decode_terrain_model(msg))
+        except ValueError as exc:
+            self.get_logger().error(f"invalid terrain model: {exc}")

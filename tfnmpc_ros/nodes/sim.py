@@ -1,0 +1,275 @@
+"""sim: closed-loop vehicle simulator (core Simulator, point-mass model) as a ROS 2 node.
+
+Waits for /tfnmpc/terrain_model (L and h_t(0) give the paper's initial state, core
+`initial_guidance_state`, with h_c from the model) and, if node.wait_for_guidance, for a command
+publisher and node.start_subscribers state subscribers. Then it integrates with a zero-order hold of
+the last /tfnmpc/command (zero = trim before the first one) and publishes /tfnmpc/state every
+1 / node.publish_rate_hz seconds of sim time, stamped with the sim time of the state.
+
+node.mode:
+  realtime     a wall-clock timer advances one publish period per tick; stamps = start time + sim time.
+  accelerated  publishes /clock (rosgraph_msgs/Clock, sim time from 0); other nodes use_sim_time.
+               Lockstep: at each multiple t_k of guidance.step_s it publishes state(t_k) then
+               /clock(t_k) and advances past t_k only after the command stamped t_k arrived, or after
+               node.lockstep_timeout_s wall seconds (then it holds the previous command, warns and counts
+               it). Event-driven (guard condition), so it shares one SingleThreadedExecutor with others.
+When p_x >= L at a tick it logs the end, publishes a final diagnostic and sets `finished`
+(exit code 0; 1 if sim.max_time_s passed first). Diagnostics: tfnmpc/sim (mode, sim time, lockstep
+waits/timeouts) every node.diagnostics_period_s wall seconds.
+
+Node settings (node.*): mode ("realtime"), publish_rate_hz (50.0), lockstep_timeout_s (5.0),
+wait_for_guidance (true), start_subscribers (1), diagnostics_period_s (1.0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray
+
+from ..core.params import ConfigError
+from ..core.sim import PointMassModel, Simulator, initial_guidance_state
+from ..core.terrain import TerrainModel
+from . import convert as cv
+from .common import load_node_config, overrides, run_node
+
+NAME = "sim"
+DIAG_NAME = "tfnmpc/sim"
+MODES = ("realtime", "accelerated")
+
+
+@dataclass(frozen=True)
+class SimNodeSettings:
+    SECTION = "node"
+    mode: str = "realtime"
+    publish_rate_hz: float = 50.0
+    lockstep_timeout_s: float = 5.0
+    wait_for_guidance: bool = True
+    start_subscribers: int = 1
+    diagnostics_period_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"node.mode must be one of {MODES}, got {self.mode!r}")
+        for name in ("publish_rate_hz", "lockstep_timeout_s", "diagnostics_period_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"node.{name} must be a finite number > 0, got {v!r}")
+        if self.start_subscribers < 0:
+            raise ConfigError(f"node.start_subscribers must be >= 0, got {self.start_subscribers}")
+
+
+class Sim(Node):
+    def __init__(self, *, context=None, parameters: dict | None = None, name: str = NAME, cli_args=None):
+        super().__init__(name, context=context, parameter_overrides=overrides(parameters), cli_args=cli_args,
+                         automatically_declare_parameters_from_overrides=True)
+        self.config, self.settings = load_node_config(self, SimNodeSettings)
+        g, s = self.config.guidance, self.config.sim
+        self.sim = Simulator(PointMassModel(self.config.vehicle), g.step_s, s.substeps)
+        # Integer bookkeeping in internal steps keeps stamps exact multiples of the RK4 step.
+        self.h_ns = cv.s_to_ns(self.sim.h)
+        pub_steps = (1.0 / self.settings.publish_rate_hz) / self.sim.h
+        self.pub_steps = round(pub_steps)
+        if self.pub_steps < 1 or abs(pub_steps - self.pub_steps) > 1e-6 or s.substeps % self.pub_steps:
+            raise ConfigError(
+                f"node {name}: node.publish_rate_hz = {self.settings.publish_rate_hz} is inconsistent: its "
+                f"period must be a whole number of internal steps (guidance.step_s / sim.substeps = "
+                f"{self.sim.h} s) that divides guidance.step_s = {g.step_s} s")
+        self.pubs_per_tick = s.substeps // self.pub_steps
+        self.accelerated = self.settings.mode == "accelerated"
+        self.x: np.ndarray | None = None
+        self.n = 0                    # internal steps since start
+        self.j = 0                    # publish periods since start
+        self.t0_ns = 0                # stamp of sim time 0
+        self.u = np.zeros(2)          # zero-order hold (trim until the first command)
+        self.cmd_ns = -(1 << 62)     # stamp of the held command (none yet)
+        self.commands = 0
+        self.terrain: TerrainModel | None = None
+        self.clearance_m = g.clearance_m
+        self.started = self.finished = self.reached_end = False
+        self.exit_code = 0
+        self.waiting_ns: int | None = None   # tick stamp the lockstep waits a command for
+        self.wait_since = 0.0
+        self.lockstep_waits = self.lockstep_timeouts = 0
+        self.ticks: list[tuple[int, np.ndarray, np.ndarray]] = []  # (t_k ns, x_k, u applied), in-process
+
+        self.state_pub = self.create_publisher(Odometry, cv.STATE_TOPIC, cv.STREAM_QOS)
+        self.clock_pub = self.create_publisher(ClockMsg, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.accelerated else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, 10)
+        self.cmd_sub = self.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, self._on_command, cv.STREAM_QOS)
+        self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._step_gc = self.create_guard_condition(self._accelerated_step)
+        self.create_timer(0.05, self._supervise, clock=wall)
+        self.create_timer(self.settings.diagnostics_period_s, self._publish_diagnostics, clock=wall)
+        self._rt_timer = None
+        if not self.accelerated:
+            self._rt_timer = self.create_timer(1.0 / self.settings.publish_rate_hz, self._realtime_step,
+                                               clock=wall, autostart=False)
+        self.get_logger().info(f"sim ready ({self.settings.mode}, state at {self.settings.publish_rate_hz} Hz); "
+                               "waiting for the terrain model")
+
+    # --- inputs ---------------------------------------------------------------------------------
+    def _on_model(self, msg: Float64MultiArray) -> None:
+        try:
+            L, h_c, c = cv.decode_terrain_model(msg)
+            model = TerrainModel(length_m=L, coefficients=c)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring invalid terrain model: {exc}")
+            return
+        if self.started:
+            self.get_logger().info(f"terrain model updated in flight: L = {L:.1f} m")
+        self.terrain, self.clearance_m = model, h_c
+
+    def _on_command(self, msg: WrenchStamped) -> None:
+        u, stamp = cv.wrench_to_vector(msg)
+        if stamp < self.cmd_ns or not np.all(np.isfinite(u)):
+            return  # out of order or invalid: keep holding the newer command
+        self.u, self.cmd_ns = u, stamp
+        self.commands += 1
+        if self.waiting_ns is not None and stamp >= self.waiting_ns - cv.STAMP_TOL_NS:
+            self._release()
+
+    # --- start / supervision ----------------------------------------------------------------------
+    def _ready_to_start(self) -> bool:
+        if self.terrain is None:
+            return False
+        if not self.settings.wait_for_guidance:
+            return True
+        return (self.cmd_sub.get_publisher_count() >= 1
+                and self.state_pub.get_subscription_count() >= self.settings.start_subscribers)
+
+    def _start(self) -> None:
+        cfg = self.config.replace(guidance=dataclasses.replace(self.config.guidance, clearance_m=self.clearance_m))
+        self.x = self.sim.model.initial_state(initial_guidance_state(cfg, self.terrain))
+        self.started = True
+        self.t0_ns = 0 if self.accelerated else self.get_clock().now().nanoseconds
+        self.get_logger().info(f"start: x0 = {np.round(self.x, 3).tolist()}, L = {self.terrain.length_m:.1f} m")
+        self._publish_state()
+        if self._tick():
+            return
+        if self._rt_timer is not None:
+            self._rt_timer.reset()
+
+    def _supervise(self) -> None:
+        if self.finished:
+            return
+        if not self.started:
+            if self._ready_to_start():
+                self._start()
+            return
+        if self.waiting_ns is not None and time.monotonic() - self.wait_since > self.settings.lockstep_timeout_s:
+            self.lockstep_timeouts += 1
+            self.get_logger().warning(
+                f"no command stamped t = {self.waiting_ns * 1e-9:.3f} s within node.lockstep_timeout_s = "
+                f"{self.settings.lockstep_timeout_s} s; holding the previous command "
+                f"(timeouts: {self.lockstep_timeouts})")
+            self._release()
+
+    # --- stepping -------------------------------------------------------------------------------
+    def _t_ns(self) -> int:
+        return self.n * self.h_ns
+
+    def _publish_state(self) -> None:
+        stamp = self.t0_ns + self._t_ns()
+        self.state_pub.publish(cv.state_to_odometry(self.sim.model.guidance_state(self.x), stamp))
+        if self.clock_pub is not None:
+            clock = ClockMsg()
+            clock.clock = cv.ns_to_time(stamp)
+            self.clock_pub.publish(clock)
+
+    def _advance(self) -> None:
+        self.x = self.sim.advance(self.x, self.u, self.pub_steps * self.sim.h)
+        self.n += self.pub_steps
+        self.j += 1
+        self._publish_state()
+
+    def _tick(self) -> bool:
+        """At a multiple of dt: check the end, then (accelerated) wait for the command. True if finished."""
+        if self.j % self.pubs_per_tick:
+            return False
+        x_g = self.sim.model.guidance_state(self.x)
+        t_s = self._t_ns() * 1e-9
+        if x_g[0] >= self.terrain.length_m:
+            self._finish(True, f"end of path reached: p_x = {x_g[0]:.2f} m >= L = {self.terrain.length_m:.2f} m "
+                               f"at t = {t_s:.2f} s")
+            return True
+        if t_s >= self.config.sim.max_time_s - 1e-9:
+            self._finish(False, f"sim.max_time_s = {self.config.sim.max_time_s} s passed at p_x = {x_g[0]:.1f} m")
+            return True
+        if self.accelerated:
+            stamp = self.t0_ns + self._t_ns()
+            if self.cmd_ns >= stamp - cv.STAMP_TOL_NS:
+                self._release()
+            else:
+                self.waiting_ns, self.wait_since = stamp, time.monotonic()
+                self.lockstep_waits += 1
+        return False
+
+    def _release(self) -> None:
+        """Command for the current tick known (or timed out): record it and go on."""
+        self.waiting_ns = None
+        self.ticks.append((self._t_ns(), self.sim.model.guidance_state(self.x), self.u.copy()))
+        self._step_gc.trigger()
+
+    def _accelerated_step(self) -> None:
+        if self.finished or self.waiting_ns is not None or not self.started:
+            return
+        self._advance()
+        if self.j % self.pubs_per_tick == 0:
+            if self._tick() or self.waiting_ns is not None:
+                return
+        else:
+            self._step_gc.trigger()
+
+    def _realtime_step(self) -> None:
+        if self.finished or not self.started:
+            return
+        if self.j % self.pubs_per_tick == 0:
+            self.ticks.append((self._t_ns(), self.sim.model.guidance_state(self.x), self.u.copy()))
+        self._advance()
+        self._tick()
+
+    def _finish(self, reached: bool, message: str) -> None:
+        self.finished, self.reached_end = True, reached
+        self.exit_code = 0 if reached else 1
+        if self._rt_timer is not None:
+            self._rt_timer.cancel()
+        (self.get_logger().info if reached else self.get_logger().error)(message)
+        self._publish_diagnostics(final=message)
+
+    def _publish_diagnostics(self, final: str | None = None) -> None:
+        values = {"mode": self.settings.mode, "sim_time_s": self._t_ns() * 1e-9, "started": self.started,
+                  "finished": self.finished, "reached_end": self.reached_end,
+                  "lockstep_waits": self.lockstep_waits, "lockstep_timeouts": self.lockstep_timeouts,
+                  "commands_received": self.commands}
+        if self.x is not None:
+            values.update(p_x_m=float(self.x[0]), h_m=float(self.x[1]))
+        if final is not None:
+            level, message = (cv.OK if self.reached_end else cv.ERROR), final
+        elif not self.started:
+            missing = "terrain model" if self.terrain is None else "guidance / state subscribers"
+            level, message = cv.WARN, f"waiting for {missing}"
+        else:
+            level = cv.WARN if self.lockstep_timeouts else cv.OK
+            message = "running" + (f" ({self.lockstep_timeouts} lockstep timeouts)" if self.lockstep_timeouts else "")
+        self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values,
+                                            self.t0_ns + self._t_ns() if self.started else 0))
+
+
+def main(argv=None) -> int:
+    return run_node(lambda: Sim(), NAME, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,120 @@
+"""terrain_server: fits the cosine-series terrain model (core) and publishes it latched.
+
+Publishes (reliable, transient_local, depth 1):
+  /tfnmpc/terrain_model   std_msgs/Float64MultiArray  [L (m), h_c (m), c_0 .. c_n (m)] (convert.py)
+  /tfnmpc/reference_path  nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_r = h_t + h_c (m) at the
+                          fit's dense check points (spacing <= terrain.check_spacing_m)
+  /diagnostics            tfnmpc/terrain_server every node.diagnostics_period_s: rank, columns,
+                          dense RMS/max residual, L, n, M; ERROR after a rejected /tfnmpc/set_path
+Subscribes:
+  /tfnmpc/set_path        nav_msgs/Path: poses' position.x/.y = waypoints in DEM coordinates
+                          (lon, lat for the bundled DEM). Re-fit and re-publish; a bad path is logged
+                          and the old model stays published.
+Parameters: all core sections (terrain.* drives the fit, guidance.clearance_m is h_c) plus
+  node.diagnostics_period_s (float, 1.0 s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from ..core.dem import DemError, load_dem
+from ..core.params import ConfigError
+from ..core.terrain import TerrainError, fit_terrain
+from . import convert as cv
+from .common import load_node_config, overrides, run_node
+
+NAME = "terrain_server"
+DIAG_NAME = "tfnmpc/terrain_server"
+
+
+@dataclass(frozen=True)
+class TerrainServerSettings:
+    SECTION = "node"
+    diagnostics_period_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.diagnostics_period_s) and self.diagnostics_period_s > 0):
+            raise ConfigError(f"node.diagnostics_period_s must be > 0, got {self.diagnostics_period_s}")
+
+
+class TerrainServer(Node):
+    def __init__(self, *, context=None, parameters: dict | None = None, name: str = NAME, cli_args=None):
+        super().__init__(name, context=context, parameter_overrides=overrides(parameters), cli_args=cli_args,
+                         automatically_declare_parameters_from_overrides=True)
+        self.config, self.settings = load_node_config(self, TerrainServerSettings)
+        tp = self.config.terrain
+        dem_path = tp.resolved_dem_file()
+        try:
+            self.dem = load_dem(dem_path)
+            self.fit = fit_terrain(self.dem, tp.waypoint_array(), tp.num_samples, tp.order, tp.check_spacing_m)
+        except (TerrainError, DemError) as exc:
+            raise ConfigError(f"node {name}: terrain.dem_file / terrain.waypoints: {exc}") from None
+        self.fits = 1
+        self.rejected = 0
+        self.last_error = ""
+        self.model_pub = self.create_publisher(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, cv.LATCHED_QOS)
+        self.reference_pub = self.create_publisher(Path, cv.REFERENCE_PATH_TOPIC, cv.LATCHED_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, 10)
+        self.create_subscription(Path, cv.SET_PATH_TOPIC, self._on_set_path, cv.STREAM_QOS)
+        self.create_timer(self.settings.diagnostics_period_s, self._publish_diagnostics)
+        self._publish_fit()
+        m = self.fit.model
+        self.get_logger().info(
+            f"terrain model ready: L = {m.length_m:.1f} m, n = {m.order}, M = {tp.num_samples}, "
+            f"rank {self.fit.rank}/{self.fit.num_columns}, dense RMS {self.fit.rms_error_m:.3f} m "
+            f"(DEM {dem_path})")
+
+    def _publish_fit(self) -> None:
+        fit, h_c = self.fit, self.config.guidance.clearance_m
+        self.model_pub.publish(cv.encode_terrain_model(fit.model.length_m, h_c, fit.model.coefficients))
+        stamp = self.get_clock().now().nanoseconds
+        self.reference_pub.publish(cv.profile_to_path(fit.dense_p_x_m, fit.dense_model_m + h_c, stamp))
+        self._publish_diagnostics()
+
+    def _on_set_path(self, msg: Path) -> None:
+        points = cv.path_to_points(msg)[:, :2]
+        tp = self.config.terrain
+        try:
+            fit = fit_terrain(self.dem, points, tp.num_samples, tp.order, tp.check_spacing_m)
+        except (TerrainError, DemError, ValueError) as exc:
+            self.rejected += 1
+            self.last_error = f"set_path rejected ({len(points)} waypoints): {exc}"
+            self.get_logger().error(f"{self.last_error}; keeping the previous terrain model")
+            self._publish_diagnostics()
+            return
+        self.fit, self.last_error = fit, ""
+        self.fits += 1
+        self.get_logger().info(f"new path ({len(points)} waypoints): L = {fit.model.length_m:.1f} m, "
+                               f"dense RMS {fit.rms_error_m:.3f} m")
+        self._publish_fit()
+
+    def _publish_diagnostics(self) -> None:
+        fit = self.fit
+        values = {"rank": fit.rank, "columns": fit.num_columns, "dense_rms_error_m": fit.rms_error_m,
+                  "dense_max_error_m": fit.max_error_m, "length_m": fit.model.length_m,
+                  "order_n": fit.model.order, "num_samples_M": int(fit.sample_p_x_m.size),
+                  "fits": self.fits, "rejected_paths": self.rejected}
+        if self.last_error:
+            level, message = cv.ERROR, self.last_error
+        elif fit.rank < fit.num_columns:
+            level, message = cv.OK, f"fit rank {fit.rank} < {fit.num_columns} columns (minimum-norm fit)"
+        else:
+            level, message = cv.OK, "terrain model published"
+        self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values,
+                                            self.get_clock().now().nanoseconds))
+
+
+def main(argv=None) -> int:
+    return run_node(lambda: TerrainServer(), NAME, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
