@@ -19,7 +19,10 @@ want="$(cat requirements.txt requirements-test.txt | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "tfnmpc: setting up $venv (first run only)" >&2
   "$py" -m venv "$venv"
-  "$venv/bin/python" -m pip install -q --disable-pip-version-check -r requirements-test.txt
+  if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check -r requirements-test.txt \
+       > "$venv/pip-install.log" 2>&1; then
+    cat "$venv/pip-install.log" >&2; echo "tfnmpc: package installation failed (log above)" >&2; exit 2
+  fi
   echo "$want" > "$stamp"
 fi
 # The ROS wheels' bootstrapper sets LD_LIBRARY_PATH itself; a parent's copy would point elsewhere.
