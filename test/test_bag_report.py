@@ -1,0 +1,236 @@
+"""Bag report: bags written as the nodes would write them (no DDS) from a pure-core closed loop.
+
+`core_run()` flies 300 m of the default path with a GuidanceOCP fed the states *as the guidance node
+decodes them* (Odometry round trip), and `write_bag()` stores that run on the contract topics with
+the bag writer: 50 Hz states, 10 Hz commands / thrusts / guidance diagnostics, latched terrain model
+and reference path, the sim's final diagnostic. test_replay_check.py uses the same helpers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+
+from tfnmpc_ros.bag.report import BagError, BagWarning, load_run, main, report
+from tfnmpc_ros.bag.writer import BagWriter
+from tfnmpc_ros.core.metrics import metrics_for_run
+from tfnmpc_ros.core.model import thrusts
+from tfnmpc_ros.core.ocp import GuidanceOCP
+from tfnmpc_ros.core.params import load_config
+from tfnmpc_ros.core.sim import PointMassModel, Simulator, run_closed_loop
+from tfnmpc_ros.core.terrain import TerrainModel, fit_from_params
+from tfnmpc_ros.nodes import convert as cv
+
+END_M = 300.0
+LOG_BASE_NS = 1_700_000_000 * 10**9  # receive times: wall clock of a fictitious recording
+STATE_PERIOD_NS = 20_000_000         # 50 Hz
+
+
+@dataclasses.dataclass
+class CoreRun:
+    config: object
+    fit: object
+    log: object
+    models: list          # [(first tick index, L, h_c, coefficients)]
+    tick_ns: int
+
+
+def _decoded(L, h_c, c):
+    """Terrain model as the guidance node holds it after decoding the message."""
+    L, h_c, c = cv.decode_terrain_model(cv.encode_terrain_model(L, h_c, c))
+    return TerrainModel(length_m=L, coefficients=c), h_c
+
+
+@functools.lru_cache(maxsize=None)
+def core_run(change_at: int | None = None) -> CoreRun:
+    """Closed loop over END_M m; at tick `change_at` a re-fit (c_0 + 5 m) comes in force (cold start)."""
+    config = load_config()
+    fit = fit_from_params(config.terrain, config.base_dir)
+    L, h_c, c = fit.model.length_m, config.guidance.clearance_m, fit.model.coefficients
+    models = [(0, L, h_c, c)]
+    if change_at is not None:
+        c2 = np.array(c)
+        c2[0] += 5.0
+        models.append((change_at, L, h_c, c2))
+    ocp = GuidanceOCP(config.vehicle, config.guidance)
+    tick_ns = cv.s_to_ns(config.guidance.step_s)
+    state = {"terrain": _decoded(L, h_c, c)}
+
+    def controller(t, x_g):
+        k = round(t / config.guidance.step_s)
+        if change_at is not None and k == change_at:
+            state["terrain"] = _decoded(*models[1][1:])
+            ocp.reset()
+        x, _stamp = cv.odometry_to_state(cv.state_to_odometry(x_g, k * tick_ns))
+        terrain, clearance = state["terrain"]
+        sol = ocp.solve(x, terrain, clearance_m=clearance)
+        return sol.u0, sol
+
+    log = run_closed_loop(config, fit.model, controller=controller, end_m=END_M)
+    return CoreRun(config, fit, log, models, tick_ns)
+
+
+def write_bag(path: Path, run: CoreRun, *, perturb: tuple | None = None, drop_topics=(),
+              drop_state_at: int | None = None, chunk_size: int = 256 * 1024,
+              close: bool = True) -> Path:
+    """The run as the nodes publish it. perturb = (tick, input index, added N) alters one command."""
+    cfg, log = run.config, run.log
+    sim = Simulator(PointMassModel(cfg.vehicle), cfg.guidance.step_s, cfg.sim.substeps)
+    per_tick = run.tick_ns // STATE_PERIOD_NS
+    writer = BagWriter(path, chunk_size=chunk_size)
+    topics = {
+        cv.STATE_TOPIC: ("nav_msgs/msg/Odometry", cv.STREAM_QOS),
+        cv.COMMAND_TOPIC: ("geometry_msgs/msg/WrenchStamped", cv.STREAM_QOS),
+        cv.THRUST_TOPIC: ("geometry_msgs/msg/WrenchStamped", cv.STREAM_QOS),
+        cv.TERRAIN_MODEL_TOPIC: ("std_msgs/msg/Float64MultiArray", cv.LATCHED_QOS),
+        cv.REFERENCE_PATH_TOPIC: ("nav_msgs/msg/Path", cv.LATCHED_QOS),
+        cv.DIAGNOSTICS_TOPIC: ("diagnostic_msgs/msg/DiagnosticArray", cv.STREAM_QOS),
+    }
+    ids = {t: writer.add_topic(t, ty, [q]) for t, (ty, q) in topics.items() if t not in drop_topics}
+
+    def put(topic, msg, log_ns):
+        if topic in ids:
+            writer.write(ids[topic], serialize_message(msg), LOG_BASE_NS + log_ns)
+
+    def put_model(index, log_ns):
+        _k, L, h_c, c = run.models[index]
+        put(cv.TERRAIN_MODEL_TOPIC, cv.encode_terrain_model(L, h_c, c), log_ns)
+        p_x = run.fit.dense_p_x_m
+        h_r = TerrainModel(length_m=L, coefficients=c).h_t(p_x) + h_c
+        put(cv.REFERENCE_PATH_TOPIC, cv.profile_to_path(p_x, h_r, 0), log_ns)
+
+    put_model(0, -10**9)
+    x = log.x[0]
+    K = len(log.u)
+    for k in range(K + 1):
+        stamp = k * run.tick_ns
+        assert np.array_equal(x, log.x[k])  # the 50 Hz states reproduce the core run's ticks
+        for j in range(per_tick if k < K else 1):
+            if not (j == 0 and k == drop_state_at):
+                put(cv.STATE_TOPIC, cv.state_to_odometry(x, stamp + j * STATE_PERIOD_NS),
+                    stamp + j * STATE_PERIOD_NS + 1_000_000)
+            if k < K:
+                x = sim.advance(x, log.u[k], STATE_PERIOD_NS * 1e-9)
+        if k == K:
+            break
+        for index, (first, *_rest) in enumerate(run.models):
+            if index and first == k:
+                put_model(index, stamp + 500_000)
+        u = np.array(log.u[k])
+        if perturb is not None and perturb[0] == k:
+            u[perturb[1]] += perturb[2]
+        put(cv.COMMAND_TOPIC, cv.vector_to_wrench(u, stamp), stamp + 5_000_000)
+        put(cv.THRUST_TOPIC, cv.vector_to_wrench(thrusts(u, cfg.vehicle), stamp), stamp + 5_000_000)
+        values = {"stamp_ns": stamp, "solve_time_ms": float(log.solve_time_s[k]) * 1e3, "status": log.status[k],
+                  "iterations": int(log.iterations[k]), "start": "warm" if k else "cold"}
+        put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic("tfnmpc/guidance", cv.OK, log.status[k], values, stamp),
+            stamp + 6_000_000)
+    put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic("tfnmpc/sim", cv.OK, "end of path reached",
+                                            {"finished": True, "reached_end": True}, K * run.tick_ns),
+        K * run.tick_ns + 2_000_000)
+    if close:
+        writer.close()
+    else:
+        writer.flush()
+        writer._stream.close()  # a killed recorder: no summary, no footer
+    return path
+
+
+@pytest.fixture(scope="module")
+def run():
+    return core_run()
+
+
+@pytest.fixture(scope="module")
+def bag(run, tmp_path_factory):
+    return write_bag(tmp_path_factory.mktemp("bag") / "run.mcap", run)
+
+
+def _assert_metrics_equal(got: dict, want: dict) -> None:
+    assert set(got) == set(want)
+    for key, value in want.items():
+        if isinstance(value, float):
+            assert math.isclose(got[key], value, rel_tol=0, abs_tol=1e-9), (key, got[key], value)
+        else:
+            assert got[key] == value, key
+
+
+def test_load_run_ticks_match_core_run(run, bag):
+    data = load_run(bag)
+    log = run.log
+    assert len(data.u) == len(log.u) and data.has_final_state
+    assert np.array_equal(data.u, log.u)
+    assert np.allclose(data.x, log.x, rtol=0, atol=1e-9)
+    assert np.allclose(data.t_s, log.t, rtol=0, atol=1e-12)
+    assert np.allclose(data.thrust, thrusts(log.u, run.config.vehicle), rtol=0, atol=1e-12)
+    assert np.allclose(data.solve_time_s, log.solve_time_s, rtol=1e-12, atol=0)
+    assert data.status == log.status and np.array_equal(data.iterations, log.iterations)
+    assert len(data.terrain_models) == 1 and data.reached_end is True
+    assert np.array_equal(data.terrain.coefficients, run.fit.model.coefficients)
+    assert data.reference_path.shape == (len(run.fit.dense_p_x_m), 2)
+    assert data.num_states == len(log.u) * 5 + 1 and data.commands_without_state == 0
+
+
+def test_report_metrics_equal_core_metrics_and_figures(run, bag, tmp_path, capsys):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BagWarning)  # the rebuilt fit matches the bag
+        metrics = report(bag, tmp_path / "out")
+    _assert_metrics_equal(metrics, metrics_for_run(run.log, run.fit, run.config))
+    for name in ("fig2_terrain.png", "fig3_tracking.png", "fig4_inputs.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 10_000
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["steps"] == len(run.log.u)
+    out = capsys.readouterr().out
+    assert "|h - h_r| RMS" in out and "min clearance above DEM" in out
+
+
+def test_report_warns_when_params_rebuild_another_terrain(bag, tmp_path):
+    params = tmp_path / "other.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    terrain:\n      order: 20\n")
+    with pytest.warns(BagWarning, match="differs from the bag's terrain model"):
+        report(bag, tmp_path / "out", [params], figures=False, quiet=True)
+
+
+@pytest.mark.parametrize("topic, what", [(cv.STATE_TOPIC, "states"), (cv.COMMAND_TOPIC, "commands"),
+                                         (cv.TERRAIN_MODEL_TOPIC, "terrain model")])
+def test_missing_topic_names_file_and_topic(run, tmp_path, topic, what):
+    path = write_bag(tmp_path / "partial.mcap", run, drop_topics=(topic,))
+    with pytest.raises(BagError, match=what) as info:
+        load_run(path)
+    assert str(path) in str(info.value) and topic in str(info.value)
+
+
+def test_unreadable_and_absent_bags(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"this is not a bag at all" * 10)
+    with pytest.raises(BagError, match="not an MCAP bag") as info:
+        load_run(junk)
+    assert str(junk) in str(info.value)
+    with pytest.raises(BagError, match="no such bag file"):
+        load_run(tmp_path / "absent.mcap")
+    assert main([str(junk), "--out", str(tmp_path / "r")]) == 2
+
+
+def test_truncated_bag_without_summary_is_read(run, tmp_path):
+    path = write_bag(tmp_path / "killed.mcap", run, chunk_size=8 * 1024, close=False)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * 0.7)])  # torn last chunk
+    got = load_run(path)
+    assert 10 < len(got.u) < len(run.log.u)
+    assert np.array_equal(got.u, run.log.u[: len(got.u)])
+
+
+def test_directory_bag_and_cli(run, bag, tmp_path, capsys):
+    folder = tmp_path / "rosbag2_run"
+    folder.mkdir()
+    (folder / "run_0.mcap").write_bytes(bag.read_bytes())
+    assert main([str(folder), "--out", str(tmp_path / "rep"), "--no-figures"]) == 0
+    assert "guidance ticks" in capsys.readouterr().out
+    assert (tmp_path / "rep" / "metrics.json").exists()

@@ -1,0 +1,457 @@
+"""Figures and metrics of a recorded run: `tfnmpc report BAG [--out DIR] [--params FILE]...`.
+
+`load_run(bag)` decodes a bag (our recorder's MCAP or rosbag2's; a single `.mcap` file or a rosbag2
+directory; a truncated file without summary is read up to its last intact chunk) into arrays sampled
+at the guidance ticks: the k-th tick is the k-th /tfnmpc/command (in receive order), its state the
+/tfnmpc/state whose stamp equals the command's stamp, plus the final state one guidance interval
+after the last command when it was recorded. Messages are decoded with rclpy's own CDR
+deserializer and the nodes' conversions (`nodes/convert.py`), so the numbers are exactly those the
+nodes saw.
+
+`report(bag, out_dir, params_files)` writes fig2_terrain.png / fig3_tracking.png / fig4_inputs.png
+and metrics.json into out_dir, prints the metrics table and returns the metrics dict, computed by the
+one definition `core.metrics.compute_metrics`:
+  h_r    reference_altitude() with the /tfnmpc/terrain_model in force at each tick (the last model
+         received before the command; the first model for commands recorded before any model),
+  h_dem  the true DEM elevation under the vehicle, dem_elevation_along() on the fit rebuilt from the
+         params files (the bag has no DEM). The rebuilt coefficients are checked against the bag's
+         last terrain model (1e-9); a mismatch is warned about (BagWarning): fig 2 and h_dem then
+         describe another path than the one flown.
+Errors (unreadable file, missing states / commands / terrain model) raise BagError naming the file
+and the topic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import warnings
+from collections import defaultdict, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["BagError", "BagWarning", "TerrainModelMsg", "RunData", "load_run", "report", "main",
+           "SUCCESS_STATUSES", "TERRAIN_MATCH_TOL"]
+
+# IPOPT return statuses CasADi reports as success (its `stats()["success"]`).
+SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_Point_Found"})
+# Rebuilt terrain fit vs the bag's terrain model.
+TERRAIN_MATCH_TOL = 1e-9
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+EXPECTED_TYPES = {
+    "/tfnmpc/state": "nav_msgs/msg/Odometry",
+    "/tfnmpc/command": "geometry_msgs/msg/WrenchStamped",
+    "/tfnmpc/thrust": "geometry_msgs/msg/WrenchStamped",
+    "/tfnmpc/reference_path": "nav_msgs/msg/Path",
+    "/tfnmpc/terrain_model": "std_msgs/msg/Float64MultiArray",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+class BagError(ValueError):
+    """The bag cannot be used: unreadable, or lacking a topic. The message names file and topic."""
+
+
+class BagWarning(UserWarning):
+    """Something in the bag is suspicious but the report can still be made."""
+
+
+@dataclass(frozen=True)
+class TerrainModelMsg:
+    """One /tfnmpc/terrain_model message: data = [L, h_c, c_0 .. c_n]."""
+
+    log_time_ns: int
+    length_m: float
+    clearance_m: float
+    coefficients: np.ndarray
+
+    def same_as(self, other: "TerrainModelMsg | None") -> bool:
+        return (other is not None and self.length_m == other.length_m
+                and self.clearance_m == other.clearance_m
+                and self.coefficients.shape == other.coefficients.shape
+                and bool(np.array_equal(self.coefficients, other.coefficients)))
+
+
+@dataclass
+class RunData:
+    """A recorded run at the guidance ticks. K = number of commands with a recorded state."""
+
+    path: Path
+    stamps_ns: np.ndarray          # (K,) command stamps = stamps of the states they were computed from
+    command_log_ns: np.ndarray     # (K,) receive times of the commands
+    x: np.ndarray                  # (K + f, 4) states [p_x, h, V_T, gamma] at the stamps (+ final, f = 0/1)
+    t_s: np.ndarray                # (K + f,) state times relative to the first tick
+    u: np.ndarray                  # (K, 2) commands [u1, u2]
+    thrust: np.ndarray             # (K, 2) [T_R, T_F] published with each command (NaN if not recorded)
+    solve_time_s: np.ndarray       # (K,) from the guidance diagnostics (NaN if not recorded)
+    iterations: np.ndarray         # (K,) (-1 if not recorded)
+    status: list                   # (K,) solver return status ("" if not recorded)
+    terrain_models: list           # TerrainModelMsg in receive order
+    model_index: np.ndarray        # (K + f,) index into terrain_models of the model in force at each tick
+    reference_path: np.ndarray | None = None  # (P, 2) [p_x, h_r] of the last /tfnmpc/reference_path
+    reached_end: bool | None = None  # from the sim's final diagnostic, None if not recorded
+    has_final_state: bool = False
+    commands_without_state: int = 0  # commands whose state was not recorded (left out above)
+    num_states: int = 0              # /tfnmpc/state messages in the bag
+    warnings: list = field(default_factory=list)
+
+    @property
+    def terrain(self) -> TerrainModelMsg:
+        """The last terrain model of the bag."""
+        return self.terrain_models[-1]
+
+    @property
+    def success(self) -> np.ndarray:
+        return np.array([s in SUCCESS_STATUSES for s in self.status], dtype=bool)
+
+    @property
+    def p_x(self) -> np.ndarray:
+        return self.x[:, 0]
+
+
+# --- reading ----------------------------------------------------------------------------------
+def _bag_files(bag_path: Path) -> list[Path]:
+    if bag_path.is_dir():
+        files = sorted(bag_path.glob("*.mcap"))
+        if not files:
+            raise BagError(f"{bag_path}: directory holds no .mcap file")
+        return files
+    if not bag_path.exists():
+        raise BagError(f"{bag_path}: no such bag file")
+    return [bag_path]
+
+
+def _check_mcap(path: Path) -> None:
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise BagError(f"{path}: cannot read bag: {exc.strerror}") from None
+    if magic != MCAP_MAGIC:
+        raise BagError(f"{path}: not an MCAP bag (bad magic bytes); only MCAP storage is supported")
+
+
+def read_messages(bag_path, topics) -> dict[str, list]:
+    """{topic: [(log_time_ns, message object)]} for `topics`, in receive order.
+
+    Types are checked against the topic contract; objects are rclpy messages.
+    """
+    from rclpy.serialization import deserialize_message
+
+    from .reader import read_bag
+    from .recorder import import_message_type
+
+    bag_path = Path(bag_path)
+    out: dict[str, list] = {t: [] for t in topics}
+    classes: dict[str, type] = {}
+    for file in _bag_files(bag_path):
+        _check_mcap(file)
+        try:
+            for m in read_bag(file, topics=topics):
+                expected = EXPECTED_TYPES.get(m.topic)
+                if expected and m.msg_type != expected:
+                    raise BagError(f"{file}: topic {m.topic} has type {m.msg_type or '(no schema)'}, "
+                                   f"expected {expected}")
+                cls = classes.get(m.msg_type)
+                if cls is None:
+                    cls = classes[m.msg_type] = import_message_type(m.msg_type)
+                out[m.topic].append((m.log_time_ns, deserialize_message(m.data, cls)))
+        except BagError:
+            raise
+        except Exception as exc:  # corrupt records beyond what the tolerant reader skips
+            raise BagError(f"{file}: cannot read bag: {type(exc).__name__}: {exc}") from None
+    for msgs in out.values():
+        msgs.sort(key=lambda item: item[0])  # several files of one directory bag
+    return out
+
+
+def _require(bag_path, messages: dict, topic: str, what: str) -> list:
+    if not messages.get(topic):
+        raise BagError(f"{bag_path}: bag has no {what} (topic {topic})")
+    return messages[topic]
+
+
+def _diag_float(values: dict, key: str) -> float:
+    text = values.get(key, "")
+    if text.startswith("np.float64(") and text.endswith(")"):  # repr of a numpy scalar
+        text = text[len("np.float64("):-1]
+    try:
+        return float(text)
+    except (KeyError, ValueError):
+        return math.nan
+
+
+def _diag_int(values: dict, key: str) -> int:
+    try:
+        return int(values[key])
+    except (KeyError, ValueError):
+        return -1
+
+
+def decode_terrain_models(bag_path, msgs: list) -> list[TerrainModelMsg]:
+    from ..nodes import convert as cv
+
+    models = []
+    for log_ns, msg in msgs:
+        try:
+            L, h_c, c = cv.decode_terrain_model(msg)
+        except ValueError as exc:
+            warnings.warn(f"{bag_path}: skipping invalid {cv.TERRAIN_MODEL_TOPIC} message: {exc}",
+                          BagWarning, stacklevel=3)
+            continue
+        c.setflags(write=False)
+        models.append(TerrainModelMsg(int(log_ns), L, h_c, c))
+    if not models:
+        raise BagError(f"{bag_path}: bag has no valid terrain model (topic {cv.TERRAIN_MODEL_TOPIC})")
+    return models
+
+
+def models_in_force(models: list[TerrainModelMsg], log_times_ns) -> np.ndarray:
+    """Index of the last model received at or before each time (the first model before any)."""
+    received = np.array([m.log_time_ns for m in models], dtype=np.int64)
+    idx = np.searchsorted(received, np.asarray(log_times_ns, dtype=np.int64), side="right") - 1
+    return np.maximum(idx, 0)
+
+
+def load_run(bag_path) -> RunData:
+    """Decode a bag into RunData (see the module doc). Raises BagError."""
+    from ..nodes import convert as cv
+
+    bag_path = Path(bag_path)
+    topics = [cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.THRUST_TOPIC, cv.TERRAIN_MODEL_TOPIC,
+              cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC]
+    messages = read_messages(bag_path, topics)
+    state_msgs = _require(bag_path, messages, cv.STATE_TOPIC, "vehicle states")
+    command_msgs = _require(bag_path, messages, cv.COMMAND_TOPIC, "guidance commands")
+    _require(bag_path, messages, cv.TERRAIN_MODEL_TOPIC, "terrain model")
+    models = decode_terrain_models(bag_path, messages[cv.TERRAIN_MODEL_TOPIC])
+    notes: list[str] = []
+
+    # The guidance keeps the newest state; for a repeated stamp the last one received wins.
+    states: dict[int, np.ndarray] = {}
+    for _log_ns, msg in state_msgs:
+        x, stamp = cv.odometry_to_state(msg)
+        states[stamp] = x
+
+    # Per-stamp queues pair thrusts / diagnostics with commands in order (stale solves repeat a stamp).
+    thrusts: dict[int, deque] = defaultdict(deque)
+    for _log_ns, msg in messages[cv.THRUST_TOPIC]:
+        v, stamp = cv.wrench_to_vector(msg)
+        thrusts[stamp].append(v)
+    diags: dict[int, deque] = defaultdict(deque)
+    reached_end = None
+    for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
+        for status in arr.status:
+            values = cv.diagnostic_values(status)
+            if "guidance" in status.name and "stamp_ns" in values:
+                diags[_diag_int(values, "stamp_ns")].append(values)
+            elif status.name.endswith("sim") and values.get("finished") == "True":
+                reached_end = values.get("reached_end") == "True"
+
+    stamps, logs, xs, us, ths, times, iters, stats = [], [], [], [], [], [], [], []
+    missing = 0
+    for log_ns, msg in command_msgs:
+        u, stamp = cv.wrench_to_vector(msg)
+        th = thrusts[stamp].popleft() if thrusts.get(stamp) else np.full(2, np.nan)
+        dv = diags[stamp].popleft() if diags.get(stamp) else {}
+        x = states.get(stamp)
+        if x is None:
+            missing += 1
+            continue
+        stamps.append(stamp)
+        logs.append(int(log_ns))
+        xs.append(x)
+        us.append(u)
+        ths.append(th)
+        times.append(_diag_float(dv, "solve_time_ms") * 1e-3)
+        iters.append(_diag_int(dv, "iterations"))
+        stats.append(dv.get("status", ""))
+    if not stamps:
+        raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
+                       f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
+    if missing:
+        notes.append(f"{missing} of {len(command_msgs)} commands have no recorded state with their stamp "
+                     "and are left out")
+
+    stamps_a = np.array(stamps, dtype=np.int64)
+    logs_a = np.array(logs, dtype=np.int64)
+    model_index = models_in_force(models, logs_a)
+    # Final state: one guidance interval after the last command (the interval seen in the bag).
+    dt_ns = int(np.median(np.diff(stamps_a))) if len(stamps_a) > 1 else None
+    has_final = False
+    if dt_ns and dt_ns > 0:
+        final_stamp = min((s for s in states if abs(s - (stamps_a[-1] + dt_ns)) <= cv.STAMP_TOL_NS),
+                          default=None, key=lambda s: abs(s - (stamps_a[-1] + dt_ns)))
+        if final_stamp is not None:
+            xs.append(states[final_stamp])
+            stamps_x = np.append(stamps_a, final_stamp)
+            model_index = np.append(model_index, model_index[-1])
+            has_final = True
+    if not has_final:
+        stamps_x = stamps_a
+
+    reference = None
+    if messages[cv.REFERENCE_PATH_TOPIC]:
+        points = cv.path_to_points(messages[cv.REFERENCE_PATH_TOPIC][-1][1])
+        reference = points[:, [0, 2]]
+    run = RunData(path=bag_path, stamps_ns=stamps_a, command_log_ns=logs_a, x=np.array(xs).reshape(-1, 4),
+                  t_s=(stamps_x - stamps_a[0]) * 1e-9, u=np.array(us).reshape(-1, 2),
+                  thrust=np.array(ths).reshape(-1, 2), solve_time_s=np.array(times, dtype=float),
+                  iterations=np.array(iters, dtype=int), status=stats, terrain_models=models,
+                  model_index=model_index, reference_path=reference, reached_end=reached_end,
+                  has_final_state=has_final, commands_without_state=missing, num_states=len(state_msgs),
+                  warnings=notes)
+    for note in notes:
+        warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
+    return run
+
+
+# --- metrics and figures ----------------------------------------------------------------------
+def reference_along(run: RunData) -> np.ndarray:
+    """h_r at every tick state, with the terrain model in force at that tick."""
+    from ..core.ocp import reference_altitude
+
+    h_r = np.empty(len(run.x))
+    for i, model in enumerate(run.terrain_models):
+        sel = run.model_index == i
+        if np.any(sel):
+            h_r[sel] = reference_altitude(run.x[sel, 0], model.length_m, model.clearance_m,
+                                          model.coefficients)
+    return h_r
+
+
+def check_terrain(run: RunData, fit, config) -> list[str]:
+    """Differences between the rebuilt fit and the bag's last terrain model (empty if they agree)."""
+    model = run.terrain
+    problems = []
+    if abs(fit.model.length_m - model.length_m) > TERRAIN_MATCH_TOL:
+        problems.append(f"path length L: rebuilt {fit.model.length_m!r} m, bag {model.length_m!r} m")
+    c_fit = np.asarray(fit.model.coefficients, dtype=float)
+    if c_fit.shape != model.coefficients.shape:
+        problems.append(f"number of coefficients: rebuilt {c_fit.size}, bag {model.coefficients.size}")
+    else:
+        diff = float(np.max(np.abs(c_fit - model.coefficients)))
+        if not diff <= TERRAIN_MATCH_TOL:
+            problems.append(f"coefficients differ by up to {diff:.3g} m")
+    if abs(config.guidance.clearance_m - model.clearance_m) > TERRAIN_MATCH_TOL:
+        problems.append(f"clearance h_c: params {config.guidance.clearance_m} m, bag {model.clearance_m} m")
+    return problems
+
+
+def run_metrics(run: RunData, config, h_dem) -> dict:
+    """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
+    from ..core.metrics import compute_metrics
+    from ..core.model import input_bounds
+
+    u_lo, u_hi = input_bounds(config.vehicle)
+    m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], run.u, reference_along(run), h_dem,
+                        run.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
+                        clearance_m=run.terrain.clearance_m)
+    m["solver_failures"] = int(np.sum(~run.success))
+    m["reached_end"] = bool(run.reached_end) if run.reached_end is not None else \
+        bool(run.x[-1, 0] >= run.terrain_models[run.model_index[-1]].length_m)
+    m["flight_time_s"] = float(run.t_s[-1])
+    return m
+
+
+def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: bool = False) -> dict:
+    """Figures (fig2/3/4 PNG), metrics.json and the printed metrics table of a bag; returns the metrics."""
+    from ..core.dem import DemError
+    from ..core.metrics import format_metrics
+    from ..core.params import load_config
+    from ..core.terrain import TerrainError, dem_elevation_along, fit_from_params
+
+    config = load_config(list(params_files))
+    run = load_run(bag_path)
+    out_dir = Path(out_dir)
+    try:
+        fit = fit_from_params(config.terrain, config.base_dir)
+    except (TerrainError, DemError, OSError) as exc:
+        fit = None
+        warnings.warn(f"{bag_path}: cannot rebuild the terrain fit from the params ({exc}); no fig 2 and "
+                      "no clearance above the DEM", BagWarning, stacklevel=2)
+    if fit is not None:
+        problems = check_terrain(run, fit, config)
+        if problems:
+            warnings.warn(f"{bag_path}: the terrain fit rebuilt from the params "
+                          f"({', '.join(map(str, params_files)) or 'defaults'}) differs from the bag's "
+                          f"terrain model: {'; '.join(problems)}. Fig 2 and the DEM clearance refer to the "
+                          "rebuilt path; pass the params files of the run (--params)", BagWarning, stacklevel=2)
+        h_dem = dem_elevation_along(fit, run.x[:, 0])
+    else:
+        h_dem = np.full(len(run.x), np.nan)
+    metrics = run_metrics(run, config, h_dem)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    written = []
+    if figures:
+        written = _figures(out_dir, run, fit, config, h_dem)
+    if not quiet:
+        model = run.terrain
+        print(f"bag {run.path}: {len(run.u)} guidance ticks, {run.num_states} states, "
+              f"{len(run.terrain_models)} terrain model message(s); L = {model.length_m:.1f} m, "
+              f"n = {model.coefficients.size - 1}, h_c = {model.clearance_m} m")
+        print("metrics:")
+        print(format_metrics(metrics))
+        for p in written:
+            print(f"figure: {p}")
+        print(f"wrote {out_dir / 'metrics.json'}")
+    return metrics
+
+
+def _figures(out_dir: Path, run: RunData, fit, config, h_dem) -> list[Path]:
+    from ..figures import fig_inputs, fig_tracking, run_figures
+    from ..core.model import input_bounds
+
+    h_r = reference_along(run)
+    p_x, h, V_T = run.x[:, 0], run.x[:, 1], run.x[:, 2]
+    if fit is not None:
+        return run_figures(out_dir, fit, p_x, h, V_T, run.u, h_r, h_dem, config)
+    u_lo, u_hi = input_bounds(config.vehicle)
+    return [fig_tracking(out_dir / "fig3_tracking.png", p_x, h, h_r, h_dem, V_T,
+                         config.vehicle.min_speed_mps, config.vehicle.nominal_speed_mps),
+            fig_inputs(out_dir / "fig4_inputs.png", p_x, run.u, u_lo, u_hi)]
+
+
+# --- command line -----------------------------------------------------------------------------
+def build_parser(prog: str = "tfnmpc report") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog, description="Figures (paper Fig 2-4) and metrics of a recorded run.")
+    ap.add_argument("bag", help="bag: .mcap file or rosbag2 directory")
+    ap.add_argument("--out", default=None, help="output folder (default: <bag name>_report next to the bag)")
+    ap.add_argument("--params", action="append", default=[], metavar="FILE",
+                    help="params files of the run (repeatable): rebuild the terrain fit, vehicle bounds")
+    ap.add_argument("--no-figures", action="store_true", help="metrics only")
+    return ap
+
+
+def main(argv=None) -> int:
+    """0 on success, 1 if a bound was violated or the end was not reached, 2 on bad input."""
+    from ..core.dem import DemError
+    from ..core.params import ConfigError
+    from ..core.terrain import TerrainError
+
+    args = build_parser().parse_args(argv)
+    bag = Path(args.bag)
+    out = Path(args.out) if args.out else bag.parent / f"{bag.stem if bag.is_file() else bag.name}_report"
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", BagWarning)
+        warnings.showwarning = _show_warning
+        try:
+            metrics = report(bag, out, args.params, figures=not args.no_figures)
+        except (BagError, ConfigError, TerrainError, DemError) as exc:
+            print(f"tfnmpc report: error: {exc}", file=sys.stderr)
+            return 2
+    return 0 if metrics["reached_end"] and not metrics["bound_violated"] else 1
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"tfnmpc report: warning: {message}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
