@@ -70,7 +70,11 @@ def run_node(factory, name: str, argv=None) -> int:
     configuration error.
     """
     args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # e.g. an unparsable params file: rcl raises RCLError
+        print(f"{name}: cannot initialise ROS: {exc}", file=sys.stderr)
+        return EXIT_CONFIG_ERROR
     logger = rclpy.logging.get_logger(name)
     node = None
     executor = None

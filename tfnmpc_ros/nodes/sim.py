@@ -112,10 +112,8 @@ class Sim(Node):
         self._step_gc = self.create_guard_condition(self._accelerated_step)
         self.create_timer(0.05, self._supervise, clock=wall)
         self.create_timer(self.settings.diagnostics_period_s, self._publish_diagnostics, clock=wall)
+        self._wall = wall
         self._rt_timer = None
-        if not self.accelerated:
-            self._rt_timer = self.create_timer(1.0 / self.settings.publish_rate_hz, self._realtime_step,
-                                               clock=wall, autostart=False)
         self.get_logger().info(f"sim ready ({self.settings.mode}, state at {self.settings.publish_rate_hz} Hz); "
                                "waiting for the terrain model")
 
@@ -153,13 +151,14 @@ class Sim(Node):
         cfg = self.config.replace(guidance=dataclasses.replace(self.config.guidance, clearance_m=self.clearance_m))
         self.x = self.sim.model.initial_state(initial_guidance_state(cfg, self.terrain))
         self.started = True
-        self.t0_ns = 0 if self.accelerated else self.get_clock().now().nanoseconds
+        self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
+        self.t0_ns = 0 if self.accelerated else self._system.now().nanoseconds
         self.get_logger().info(f"start: x0 = {np.round(self.x, 3).tolist()}, L = {self.terrain.length_m:.1f} m")
         self._publish_state()
-        if self._tick():
-            return
-        if self._rt_timer is not None:
-            self._rt_timer.reset()
+        if not self._tick() and not self.accelerated:
+            # Created now so that state stamps (t0 + sim time) match the wall time they are sent at.
+            self._rt_timer = self.create_timer(1.0 / self.settings.publish_rate_hz, self._realtime_step,
+                                               clock=self._wall)
 
     def _supervise(self) -> None:
         if self.finished:
@@ -233,12 +232,13 @@ class Sim(Node):
             self._step_gc.trigger()
 
     def _realtime_step(self) -> None:
-        if self.finished or not self.started:
-            return
-        if self.j % self.pubs_per_tick == 0:
-            self.ticks.append((self._t_ns(), self.sim.model.guidance_state(self.x), self.u.copy()))
-        self._advance()
-        self._tick()
+        # Catch up to the wall clock: a late timer (busy executor) must not make sim time lag.
+        due = (self._system.now().nanoseconds - self.t0_ns) // (self.pub_steps * self.h_ns)
+        while not self.finished and self.j < due:
+            if self.j % self.pubs_per_tick == 0:
+                self.ticks.append((self._t_ns(), self.sim.model.guidance_state(self.x), self.u.copy()))
+            self._advance()
+            self._tick()
 
     def _finish(self, reached: bool, message: str) -> None:
         self.finished, self.reached_end = True, reached

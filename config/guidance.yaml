@@ -1,0 +1,7 @@
+# guidance node settings. Solver settings are guidance.* (paper Table 2 defaults in core/params.py).
+guidance:
+  ros__parameters:
+    node:
+      max_state_age_s: 1.0
+      reset_on_new_terrain: true
+      diagnostics_period_s: 1.0

@@ -1,0 +1,7 @@
+# terrain_server node settings. Terrain fit settings are terrain.* (defaults in core/params.py), e.g.
+#   terrain:
+#     waypoints: [-84.2550, 36.5640, -84.2250, 36.5640]   # lon, lat pairs, floats
+terrain_server:
+  ros__parameters:
+    node:
+      diagnostics_period_s: 1.0

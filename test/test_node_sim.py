@@ -1,0 +1,65 @@
+"""sim: a constant command integrates like the core Simulator; /clock advances in accelerated mode."""
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from ros_helpers import add, ros_context, spin_until
+from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.sim import PointMassModel, Simulator
+from tfnmpc_ros.nodes import convert as cv
+from tfnmpc_ros.nodes.sim import Sim
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.mark.parametrize("mode", ["accelerated", "realtime"])
+def test_constant_command_matches_core(mode):
+    u_c = np.array([3.5, -1.25])
+    L, h_c, c = 5000.0, 30.0, np.array([400.0, 10.0])
+    params = {"node.mode": mode, "sim.max_time_s": 2.0}
+    if mode == "accelerated":
+        params["use_sim_time"] = True
+    with ros_context() as (ctx, ex, nodes):
+        sim = add(ex, nodes, Sim(context=ctx, parameters=params))
+        test = add(ex, nodes, Node("sim_driver", context=ctx))
+        states, clocks = [], []
+        cmd_pub = test.create_publisher(WrenchStamped, cv.COMMAND_TOPIC, cv.STREAM_QOS)
+
+        def on_state(msg):
+            states.append(cv.odometry_to_state(msg))
+            cmd_pub.publish(cv.vector_to_wrench(u_c, states[-1][1]))  # answer every state: lockstep
+
+        test.create_subscription(Odometry, cv.STATE_TOPIC, on_state, cv.STREAM_QOS)
+        test.create_subscription(Clock, cv.CLOCK_TOPIC, lambda m: clocks.append(cv.time_to_ns(m.clock)),
+                                 cv.CLOCK_QOS)
+        model_pub = test.create_publisher(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, cv.LATCHED_QOS)
+        model_pub.publish(cv.encode_terrain_model(L, h_c, c))
+        assert spin_until(ex, lambda: sim.finished, 20)
+        spin_until(ex, lambda: False, 0.1)
+    assert sim.exit_code == 1 and not sim.reached_end  # max_time_s reached before L
+    x0 = np.array([0.0, c.sum() + h_c, 25.0, 0.0])  # h_t(0) = sum of the coefficients
+    x_s, t_s = states[0]
+    np.testing.assert_array_equal(x_s, x0)
+    x_end, t_end = states[-1]
+    assert t_end - t_s == 2_000_000_000
+    config = Config()
+    core = Simulator(PointMassModel(config.vehicle), config.guidance.step_s, config.sim.substeps)
+    # The first interval flies trim (no command yet) in realtime; in lockstep the command is there.
+    first = sim.ticks[0][2]
+    x1 = core.advance(x0, first, 0.1)
+    expected = core.advance(x1, u_c, 1.9)
+    np.testing.assert_allclose(x_end, expected, rtol=0, atol=1e-9)
+    stamps = [t for _, t in states]
+    assert np.all(np.diff(stamps) == 20_000_000)
+    if mode == "accelerated":
+        np.testing.assert_array_equal(first, u_c)
+        assert sim.lockstep_timeouts == 0
+        assert clocks[0] == 0 and clocks[-1] == 2_000_000_000
+        assert np.all(np.diff(clocks) > 0)
+    else:
+        assert clocks == []

@@ -1,0 +1,273 @@
+"""`tfnmpc mission`: run terrain_server, guidance and sim as separate processes, then print metrics.
+
+Each node runs as `python -m tfnmpc_ros.nodes.<x> --ros-args --params-file <config>/vehicle.yaml
+--params-file <config>/<x>.yaml [extra files] [-p use_sim_time:=true] ...`. Output is forwarded line
+by line with a `[name]` prefix. An in-process monitor node (nodes/monitor.py) collects the states at
+the command stamps, the commands and solve times; when the sim exits 0 (end of path) the other
+processes are stopped (SIGINT, then SIGTERM, then SIGKILL) and the core metrics are printed.
+Ctrl-C / SIGTERM stops everything the same way. Exit code 0 only if every process ended cleanly and
+the sim reached the end of the path.
+
+The process list is extensible: `PROCESSES` (name, module, extra args) or `main(argv, extra=...)`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from .core.params import ConfigError, config_dir, load_config
+
+PROCESSES = [
+    ("terrain_server", "tfnmpc_ros.nodes.terrain_server", []),
+    ("guidance", "tfnmpc_ros.nodes.guidance", []),
+    ("sim", "tfnmpc_ros.nodes.sim", []),
+]
+SIGINT_WAIT_S = 5.0
+SIGTERM_WAIT_S = 3.0
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="tfnmpc mission", description=__doc__.splitlines()[0])
+    p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated",
+                   help="accelerated: sim publishes /clock, lockstep with the guidance (default)")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
+    p.add_argument("--params-file", action="append", default=[], type=Path,
+                   help="extra ROS params file for every node (repeatable, applied after the defaults)")
+    p.add_argument("--waypoints", default=None,
+                   help="path override: comma-separated x0,y0,x1,y1,... in DEM coordinates (lon,lat)")
+    p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the mission (s)")
+    p.add_argument("--no-metrics", action="store_true", help="do not run the metrics monitor")
+    args = p.parse_args(argv)
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        p.error("--domain-id must be in 0..101")
+    return args
+
+
+def parse_waypoints(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError:
+        raise ConfigError(f"--waypoints must be comma-separated numbers, got {text!r}") from None
+    if len(values) < 4 or len(values) % 2:
+        raise ConfigError(f"--waypoints needs an even count >= 4 of values, got {len(values)}")
+    return values
+
+
+def overrides_document(args, processes) -> dict:
+    """Per-node params-file document with the launcher's overrides.
+
+    Node-specific keys, because rcl lets a node's own entry (e.g. `sim:` in sim.yaml) beat `-p` and
+    `/**` values; this file comes last, so it wins over the config files.
+    """
+    common = {}
+    if args.mode == "accelerated":
+        common["use_sim_time"] = True
+    if args.waypoints:
+        common["terrain.waypoints"] = parse_waypoints(args.waypoints)
+    doc = {}
+    for name, _module, _extra in processes:
+        params = copy.deepcopy(common)  # no shared objects: rcl's YAML parser rejects aliases
+        if name == "sim":
+            params["node.mode"] = args.mode
+            if not args.no_metrics:  # the monitor must see the very first state
+                params["node.start_subscribers"] = 2
+        if params:
+            doc[name] = {"ros__parameters": params}
+    return doc
+
+
+def build_commands(args, processes, cfg_dir: Path, overrides_file: Path | None) -> list[tuple[str, list[str]]]:
+    out = []
+    for name, module, extra in processes:
+        cmd = [sys.executable, "-m", module, "--ros-args", "--params-file", str(cfg_dir / "vehicle.yaml")]
+        own = cfg_dir / f"{name}.yaml"
+        if own.exists():
+            cmd += ["--params-file", str(own)]
+        for f in args.params_file:
+            cmd += ["--params-file", str(f)]
+        if overrides_file is not None:
+            cmd += ["--params-file", str(overrides_file)]
+        out.append((name, cmd + list(extra)))
+    return out
+
+
+class _Child:
+    def __init__(self, name: str, cmd: list[str], env: dict, lock: threading.Lock):
+        self.name = name
+        self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, text=True, bufsize=1,
+                                     start_new_session=True)  # signals come only from us
+        self.thread = threading.Thread(target=self._forward, args=(lock,), daemon=True)
+        self.thread.start()
+
+    def _forward(self, lock: threading.Lock) -> None:
+        for line in self.proc.stdout:
+            with lock:
+                print(f"[{self.name}] {line.rstrip()}", flush=True)
+
+
+def _stop(children: list[_Child]) -> None:
+    for sig, wait_s in ((signal.SIGINT, SIGINT_WAIT_S), (signal.SIGTERM, SIGTERM_WAIT_S), (signal.SIGKILL, 5.0)):
+        alive = [c for c in children if c.proc.poll() is None]
+        if not alive:
+            return
+        for c in alive:
+            try:
+                c.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait_s
+        for c in alive:
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+
+class _Monitor:
+    """RunMonitor in its own context and executor thread."""
+
+    def __init__(self, domain_id: int | None):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        from .nodes.monitor import RunMonitor
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id, signal_handler_options=None)
+        self.node = RunMonitor(context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.ctx.ok():
+                self.executor.spin_once(timeout_sec=0.1)
+        except Exception:  # shutdown races end the thread quietly
+            pass
+
+    def close(self) -> None:
+        self.ctx.try_shutdown()
+        self.thread.join(timeout=5.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+
+def main(argv=None, extra=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    cfg_dir = (args.config_dir or config_dir()).resolve()
+    processes = PROCESSES + list(extra or [])
+    tmp = tempfile.TemporaryDirectory(prefix="tfnmpc_mission_")
+    try:
+        doc = overrides_document(args, processes)
+        overrides_file = None
+        if doc:
+            overrides_file = Path(tmp.name) / "launcher_overrides.yaml"
+            overrides_file.write_text(yaml.safe_dump(doc))
+        commands = build_commands(args, processes, cfg_dir, overrides_file)
+        files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in processes
+                                              if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
+        config = load_config(files)
+        if args.waypoints:
+            config = config.replace(terrain=dataclasses.replace(
+                config.terrain, waypoints=tuple(parse_waypoints(args.waypoints))))
+    except ConfigError as exc:
+        print(f"tfnmpc mission: {exc}", file=sys.stderr)
+        tmp.cleanup()
+        return 2
+    try:
+        return _run(args, commands, config)
+    finally:
+        tmp.cleanup()
+
+
+def _run(args, commands, config) -> int:
+
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    root = str(Path(__file__).resolve().parents[1])  # children run this same package
+    env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
+
+    lock = threading.Lock()
+    monitor = None if args.no_metrics else _Monitor(domain)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    children: list[_Child] = []
+    rc = {}
+    reason = "interrupted"
+    try:
+        for name, cmd in commands:
+            children.append(_Child(name, cmd, env, lock))
+        deadline = time.monotonic() + args.timeout
+        while not stop.is_set():
+            for c in children:
+                code = c.proc.poll()
+                if code is not None and c.name not in rc:
+                    rc[c.name] = code
+            if "sim" in rc:
+                reason = "sim finished" if rc["sim"] == 0 else f"sim failed (rc {rc['sim']})"
+                break
+            failed = [n for n, code in rc.items() if code != 0]
+            if failed:
+                reason = f"{', '.join(failed)} failed"
+                break
+            if time.monotonic() > deadline:
+                reason = f"mission timeout ({args.timeout} s)"
+                break
+            stop.wait(0.1)
+        with lock:
+            print(f"[launcher] stopping: {reason}", flush=True)
+        if monitor is not None and reason == "sim finished":
+            time.sleep(0.5)  # let the last messages reach the monitor
+        _stop(children)
+    finally:
+        _stop(children)
+        for c in children:
+            c.thread.join(timeout=2.0)
+            rc.setdefault(c.name, c.proc.returncode)
+        for s, h in previous.items():
+            signal.signal(s, h)
+    ok = reason == "sim finished" and all(code == 0 for code in rc.values())
+    print("[launcher] exit codes: " + ", ".join(f"{n}={rc[n]}" for n, _c in commands), flush=True)
+    if monitor is not None:
+        ok = _report(monitor, config) and ok
+        monitor.close()
+    return 0 if ok else 1
+
+
+def _report(monitor, config) -> bool:
+    from .core.metrics import format_metrics
+    from .core.terrain import fit_from_params
+
+    try:
+        fit = fit_from_params(config.terrain)
+        metrics = monitor.node.collector.metrics(config, fit)
+    except (ValueError, OSError) as exc:
+        print(f"[launcher] no metrics: {exc}", flush=True)
+        return False
+    print("[launcher] mission metrics:\n" + format_metrics(metrics), flush=True)
+    return True
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
