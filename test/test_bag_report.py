@@ -79,7 +79,7 @@ def core_run(change_at: int | None = None) -> CoreRun:
 
 
 def write_bag(path: Path, run: CoreRun, *, perturb: tuple | None = None, drop_topics=(),
-              drop_state_at: int | None = None, chunk_size: int = 256 * 1024,
+              drop_state_at: int | None = None, drop_commands=(), answer_last_state: bool = False, chunk_size: int = 256 * 1024,
               close: bool = True) -> Path:
     """The run as the nodes publish it. perturb = (tick, input index, added N) alters one command."""
     cfg, log = run.config, run.log
@@ -119,19 +119,22 @@ def write_bag(path: Path, run: CoreRun, *, perturb: tuple | None = None, drop_to
                     stamp + j * STATE_PERIOD_NS + 1_000_000)
             if k < K:
                 x = sim.advance(x, log.u[k], STATE_PERIOD_NS * 1e-9)
-        if k == K:
+        if k == K and not answer_last_state:
             break
         for index, (first, *_rest) in enumerate(run.models):
             if index and first == k:
                 put_model(index, stamp + 500_000)
-        u = np.array(log.u[k])
+        if k in drop_commands:
+            continue
+        u = np.array(log.u[min(k, K - 1)])  # k == K: the guidance answers the state past the end
         if perturb is not None and perturb[0] == k:
             u[perturb[1]] += perturb[2]
         put(cv.COMMAND_TOPIC, cv.vector_to_wrench(u, stamp), stamp + 5_000_000)
         put(cv.THRUST_TOPIC, cv.vector_to_wrench(thrusts(u, cfg.vehicle), stamp), stamp + 5_000_000)
-        values = {"stamp_ns": stamp, "solve_time_ms": float(log.solve_time_s[k]) * 1e3, "status": log.status[k],
-                  "iterations": int(log.iterations[k]), "start": "warm" if k else "cold"}
-        put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic("tfnmpc/guidance", cv.OK, log.status[k], values, stamp),
+        i = min(k, K - 1)
+        values = {"stamp_ns": stamp, "solve_time_ms": float(log.solve_time_s[i]) * 1e3, "status": log.status[i],
+                  "iterations": int(log.iterations[i]), "start": "warm" if k else "cold", "solves": k + 1}
+        put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic("tfnmpc/guidance", cv.OK, log.status[i], values, stamp),
             stamp + 6_000_000)
     put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic("tfnmpc/sim", cv.OK, "end of path reached",
                                             {"finished": True, "reached_end": True}, K * run.tick_ns),
@@ -196,6 +199,16 @@ def test_report_warns_when_params_rebuild_another_terrain(bag, tmp_path):
     params.write_text("/**:\n  ros__parameters:\n    terrain:\n      order: 20\n")
     with pytest.warns(BagWarning, match="differs from the bag's terrain model"):
         report(bag, tmp_path / "out", [params], figures=False, quiet=True)
+
+
+def test_command_for_the_state_past_the_end_is_not_a_step(run, tmp_path):
+    path = write_bag(tmp_path / "answered.mcap", run, answer_last_state=True)
+    data = load_run(path)
+    assert len(data.u) == len(run.log.u) + 1 and not data.has_final_state
+    flown = data.flown()
+    assert len(flown.u) == len(run.log.u) and flown.has_final_state and len(flown.x) == len(run.log.x)
+    metrics = report(path, tmp_path / "out", figures=False, quiet=True)
+    _assert_metrics_equal(metrics, metrics_for_run(run.log, run.fit, run.config))
 
 
 @pytest.mark.parametrize("topic, what", [(cv.STATE_TOPIC, "states"), (cv.COMMAND_TOPIC, "commands"),

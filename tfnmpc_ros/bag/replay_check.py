@@ -11,7 +11,9 @@ default; read from the guidance entries of the params files). The model in force
 the last one received before it. The OCP is deterministic for a given sequence of solves (same
 warm-start history), so a bag made by the same code gives max |u_replayed - u_recorded| = 0.0
 exactly; anything else means different code, parameters, or a missing state in the bag (which breaks
-the warm-start chain: such commands are counted in `missing_states` and the check fails).
+the warm-start chain: such commands are counted in `missing_states` and the check fails; likewise
+solves of the node that the bag lacks, found from the running `solves` count of the guidance
+diagnostics: `unrecorded_solves`).
 """
 
 from __future__ import annotations
@@ -43,10 +45,11 @@ class ReplayResult:
     terrain_resets: int = 0         # cold starts after a terrain model change
     missing_states: int = 0         # recorded commands that could not be replayed (no state)
     replay_failures: int = 0        # replayed solves that did not succeed
+    unrecorded_solves: int = 0      # solves of the node missing from the bag (gaps in its solve count)
 
     @property
     def complete(self) -> bool:
-        return self.missing_states == 0
+        return self.missing_states == 0 and self.unrecorded_solves == 0
 
     def passed(self, tolerance: float = 0.0) -> bool:
         return self.complete and self.num_commands > 0 and self.max_abs_diff_n <= tolerance
@@ -63,6 +66,9 @@ class ReplayResult:
             lines.append(f"  {self.terrain_resets} cold start(s) after a terrain model change")
         if self.missing_states:
             lines.append(f"  {self.missing_states} recorded command(s) have no recorded state: replay incomplete")
+        if self.unrecorded_solves:
+            lines.append(f"  {self.unrecorded_solves} solve(s) of the guidance node are not in the bag (recording "
+                         "started late or dropped commands): its warm-start history cannot be reproduced")
         return "\n".join(lines)
 
 
@@ -88,6 +94,17 @@ def _abs_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     both_nan = np.isnan(a) & np.isnan(b)
     d = np.where(both_nan, 0.0, a - b)
     return np.where(np.isnan(d), np.inf, d)  # NaN on one side only: infinitely different
+
+
+def unrecorded_solves(solve_counts) -> int:
+    """Solves the node made that the bag lacks, from its running count (1, 2, ...; -1 = unknown)."""
+    known = [int(c) for c in (solve_counts if solve_counts is not None else ()) if c >= 0]
+    if not known:
+        return 0
+    gaps = known[0] - 1
+    for a, b in zip(known, known[1:]):
+        gaps += max(0, b - a - 1)
+    return max(0, gaps)
 
 
 def replay_run(run, config, reset_on_new_terrain: bool = True) -> ReplayResult:
@@ -119,7 +136,7 @@ def replay_run(run, config, reset_on_new_terrain: bool = True) -> ReplayResult:
                         diffs_n=diffs, abs_diffs_n=per_cmd, stamps_ns=run.stamps_ns.copy(),
                         recorded_u=run.u.copy(), replayed_u=replayed, worst_index=worst,
                         terrain_resets=resets, missing_states=run.commands_without_state,
-                        replay_failures=failures)
+                        replay_failures=failures, unrecorded_solves=unrecorded_solves(run.solve_counts))
 
 
 def replay_check(bag_path, params_files=(), reset_on_new_terrain: bool | None = None) -> ReplayResult:

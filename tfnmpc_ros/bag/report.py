@@ -10,7 +10,8 @@ nodes saw.
 
 `report(bag, out_dir, params_files)` writes fig2_terrain.png / fig3_tracking.png / fig4_inputs.png
 and metrics.json into out_dir, prints the metrics table and returns the metrics dict, computed by the
-one definition `core.metrics.compute_metrics`:
+one definition `core.metrics.compute_metrics` over `RunData.flown()` (the ticks up to the first state
+at or past the end of the path, as the core closed loop counts them):
   h_r    reference_altitude() with the /tfnmpc/terrain_model in force at each tick (the last model
          received before the command; the first model for commands recorded before any model),
   h_dem  the true DEM elevation under the vehicle, dem_elevation_along() on the fit rebuilt from the
@@ -24,6 +25,7 @@ and the topic.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -95,8 +97,10 @@ class RunData:
     model_index: np.ndarray        # (K + f,) index into terrain_models of the model in force at each tick
     reference_path: np.ndarray | None = None  # (P, 2) [p_x, h_r] of the last /tfnmpc/reference_path
     reached_end: bool | None = None  # from the sim's final diagnostic, None if not recorded
+    end_stamp_ns: int | None = None  # sim time at which the sim finished (final diagnostic's stamp)
     has_final_state: bool = False
     commands_without_state: int = 0  # commands whose state was not recorded (left out above)
+    solve_counts: np.ndarray | None = None  # (K,) the guidance's running solve count ("solves"), -1 unknown
     num_states: int = 0              # /tfnmpc/state messages in the bag
     warnings: list = field(default_factory=list)
 
@@ -112,6 +116,27 @@ class RunData:
     @property
     def p_x(self) -> np.ndarray:
         return self.x[:, 0]
+
+    def flown(self) -> "RunData":
+        """The run as the core closed loop counts it: up to the tick at which the sim finished (its
+        final diagnostic), else up to the first tick state with p_x >= L.
+
+        The guidance may still answer the sim's last state; such commands were never applied and
+        are not steps. That state becomes the final state.
+        """
+        if self.end_stamp_ns is not None:
+            past = np.flatnonzero(self.stamps_ns >= self.end_stamp_ns - 1000)
+        else:
+            L = np.array([self.terrain_models[i].length_m for i in self.model_index])
+            past = np.flatnonzero(self.x[:, 0] >= L)
+        if past.size == 0 or past[0] >= len(self.u):
+            return self
+        e = int(past[0])
+        cut = {name: getattr(self, name)[:e] for name in
+               ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
+        cut["solve_counts"] = None if self.solve_counts is None else self.solve_counts[:e]
+        return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
+                                   model_index=self.model_index[: e + 1], has_final_state=True, **cut)
 
 
 # --- reading ----------------------------------------------------------------------------------
@@ -244,7 +269,7 @@ def load_run(bag_path) -> RunData:
         v, stamp = cv.wrench_to_vector(msg)
         thrusts[stamp].append(v)
     diags: dict[int, deque] = defaultdict(deque)
-    reached_end = None
+    reached_end = end_stamp = None
     for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
         for status in arr.status:
             values = cv.diagnostic_values(status)
@@ -252,8 +277,9 @@ def load_run(bag_path) -> RunData:
                 diags[_diag_int(values, "stamp_ns")].append(values)
             elif status.name.endswith("sim") and values.get("finished") == "True":
                 reached_end = values.get("reached_end") == "True"
+                end_stamp = cv.time_to_ns(arr.header.stamp)
 
-    stamps, logs, xs, us, ths, times, iters, stats = [], [], [], [], [], [], [], []
+    stamps, logs, xs, us, ths, times, iters, stats, counts = [], [], [], [], [], [], [], [], []
     missing = 0
     for log_ns, msg in command_msgs:
         u, stamp = cv.wrench_to_vector(msg)
@@ -271,6 +297,7 @@ def load_run(bag_path) -> RunData:
         times.append(_diag_float(dv, "solve_time_ms") * 1e-3)
         iters.append(_diag_int(dv, "iterations"))
         stats.append(dv.get("status", ""))
+        counts.append(_diag_int(dv, "solves"))
     if not stamps:
         raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
                        f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
@@ -303,9 +330,9 @@ def load_run(bag_path) -> RunData:
                   t_s=(stamps_x - stamps_a[0]) * 1e-9, u=np.array(us).reshape(-1, 2),
                   thrust=np.array(ths).reshape(-1, 2), solve_time_s=np.array(times, dtype=float),
                   iterations=np.array(iters, dtype=int), status=stats, terrain_models=models,
-                  model_index=model_index, reference_path=reference, reached_end=reached_end,
+                  model_index=model_index, reference_path=reference, reached_end=reached_end, end_stamp_ns=end_stamp,
                   has_final_state=has_final, commands_without_state=missing, num_states=len(state_msgs),
-                  warnings=notes)
+                  solve_counts=np.array(counts, dtype=int), warnings=notes)
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
     return run
@@ -367,7 +394,7 @@ def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: b
     from ..core.terrain import TerrainError, dem_elevation_along, fit_from_params
 
     config = load_config(list(params_files))
-    run = load_run(bag_path)
+    run = load_run(bag_path).flown()
     out_dir = Path(out_dir)
     try:
         fit = fit_from_params(config.terrain, config.base_dir)
