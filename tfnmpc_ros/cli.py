@@ -4,6 +4,8 @@
   tfnmpc solve   one NMPC step for a state and a profile JSON -> JSON (u0, thrusts, prediction, status)
   tfnmpc run     closed loop over the path -> CSV + metrics (+ figures)
   tfnmpc mission the ROS 2 system as separate processes (see launcher.py)
+  tfnmpc report  a recorded bag -> figures + metrics (bag/report.py)
+  tfnmpc replay-check  a recorded bag through a fresh guidance; max command difference (bag/replay_check.py)
 
 Every command takes `--params FILE` (repeatable; ROS params-file YAML, e.g. config/*.yaml) and exits 2
 with a one-line message naming the file/field/value on bad input.
@@ -167,12 +169,6 @@ def cmd_run(args) -> int:
     return 0 if log.reached_end and not metrics["bound_violated"] else 1
 
 
-def cmd_mission(args, rest) -> int:
-    from .launcher import main as launch
-
-    return launch(rest)
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tfnmpc", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -206,14 +202,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=cmd_run)
 
-    sub.add_parser("mission", help="run the ROS 2 system (options: tfnmpc mission --help)", add_help=False)
+    for name, what in PASS_THROUGH.items():
+        sub.add_parser(name, help=f"{what[1]} (options: tfnmpc {name} --help)", add_help=False)
     return ap
+
+
+# Subcommands whose own parsers take the rest of the command line: name -> (module, help).
+PASS_THROUGH = {
+    "mission": ("tfnmpc_ros.launcher", "run the ROS 2 system as separate processes"),
+    "report": ("tfnmpc_ros.bag.report", "figures and metrics from a bag"),
+    "replay-check": ("tfnmpc_ros.bag.replay_check", "re-run a bag's states through a fresh guidance"),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "mission":
-        return cmd_mission(None, argv[1:])
+    if argv and argv[0] in PASS_THROUGH:
+        import importlib
+
+        return importlib.import_module(PASS_THROUGH[argv[0]][0]).main(argv[1:])
     args = build_parser().parse_args(argv)
     from .core.ocp import GuidanceError
 
