@@ -1,0 +1,308 @@
+"""Record topics to one .mcap file in the rosbag2 layout (what `ros2 bag record -s mcap` writes).
+
+Run::
+
+    recorder --ros-args -p output:=bags/ -p topics:="[/tfnmpc/state, /clock]"
+    python -m tfnmpc_ros.bag.recorder --ros-args -p output:=run1.mcap
+
+Parameters:
+  output (str, "bags")       a path ending in .mcap (must not exist), or a folder in which
+                             tfnmpc_<YYYYmmdd-HHMMSS>.mcap is created
+  topics (str[], DEFAULT_TOPICS)  topics to record; all_topics (bool, false) records every topic
+                             of the graph except /rosout and /parameter_events
+  poll_period_s (0.25)       how often the graph is checked for new publishers
+  flush_period_s (0.5)       oldest unflushed message age that closes a chunk (SIGKILL loses less)
+  chunk_size (262144)        uncompressed chunk size limit in bytes
+  compression ("zstd")       zstd, lz4 or none
+  queue_depth (1000)         depth of each raw subscription queue
+
+A topic is subscribed as soon as the graph shows a publisher for it, with raw (serialized CDR)
+delivery and a QoS that matches every publisher (transient_local if they all are, so latched
+messages published before the recorder started still arrive). SIGINT and SIGTERM stop recording
+and finalise the file (summary, index); message counts per topic are logged and printed. After
+SIGKILL at most the last open chunk is lost; see recover.py for making such a file indexed again.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Iterable, Optional
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from . import qos as qos_mod
+from .schema import SchemaError, type_hash
+from .writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
+
+__all__ = ["DEFAULT_TOPICS", "Recorder", "drain", "import_message_type", "resolve_output",
+           "main"]
+
+# Everything our package publishes, plus /diagnostics and /clock. Names and types live here only.
+DEFAULT_TOPICS: dict[str, str] = {
+    "/tfnmpc/state": "nav_msgs/msg/Odometry",
+    "/tfnmpc/command": "std_msgs/msg/Float64MultiArray",
+    "/tfnmpc/thrust": "std_msgs/msg/Float64MultiArray",
+    "/tfnmpc/predicted_path": "nav_msgs/msg/Path",
+    "/tfnmpc/reference_path": "nav_msgs/msg/Path",
+    "/tfnmpc/terrain_model": "std_msgs/msg/Float64MultiArray",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
+_NEVER_RECORDED = ("/rosout", "/parameter_events")
+_BATCH = 200  # messages taken per callback at most, so other topics and timers get their turn
+
+
+def import_message_type(type_name: str):
+    """'pkg/msg/Type' -> the generated Python class."""
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def resolve_output(output: str, now: Optional[datetime] = None) -> Path:
+    """A .mcap path is used as is (refusing to overwrite); anything else is a folder."""
+    path = Path(output).expanduser()
+    if path.suffix == ".mcap":
+        if path.exists():
+            raise FileExistsError(f"{path} exists; choose a new file or a folder")
+        return path
+    stamp = (now or datetime.now()).strftime("%Y%m%d-%H%M%S")
+    candidate = path / f"tfnmpc_{stamp}.mcap"
+    n = 1
+    while candidate.exists():
+        candidate = path / f"tfnmpc_{stamp}_{n}.mcap"
+        n += 1
+    return candidate
+
+
+@dataclass
+class _Recorded:
+    subscription: object
+    channel_id: int
+    msg_type: str
+    durability: str
+    publishers: int
+
+
+class Recorder(Node):
+    """Raw-subscribing recorder node; call close() (idempotent) to finalise the file."""
+
+    def __init__(self, node_name: str = "recorder", *, output: Optional[str] = None,
+                 topics: Optional[Iterable[str]] = None, all_topics: bool = False, **node_kwargs):
+        super().__init__(node_name, **node_kwargs)
+        p = self.declare_parameter
+        output = p("output", output if output is not None else "bags").value
+        # Graph names are absolute; accept "tfnmpc/state" for "/tfnmpc/state".
+        self.topic_names = [t if t.startswith("/") else "/" + t
+                            for t in p("topics", list(topics or DEFAULT_TOPICS)).value if t]
+        self.all_topics = bool(p("all_topics", bool(all_topics)).value)
+        poll_period = float(p("poll_period_s", 0.25).value)
+        flush_period = float(p("flush_period_s", DEFAULT_FLUSH_PERIOD_S).value)
+        chunk_size = int(p("chunk_size", DEFAULT_CHUNK_SIZE).value)
+        compression = str(p("compression", "zstd").value)
+        self.queue_depth = int(p("queue_depth", 1000).value)
+
+        self.output_path = resolve_output(output)
+        self._writer = BagWriter(self.output_path, chunk_size=chunk_size,
+                                 compression=compression, flush_period_s=flush_period)
+        self._recorded: dict[str, _Recorded] = {}
+        self._skipped: set[str] = set()  # topics we could not record (type not importable...)
+        self._closed = False
+        self._batch_take = True
+        self._lock = threading.Lock()
+        self._graph_timer = self.create_timer(poll_period, self._poll_graph)
+        # Closes chunks by age even when traffic stops, bounding what a SIGKILL can lose.
+        self._flush_timer = self.create_timer(min(0.1, flush_period), self._writer.flush_if_due)
+        self.get_logger().info(
+            f"recording {'all topics' if self.all_topics else ', '.join(self.topic_names)} "
+            f"to {self.output_path}")
+        self._poll_graph()
+
+    # -- graph ---------------------------------------------------------------------------------
+    def _wanted(self, graph: dict) -> list[str]:
+        if self.all_topics:
+            return [t for t in graph if t not in _NEVER_RECORDED]
+        return self.topic_names
+
+    def _poll_graph(self) -> None:
+        if self._closed:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for topic in self._wanted(graph):
+            types = graph.get(topic)
+            if not types or topic in self._skipped:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:  # type seen only from subscribers: nothing to match QoS against yet
+                continue
+            current = self._recorded.get(topic)
+            if current is None:
+                self._subscribe(topic, types, infos)
+            elif len(infos) != current.publishers:
+                self._adapt(topic, current, infos)
+
+    def _subscribe(self, topic: str, types: list, infos: list) -> None:
+        msg_type = types[0]
+        if len(types) > 1:
+            self.get_logger().warning(f"{topic} has several types {types}; recording {msg_type}")
+        expected = DEFAULT_TOPICS.get(topic)
+        if expected and expected != msg_type:
+            self.get_logger().warning(f"{topic} is {msg_type}, not the expected {expected}")
+        try:
+            cls = import_message_type(msg_type)
+            offers = [i.qos_profile for i in infos]
+            hashes = {str(getattr(i, "topic_type_hash", "")) for i in infos} - {""}
+            # The installed .json type description is authoritative; the graph's hash is the
+            # fallback for types whose share/ files we cannot see.
+            channel_id = self._writer.add_topic(
+                topic, msg_type, offers,
+                topic_type_hash=type_hash(msg_type) or (sorted(hashes)[0] if hashes else ""))
+        except (ImportError, AttributeError, ValueError, SchemaError) as exc:
+            self.get_logger().error(f"cannot record {topic} ({msg_type}): {exc}")
+            self._skipped.add(topic)
+            return
+        request = qos_mod.request_for_offers(offers, self.queue_depth)
+        sub = self._create_raw_subscription(cls, topic, channel_id, request)
+        self._recorded[topic] = _Recorded(sub, channel_id, msg_type, request["durability"],
+                                          len(infos))
+        self.get_logger().info(
+            f"subscribed {topic} [{msg_type}] {request['reliability']}/{request['durability']}")
+
+    def _create_raw_subscription(self, cls, topic: str, channel_id: int, request: dict):
+        holder: list = []  # the callback needs its subscription, which does not exist yet
+        callback = functools.partial(self._on_message, channel_id, holder)
+        sub = self.create_subscription(cls, topic, callback, qos_mod.to_rclpy_qos(request),
+                                       raw=True)
+        holder.append(sub)
+        return sub
+
+    def _adapt(self, topic: str, current: _Recorded, infos: list) -> None:
+        """A publisher came or went. A transient_local subscription cannot match a volatile
+        publisher, so fall back to volatile then (the channel's recorded QoS stays as first seen).
+        """
+        current.publishers = len(infos)
+        request = qos_mod.request_for_offers([i.qos_profile for i in infos], self.queue_depth)
+        if current.durability == "transient_local" and request["durability"] == "volatile":
+            self.get_logger().warning(
+                f"{topic}: a volatile publisher appeared; re-subscribing volatile (latched "
+                f"samples of later publishers will not be fetched)")
+            cls = import_message_type(current.msg_type)
+            new_sub = self._create_raw_subscription(cls, topic, current.channel_id, request)
+            self.destroy_subscription(current.subscription)
+            current.subscription, current.durability = new_sub, "volatile"
+
+    # -- data ----------------------------------------------------------------------------------
+    def _on_message(self, channel_id: int, holder: list, data: bytes, info: dict) -> None:
+        self._write(channel_id, data, info)
+        # One executor turn costs far more than a take: empty the queue here while messages are
+        # waiting (1 kHz /clock), so a recorder that fell behind under CPU load catches up.
+        # Uses the handle the executor itself takes from; without it we take one per turn.
+        if not self._batch_take or not holder:
+            return
+        sub = holder[0]
+        try:
+            for _ in range(_BATCH):
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    return
+                self._write(channel_id, taken[0], taken[1])
+        except AttributeError:
+            self._batch_take = False
+
+    def _write(self, channel_id: int, data: bytes, info: dict) -> None:
+        # Receive time from the middleware (stamped on arrival, not when the executor got to it).
+        log_time = info.get("received_timestamp") or time.time_ns()
+        publish_time = info.get("source_timestamp") or log_time
+        self._writer.write(channel_id, data, log_time, publish_time,
+                           info.get("publication_sequence_number") or 0)
+
+    # -- results -------------------------------------------------------------------------------
+    def counts(self) -> dict[str, int]:
+        counts = {t: 0 for t in self.topic_names}
+        counts.update(self._writer.counts())
+        return counts
+
+    def close(self) -> dict[str, int]:
+        """Stop recording, write summary and index, log the counts. Safe to call twice."""
+        with self._lock:
+            if self._closed:
+                return self.counts()
+            self._closed = True
+        for timer in (self._graph_timer, self._flush_timer):
+            timer.cancel()
+        for record in self._recorded.values():
+            self.destroy_subscription(record.subscription)
+        self._writer.close()
+        counts = self.counts()
+        self.get_logger().info(summary_text(self.output_path, counts))
+        return counts
+
+
+def drain(executor, recorder: Recorder, max_s: float = 10.0, abort=lambda: False) -> None:
+    """Take what DDS already received before closing: a publisher that saw its samples
+    acknowledged expects them in the bag, even if our executor had not got to them yet.
+    Ends after two quiet turns (timers may interleave), max_s, or when abort() is true."""
+    deadline = time.monotonic() + max_s
+    idle = 0
+    while idle < 2 and time.monotonic() < deadline and not abort():
+        before = sum(recorder.counts().values())
+        executor.spin_once(timeout_sec=0.05)
+        idle = idle + 1 if sum(recorder.counts().values()) == before else 0
+
+
+def summary_text(path, counts: dict) -> str:
+    total = sum(counts.values())
+    lines = [f"wrote {total} messages to {path}"]
+    lines += [f"  {topic}: {count}" for topic, count in sorted(counts.items())]
+    return "\n".join(lines)
+
+
+def main(args: Optional[list] = None) -> int:
+    # Our own handlers: rclpy's SIGINT handler would shut the context down under us; here a
+    # signal only ends the spin loop, and the file is finalised before anything is torn down.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    received = []  # a second signal also cuts the final drain short
+
+    def on_signal(signum, _frame):
+        received.append(signum)
+        stop.set()
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, on_signal)
+    node = None
+    executor = SingleThreadedExecutor()
+    try:
+        node = Recorder()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok():
+            drain(executor, node, abort=lambda: len(received) > 1)
+    except FileExistsError as exc:
+        print(f"recorder: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            counts = node.close()
+            print(summary_text(node.output_path, counts), flush=True)
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
