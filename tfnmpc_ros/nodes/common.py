@@ -91,6 +91,11 @@ def run_node(factory, name: str, argv=None) -> int:
         return int(getattr(node, "exit_code", 0)) if getattr(node, "finished", False) else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
+    except Exception as exc:  # noqa: BLE001
+        if not rclpy.ok():
+            return 0  # a callback was mid-publish when SIGINT shut the context down: a clean stop
+        logger.error(f"failed: {type(exc).__name__}: {exc}")
+        return 1
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)

@@ -2,7 +2,8 @@
 
 Waits for /tfnmpc/terrain_model (L and h_t(0) give the paper's initial state, core
 `initial_guidance_state`, with h_c from the model) and, if node.wait_for_guidance, for a command
-publisher and node.start_subscribers state subscribers. Then it integrates with a zero-order hold of
+publisher, node.start_subscribers matched state subscribers and as many /tfnmpc/command subscribers
+in the graph (the sim's own included; so 2 = guidance + one observer such as the mission monitor). Then it integrates with a zero-order hold of
 the last /tfnmpc/command (zero = trim before the first one) and publishes /tfnmpc/state every
 1 / node.publish_rate_hz seconds of sim time, stamped with the sim time of the state.
 
@@ -46,6 +47,7 @@ from .common import load_node_config, overrides, run_node
 NAME = "sim"
 DIAG_NAME = "tfnmpc/sim"
 MODES = ("realtime", "accelerated")
+START_SETTLE_S = 0.2
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,7 @@ class Sim(Node):
         self.clearance_m = g.clearance_m
         self.started = self.finished = self.reached_end = False
         self.exit_code = 0
+        self._ready_since: float | None = None
         self.waiting_ns: int | None = None   # tick stamp the lockstep waits a command for
         self.wait_since = 0.0
         self.lockstep_waits = self.lockstep_timeouts = 0
@@ -144,8 +147,17 @@ class Sim(Node):
             return False
         if not self.settings.wait_for_guidance:
             return True
-        return (self.cmd_sub.get_publisher_count() >= 1
-                and self.state_pub.get_subscription_count() >= self.settings.start_subscribers)
+        # Observers (monitor, recorder) must hear the first state *and* the first command: the command
+        # subscribers are counted in the graph (it includes the sim's own subscription).
+        ready = (self.cmd_sub.get_publisher_count() >= 1
+                 and self.state_pub.get_subscription_count() >= self.settings.start_subscribers
+                 and self.count_subscribers(cv.COMMAND_TOPIC) >= self.settings.start_subscribers)
+        if not ready:
+            self._ready_since = None
+            return False
+        if self._ready_since is None:
+            self._ready_since = time.monotonic()
+        return time.monotonic() - self._ready_since >= START_SETTLE_S  # let late endpoint matches land
 
     def _start(self) -> None:
         cfg = self.config.replace(guidance=dataclasses.replace(self.config.guidance, clearance_m=self.clearance_m))

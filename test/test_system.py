@@ -1,0 +1,87 @@
+"""Whole loop: in one process (accelerated, one SingleThreadedExecutor) and via the launcher."""
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ros_helpers import DOMAIN_ID, add, ros_context, spin_until
+from tfnmpc_ros.core.metrics import metrics_for_run
+from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.sim import run_closed_loop
+from tfnmpc_ros.core.terrain import fit_from_params
+from tfnmpc_ros.nodes.guidance import Guidance
+from tfnmpc_ros.nodes.monitor import RunMonitor
+from tfnmpc_ros.nodes.sim import Sim
+from tfnmpc_ros.nodes.terrain_server import TerrainServer
+
+ROOT = Path(__file__).resolve().parents[1]
+# About 300 m of the default path (same start and heading).
+_WP = Config().terrain.waypoint_array()
+SHORT_WAYPOINTS = [float(v) for v in np.concatenate([_WP[0], _WP[0] + (_WP[1] - _WP[0]) * 300.0 / 2700.0])]
+
+
+def fly_in_process():
+    """One accelerated mission, all nodes in one executor. Returns (guidance, sim, metrics)."""
+    sim_time = {"use_sim_time": True}
+    with ros_context() as (ctx, ex, nodes):
+        server = add(ex, nodes, TerrainServer(context=ctx))
+        guidance = add(ex, nodes, Guidance(context=ctx, parameters=sim_time))
+        monitor = add(ex, nodes, RunMonitor(context=ctx))
+        sim = add(ex, nodes, Sim(context=ctx, parameters={**sim_time, "node.mode": "accelerated",
+                                                          "node.start_subscribers": 2}))
+        t0 = time.monotonic()
+        assert spin_until(ex, lambda: sim.finished, 150)
+        wall = time.monotonic() - t0
+        spin_until(ex, lambda: False, 0.3)
+        metrics = monitor.collector.metrics(guidance.config, server.fit)
+    metrics["wall_s"] = wall
+    return guidance, sim, metrics
+
+
+@pytest.mark.timeout(400)
+def test_in_process_loop_matches_core_and_is_deterministic():
+    config = Config()
+    fit = fit_from_params(config.terrain)
+    log = run_closed_loop(config, fit.model)
+    core = metrics_for_run(log, fit, config)
+    g1, s1, m1 = fly_in_process()
+    print(f"\ncore RMS {core['altitude_error_rms_m']:.4f} m, ROS RMS {m1['altitude_error_rms_m']:.4f} m, "
+          f"{m1['steps']} steps in {m1['wall_s']:.1f} s wall, solve median {m1['solve_time_median_ms']:.2f} ms "
+          f"p99 {m1['solve_time_p99_ms']:.2f} ms")
+    assert s1.reached_end and s1.exit_code == 0 and m1["reached_end"]
+    assert s1.lockstep_timeouts == 0 and g1.stale_solves == 0
+    assert m1["distance_m"] >= fit.model.length_m - 1e-6
+    assert abs(m1["altitude_error_rms_m"] - core["altitude_error_rms_m"]) <= 0.01 * core["altitude_error_rms_m"]
+    assert m1["steps"] == log.u.shape[0]
+    applied = np.array([u for _t, _x, u in s1.ticks])
+    np.testing.assert_allclose(applied, log.u, rtol=0, atol=1e-9)
+
+    g2, s2, _m2 = fly_in_process()
+    assert len(g1.commands) == len(g2.commands)
+    for (t_a, u_a), (t_b, u_b) in zip(g1.commands, g2.commands):
+        assert t_a == t_b and np.array_equal(u_a, u_b)
+
+
+@pytest.mark.timeout(120)
+def test_launcher_runs_mission_end_to_end(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "tfnmpc_ros.launcher", "--domain-id", str(DOMAIN_ID), "--timeout", "90",
+           "--waypoints=" + ",".join(repr(v) for v in SHORT_WAYPOINTS)]
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=110, cwd=tmp_path)
+    out = proc.stdout + proc.stderr
+    print(f"\nlauncher mission took {time.monotonic() - t0:.1f} s")
+    assert proc.returncode == 0, out[-4000:]
+    for name in ("terrain_server", "guidance", "sim"):
+        assert f"[{name}]" in out
+    assert "exit codes: terrain_server=0, guidance=0, sim=0" in out
+    assert "mission metrics" in out and "|h - h_r| RMS" in out, out[-4000:]
+    line = next(ln for ln in out.splitlines() if "reached end of path" in ln)
+    assert line.split()[-1] == "True"
+    steps = int(next(ln for ln in out.splitlines() if "guidance steps" in ln).split()[-1])
+    assert steps >= 100, out[-4000:]  # ~300 m at ~25 m/s
