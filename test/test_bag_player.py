@@ -16,7 +16,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from tfnmpc_ros.bag import qos
-from tfnmpc_ros.bag.player import BagPlayer, parse_remaps
+from tfnmpc_ros.bag.player import BagPlayer, parse_remaps, split_ros_args
 from tfnmpc_ros.bag.writer import BagWriter
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -184,6 +184,9 @@ def test_selection_remap_offset_and_clock(bag):
         rclpy.shutdown(context=ctx)
     with pytest.raises(ValueError):
         parse_remaps(["no-separator"])
+    assert split_ros_args(["player", "b.mcap", "--remap", "/a:=/b", "--ros-args", "-r",
+                           "__node:=p", "--", "--loop"]) == (
+        ["b.mcap", "--remap", "/a:=/b", "--loop"], ["player", "--ros-args", "-r", "__node:=p"])
 
 
 def test_loop_until_stopped(bag):

@@ -139,14 +139,17 @@ class BagPlayer:
     def play(self) -> dict[str, int]:
         """Play once (or until stop() with loop); returns messages published per topic."""
         while not self._stop.is_set():
-            self._play_once()
-            if not self.loop:
+            if self._play_once() == 0 or not self.loop:  # an empty selection must not spin
                 break
         self._drain()
         return dict(self.published)
 
-    def _play_once(self) -> None:
+    def _play_once(self) -> int:
+        """One pass over the bag; returns how many messages it published."""
         topics = list(self.publishers)
+        if not topics:
+            return 0
+        count = 0
         t0 = time.monotonic()
         scale = 1e-9 / self.rate  # bag ns -> wall seconds
         clock_period = 1.0 / self.clock_hz if self.clock_publisher else None
@@ -156,16 +159,18 @@ class BagPlayer:
             target = t0 + (msg.log_time_ns - self.start_ns) * scale
             while clock_period is not None and next_clock <= target:
                 if not self._sleep_until(next_clock):
-                    return
+                    return count
                 self._publish_clock(self.start_ns + (next_clock - t0) * self.rate * 1e9)
                 next_clock += clock_period
             if not self._sleep_until(target):
-                return
+                return count
             self.publishers[msg.topic].publish(msg.data)
             self.published[msg.topic] += 1
+            count += 1
             end_ns = msg.log_time_ns
         if self.clock_publisher is not None and end_ns is not None:
             self._publish_clock(end_ns)  # leave the clock at the bag's last instant
+        return count
 
     def _drain(self) -> None:
         """Give reliable publishers a moment to deliver the tail before anyone destroys them."""

@@ -21,7 +21,7 @@ from . import qos as qos_mod
 __all__ = ["BagMessage", "TopicInfo", "BagInfo", "read_bag", "bag_info", "iter_records_tolerant",
            "has_summary"]
 
-PathLike = Union[str, "os.PathLike[str]"]
+PathLike = Union[str, os.PathLike]
 
 
 class BagMessage(NamedTuple):

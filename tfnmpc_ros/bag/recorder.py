@@ -107,7 +107,7 @@ class Recorder(Node):
                             for t in p("topics", list(topics or DEFAULT_TOPICS)).value if t]
         self.all_topics = bool(p("all_topics", bool(all_topics)).value)
         poll_period = float(p("poll_period_s", 0.25).value)
-        flush_period = float(p("flush_period_s", DEFAULT_FLUSH_PERIOD_S).value)
+        flush_period = max(0.01, float(p("flush_period_s", DEFAULT_FLUSH_PERIOD_S).value))
         chunk_size = int(p("chunk_size", DEFAULT_CHUNK_SIZE).value)
         compression = str(p("compression", "zstd").value)
         self.queue_depth = int(p("queue_depth", 1000).value)
@@ -229,7 +229,7 @@ class Recorder(Node):
 
     # -- results -------------------------------------------------------------------------------
     def counts(self) -> dict[str, int]:
-        counts = {t: 0 for t in self.topic_names}
+        counts = {} if self.all_topics else {t: 0 for t in self.topic_names}  # show silent ones
         counts.update(self._writer.counts())
         return counts
 

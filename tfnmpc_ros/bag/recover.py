@@ -43,7 +43,8 @@ class RecoveryReport:
     skipped_messages: int = 0  # messages on channels whose definition was lost
 
 
-def recover(src, dst, *, chunk_size: int | None = None, compression: str = "zstd") -> RecoveryReport:
+def recover(src, dst, *, chunk_size: int | None = None,
+            compression: str = "zstd") -> RecoveryReport:
     """Copy every intact record of `src` into a new indexed bag `dst`; returns what was kept."""
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():

@@ -1,8 +1,8 @@
 """Message definition text for MCAP schemas, in the layout rosbag2 writes (no rclpy needed).
 
 A schema must carry the *complete* definition: readers that never saw our packages (rosbags,
-mcap_ros2, Foxglove) build their decoders from it. The `ros2msg` layout is the root `.msg` text, then
-for every dependency (depth first, each type once) a line of 80 `=`, a line `MSG: pkg/Type` and that
+mcap_ros2, Foxglove) build their decoders from it. The `ros2msg` layout is the root `.msg` text,
+then for every dependency (depth first, each type once) a line of 80 `=`, a line `MSG: pkg/Type` and that
 type's `.msg` text. Dependencies of one type are visited in sorted order, as rosbag2's
 LocalMessageDefinitionSource does, so our text matches what `ros2 bag record` stores for the same
 installed interfaces. Files are read from `share/<pkg>/msg/` found through the ament index, falling

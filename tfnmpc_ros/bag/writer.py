@@ -124,7 +124,8 @@ class BagWriter:
                 return  # a callback racing with shutdown: nothing sensible to do with it
             record = self._topics[channel_id]
             self._writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=data,
-                                     publish_time=publish_time_ns, sequence=int(sequence) & 0xFFFFFFFF)
+                                     publish_time=publish_time_ns,
+                                     sequence=int(sequence) & 0xFFFFFFFF)  # uint32 in MCAP
             record.message_count += 1
             if self._start_ns is None or log_time_ns < self._start_ns:
                 self._start_ns = log_time_ns
