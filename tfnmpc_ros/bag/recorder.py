@@ -42,22 +42,23 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from . import qos as qos_mod
+from ..nodes import convert as cv
 from .schema import SchemaError, type_hash
 from .writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
 
 __all__ = ["DEFAULT_TOPICS", "Recorder", "drain", "import_message_type", "resolve_output",
            "main"]
 
-# Everything our package publishes, plus /diagnostics and /clock. Names and types live here only.
+# Everything our package publishes, plus /diagnostics and /clock (topic names: nodes/convert.py).
 DEFAULT_TOPICS: dict[str, str] = {
-    "/tfnmpc/state": "nav_msgs/msg/Odometry",
-    "/tfnmpc/command": "std_msgs/msg/Float64MultiArray",
-    "/tfnmpc/thrust": "std_msgs/msg/Float64MultiArray",
-    "/tfnmpc/predicted_path": "nav_msgs/msg/Path",
-    "/tfnmpc/reference_path": "nav_msgs/msg/Path",
-    "/tfnmpc/terrain_model": "std_msgs/msg/Float64MultiArray",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/clock": "rosgraph_msgs/msg/Clock",
+    cv.STATE_TOPIC: "nav_msgs/msg/Odometry",
+    cv.COMMAND_TOPIC: "geometry_msgs/msg/WrenchStamped",
+    cv.THRUST_TOPIC: "geometry_msgs/msg/WrenchStamped",
+    cv.PREDICTED_PATH_TOPIC: "nav_msgs/msg/Path",
+    cv.REFERENCE_PATH_TOPIC: "nav_msgs/msg/Path",
+    cv.TERRAIN_MODEL_TOPIC: "std_msgs/msg/Float64MultiArray",
+    cv.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
+    cv.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
 }
 _NEVER_RECORDED = ("/rosout", "/parameter_events")
 _BATCH = 200  # messages taken per callback at most, so other topics and timers get their turn
