@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -95,7 +95,13 @@ def make_message(topic, i):
             pose.pose.orientation.w = 1.0
             m.poses.append(pose)
         return m
-    m = Float64MultiArray()  # command, thrust, terrain model
+    if topic in ("/tfnmpc/command", "/tfnmpc/thrust"):
+        m = WrenchStamped()
+        stamp(m.header, i)
+        m.wrench.force.x, m.wrench.force.z = 0.5 * i - 3.0, -0.25 * i + 1.0
+        m.wrench.torque.y = 1e-3 * i
+        return m
+    m = Float64MultiArray()  # terrain model
     n = 4 if topic != LATCHED else 12
     m.layout.dim = [MultiArrayDimension(label="step", size=n // 2, stride=n),
                     MultiArrayDimension(label="input", size=2, stride=2)]
@@ -148,7 +154,8 @@ def test_record_all_our_topics_and_read_back_with_independent_readers(tmp_path):
 
     bag = tmp_path / "run.mcap"
     classes = {"/tfnmpc/state": Odometry, "/clock": Clock, "/diagnostics": DiagnosticArray,
-               "/tfnmpc/predicted_path": Path, "/tfnmpc/reference_path": Path}
+               "/tfnmpc/predicted_path": Path, "/tfnmpc/reference_path": Path,
+               "/tfnmpc/command": WrenchStamped, "/tfnmpc/thrust": WrenchStamped}
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     executor = thread = recorder = node = None
