@@ -6,7 +6,7 @@ by line with a `[name]` prefix. An in-process monitor node (nodes/monitor.py) co
 the command stamps, the commands and solve times; when the sim exits 0 (end of path) the other
 processes are stopped (SIGINT, then SIGTERM, then SIGKILL) and the core metrics are printed.
 Ctrl-C / SIGTERM stops everything the same way. Exit code 0 only if every process ended cleanly and
-the sim reached the end of the path.
+the sim reached the end of the path; 130 if interrupted cleanly; 2 for a configuration error.
 
 The process list is extensible: `PROCESSES` (name, module, extra args) or `main(argv, extra=...)`.
 """
@@ -36,6 +36,7 @@ PROCESSES = [
 ]
 SIGINT_WAIT_S = 5.0
 SIGTERM_WAIT_S = 3.0
+MATCH_TIMEOUT_S = 20.0
 
 
 def parse_args(argv):
@@ -217,6 +218,16 @@ def _run(args, commands, config) -> int:
     reason = "interrupted"
     try:
         for name, cmd in commands:
+            if name == "sim" and monitor is not None:
+                # Endpoint matches can come seconds late; the sim only sees its own, so the monitor must
+                # hear the guidance before the first command is sent.
+                end = time.monotonic() + MATCH_TIMEOUT_S
+                while not monitor.node.guidance_matched() and time.monotonic() < end and not stop.is_set():
+                    time.sleep(0.05)
+                if not monitor.node.guidance_matched():
+                    with lock:
+                        print("[launcher] warning: monitor not matched with the guidance; metrics may be "
+                              "incomplete", flush=True)
             children.append(_Child(name, cmd, env, lock))
         deadline = time.monotonic() + args.timeout
         while not stop.is_set():
@@ -238,7 +249,11 @@ def _run(args, commands, config) -> int:
         with lock:
             print(f"[launcher] stopping: {reason}", flush=True)
         if monitor is not None and reason == "sim finished":
-            time.sleep(0.5)  # let the last messages reach the monitor
+            # The sim's final diagnostic follows its last state: wait for it, then drain a little.
+            end = time.monotonic() + 5.0
+            while not monitor.node.collector.sim_finished and time.monotonic() < end:
+                time.sleep(0.05)
+            time.sleep(0.3)
         _stop(children)
     finally:
         _stop(children)
@@ -252,6 +267,8 @@ def _run(args, commands, config) -> int:
     if monitor is not None:
         ok = _report(monitor, config) and ok
         monitor.close()
+    if reason == "interrupted" and all(code == 0 for code in rc.values()):
+        return 130  # stopped cleanly by Ctrl-C / SIGTERM before the end of the path
     return 0 if ok else 1
 
 
@@ -259,6 +276,9 @@ def _report(monitor, config) -> bool:
     from .core.metrics import format_metrics
     from .core.terrain import fit_from_params
 
+    col = monitor.node.collector
+    print(f"[launcher] monitor received {len(col.states)} states, {len(col.commands)} commands, "
+          f"{len(col.solve_time_s)} solve times", flush=True)
     try:
         fit = fit_from_params(config.terrain)
         metrics = monitor.node.collector.metrics(config, fit)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
@@ -88,7 +89,12 @@ def run_node(factory, name: str, argv=None) -> int:
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, "finished", False):
             executor.spin_once(timeout_sec=0.1)
-        return int(getattr(node, "exit_code", 0)) if getattr(node, "finished", False) else 0
+        if getattr(node, "finished", False):
+            # Reliable samples still unacknowledged die with the process: deliver the final state first.
+            for pub in list(node.publishers):
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+            return int(getattr(node, "exit_code", 0))
+        return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     except Exception as exc:  # noqa: BLE001

@@ -96,9 +96,14 @@ class RunMonitor(Node):
         super().__init__(name, context=context)
         self.collector = MetricsCollector()
         self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state, _DEEP_QOS)
-        self.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, self._on_command, _DEEP_QOS)
+        self._cmd_sub = self.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, self._on_command, _DEEP_QOS)
         self.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, self._on_diag, _DEEP_QOS)
-        self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
+        self._model_sub = self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model,
+                                                   cv.LATCHED_QOS)
+
+    def guidance_matched(self) -> bool:
+        """True once the guidance's command and the terrain model publishers are matched (start the sim)."""
+        return self._cmd_sub.get_publisher_count() >= 1 and self._model_sub.get_publisher_count() >= 1
 
     def _on_state(self, msg: Odometry) -> None:
         x, stamp = cv.odometry_to_state(msg)
