@@ -77,11 +77,24 @@ def test_launcher_runs_mission_end_to_end(tmp_path):
     out = proc.stdout + proc.stderr
     print(f"\nlauncher mission took {time.monotonic() - t0:.1f} s")
     assert proc.returncode == 0, out[-4000:]
-    for name in ("terrain_server", "guidance", "sim"):
+    for name in ("recorder", "terrain_server", "guidance", "sim"):
         assert f"[{name}]" in out
-    assert "exit codes: terrain_server=0, guidance=0, sim=0" in out
-    assert "mission metrics" in out and "|h - h_r| RMS" in out, out[-4000:]
+    assert "exit codes: recorder=0, terrain_server=0, guidance=0, sim=0" in out
+    assert "metrics:" in out and "|h - h_r| RMS" in out, out[-4000:]
     line = next(ln for ln in out.splitlines() if "reached end of path" in ln)
     assert line.split()[-1] == "True"
     steps = int(next(ln for ln in out.splitlines() if "guidance steps" in ln).split()[-1])
     assert steps >= 100, out[-4000:]  # ~300 m at ~25 m/s
+    # Every run leaves a finalised bag whose commands a fresh guidance reproduces exactly.
+    from tfnmpc_ros.bag.replay_check import replay_check
+    from tfnmpc_ros.bag.report import load_run
+
+    bags = sorted((tmp_path / "bags").glob("mission_*.mcap"))
+    assert len(bags) == 1, out[-4000:]
+    assert "wrote " in out and "/tfnmpc/command: " in out  # the recorder's per-topic summary
+    assert load_run(bags[0]).reached_end
+    result = replay_check(bags[0], params_files=[ROOT / "config" / "vehicle.yaml"])
+    assert result.complete and result.num_commands >= steps
+    assert result.max_abs_diff_n == 0.0
+    for name in ("fig2_terrain.png", "fig3_tracking.png", "fig4_inputs.png", "metrics.json"):
+        assert (tmp_path / "out" / "mission" / name).exists()

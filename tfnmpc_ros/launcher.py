@@ -8,6 +8,10 @@ processes are stopped (SIGINT, then SIGTERM, then SIGKILL) and the core metrics 
 Ctrl-C / SIGTERM stops everything the same way. Exit code 0 only if every process ended cleanly and
 the sim reached the end of the path; 130 if interrupted cleanly; 2 for a configuration error.
 
+A recorder process (bag/recorder.py) writes every run to `<bag dir>/mission_<time>.mcap` (default
+`bags/`, `--no-record` to skip); the figures and metrics of the run are then made from that bag
+(bag/report.py) into `--out` (default `out/mission`). Without a bag the monitor's metrics are printed.
+
 The process list is extensible: `PROCESSES` (name, module, extra args) or `main(argv, extra=...)`.
 """
 
@@ -51,6 +55,10 @@ def parse_args(argv):
                    help="path override: comma-separated x0,y0,x1,y1,... in DEM coordinates (lon,lat)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the mission (s)")
     p.add_argument("--no-metrics", action="store_true", help="do not run the metrics monitor")
+    p.add_argument("--bag-dir", type=Path, default=Path("bags"), help="folder for the run's bag (default bags/)")
+    p.add_argument("--no-record", action="store_true", help="do not record a bag")
+    p.add_argument("--out", type=Path, default=Path("out/mission"),
+                   help="folder for the figures and metrics.json made from the bag (default out/mission)")
     args = p.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         p.error("--domain-id must be in 0..101")
@@ -80,11 +88,13 @@ def overrides_document(args, processes) -> dict:
         common["terrain.waypoints"] = parse_waypoints(args.waypoints)
     doc = {}
     for name, _module, _extra in processes:
+        if name == "recorder":
+            continue  # wall-clock timers: under sim time it would wait for a /clock nobody sends yet
         params = copy.deepcopy(common)  # no shared objects: rcl's YAML parser rejects aliases
         if name == "sim":
             params["node.mode"] = args.mode
-            if not args.no_metrics:  # the monitor must see the very first state
-                params["node.start_subscribers"] = 2
+            # Everyone who must see the very first state: guidance, monitor, recorder.
+            params["node.start_subscribers"] = 1 + (not args.no_metrics) + (not args.no_record)
         if params:
             doc[name] = {"ros__parameters": params}
     return doc
@@ -173,7 +183,13 @@ class _Monitor:
 def main(argv=None, extra=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     cfg_dir = (args.config_dir or config_dir()).resolve()
-    processes = PROCESSES + list(extra or [])
+    bag, recorder = None, []
+    if not args.no_record:
+        bag = (args.bag_dir / time.strftime("mission_%Y%m%d-%H%M%S.mcap")).resolve()
+        bag.parent.mkdir(parents=True, exist_ok=True)
+        # First, so it is subscribed before anything is published.
+        recorder = [("recorder", "tfnmpc_ros.bag.recorder", ["-p", f"output:={bag}"])]
+    processes = recorder + PROCESSES + list(extra or [])
     tmp = tempfile.TemporaryDirectory(prefix="tfnmpc_mission_")
     try:
         doc = overrides_document(args, processes)
@@ -193,12 +209,28 @@ def main(argv=None, extra=None) -> int:
         tmp.cleanup()
         return 2
     try:
-        return _run(args, commands, config)
+        rc = _run(args, commands, config, report_metrics=bag is None)
+        if bag is not None and bag.exists():
+            rc = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else [])) or rc
+        return rc
     finally:
         tmp.cleanup()
 
 
-def _run(args, commands, config) -> int:
+def _report_bag(bag: Path, out: Path, params_files) -> int:
+    """Figures + metrics from the recorded bag; 1 if the bag shows a failed run."""
+    from .bag.report import BagError, report
+
+    print(f"[launcher] bag: {bag}", flush=True)
+    try:
+        metrics = report(bag, out, params_files=params_files)
+    except BagError as exc:
+        print(f"[launcher] cannot report on the bag: {exc}", flush=True)
+        return 1
+    return 0 if metrics.get("reached_end") and not metrics.get("bound_violated") else 1
+
+
+def _run(args, commands, config, report_metrics: bool = True) -> int:
 
     env = dict(os.environ)
     if args.domain_id is not None:
@@ -265,7 +297,8 @@ def _run(args, commands, config) -> int:
     ok = reason == "sim finished" and all(code == 0 for code in rc.values())
     print("[launcher] exit codes: " + ", ".join(f"{n}={rc[n]}" for n, _c in commands), flush=True)
     if monitor is not None:
-        ok = _report(monitor, config) and ok
+        if report_metrics:
+            ok = _report(monitor, config) and ok
         monitor.close()
     if reason == "interrupted" and all(code == 0 for code in rc.values()):
         return 130  # stopped cleanly by Ctrl-C / SIGTERM before the end of the path

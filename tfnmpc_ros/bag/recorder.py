@@ -296,8 +296,7 @@ def main(args: Optional[list] = None) -> int:
         return 2
     finally:
         if node is not None:
-            counts = node.close()
-            print(summary_text(node.output_path, counts), flush=True)
+            node.close()  # logs the per-topic counts
         executor.shutdown()
         if node is not None:
             node.destroy_node()
