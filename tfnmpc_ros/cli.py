@@ -6,6 +6,7 @@
   tfnmpc mission the ROS 2 system as separate processes (see launcher.py)
   tfnmpc report  a recorded bag -> figures + metrics (bag/report.py)
   tfnmpc replay-check  a recorded bag through a fresh guidance; max command difference (bag/replay_check.py)
+  tfnmpc play / record / recover   bag player, recorder, recovery of a killed recording (bag/)
 
 Every command takes `--params FILE` (repeatable; ROS params-file YAML, e.g. config/*.yaml) and exits 2
 with a one-line message naming the file/field/value on bad input.
@@ -207,12 +208,17 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-# Subcommands whose own parsers take the rest of the command line: name -> (module, help).
+# Subcommands whose own parsers take the rest of the command line: name -> (module, help). The ROS
+# executables (in FULL_ARGV) take a full argv, program name first, as rclpy does.
 PASS_THROUGH = {
     "mission": ("tfnmpc_ros.launcher", "run the ROS 2 system as separate processes"),
     "report": ("tfnmpc_ros.bag.report", "figures and metrics from a bag"),
     "replay-check": ("tfnmpc_ros.bag.replay_check", "re-run a bag's states through a fresh guidance"),
+    "play": ("tfnmpc_ros.bag.player", "republish a bag on live topics with its timing"),
+    "record": ("tfnmpc_ros.bag.recorder", "record topics to an MCAP bag (ROS arguments: --ros-args -p ...)"),
+    "recover": ("tfnmpc_ros.bag.recover", "make a bag cut short by SIGKILL indexed and readable again"),
 }
+FULL_ARGV = ("play", "record")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] in PASS_THROUGH:
         import importlib
 
-        return importlib.import_module(PASS_THROUGH[argv[0]][0]).main(argv[1:])
+        rest = argv if argv[0] in FULL_ARGV else argv[1:]
+        return importlib.import_module(PASS_THROUGH[argv[0]][0]).main(rest)
     args = build_parser().parse_args(argv)
     from .core.ocp import GuidanceError
 
