@@ -22,10 +22,12 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-rasterio</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- mcap and mcap-ros2-support (bag recording/replay) have no rosdep key we know of: they come from
+       PyPI, pinned in requirements.txt. -->
   <exec_depend>python3-zstandard</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- Test-only, from PyPI (requirements-test.txt): rosbags, pytest-timeout, colcon-common-extensions. -->
 
   <export>
     <build_type>ament_python</build_type>
