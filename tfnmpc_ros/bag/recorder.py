@@ -25,6 +25,7 @@ SIGKILL at most the last open chunk is lost; see recover.py for making such a fi
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import signal
@@ -86,6 +87,32 @@ def resolve_output(output: str, now: Optional[datetime] = None) -> Path:
     return candidate
 
 
+@dataclass(frozen=True)
+class RecorderSettings:
+    """Recorder parameters (ROS parameter names = field names); the one place their defaults live."""
+
+    output: str = "bags"
+    topics: tuple = tuple(DEFAULT_TOPICS)
+    all_topics: bool = False
+    poll_period_s: float = 0.25
+    flush_period_s: float = DEFAULT_FLUSH_PERIOD_S
+    chunk_size: int = DEFAULT_CHUNK_SIZE
+    compression: str = "zstd"
+    queue_depth: int = 1000
+
+    def __post_init__(self) -> None:
+        if not self.output:
+            raise ValueError("recorder parameter output must not be empty")
+        for name in ("poll_period_s", "flush_period_s"):
+            if not getattr(self, name) >= 0.01:
+                raise ValueError(f"recorder parameter {name} must be >= 0.01 s, got {getattr(self, name)}")
+        for name in ("chunk_size", "queue_depth"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"recorder parameter {name} must be >= 1, got {getattr(self, name)}")
+        if self.compression not in ("zstd", "lz4", "none"):
+            raise ValueError(f"recorder parameter compression must be zstd, lz4 or none, got {self.compression!r}")
+
+
 @dataclass
 class _Recorded:
     subscription: object
@@ -101,17 +128,25 @@ class Recorder(Node):
     def __init__(self, node_name: str = "recorder", *, output: Optional[str] = None,
                  topics: Optional[Iterable[str]] = None, all_topics: bool = False, **node_kwargs):
         super().__init__(node_name, **node_kwargs)
-        p = self.declare_parameter
-        output = p("output", output if output is not None else "bags").value
+        given = {"output": output, "topics": tuple(topics) if topics is not None else None,
+                 "all_topics": all_topics or None}
+        defaults = dataclasses.replace(RecorderSettings(), **{k: v for k, v in given.items() if v is not None})
+        values = {}
+        for f in dataclasses.fields(RecorderSettings):
+            default = getattr(defaults, f.name)
+            values[f.name] = self.declare_parameter(
+                f.name, list(default) if isinstance(default, tuple) else default).value
+        settings = RecorderSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+        self.settings = settings
+        output = settings.output
         # Graph names are absolute; accept "tfnmpc/state" for "/tfnmpc/state".
-        self.topic_names = [t if t.startswith("/") else "/" + t
-                            for t in p("topics", list(topics or DEFAULT_TOPICS)).value if t]
-        self.all_topics = bool(p("all_topics", bool(all_topics)).value)
-        poll_period = float(p("poll_period_s", 0.25).value)
-        flush_period = max(0.01, float(p("flush_period_s", DEFAULT_FLUSH_PERIOD_S).value))
-        chunk_size = int(p("chunk_size", DEFAULT_CHUNK_SIZE).value)
-        compression = str(p("compression", "zstd").value)
-        self.queue_depth = int(p("queue_depth", 1000).value)
+        self.topic_names = [t if t.startswith("/") else "/" + t for t in settings.topics if t]
+        self.all_topics = settings.all_topics
+        poll_period = settings.poll_period_s
+        flush_period = settings.flush_period_s
+        chunk_size = settings.chunk_size
+        compression = settings.compression
+        self.queue_depth = settings.queue_depth
 
         self.output_path = resolve_output(output)
         self._writer = BagWriter(self.output_path, chunk_size=chunk_size,
@@ -291,7 +326,7 @@ def main(args: Optional[list] = None) -> int:
             executor.spin_once(timeout_sec=0.1)
         if rclpy.ok():
             drain(executor, node, abort=lambda: len(received) > 1)
-    except FileExistsError as exc:
+    except (FileExistsError, ValueError) as exc:
         print(f"recorder: {exc}", file=sys.stderr)
         return 2
     finally:
