@@ -62,3 +62,13 @@ def wait_for_subscribers(executor, publisher, count: int = 1, timeout_s: float =
 def wait_for_publishers(executor, subscription, count: int = 1, timeout_s: float = 10.0) -> None:
     assert spin_until(executor, lambda: subscription.get_publisher_count() >= count, timeout_s), \
         f"no publisher matched {subscription.topic_name} within {timeout_s} s"
+
+
+def wait_for(predicate, timeout=10.0) -> bool:
+    """Poll `predicate` (no spinning: for nodes spun elsewhere) until true or `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True

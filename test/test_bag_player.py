@@ -18,6 +18,7 @@ from std_msgs.msg import Float64MultiArray
 from tfnmpc_ros.bag import qos
 from tfnmpc_ros.bag.player import BagPlayer, parse_remaps, split_ros_args
 from tfnmpc_ros.bag.writer import BagWriter
+from ros_helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = str(60 + (os.getpid() % 10) * 3 + 2)  # see test_bag_roundtrip.py
@@ -61,15 +62,6 @@ def bag_times():
         t += GAPS_MS[i % len(GAPS_MS)] * 1_000_000
         out.append(t)
     return out
-
-
-def wait_for(predicate, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 class Listener:

@@ -24,6 +24,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS, Recorder
 from tfnmpc_ros.bag.schema import message_definition, type_hash
+from ros_helpers import wait_for
 
 # Other runs of this suite may share the machine: spread domains over 60-89 by pid (one per
 # module: +0 here, +1 signals, +2 player) and put our topics under a per-process prefix so that a
@@ -44,15 +45,6 @@ def ros_env(tmp_path, monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", DOMAIN_ID)
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
-
-
-def wait_for(predicate, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def stamp(msg_header, i):

@@ -25,6 +25,7 @@ from std_msgs.msg import Float64MultiArray
 
 from tfnmpc_ros.bag.reader import has_summary
 from tfnmpc_ros.bag.recover import recover
+from ros_helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = str(60 + (os.getpid() % 10) * 3 + 1)  # see test_bag_roundtrip.py
@@ -45,15 +46,6 @@ def ros_env(tmp_path, monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
     monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-
-
-def wait_for(predicate, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def make(cls, seq):
