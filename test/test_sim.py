@@ -59,3 +59,21 @@ def test_metrics_detect_violations_and_bounds():
     assert m["max_speed_violation_mps"] == pytest.approx(0.5)
     assert m["bound_violated"]
     assert m["solve_time_median_ms"] == pytest.approx(2.0)
+
+
+def test_closed_loop_on_steep_dem_path_holds_every_bound():
+    """Across the ridges the inputs saturate for most of the flight; the bounds still hold."""
+    from pathlib import Path
+
+    from tfnmpc_ros.core.metrics import metrics_for_run
+    from tfnmpc_ros.core.params import load_config
+    from tfnmpc_ros.core.terrain import fit_from_params
+
+    cfg = load_config([Path(__file__).resolve().parents[1] / "config" / "ridge_path.yaml"])
+    fit = fit_from_params(cfg.terrain, cfg.base_dir)
+    log = run_closed_loop(cfg, fit.model)
+    m = metrics_for_run(log, fit, cfg)
+    assert m["reached_end"] and m["solver_failures"] == 0
+    assert m["on_bound_fraction"] > 0.5
+    assert m["max_input_violation_n"] <= 1e-6 and m["max_speed_violation_mps"] <= 1e-6
+    assert m["speed_min_mps"] >= 22.0 - 1e-6
