@@ -97,7 +97,8 @@ def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
     node = None
     try:
         node = rclpy.create_node("signals_pub", context=ctx)
-        pubs = {t: node.create_publisher(cls, PREFIX + t, 10)
+        # Deep queues: this test is about finalisation, not about a loaded CPU overrunning depth 10.
+        pubs = {t: node.create_publisher(cls, PREFIX + t, 1000)
                 for t, (cls, _) in {**MAIN, **KILLED}.items()}
         latched = node.create_publisher(
             Float64MultiArray, PREFIX + LATCHED,

@@ -135,6 +135,11 @@ def _stop(children: list[_Child]) -> None:
         alive = [c for c in children if c.proc.poll() is None]
         if not alive:
             return
+        if sig == signal.SIGTERM:  # still alive after SIGINT: get its stacks into the log first
+            for c in alive:
+                print(f"[launcher] {c.name} did not stop on SIGINT; its stacks:", flush=True)
+                c.proc.send_signal(signal.SIGUSR1)
+            time.sleep(0.5)
         for c in alive:
             try:
                 c.proc.send_signal(sig)

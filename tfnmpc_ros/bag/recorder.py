@@ -26,6 +26,7 @@ SIGKILL at most the last open chunk is lost; see recover.py for making such a fi
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import functools
 import importlib
 import signal
@@ -308,6 +309,7 @@ def main(args: Optional[list] = None) -> int:
     # Our own handlers: rclpy's SIGINT handler would shut the context down under us; here a
     # signal only ends the spin loop, and the file is finalised before anything is torn down.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # the launcher's "why are you stuck?"
     stop = threading.Event()
     received = []  # a second signal also cuts the final drain short
 

@@ -10,7 +10,11 @@ parameter; as an executable the node then logs it and exits with code 2.
 from __future__ import annotations
 
 import array
+import faulthandler
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -68,24 +72,34 @@ def run_node(factory, name: str, argv=None) -> int:
     """Entry point: init rclpy from argv, build the node, spin a SingleThreadedExecutor.
 
     Exits 0 on SIGINT/SIGTERM or when the node sets `finished` (its `exit_code` is returned), 2 on a
-    configuration error.
+    configuration error. SIGUSR1 dumps every thread's stack to stderr (the launcher sends it to a node
+    that ignores SIGINT, so the hang is in the log). Teardown is bounded: if destroying the node and the
+    DDS participant takes longer than TEARDOWN_S (rarely seen on this middleware as peers vanish at
+    the same time), the stacks are dumped and the process exits with its result code anyway.
     """
     args = sys.argv if argv is None else argv
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         rclpy.init(args=args)
     except Exception as exc:  # e.g. an unparsable params file: rcl raises RCLError
         print(f"{name}: cannot initialise ROS: {exc}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
+    handles: dict[str, Any] = {}
+    code = _spin(factory, name, handles)
+    _bounded_teardown(handles.get("executor"), handles.get("node"), name, code)
+    return code
+
+
+def _spin(factory, name: str, handles: dict) -> int:
+    """Build and spin the node until shutdown or `finished`; returns the exit code."""
     logger = rclpy.logging.get_logger(name)
-    node = None
-    executor = None
     try:
         try:
-            node = factory()
+            node = handles["node"] = factory()
         except (ConfigError, ValueError, OSError) as exc:
             logger.error(f"start-up failed: {exc}")
             return EXIT_CONFIG_ERROR
-        executor = SingleThreadedExecutor()
+        executor = handles["executor"] = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, "finished", False):
             executor.spin_once(timeout_sec=0.1)
@@ -102,12 +116,30 @@ def run_node(factory, name: str, argv=None) -> int:
             return 0  # a callback was mid-publish when SIGINT shut the context down: a clean stop
         logger.error(f"failed: {type(exc).__name__}: {exc}")
         return 1
-    finally:
+
+
+TEARDOWN_S = 3.0
+
+
+def _bounded_teardown(executor, node, name: str, code: int) -> None:
+    done = threading.Event()
+
+    def watchdog():
+        if not done.wait(TEARDOWN_S):
+            print(f"{name}: teardown took longer than {TEARDOWN_S} s; stacks follow, forcing exit {code}",
+                  file=sys.stderr, flush=True)
+            faulthandler.dump_traceback(all_threads=True)
+            os._exit(code)
+
+    threading.Thread(target=watchdog, daemon=True).start()
+    try:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    finally:
+        done.set()
 
 
 def package_root() -> Path:
