@@ -85,3 +85,15 @@ def test_config_from_flat_rejects_unknown_section():
         Config.from_flat({"foo": 1.0})
     with pytest.raises(ConfigError, match="vehicle.min_speed_mps .* exceeds"):
         Config.from_flat({"vehicle.min_speed_mps": 30.0})
+
+
+def test_shipped_config_files_keep_the_papers_values():
+    """config/*.yaml may restate values for readers, but must not drift from the dataclass defaults."""
+    from pathlib import Path
+
+    cfg_dir = Path(__file__).resolve().parents[1] / "config"
+    files = [cfg_dir / f for f in ("vehicle.yaml", "terrain_server.yaml", "guidance.yaml", "sim.yaml")]
+    cfg = load_config(files)
+    default = Config()
+    assert (cfg.vehicle, cfg.guidance, cfg.terrain, cfg.sim) == (
+        default.vehicle, default.guidance, default.terrain, default.sim)
