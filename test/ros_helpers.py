@@ -72,3 +72,12 @@ def wait_for(predicate, timeout=10.0) -> bool:
             return False
         time.sleep(0.01)
     return True
+
+
+def isolate_ros(monkeypatch, tmp_path, domain_id) -> None:
+    """This test's own DDS domain, loopback discovery, logs under tmp; children import the source tree."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
+    monkeypatch.setenv("PYTHONPATH", root + os.pathsep + os.environ.get("PYTHONPATH", ""))

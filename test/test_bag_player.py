@@ -4,7 +4,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 from statistics import median
 
@@ -18,7 +17,7 @@ from std_msgs.msg import Float64MultiArray
 from tfnmpc_ros.bag import qos
 from tfnmpc_ros.bag.player import BagPlayer, parse_remaps, split_ros_args
 from tfnmpc_ros.bag.writer import BagWriter
-from ros_helpers import wait_for
+from ros_helpers import isolate_ros, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = str(60 + (os.getpid() % 10) * 3 + 2)  # see test_bag_roundtrip.py
@@ -32,10 +31,7 @@ N = 40
 
 @pytest.fixture(autouse=True)
 def ros_env(tmp_path, monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", DOMAIN_ID)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
-    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    isolate_ros(monkeypatch, tmp_path, DOMAIN_ID)
 
 
 @pytest.fixture()

@@ -24,7 +24,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS, Recorder
 from tfnmpc_ros.bag.schema import message_definition, type_hash
-from ros_helpers import wait_for
+from ros_helpers import isolate_ros, wait_for
 
 # Other runs of this suite may share the machine: spread domains over 60-89 by pid (one per
 # module: +0 here, +1 signals, +2 player) and put our topics under a per-process prefix so that a
@@ -42,9 +42,7 @@ LATCHED = "/tfnmpc/terrain_model"
 
 @pytest.fixture(autouse=True)
 def ros_env(tmp_path, monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", DOMAIN_ID)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
+    isolate_ros(monkeypatch, tmp_path, DOMAIN_ID)
 
 
 def stamp(msg_header, i):

@@ -25,7 +25,7 @@ from std_msgs.msg import Float64MultiArray
 
 from tfnmpc_ros.bag.reader import has_summary
 from tfnmpc_ros.bag.recover import recover
-from ros_helpers import wait_for
+from ros_helpers import isolate_ros, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = str(60 + (os.getpid() % 10) * 3 + 1)  # see test_bag_roundtrip.py
@@ -42,10 +42,7 @@ LATCHED = "/tfnmpc/terrain_model"
 
 @pytest.fixture(autouse=True)
 def ros_env(tmp_path, monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", DOMAIN_ID)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros_log"))
-    monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    isolate_ros(monkeypatch, tmp_path, DOMAIN_ID)
 
 
 def make(cls, seq):

@@ -51,6 +51,19 @@ class TerrainError(ValueError):
     """The terrain path, fit settings or model are invalid. The message names the value/file."""
 
 
+def _waypoint_array(waypoints, source: str) -> np.ndarray:
+    """(K, 2) float array of finite waypoints (a flat x0, y0, x1, y1, ... list is accepted)."""
+    points = np.array(waypoints, dtype=float)
+    if points.ndim == 1 and points.size % 2 == 0:
+        points = points.reshape(-1, 2)
+    if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 2:
+        raise TerrainError(f"{source}: waypoints must be at least two (x, y) pairs, got "
+                           f"shape {np.shape(waypoints)}")
+    if not np.all(np.isfinite(points)):
+        raise TerrainError(f"{source}: waypoints must be finite, got {points.tolist()}")
+    return points
+
+
 @dataclass(frozen=True, eq=False)
 class HorizontalPath:
     """Polyline through `waypoints` (K, 2) in DEM coordinates, measured in metres in `frame`."""
@@ -62,14 +75,7 @@ class HorizontalPath:
     cumulative_m: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        points = np.array(self.waypoints, dtype=float)
-        if points.ndim == 1 and points.size % 2 == 0:
-            points = points.reshape(-1, 2)
-        if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 2:
-            raise TerrainError(f"{self.source}: waypoints must be at least two (x, y) pairs, got "
-                               f"shape {np.shape(self.waypoints)}")
-        if not np.all(np.isfinite(points)):
-            raise TerrainError(f"{self.source}: waypoints must be finite, got {points.tolist()}")
+        points = _waypoint_array(self.waypoints, self.source)
         east, north = self.frame.forward(points[:, 0], points[:, 1])
         metric = np.column_stack([east, north])
         keep = np.ones(len(points), dtype=bool)
@@ -90,14 +96,7 @@ class HorizontalPath:
         Every waypoint must lie inside the DEM's pixel-centre extent; the frame's maps are affine,
         so the whole polyline then lies inside as well.
         """
-        points = np.asarray(waypoints, dtype=float)
-        if points.ndim == 1 and points.size % 2 == 0:
-            points = points.reshape(-1, 2)
-        if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 2:
-            raise TerrainError(f"{dem.source}: waypoints must be at least two (x, y) pairs, got "
-                               f"shape {np.shape(waypoints)}")
-        if not np.all(np.isfinite(points)):
-            raise TerrainError(f"{dem.source}: waypoints must be finite, got {points.tolist()}")
+        points = _waypoint_array(waypoints, dem.source)
         xmin, xmax, ymin, ymax = dem.extent
         for k, (x, y) in enumerate(points):
             if not (xmin <= x <= xmax and ymin <= y <= ymax):
