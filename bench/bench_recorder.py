@@ -2,7 +2,8 @@
 
     python bench/bench_recorder.py [--count 20000] [--type clock|odometry|path]
 
-Publishes a burst as fast as possible (publisher depth = burst, so nothing is dropped on the
+Publishes a burst as fast as possible to a plain counting subscription (the baseline) and then to the
+recorder (publisher depth = burst, so nothing is dropped on the
 sending side), then reports how long the recorder needed to write all of them. Our nominal
 load is ~1.1 kHz (1 kHz /clock in accelerated runs + 50 Hz state + 10 Hz topics).
 """
@@ -45,6 +46,19 @@ def make(kind, i):
     return m
 
 
+def burst(pub, msgs, received) -> tuple[float, float]:
+    """Publish `msgs` back to back; (publish time, time until `received()` has them all)."""
+    while pub.get_subscription_count() == 0:
+        time.sleep(0.01)
+    t0 = time.perf_counter()
+    for m in msgs:
+        pub.publish(m)
+    t_pub = time.perf_counter() - t0
+    while received() < len(msgs) and time.perf_counter() - t0 < 120:
+        time.sleep(0.005)
+    return t_pub, time.perf_counter() - t0
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--count", type=int, default=20000)
@@ -54,31 +68,38 @@ def main():
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     pub_node = rclpy.create_node("bench_pub", context=ctx)
-    msg = make(args.type, 0)
-    pub = pub_node.create_publisher(type(msg), "/bench", QoSProfile(depth=args.count))
+    msgs = [make(args.type, i) for i in range(args.count)]
+    cls = type(msgs[0])
+    qos = QoSProfile(depth=args.count)
+
+    # Baseline, same run: a plain rclpy raw subscription, one callback per message, that only counts.
+    base_node = rclpy.create_node("bench_baseline", context=ctx)
+    got = [0]
+    base_node.create_subscription(cls, "/bench_base", lambda _b: got.__setitem__(0, got[0] + 1), qos,
+                                  raw=True)
+    base_pub = pub_node.create_publisher(cls, "/bench_base", qos)
     rec = Recorder(context=ctx, output=str(out), topics=["/bench"],
                    parameter_overrides=[Parameter("queue_depth", value=args.count)])
+    pub = pub_node.create_publisher(cls, "/bench", qos)
     ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(base_node)
     ex.add_node(rec)
     thread = threading.Thread(target=ex.spin, daemon=True)
     thread.start()
-    while pub.get_subscription_count() == 0:
-        time.sleep(0.01)
-    msgs = [make(args.type, i) for i in range(args.count)]
-    t0 = time.perf_counter()
-    for m in msgs:
-        pub.publish(m)
-    t_pub = time.perf_counter() - t0
-    while rec.counts()["/bench"] < args.count and time.perf_counter() - t0 < 120:
-        time.sleep(0.005)
-    t_rec = time.perf_counter() - t0
+    _, t_base = burst(base_pub, msgs, lambda: got[0])
+    t_pub, t_rec = burst(pub, msgs, lambda: rec.counts().get("/bench", 0))
     n = rec.counts()["/bench"]
     ex.shutdown()
     thread.join()
     rec.close()
-    print(f"{args.type}: published {args.count} in {t_pub:.2f} s; recorded {n} after "
+    print(f"{args.type}: baseline (plain raw subscription, counting only): {got[0]} in {t_base:.2f} s -> "
+          f"{got[0] / t_base:.0f} msg/s")
+    print(f"{args.type}: recorder: published {args.count} in {t_pub:.2f} s; recorded {n} after "
           f"{t_rec:.2f} s -> {n / t_rec:.0f} msg/s; file {out.stat().st_size / 1e6:.2f} MB")
+    print(f"ratio recorder/baseline throughput: {(n / t_rec) / (got[0] / t_base):.2f}; "
+          f"headroom over the nominal ~1.1 kHz load: {n / t_rec / 1100:.0f}x")
     rec.destroy_node()
+    base_node.destroy_node()
     pub_node.destroy_node()
     rclpy.shutdown(context=ctx)
 
