@@ -2,10 +2,10 @@
 
     python bench/bench_recorder.py [--count 20000] [--type clock|odometry|path]
 
-Publishes a burst as fast as possible to a plain counting subscription (the baseline) and then to the
-recorder (publisher depth = burst, so nothing is dropped on the
-sending side), then reports how long the recorder needed to write all of them. Our nominal
-load is ~1.1 kHz (1 kHz /clock in accelerated runs + 50 Hz state + 10 Hz topics).
+Publishes a burst as fast as possible (publisher depth = burst, so nothing is dropped on the sending
+side) first to a plain counting raw subscription (the baseline, same run), then to the recorder, and
+reports both rates and their ratio. Our nominal load is ~1.1 kHz (1 kHz /clock in accelerated runs +
+50 Hz state + 10 Hz topics).
 """
 
 import argparse
