@@ -181,3 +181,25 @@ def test_tiny_campaign_writes_rows_and_is_reproducible(tmp_path, capsys):
     b = campaign.random_paths(load_dem(dem), 5, 7, 500.0, 100.0)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
     assert campaign.main(["--paths", "0"]) == 2
+
+
+def test_campaign_counts_clearance_failures_on_the_paths_the_optimum_keeps():
+    from tfnmpc_ros.campaign import METRIC_COLUMNS, summarise
+
+    def row(path, design, clearance):
+        r = {k: 1.0 for k in METRIC_COLUMNS}
+        r.update(path=path, design=design, error="", min_clearance_m=clearance)
+        return r
+
+    # path 0: all keep h_min; path 1: nobody can (the optimum is below too); path 2: only the optimum keeps it
+    rows = [row(0, "paper", 20.0), row(0, "terrain_safe", 20.0), row(0, "optimum", 20.0),
+            row(1, "paper", -5.0), row(1, "terrain_safe", 7.0), row(1, "optimum", 7.5),
+            row(2, "paper", 3.0), row(2, "terrain_safe", 9.4), row(2, "optimum", 9.6)]
+    text, out = summarise(rows, h_min=10.0)
+    assert out["terrain_safe"]["paths_below_h_min_tol"] == 2
+    assert out["terrain_safe"]["flyable_paths"] == 2
+    assert out["terrain_safe"]["paths_below_h_min_tol_flyable"] == 1   # path 2: 9.4 < 9.5 where 9.6 was kept
+    assert out["paper"]["paths_below_h_min_tol_flyable"] == 1
+    assert "flyable paths (the optimum keeps h_min - 0.5 m): 2" in text
+    _, no_opt = summarise([r for r in rows if r["design"] != "optimum"], h_min=10.0)
+    assert no_opt["terrain_safe"]["paths_below_h_min_tol_flyable"] is None

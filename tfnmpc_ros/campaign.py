@@ -13,8 +13,10 @@ same table. Designs:
 Output: DIR/campaign.csv (one row per path and design, inputs and metrics) and a printed summary.
 Rows are appended as runs finish, so an interrupted campaign keeps what it measured; `--resume` then
 skips the (path, design) runs already in DIR/campaign.csv for the same seed and length.
-Exit code 0 when every run finished and the terrain-safe design kept h_min - 0.5 m on every path,
-1 otherwise, 2 on bad input.
+A path is flyable when the whole-path optimum keeps h_min - 0.5 m on it (no guidance can do better
+with the same limits); the summary counts the designs' clearance failures on the flyable paths too.
+Exit code 0 when every run finished and the terrain-safe design kept h_min - 0.5 m on every flyable
+path (on every path when the optimum was not flown), 1 otherwise, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -132,6 +134,16 @@ def summarise(rows: list[dict], h_min: float) -> tuple[str, dict]:
             "solve_median_ms": float(np.nanmedian(col["solve_time_median_ms"])) if design != "optimum" else math.nan,
             "solve_p99_median_ms": float(np.nanmedian(col["solve_time_p99_ms"])) if design != "optimum" else math.nan,
         }
+    # A path is flyable when the whole-path optimum keeps h_min - tolerance on it: no guidance can do
+    # better with these limits, so the campaign's clearance target counts on those paths.
+    optimum_keeps = {r["path"] for r in rows if r["design"] == "optimum" and not r["error"]
+                     and float(r["min_clearance_m"]) >= h_min - CLEARANCE_TOLERANCE_M}
+    has_optimum = any(r["design"] == "optimum" and not r["error"] for r in rows)
+    for design, v in out.items():
+        below = {r["path"] for r in rows if r["design"] == design and not r["error"]
+                 and float(r["min_clearance_m"]) < h_min - CLEARANCE_TOLERANCE_M}
+        v["flyable_paths"] = len(optimum_keeps) if has_optimum else None
+        v["paths_below_h_min_tol_flyable"] = len(below & optimum_keeps) if has_optimum else None
     opt = out.get("optimum", {}).get("rms_median_m")
     lines = [f"{'design':<14}{'runs':>6}{'<h_min-0.5':>12}{'<terrain':>10}{'RMS med':>10}{'max med':>10}"
              f"{'worst clr':>11}{'±2 m med':>10}{'fails':>7}{'solve med':>11}{'p99 med':>9}{'RMS/opt':>9}"]
@@ -142,6 +154,10 @@ def summarise(rows: list[dict], h_min: float) -> tuple[str, dict]:
                      f"{v['within_2m_median']:>10.1%}{v['solver_failures']:>7}{v['solve_median_ms']:>11.2f}"
                      f"{v['solve_p99_median_ms']:>9.2f}{ratio:>9.3f}")
         v["rms_ratio_to_optimum"] = ratio
+    if has_optimum:
+        lines.append(f"flyable paths (the optimum keeps h_min - {CLEARANCE_TOLERANCE_M} m): {len(optimum_keeps)}; "
+                     + ", ".join(f"{d} below h_min - {CLEARANCE_TOLERANCE_M} m on {v['paths_below_h_min_tol_flyable']}"
+                                 for d, v in out.items() if d != "optimum") + " of them")
     return "\n".join(lines), out
 
 
@@ -229,10 +245,13 @@ def main(argv=None) -> int:
     for r in errors[:5]:
         print(f"tfnmpc campaign: path {r['path']} {r['design']}: {r['error']}", file=sys.stderr)
     safe = summary.get("terrain_safe", {})
-    if safe.get("paths_below_h_min_tol", 0):
+    # with the optimum flown, only the paths it keeps count (flyable); without it, every path
+    flyable = safe.get("paths_below_h_min_tol_flyable")
+    unsafe = safe.get("paths_below_h_min_tol", 0) if flyable is None else flyable
+    if unsafe:
         print(f"tfnmpc campaign: FAILED: the terrain-safe design went below h_min - {CLEARANCE_TOLERANCE_M} m "
-              f"on {safe['paths_below_h_min_tol']} paths", file=sys.stderr)
-    return 1 if errors or safe.get("paths_below_h_min_tol", 0) else 0
+              f"on {unsafe} {'flyable ' if flyable is not None else ''}paths", file=sys.stderr)
+    return 1 if errors or unsafe else 0
 
 
 if __name__ == "__main__":

@@ -127,11 +127,17 @@ class _Profile:
 def cmd_solve(args) -> int:
     from .core.model import STATE_NAMES, thrusts
     from .core.ocp import GuidanceOCP
+    from .core.plan import path_plan
+    from .core.terrain import TerrainModel
 
     cfg = _config(args)
     profile = _Profile(args.profile)
     ocp = GuidanceOCP(cfg.vehicle, cfg.guidance, cfg.aero, cfg.truth.pitch_offset_rad)
-    sol = ocp.solve(np.array(args.state, dtype=float), profile, floor=profile.floor)
+    terrain = TerrainModel(length_m=profile.length_m, coefficients=profile.coefficients)
+    # the path plan of the profile, as the guidance node makes it (core/plan.py)
+    plan = (path_plan(cfg, terrain, profile.floor) if cfg.guidance.plan_enabled
+            and (profile.floor is not None or not cfg.guidance.floor_enabled) else None)
+    sol = ocp.solve(np.array(args.state, dtype=float), profile, floor=profile.floor, plan=plan)
     thrust = (ocp.limits.thrusts(sol.X[0], sol.u0) if ocp.limits is not None
               else thrusts(sol.u0, cfg.vehicle).tolist())
     _write_json({

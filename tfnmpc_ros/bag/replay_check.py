@@ -118,13 +118,14 @@ def unrecorded_solves(solve_counts) -> int:
 def replay_run(run, config, reset_on_new_terrain: bool = True) -> ReplayResult:
     """Replay a report.RunData through a fresh GuidanceOCP built from `config`."""
     from ..core.ocp import GuidanceOCP
+    from ..core.plan import path_plan
     from ..core.terrain import TerrainModel
 
     ocp = GuidanceOCP(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
     K = len(run.u)
     replayed = np.empty((K, 2))
     current = None
-    terrain = None
+    terrain = plan = None
     resets = failures = 0
     for k in range(K):
         model = run.terrain_models[run.model_index[k]]
@@ -134,7 +135,10 @@ def replay_run(run, config, reset_on_new_terrain: bool = True) -> ReplayResult:
                 resets += 1
             current = model
             terrain = TerrainModel(length_m=model.length_m, coefficients=np.array(model.coefficients))
-        sol = ocp.solve(run.x[k], terrain, clearance_m=current.clearance_m, floor=current.floor)
+            # the guidance node's plan of this terrain (nodes/guidance.py), made the same way
+            plan = (path_plan(config, terrain, current.floor, current.clearance_m)
+                    if config.guidance.plan_enabled else None)
+        sol = ocp.solve(run.x[k], terrain, clearance_m=current.clearance_m, floor=current.floor, plan=plan)
         replayed[k] = sol.u0
         failures += not sol.success
     diffs = _abs_diff(replayed, run.u)

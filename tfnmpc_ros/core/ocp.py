@@ -95,11 +95,11 @@ class Transcription:
     guidance and the whole-path optimum. `nc` series slots, `nf` floor-table slots (0: no floor)."""
 
     def __init__(self, vehicle: VehicleParams, guidance: GuidanceParams, dts, nc: int, nf: int,
-                 limits=None):
+                 limits=None, terminal: bool = False):
         self.limits = limits    # exact_limits.ExactThrustLimits, or None for the paper's u box
         self.dts = np.asarray(dts, dtype=float)
         self.N = N = self.dts.size
-        self.nc, self.nf = nc, nf
+        self.nc, self.nf, self.terminal = nc, nf, terminal
         self.t = np.concatenate([[0.0], np.cumsum(self.dts)])
         self.nv = NU + NX + 1 + (1 if nf else 0)          # variables per stage: u, x, v, (s)
         self.ns = 1 + (1 if nf else 0)                    # soft constraints per stage
@@ -142,6 +142,15 @@ class Transcription:
                 # T_lo <= T(x_k, u_k) <= T_hi replaces eq (20)-(27) (exact_limits.py)
                 g.append(ca.vertcat(*limits.thrusts(x_k, u_k)))
             x_k = x_next
+        if terminal:
+            # terminal cost towards the path plan (plan.py): it stands in for the cost-to-go beyond the
+            # preview, which a vehicle with a push-over radius over 1 km needs. x_T is the plan's state
+            # one preview after the plan passed x_0's downrange; W its weights (no plan: W = 0).
+            W, x_T = ca.SX.sym("W_T", NX), ca.SX.sym("x_T", NX)
+            p += [W, x_T]
+            for i in range(NX):
+                J += W[i] * (x_k[i] - x_T[i]) ** 2
+                r.append(ca.sqrt(W[i]) * (x_k[i] - x_T[i]))
         self.w_sym, self.p_sym = ca.vertcat(*w), ca.vertcat(*p)
         # eq (34)
         self.nlp = {"x": self.w_sym, "p": self.p_sym, "f": J, "g": ca.vertcat(*g)}
@@ -199,7 +208,7 @@ class GuidanceOCP:
         self.nf = guidance.floor_window_points if guidance.floor_enabled else 0
         self.limits = limits_for(vehicle, guidance, aero, pitch_offset_rad)
         self.tr = tr = Transcription(vehicle, guidance, guidance.interval_lengths(), self.nc, self.nf,
-                                     self.limits)
+                                     self.limits, guidance.plan_enabled)
         self.N, self.t = tr.N, tr.t
         self.u_lo, self.u_hi = input_bounds(vehicle)
         self.weights = (guidance.weight_speed, guidance.weight_altitude, guidance.weight_u1, guidance.weight_u2)
@@ -237,7 +246,7 @@ class GuidanceOCP:
             self._backend.reset()
 
     def parameters(self, x0, length_m: float, clearance_m: float, coefficients, floor=None,
-                   min_clearance_m: float | None = None) -> np.ndarray:
+                   min_clearance_m: float | None = None, plan=None) -> np.ndarray:
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         c = np.asarray(coefficients, dtype=float).reshape(-1)
         if x0.shape != (NX,) or not np.all(np.isfinite(x0)):
@@ -265,6 +274,17 @@ class GuidanceOCP:
                 raise GuidanceError(f"minimum clearance h_min must be finite and >= 0, got {h_min}")
             f0, table = floor.window(float(x0[0]), self.nf)
             p += [[f0, floor.spacing_m, h_min], table]
+        if self.guidance.plan_enabled:
+            g = self.guidance
+            if plan is None or not plan.success:
+                p += [np.zeros(2 * NX)]
+            else:
+                W = [g.plan_weight_downrange, g.plan_weight_altitude, g.plan_weight_speed,
+                     g.plan_weight_flight_path]
+                x_T = plan.target(float(x0[0]), float(self.tr.t[-1]))
+                if self.nf:  # the target never below the floor: the terminal cost must not fight it
+                    x_T[1] = max(x_T[1], float(floor.at(x_T[0])) + h_min + g.plan_margin_m)
+                p += [W, x_T]
         return np.concatenate(p)
 
     def _initial_guess(self, x0: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -295,14 +315,17 @@ class GuidanceOCP:
         return tr.join(U, X, v, s)
 
     def solve(self, x0, terrain, clearance_m: float | None = None, floor=None,
-              min_clearance_m: float | None = None) -> GuidanceSolution:
+              min_clearance_m: float | None = None, plan=None) -> GuidanceSolution:
         """Solve eq (34) from state x0 over `terrain` (any object with length_m and coefficients).
 
         `floor` is the clearance floor (floor.FloorProfile) of the path; required when the guidance
-        was built with guidance.floor_enabled, ignored otherwise.
+        was built with guidance.floor_enabled, ignored otherwise. `plan` (plan.PlanProfile) is the
+        target of the terminal cost when guidance.plan_enabled; without one (or if its solve failed)
+        that cost is off.
         """
         h_c = self.guidance.clearance_m if clearance_m is None else clearance_m
-        p = self.parameters(x0, float(terrain.length_m), h_c, terrain.coefficients, floor, min_clearance_m)
+        p = self.parameters(x0, float(terrain.length_m), h_c, terrain.coefficients, floor, min_clearance_m,
+                            plan)
         x0 = p[:NX]
         tr = self.tr
         guess = self._initial_guess(x0, p)

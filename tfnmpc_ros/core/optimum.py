@@ -27,11 +27,14 @@ from .params import Config
 from .sim import RunLog, initial_guidance_state
 
 
-def whole_path_optimum(config: Config, terrain, floor=None, x0=None,
-                       max_iterations: int = 3000) -> tuple[RunLog, float]:
-    """Solve the whole flight offline: (RunLog like `run_closed_loop`, solver wall time in s)."""
+def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterations: int = 3000,
+                       step_s: float | None = None, tol: float = 1e-8) -> tuple[RunLog, float]:
+    """Solve the whole flight offline: (RunLog like `run_closed_loop`, solver wall time in s).
+
+    `step_s` (default guidance.step_s) is the interval of the grid; the path plan (plan.py) uses a
+    coarse one."""
     g = config.guidance
-    dt = g.step_s
+    dt = g.step_s if step_s is None else float(step_s)
     L = float(terrain.length_m)
     # With the exact thrust limits the vehicle may trade the (soft) V_min for altitude on climbs; the
     # grid then also covers a flight at 0.8 V_min.
@@ -60,7 +63,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None,
     w0 = tr.join(np.zeros((K, NU)), X, np.zeros(K), np.zeros(K))
     solver = ca.nlpsol("tfnmpc_optimum", "ipopt", tr.nlp, {
         "print_time": False,
-        "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": max_iterations,
+        "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iterations,
                   "bound_relax_factor": 0.0, "mu_strategy": "adaptive"}})
     t0 = time.perf_counter()
     sol = solver(x0=w0, p=p, lbx=tr.lbw, ubx=tr.ubw, lbg=tr.lbg, ubg=tr.ubg)

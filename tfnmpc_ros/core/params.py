@@ -171,6 +171,39 @@ class GuidanceParams:
         128,
         'floor samples the solver sees (window along the path)',
         lo=2, hi=100000)
+    # Path plan (core/plan.py): a coarse whole-path optimum flown once per path; its state at the end
+    # of the preview is the target of a terminal cost (the cost-to-go the preview cannot see).
+    plan_enabled: bool = param(
+        False,
+        'terminal cost towards a coarse whole-path plan (experimental, off by default: README)')
+    plan_step_s: float = param(
+        1.0,
+        'interval of the whole-path plan (s)',
+        lo=0.0, hi=100.0)
+    plan_max_iterations: int = param(
+        1000,
+        'iteration limit of the plan solve (IPOPT); a plan that does not converge is not used',
+        lo=1, hi=100000)
+    plan_margin_m: float = param(
+        2.0,
+        'the plan keeps this much above h_min, so tracking it never leans on the floor (m)',
+        lo=0.0, hi=1000.0)
+    plan_weight_downrange: float = param(
+        100.0,
+        'terminal weight on (p_x,N - p_x,plan)^2 (per m^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    plan_weight_altitude: float = param(
+        10000.0,
+        'terminal weight on (h_N - h_plan)^2 (per m^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    plan_weight_flight_path: float = param(
+        1000000.0,
+        'terminal weight on (gamma_N - gamma_plan)^2 (per rad^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    plan_weight_speed: float = param(
+        1.0,
+        'terminal weight on (V_N - V_plan)^2 (per (m/s)^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
     weight_speed: float = param(
         0.01,
         'cost weight w_VT on (V_T - V_bar)^2, eq (33), Table 2',
@@ -207,8 +240,8 @@ class GuidanceParams:
     INPUT_CONSTRAINTS = ("paper", "exact")
 
     def __post_init__(self) -> None:
-        _positive(self, "step_s", "clearance_m", "tolerance", "coarse_step_s")
-        for name in ("horizon_steps", "max_iterations"):
+        _positive(self, "step_s", "clearance_m", "tolerance", "coarse_step_s", "plan_step_s")
+        for name in ("horizon_steps", "max_iterations", "plan_max_iterations"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"guidance.{name} must be >= 1, got {getattr(self, name)}")
         if self.max_terrain_order < 0:
@@ -224,7 +257,8 @@ class GuidanceParams:
         if not (math.isfinite(self.min_clearance_m) and self.min_clearance_m >= 0):
             raise ConfigError(f"guidance.min_clearance_m must be finite and >= 0, got {self.min_clearance_m!r}")
         for name in ("weight_speed", "weight_altitude", "weight_u1", "weight_u2", "floor_weight_l1",
-                     "floor_weight_l2", "speed_weight_l1", "speed_weight_l2"):
+                     "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange", "plan_weight_altitude",
+                     "plan_weight_flight_path", "plan_weight_speed", "plan_margin_m"):
             w = getattr(self, name)
             if not (math.isfinite(w) and w >= 0):
                 raise ConfigError(f"guidance.{name} must be finite and >= 0, got {w!r}")
@@ -236,7 +270,7 @@ class GuidanceParams:
 
     def paper_design(self) -> "GuidanceParams":
         """These settings with the paper's own design: a uniform grid and no floor (config/paper.yaml)."""
-        return dataclasses.replace(self, fine_steps=self.horizon_steps, floor_enabled=False)
+        return dataclasses.replace(self, fine_steps=self.horizon_steps, floor_enabled=False, plan_enabled=False)
 
     def interval_lengths(self) -> tuple[float, ...]:
         """dt_0 .. dt_{N-1} of the horizon grid (s)."""

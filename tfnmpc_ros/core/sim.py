@@ -120,10 +120,13 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     if controller is None:
         from .ocp import GuidanceOCP
 
+        from .plan import path_plan
+
         ocp = GuidanceOCP(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
+        plan = path_plan(config, terrain, floor) if config.guidance.plan_enabled else None
 
         def controller(_t, x_g):
-            sol = ocp.solve(x_g, terrain, floor=floor)
+            sol = ocp.solve(x_g, terrain, floor=floor, plan=plan)
             return sol.u0, sol
 
     model = model or make_model(config)

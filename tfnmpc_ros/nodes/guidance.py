@@ -30,6 +30,7 @@ from collections import deque
 from dataclasses import dataclass
 import dataclasses
 import threading
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -45,6 +46,7 @@ from ..core.fallback import (choose_command, clip_to_bounds, predict_state, safe
 from ..core.model import thrusts
 from ..core.ocp import GuidanceOCP
 from ..core.params import ConfigError, param
+from ..core.plan import path_plan
 from ..core.terrain import TerrainModel
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
@@ -55,7 +57,11 @@ RELIABILITIES = ("best_effort", "reliable")
 # Applied in flight (a new solver is built in the background and swapped in at a tick).
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
     "weight_speed", "weight_altitude", "weight_u1", "weight_u2", "min_clearance_m",
-    "floor_weight_l1", "floor_weight_l2", "speed_weight_l1", "speed_weight_l2"))
+    "floor_weight_l1", "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange",
+    "plan_weight_altitude", "plan_weight_flight_path", "plan_weight_speed"))
+# Guidance parameters the path plan depends on (a change re-plans).
+PLAN_INPUTS = ("min_clearance_m", "weight_speed", "weight_altitude", "weight_u1", "weight_u2",
+               "floor_weight_l1", "floor_weight_l2", "speed_weight_l1", "speed_weight_l2")
 # Known but changed elsewhere: h_c is terrain_server's parameter and comes with the terrain model.
 FOREIGN_DYNAMIC = {"guidance.clearance_m": "h_c is set on terrain_server (its guidance.clearance_m) and "
                                            "reaches the guidance in /tfnmpc/terrain_model"}
@@ -113,6 +119,7 @@ class Guidance(Node):
         self.dt_ns = cv.s_to_ns(self.config.guidance.step_s)
         self.terrain: TerrainModel | None = None
         self.floor = None  # core.floor.FloorProfile of the current terrain model
+        self.path_plan = None  # core.plan.PlanProfile over the current terrain model (guidance.plan_enabled)
         self.clearance_m = self.config.guidance.clearance_m
         self.state: np.ndarray | None = None
         self.state_ns = -(1 << 62)
@@ -153,7 +160,29 @@ class Guidance(Node):
 
     # --- parameters ----------------------------------------------------------------------------
     def _solve_ocp(self, x, terrain, clearance_m=None, floor=None, min_clearance_m=None):
-        return self.ocp.solve(x, terrain, clearance_m=clearance_m, floor=floor, min_clearance_m=min_clearance_m)
+        return self.ocp.solve(x, terrain, clearance_m=clearance_m, floor=floor, min_clearance_m=min_clearance_m,
+                              plan=self.path_plan)
+
+    def _make_plan(self) -> None:
+        """The whole-path plan of the current terrain (core/plan.py), solved here in the executor:
+        a path change costs one plan solve (typically 0.2-2 s); ticks missed meanwhile are counted."""
+        self.path_plan = None
+        if not self.config.guidance.plan_enabled or self.terrain is None:
+            return
+        if self.config.guidance.floor_enabled and self.floor is None:
+            return
+        t0 = time.perf_counter()
+        try:
+            plan = path_plan(self.config, self.terrain, self.floor, self.clearance_m)
+        except Exception as exc:  # noqa: BLE001 - no plan: the guidance flies without the terminal cost
+            self.get_logger().error(f"path plan failed ({type(exc).__name__}: {exc}); flying without it")
+            return
+        if not plan.success:
+            self.get_logger().warning(f"path plan did not converge ({plan.status}); flying without it")
+        else:
+            self.get_logger().info(f"path plan: {plan.t[-1]:.1f} s over {plan.length_m:.0f} m "
+                                   f"in {time.perf_counter() - t0:.2f} s")
+        self.path_plan = plan
 
     def _floor_fn(self, p_x):
         """Required minimum altitude h_floor(p_x) + h_min of the current floor (for the safe command)."""
@@ -183,7 +212,10 @@ class Guidance(Node):
         ocp, guidance = self._pending_ocp
         self._pending_ocp = None
         self.ocp = ocp
+        old = self.config.guidance
         self.config = dataclasses.replace(self.config, guidance=guidance)
+        if any(getattr(old, n) != getattr(guidance, n) for n in PLAN_INPUTS):
+            self._make_plan()  # the plan keeps h_min + margin: a new h_min needs a new plan
         self.warm = False
         self.parameter_updates += 1
         self.get_logger().info(f"new guidance parameters in force (update {self.parameter_updates}), cold start")
@@ -235,6 +267,8 @@ class Guidance(Node):
             self._plan = None  # a plan over the old terrain must not outlive it
         self.terrain, self.clearance_m, self.floor = model, h_c, floor
         self.floor_fn = self._floor_fn if floor is not None else None
+        if changed or self.path_plan is None:
+            self._make_plan()
         self.get_logger().info(f"terrain model: L = {L:.1f} m, h_c = {h_c} m, n = {c.size - 1}, "
                                + (f"floor of {floor.values.size} samples" if floor is not None else "no floor"))
         if h_c != self.config.guidance.clearance_m:
