@@ -10,3 +10,4 @@
       step_s: 0.1
       fine_steps: 20
       floor_enabled: false
+      plan_enabled: false

@@ -24,6 +24,7 @@ from tfnmpc_ros.bag.writer import BagWriter
 from tfnmpc_ros.core.metrics import metrics_for_run
 from tfnmpc_ros.core.model import thrusts
 from tfnmpc_ros.core.ocp import GuidanceOCP
+from tfnmpc_ros.core.plan import path_plan
 from tfnmpc_ros.core.floor import floor_for_fit
 from tfnmpc_ros.core.params import load_config
 from tfnmpc_ros.core.sim import PointMassModel, Simulator, run_closed_loop
@@ -65,16 +66,21 @@ def core_run(change_at: int | None = None) -> CoreRun:
         models.append((change_at, L, h_c, c2, floor))
     ocp = GuidanceOCP(config.vehicle, config.guidance)
     tick_ns = cv.s_to_ns(config.guidance.step_s)
-    state = {"terrain": _decoded(L, h_c, c, floor)}
+    def decoded(*model):
+        terrain, clearance, floor_msg = _decoded(*model)
+        # the path plan as the guidance node makes it from the message (nodes/guidance.py)
+        return terrain, clearance, floor_msg, path_plan(config, terrain, floor_msg, clearance)
+
+    state = {"terrain": decoded(L, h_c, c, floor)}
 
     def controller(t, x_g):
         k = round(t / config.guidance.step_s)
         if change_at is not None and k == change_at:
-            state["terrain"] = _decoded(*models[1][1:])
+            state["terrain"] = decoded(*models[1][1:])
             ocp.reset()
         x, _stamp = cv.odometry_to_state(cv.state_to_odometry(x_g, k * tick_ns))
-        terrain, clearance, floor_msg = state["terrain"]
-        sol = ocp.solve(x, terrain, clearance_m=clearance, floor=floor_msg)
+        terrain, clearance, floor_msg, plan = state["terrain"]
+        sol = ocp.solve(x, terrain, clearance_m=clearance, floor=floor_msg, plan=plan)
         return sol.u0, sol
 
     log = run_closed_loop(config, fit.model, controller=controller, end_m=END_M)

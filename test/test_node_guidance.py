@@ -14,6 +14,7 @@ from tfnmpc_ros.core.model import input_bounds
 from tfnmpc_ros.core.floor import floor_for_fit
 from tfnmpc_ros.core.ocp import GuidanceOCP
 from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.plan import path_plan
 from tfnmpc_ros.core.sim import initial_guidance_state
 from tfnmpc_ros.core.terrain import fit_from_params
 from tfnmpc_ros.nodes import convert as cv
@@ -68,7 +69,8 @@ def test_commands_at_10hz_on_sim_time_equal_core(fit):
     assert np.all(u >= lo - 1e-8) and np.all(u <= hi + 1e-8)
     # Same state every tick, same warm-start chain: the core must give the same sequence.
     ocp = GuidanceOCP(config.vehicle, config.guidance)
-    expected = np.array([ocp.solve(x, fit.model, floor=floor).u0 for _ in stamps])
+    plan = path_plan(config, fit.model, floor)  # as the node plans the path on the terrain model
+    expected = np.array([ocp.solve(x, fit.model, floor=floor, plan=plan).u0 for _ in stamps])
     np.testing.assert_allclose(u, expected, rtol=0, atol=1e-9)
     T = np.array([cv.wrench_to_vector(m)[0] for m in thrusts])
     assert T.shape == u.shape and np.all(T >= -1e-8)

@@ -84,7 +84,7 @@ def test_terminal_cost_pulls_the_end_of_the_preview_towards_the_plan():
     assert off.success and on.success
     x_T = plan.target(x0[0], float(ocp.t[-1]))
     assert abs(on.X[-1, 1] - x_T[1]) < 0.2 * abs(off.X[-1, 1] - x_T[1])
-    assert on.u0[1] > off.u0[1]  # it starts to climb now
+    assert on.X[-1, 1] > off.X[-1, 1] + 10.0
     # without a plan (or with a failed one) the cost is off: the same solve as the plan-free guidance
     ocp.reset()
     none = ocp.solve(x0, GENTLE, floor=floor)
@@ -102,10 +102,10 @@ def test_terminal_target_never_below_the_floor():
     ocp = GuidanceOCP(config.vehicle, config.guidance)
     x0 = np.array([100.0, float(GENTLE.h_t(100.0)) + 30.0, 25.0, 0.0])
     p = ocp.parameters(x0, GENTLE.length_m, g.clearance_m, GENTLE.coefficients, floor, plan=low)
-    x_T = p[-NX:]
+    W, x_T = p[-3 * NX:-2 * NX], p[-2 * NX:-NX]  # sqrt(W), x_T, then the linear-growth scales
     assert x_T[1] == pytest.approx(float(floor.at(x_T[0])) + g.min_clearance_m + g.plan_margin_m)
-    np.testing.assert_allclose(p[-2 * NX:-NX], [g.plan_weight_downrange, g.plan_weight_altitude,
-                                                 g.plan_weight_speed, g.plan_weight_flight_path])
+    np.testing.assert_allclose(W ** 2, [g.plan_weight_downrange, g.plan_weight_altitude,
+                                   g.plan_weight_speed, g.plan_weight_flight_path])
 
 
 @pytest.mark.timeout(120)

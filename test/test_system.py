@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from ros_helpers import DOMAIN_ID, add, ros_context, spin_until
+from tfnmpc_ros.bag.replay_check import replay_tolerance_n
 from tfnmpc_ros.core.metrics import metrics_for_run
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.core.floor import floor_for_fit
@@ -60,7 +61,9 @@ def test_in_process_loop_matches_core_and_is_deterministic():
     assert abs(m1["altitude_error_rms_m"] - core["altitude_error_rms_m"]) <= 0.01 * core["altitude_error_rms_m"]
     assert m1["steps"] == log.u.shape[0]
     applied = np.array([u for _t, _x, u in s1.ticks])
-    np.testing.assert_allclose(applied, log.u, rtol=0, atol=1e-9)
+    # Same states, same solver: equal up to the solver's tolerance (the replay tolerance, 1e4 x
+    # guidance.tolerance: replay_check.py); round-off in the states reaches u through the terminal cost.
+    np.testing.assert_allclose(applied, log.u, rtol=0, atol=replay_tolerance_n(config.guidance))
 
     g2, s2, _m2 = fly_in_process()
     assert len(g1.commands) == len(g2.commands)

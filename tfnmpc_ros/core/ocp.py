@@ -143,14 +143,19 @@ class Transcription:
                 g.append(ca.vertcat(*limits.thrusts(x_k, u_k)))
             x_k = x_next
         if terminal:
-            # terminal cost towards the path plan (plan.py): it stands in for the cost-to-go beyond the
+            # Terminal cost towards the path plan (plan.py): it stands in for the cost-to-go beyond the
             # preview, which a vehicle with a push-over radius over 1 km needs. x_T is the plan's state
-            # one preview after the plan passed x_0's downrange; W its weights (no plan: W = 0).
-            W, x_T = ca.SX.sym("W_T", NX), ca.SX.sym("x_T", NX)
-            p += [W, x_T]
+            # one preview after the plan passed x_0's downrange; W its weights (no plan: W = 0). Each term
+            # is W e^2 near e = 0 and grows like 2 W delta |e| beyond delta, so its pull is bounded and
+            # the exact penalties of the floor and V_min outweigh it when the plan is out of reach.
+            # sqrt(W) is the parameter, so d/dp stays finite at W = 0
+            sqrt_W, x_T, delta = ca.SX.sym("sqrt_W_T", NX), ca.SX.sym("x_T", NX), ca.SX.sym("delta_T", NX)
+            p += [sqrt_W, x_T, delta]
             for i in range(NX):
-                J += W[i] * (x_k[i] - x_T[i]) ** 2
-                r.append(ca.sqrt(W[i]) * (x_k[i] - x_T[i]))
+                e = x_k[i] - x_T[i]
+                r_i = sqrt_W[i] * e / (1.0 + (e / delta[i]) ** 2) ** 0.25
+                J += r_i ** 2
+                r.append(r_i)
         self.w_sym, self.p_sym = ca.vertcat(*w), ca.vertcat(*p)
         # eq (34)
         self.nlp = {"x": self.w_sym, "p": self.p_sym, "f": J, "g": ca.vertcat(*g)}
@@ -276,15 +281,17 @@ class GuidanceOCP:
             p += [[f0, floor.spacing_m, h_min], table]
         if self.guidance.plan_enabled:
             g = self.guidance
+            delta = [g.plan_scale_downrange_m, g.plan_scale_altitude_m, g.plan_scale_speed_mps,
+                     g.plan_scale_flight_path_rad]
             if plan is None or not plan.success:
-                p += [np.zeros(2 * NX)]
+                p += [np.zeros(2 * NX), delta]
             else:
                 W = [g.plan_weight_downrange, g.plan_weight_altitude, g.plan_weight_speed,
                      g.plan_weight_flight_path]
                 x_T = plan.target(float(x0[0]), float(self.tr.t[-1]))
                 if self.nf:  # the target never below the floor: the terminal cost must not fight it
                     x_T[1] = max(x_T[1], float(floor.at(x_T[0])) + h_min + g.plan_margin_m)
-                p += [W, x_T]
+                p += [np.sqrt(W), x_T, delta]
         return np.concatenate(p)
 
     def _initial_guess(self, x0: np.ndarray, p: np.ndarray) -> np.ndarray:

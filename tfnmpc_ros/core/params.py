@@ -174,8 +174,8 @@ class GuidanceParams:
     # Path plan (core/plan.py): a coarse whole-path optimum flown once per path; its state at the end
     # of the preview is the target of a terminal cost (the cost-to-go the preview cannot see).
     plan_enabled: bool = param(
-        False,
-        'terminal cost towards a coarse whole-path plan (experimental, off by default: README)')
+        True,
+        'terminal cost towards a coarse whole-path plan of the path (core/plan.py)')
     plan_step_s: float = param(
         1.0,
         'interval of the whole-path plan (s)',
@@ -204,6 +204,16 @@ class GuidanceParams:
         1.0,
         'terminal weight on (V_N - V_plan)^2 (per (m/s)^2)',
         lo=0.0, hi=1000000000.0, dynamic=True)
+    # Beyond these deviations each terminal term grows linearly (its pull is bounded by 2 W delta).
+    plan_scale_downrange_m: float = param(
+        10.0, 'deviation of p_x,N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
+    plan_scale_altitude_m: float = param(
+        0.5, 'deviation of h_N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
+    plan_scale_speed_mps: float = param(
+        2.0, 'deviation of V_N beyond which its terminal cost grows linearly (m/s)', lo=0.0, hi=1e6, dynamic=True)
+    plan_scale_flight_path_rad: float = param(
+        0.005, 'deviation of gamma_N beyond which its terminal cost grows linearly (rad)', lo=0.0, hi=10.0,
+        dynamic=True)
     weight_speed: float = param(
         0.01,
         'cost weight w_VT on (V_T - V_bar)^2, eq (33), Table 2',
@@ -240,7 +250,8 @@ class GuidanceParams:
     INPUT_CONSTRAINTS = ("paper", "exact")
 
     def __post_init__(self) -> None:
-        _positive(self, "step_s", "clearance_m", "tolerance", "coarse_step_s", "plan_step_s")
+        _positive(self, "step_s", "clearance_m", "tolerance", "coarse_step_s", "plan_step_s", "plan_scale_downrange_m",
+                  "plan_scale_altitude_m", "plan_scale_speed_mps", "plan_scale_flight_path_rad")
         for name in ("horizon_steps", "max_iterations", "plan_max_iterations"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"guidance.{name} must be >= 1, got {getattr(self, name)}")
