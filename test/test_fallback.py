@@ -183,3 +183,33 @@ def test_infeasible_start_recovers_through_the_safe_command():
     assert modes == ["nmpc"] * 40
     assert speeds[0] > 1.0 and speeds[-1] == pytest.approx(0.0, abs=1e-6)
     assert x[2] >= V.min_speed_mps
+
+
+def test_core_closed_loop_never_flies_a_failed_solve(monkeypatch):
+    """run_closed_loop's default controller falls back like the guidance node: the previous plan."""
+    import dataclasses
+
+    from synthetic import GENTLE, floor_of
+    from tfnmpc_ros.core import ocp as ocp_module
+    from tfnmpc_ros.core.fallback import plan_input
+    from tfnmpc_ros.core.params import Config
+    from tfnmpc_ros.core.sim import run_closed_loop
+
+    solve, calls, sols = ocp_module.GuidanceOCP.solve, [0], []
+
+    def failing(self, *args, **kwargs):
+        sol = solve(self, *args, **kwargs)
+        calls[0] += 1
+        if calls[0] == 6:  # tick 5 fails, with a command that must not be flown
+            sol = dataclasses.replace(sol, success=False, status="Injected_Failure",
+                                      u0=np.array([50.0, -10.0]))
+        sols.append(sol)
+        return sol
+
+    monkeypatch.setattr(ocp_module.GuidanceOCP, "solve", failing)
+    config = Config()
+    log = run_closed_loop(config, GENTLE, end_m=100.0, floor=floor_of(GENTLE))
+    assert not log.success[5] and log.success[4] and log.success[6]
+    expected = plan_input(sols[4], config.guidance.step_s, config.guidance.step_s)
+    np.testing.assert_allclose(log.u[5], expected, atol=1e-12)
+    assert not np.allclose(log.u[5], [50.0, -10.0])
