@@ -58,7 +58,8 @@ RELIABILITIES = ("best_effort", "reliable")
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
     "weight_speed", "weight_altitude", "weight_u1", "weight_u2", "min_clearance_m",
     "floor_weight_l1", "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange",
-    "plan_weight_altitude", "plan_weight_flight_path", "plan_weight_speed"))
+    "plan_weight_altitude", "plan_weight_flight_path", "plan_weight_speed", "plan_scale_downrange_m",
+    "plan_scale_altitude_m", "plan_scale_speed_mps", "plan_scale_flight_path_rad"))
 # Guidance parameters the path plan depends on (a change re-plans).
 PLAN_INPUTS = ("min_clearance_m", "weight_speed", "weight_altitude", "weight_u1", "weight_u2",
                "floor_weight_l1", "floor_weight_l2", "speed_weight_l1", "speed_weight_l2")

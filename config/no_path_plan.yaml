@@ -1,0 +1,5 @@
+# The terrain-safe design without the path plan's terminal cost (README "Path plan"), for comparison:
+#   bash scripts/tfnmpc.sh run --params config/no_path_plan.yaml
+/**:
+  ros__parameters:
+    guidance.plan_enabled: false
