@@ -193,11 +193,11 @@ class GuidanceParams:
         'terminal weight on (p_x,N - p_x,plan)^2 (per m^2)',
         lo=0.0, hi=1000000000.0, dynamic=True)
     plan_weight_altitude: float = param(
-        10000.0,
+        1000.0,
         'terminal weight on (h_N - h_plan)^2 (per m^2)',
         lo=0.0, hi=1000000000.0, dynamic=True)
     plan_weight_flight_path: float = param(
-        1000000.0,
+        100000.0,
         'terminal weight on (gamma_N - gamma_plan)^2 (per rad^2)',
         lo=0.0, hi=1000000000.0, dynamic=True)
     plan_weight_speed: float = param(
@@ -208,11 +208,11 @@ class GuidanceParams:
     plan_scale_downrange_m: float = param(
         10.0, 'deviation of p_x,N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
     plan_scale_altitude_m: float = param(
-        0.5, 'deviation of h_N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
+        5.0, 'deviation of h_N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
     plan_scale_speed_mps: float = param(
         2.0, 'deviation of V_N beyond which its terminal cost grows linearly (m/s)', lo=0.0, hi=1e6, dynamic=True)
     plan_scale_flight_path_rad: float = param(
-        0.005, 'deviation of gamma_N beyond which its terminal cost grows linearly (rad)', lo=0.0, hi=10.0,
+        0.05, 'deviation of gamma_N beyond which its terminal cost grows linearly (rad)', lo=0.0, hi=10.0,
         dynamic=True)
     weight_speed: float = param(
         0.01,
