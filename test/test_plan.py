@@ -139,3 +139,18 @@ def test_guidance_node_plans_the_path_and_flies_the_core_solve():
     ocp = GuidanceOCP(config.vehicle, config.guidance)
     expected = np.array([ocp.solve(x, GENTLE, floor=floor, plan=plan).u0 for _ in u])
     np.testing.assert_allclose(u, expected, rtol=0, atol=1e-9)
+
+
+def test_a_replan_reuses_the_built_nlp_and_gives_the_fresh_answer():
+    from tfnmpc_ros.core import optimum
+
+    config = planned_config()
+    floor = floor_of(ROUGH)
+    path_plan(config, ROUGH, floor, 30.0)
+    built = dict(optimum._BUILT)
+    again = path_plan(config, ROUGH, floor, 40.0)  # a new h_c: a parameter, not a new NLP
+    assert optimum._BUILT == built
+    optimum._BUILT.clear()
+    fresh = path_plan(config, ROUGH, floor, 40.0)
+    np.testing.assert_array_equal(again.x, fresh.x)
+    assert again.x[0, 1] == pytest.approx(ROUGH.h_t(0.0) + 40.0)

@@ -14,6 +14,7 @@ floor the vehicle cannot keep shows up as slack, not as an infeasible problem.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -25,6 +26,28 @@ from .model import NU
 from .ocp import Transcription, reference_altitude
 from .params import Config
 from .sim import RunLog, initial_guidance_state
+
+
+_BUILT: dict = {}  # (problem key) -> (Transcription, nlpsol): a re-plan of the same path builds nothing
+_BUILT_MAX = 4
+
+
+def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_iterations: int):
+    """The NLP and its IPOPT solver, built once per problem shape and settings. h_c, h_min, the
+    terrain, the floor and x0 are parameters, so they are not part of the key."""
+    g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0)
+    key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations)
+    if key not in _BUILT:
+        limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
+        tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits)
+        solver = ca.nlpsol("tfnmpc_optimum", "ipopt", tr.nlp, {
+            "print_time": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iterations,
+                      "bound_relax_factor": 0.0, "mu_strategy": "adaptive"}})
+        while len(_BUILT) >= _BUILT_MAX:
+            _BUILT.pop(next(iter(_BUILT)))
+        _BUILT[key] = (tr, solver)
+    return _BUILT[key]
 
 
 def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterations: int = 3000,
@@ -45,8 +68,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     if g.floor_enabled and floor is None:
         raise ValueError("the whole-path optimum with guidance.floor_enabled needs the floor profile")
     nf = floor.values.size if use_floor else 0
-    limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
-    tr = Transcription(config.vehicle, g, [dt] * K, c.size, nf, limits)
+    tr, solver = _built(config, dt, K, c.size, nf, tol, max_iterations)
     x0 = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
     p = [x0, [L, g.clearance_m], c]
     if use_floor:
@@ -61,10 +83,6 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     X = np.column_stack([p_x, h, np.full(K, config.vehicle.nominal_speed_mps),
                          np.gradient(h, p_x)])
     w0 = tr.join(np.zeros((K, NU)), X, np.zeros(K), np.zeros(K))
-    solver = ca.nlpsol("tfnmpc_optimum", "ipopt", tr.nlp, {
-        "print_time": False,
-        "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iterations,
-                  "bound_relax_factor": 0.0, "mu_strategy": "adaptive"}})
     t0 = time.perf_counter()
     sol = solver(x0=w0, p=p, lbx=tr.lbw, ubx=tr.ubw, lbg=tr.lbg, ubg=tr.ubg)
     solve_time_s = time.perf_counter() - t0
