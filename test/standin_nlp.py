@@ -28,7 +28,7 @@ import numpy as np
 from tfnmpc_ros.core.model import NU, NX, f_d, input_bounds
 from tfnmpc_ros.core.ocp import GuidanceOCP, reference_altitude
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
-from tfnmpc_ros.core.series import cosine_series_clenshaw
+from tfnmpc_ros.core.series import cosine_series
 
 
 @dataclass
@@ -173,7 +173,7 @@ def terrain_safe_nlp(vehicle: VehicleParams | None = None, guidance: GuidancePar
         wt = dts[k] / dts[0]
         u_k = ca.SX.sym(f"u{k}", NU)
         if series == "clenshaw":
-            h_r = cosine_series_clenshaw(ca.fmin(ca.fmax(x_k[0] / L, 0.0), 1.0), c, ca.cos) + h_c
+            h_r = cosine_series(ca.fmin(ca.fmax(x_k[0] / L, 0.0), 1.0), c, ca.cos) + h_c
         else:
             h_r = reference_altitude(x_k[0], L, h_c, c, ca)
         res = [math.sqrt(wt * w_V) * (x_k[2] - V_bar), math.sqrt(wt * w_h) * (x_k[1] - h_r),

@@ -137,6 +137,23 @@ def test_path_geometry_multisegment():
 
 # ------------------------------------------------------------------------------------- fit
 
+def test_cosine_series_equals_the_direct_sum_in_numpy_and_casadi():
+    """The one-cosine (Clenshaw) evaluation of eq (10) against sum_k c_k cos(k pi p_hat), order 63."""
+    import casadi as ca
+
+    rng = np.random.default_rng(3)
+    c = rng.normal(0.0, 20.0, 64) / (1.0 + np.arange(64))
+    c[0] = 400.0
+    p_hat = np.linspace(0.0, 1.0, 1001)
+    direct = (c[:, None] * np.cos(np.arange(64)[:, None] * math.pi * p_hat[None, :])).sum(axis=0)
+    tol = 64 * np.finfo(float).eps * np.abs(c).sum()
+    np.testing.assert_allclose(cosine_series(p_hat, c), direct, rtol=0, atol=tol)
+    s, cs = ca.SX.sym("s"), ca.SX.sym("c", 64)
+    f = ca.Function("h_t", [s, cs], [cosine_series(s, cs, ca.cos)])
+    np.testing.assert_allclose(np.asarray(f(p_hat[None, :], c)).reshape(-1), direct, rtol=0, atol=tol)
+    assert cosine_series(0.3, c[:1]) == c[0]  # a constant fit
+
+
 @pytest.mark.parametrize("geographic", [False, True])
 def test_fit_recovers_known_cosine_series(geographic):
     """DEM built from a known series along a straight path; samples land on grid nodes."""

@@ -25,7 +25,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d
 
 from .dem import Dem, DemError
 
@@ -82,6 +81,13 @@ class FloorProfile:
         return i0 * self.spacing_m, table
 
 
+def _window_max(v: np.ndarray, half: int) -> np.ndarray:
+    """Running maximum over v[i - half .. i + half], the ends held (scipy's maximum_filter1d with
+    mode "nearest", without importing scipy.ndimage: 0.4 s of start-up)."""
+    padded = np.pad(v, half, mode="edge")
+    return np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).max(axis=1)
+
+
 def _cell_gradient_bound(dem: Dem, pixel_m: tuple[float, float]) -> np.ndarray:
     """Per-cell upper bound of |grad z| of the bilinear surface (m/m); shape (rows-1, cols-1)."""
     z = dem.elevation
@@ -134,8 +140,7 @@ def floor_profile(dem: Dem, path, spacing_m: float = 5.0, corridor_m: float = 10
     station_grad = grad.max(axis=1)
     # Window of +-ds along the path: +-half stations around each floor sample.
     half = int(math.ceil(spacing_m / (length / (n_along - 1))))
-    win_max = maximum_filter1d(station_max, size=2 * half + 1, mode="nearest")
-    win_grad = maximum_filter1d(station_grad, size=2 * half + 1, mode="nearest")
+    win_max, win_grad = _window_max(station_max, half), _window_max(station_grad, half)
     step = length / (n_along - 1)
     across = 2 * corridor_m / (n_across - 1) if n_across > 1 else 0.0
     margin = win_grad * 0.5 * math.hypot(step, across)  # distance to the nearest sample point

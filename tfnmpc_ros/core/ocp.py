@@ -39,7 +39,6 @@ held reference is C1-continuous.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import casadi as ca
@@ -49,6 +48,7 @@ from .exact_limits import limits_for
 from .model import NU, NX, f_d, input_bounds
 from .params import AeroParams, GuidanceParams, VehicleParams
 from .series import cosine_series
+from .solvers import BufferedFunction, make_solver, options_from_guidance
 
 
 class GuidanceError(ValueError):
@@ -72,11 +72,25 @@ class GuidanceSolution:
     solve_time_s: float     # wall time of the solver call
 
 
+_SERIES_FUNCTIONS: dict = {}
+
+
+def _series_function(nc: int) -> ca.Function:
+    """h_t(p_hat, c) for nc coefficients as one SX Function, built once per nc: calling it with SX
+    arguments inlines the expression in C++, where composing it stage by stage in Python costs ~5 ms
+    per stage (the whole-path plan has hundreds)."""
+    if nc not in _SERIES_FUNCTIONS:
+        s, c = ca.SX.sym("p_hat"), ca.SX.sym("c", nc)
+        _SERIES_FUNCTIONS[nc] = ca.Function("h_t", [s, c], [cosine_series(s, c, ca.cos)])
+    return _SERIES_FUNCTIONS[nc]
+
+
 def reference_altitude(p_x, L, h_c, c, ops=np):
     """h_r = h_t(p_x) + h_c with the terrain held beyond [0, L]."""
-    p_hat = ops.fmin(ops.fmax(p_x / L, 0.0), 1.0) if ops is ca else np.clip(p_x / L, 0.0, 1.0)
+    if ops is ca:
+        return _series_function(int(c.numel()))(ca.fmin(ca.fmax(p_x / L, 0.0), 1.0), c) + h_c
     # eq (32)
-    return cosine_series(p_hat, c, ops.cos) + h_c
+    return cosine_series(np.clip(p_x / L, 0.0, 1.0), c, np.cos) + h_c
 
 
 def stage_cost(x, u, h_r, V_bar, w):
@@ -100,6 +114,7 @@ class Transcription:
         self.dts = np.asarray(dts, dtype=float)
         self.N = N = self.dts.size
         self.nc, self.nf, self.terminal = nc, nf, terminal
+        self.vehicle = vehicle
         self.t = np.concatenate([[0.0], np.cumsum(self.dts)])
         self.nv = NU + NX + 1 + (1 if nf else 0)          # variables per stage: u, x, v, (s)
         self.ns = 1 + (1 if nf else 0)                    # soft constraints per stage
@@ -115,8 +130,10 @@ class Transcription:
             def h_low(p_x):
                 return table(ca.fmin(ca.fmax((p_x - f0) / ds, 0.0), nf - 1.0), F) + h_min
         w, g, J, href, hlow = [], [], 0, [reference_altitude(x0[0], L, h_c, c, ca)], [-ca.inf]
-        r = []  # least-squares residual: J = r'r + the slack penalties (Gauss-Newton back-ends)
+        r = []  # least-squares residual: J = r'r + P (Gauss-Newton back-ends)
+        P = 0   # the slack penalties (constant PSD Hessian)
         sq = [math.sqrt(v) for v in weights]
+        self._steps = {}
         x_k = x0
         for k in range(N):
             u_k = ca.SX.sym(f"u{k}", NU)
@@ -127,17 +144,17 @@ class Transcription:
             x_next = ca.SX.sym(f"x{k + 1}", NX)
             v_next = ca.SX.sym(f"v{k + 1}")
             w += [u_k, x_next, v_next]
-            g.append(x_next - f_d(x_k, u_k, vehicle, self.dts[k]))
+            g.append(x_next - self._step(float(self.dts[k]))(x_k, u_k))
             # eq (28), softened
             g.append(x_next[2] + v_next - V_min)
-            J += weight * slack_penalty(v_next, guidance.speed_weight_l1, guidance.speed_weight_l2)
+            P += weight * slack_penalty(v_next, guidance.speed_weight_l1, guidance.speed_weight_l2)
             href.append(reference_altitude(x_next[0], L, h_c, c, ca))
             if nf:
                 s_next = ca.SX.sym(f"s{k + 1}")
                 w.append(s_next)
                 hlow.append(h_low(x_next[0]))
                 g.append(x_next[1] + s_next - hlow[-1])
-                J += weight * slack_penalty(s_next, guidance.floor_weight_l1, guidance.floor_weight_l2)
+                P += weight * slack_penalty(s_next, guidance.floor_weight_l1, guidance.floor_weight_l2)
             if limits is not None:
                 # T_lo <= T(x_k, u_k) <= T_hi replaces eq (20)-(27) (exact_limits.py)
                 g.append(ca.vertcat(*limits.thrusts(x_k, u_k)))
@@ -158,11 +175,11 @@ class Transcription:
                 r.append(r_i)
         self.w_sym, self.p_sym = ca.vertcat(*w), ca.vertcat(*p)
         # eq (34)
-        self.nlp = {"x": self.w_sym, "p": self.p_sym, "f": J, "g": ca.vertcat(*g)}
-        self.residual = ca.vertcat(*r)
+        self.nlp = {"x": self.w_sym, "p": self.p_sym, "f": J + P, "g": ca.vertcat(*g)}
+        self.residual, self.penalty = ca.vertcat(*r), P
         self.np_ = int(self.p_sym.numel())
-        self.along = ca.Function("along", [self.p_sym, self.w_sym],
-                                 [ca.vertcat(*href), ca.vertcat(*hlow[1:]) if nf else ca.DM.zeros(0)])
+        self.along = BufferedFunction(ca.Function("along", [self.p_sym, self.w_sym], [
+            ca.densify(ca.vertcat(*href)), ca.densify(ca.vertcat(*hlow[1:])) if nf else ca.DM.zeros(0)]))
         u_lo, u_hi = input_bounds(vehicle)
         g_lo, g_hi = [np.zeros(NX), np.zeros(self.ns)], [np.zeros(NX), np.full(self.ns, np.inf)]
         if limits is not None:
@@ -174,7 +191,14 @@ class Transcription:
         lo = np.concatenate([u_lo, np.full(NX, -np.inf), np.zeros(self.nv - NU - NX)])
         hi = np.concatenate([u_hi, np.full(NX, np.inf), np.full(self.nv - NU - NX, np.inf)])
         self.lbw, self.ubw = np.tile(lo, N), np.tile(hi, N)
-        self.vehicle = vehicle
+
+    def _step(self, dt: float) -> ca.Function:
+        """f_d over one interval of length dt as an SX Function, one per distinct dt: calling it with
+        SX arguments inlines the RK4 graph in C++, so a long grid (the path plan) builds quickly."""
+        if dt not in self._steps:
+            x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+            self._steps[dt] = ca.Function("f_d", [x, u], [f_d(x, u, self.vehicle, dt)])
+        return self._steps[dt]
 
     # --- layout helpers -------------------------------------------------------------------------
     def split(self, w: np.ndarray):
@@ -217,38 +241,28 @@ class GuidanceOCP:
         self.N, self.t = tr.N, tr.t
         self.u_lo, self.u_hi = input_bounds(vehicle)
         self.weights = (guidance.weight_speed, guidance.weight_altitude, guidance.weight_u1, guidance.weight_u2)
-        opts = {
-            "print_time": False,
-            "ipopt": {
-                "print_level": 0,
-                "sb": "yes",
-                "tol": guidance.tolerance,
-                "max_iter": guidance.max_iterations,
-                # Bounds are honoured exactly (no relaxation), as the caller relies on u in U.
-                "bound_relax_factor": 0.0,
-                "mu_strategy": "adaptive",
-            },
-        }
-        if guidance.solver == "ipopt":
-            self._solver, self._backend = ca.nlpsol("tfnmpc_guidance", "ipopt", tr.nlp, opts), None
-        else:  # core/solvers.py: SQP with code generation, or real-time iteration
-            from .solvers import make_solver, options_from_guidance
 
-            self._backend = make_solver(guidance.solver, {**tr.nlp, "r": tr.residual}, tr.lbw, tr.ubw, tr.lbg,
-                                        tr.ubg, options_from_guidance(guidance))
+        # core/solvers.py: IPOPT (the reference), converged SQP with code generation, or real-time
+        # iteration; built once, called with numbers only.
+        self._backend = make_solver(guidance.solver, self._nlp_dict(), tr.lbw, tr.ubw, tr.lbg,
+                                    tr.ubg, options_from_guidance(guidance))
         self.reset()
 
+    def _nlp_dict(self) -> dict:
+        return {**self.tr.nlp, "r": self.tr.residual, "f1": self.tr.penalty}
+
     def nlp_problem(self) -> dict:
-        """The NLP {"x", "p", "f", "g", "r"} (SX; r the least-squares residual) and its bounds."""
+        """The NLP {"x", "p", "f", "g", "r", "f1"} (SX; f = r'r + f1, r the least-squares residual, f1 the
+        slack penalties) and its bounds."""
         tr = self.tr
-        return {"nlp": {**tr.nlp, "r": tr.residual}, "lbx": tr.lbw, "ubx": tr.ubw, "lbg": tr.lbg, "ubg": tr.ubg}
+        return {"nlp": self._nlp_dict(), "lbx": tr.lbw, "ubx": tr.ubw, "lbg": tr.lbg, "ubg": tr.ubg}
 
     def reset(self) -> None:
         """Forget the warm start (e.g. after a jump in state or terrain)."""
         self._w_prev = None
         self._x0_prev = None
-        if getattr(self, "_backend", None) is not None:
-            self._backend.reset()
+        self._lam_prev = (None, None)
+        self._backend.reset()
 
     def parameters(self, x0, length_m: float, clearance_m: float, coefficients, floor=None,
                    min_clearance_m: float | None = None, plan=None) -> np.ndarray:
@@ -318,7 +332,7 @@ class GuidanceOCP:
         s = np.zeros(tr.N)
         if self.nf:
             w = tr.join(U, X, v, s)
-            s = np.maximum(np.asarray(tr.along(p, w)[1]).reshape(-1) - X[:, 1], 0.0)
+            s = np.maximum(tr.along(p, w)[1] - X[:, 1], 0.0)
         return tr.join(U, X, v, s)
 
     def solve(self, x0, terrain, clearance_m: float | None = None, floor=None,
@@ -336,18 +350,14 @@ class GuidanceOCP:
         x0 = p[:NX]
         tr = self.tr
         guess = self._initial_guess(x0, p)
-        if self._backend is not None:
-            res = self._backend.solve(guess, p)
-            w, cost, status, success, iterations, solve_time_s = (
-                np.array(res.x, dtype=float), res.f, res.status, res.success, res.iterations, res.time_s)
-        else:
-            t0 = time.perf_counter()
-            sol = self._solver(x0=guess, p=p, lbx=tr.lbw, ubx=tr.ubw, lbg=tr.lbg, ubg=tr.ubg)
-            solve_time_s = time.perf_counter() - t0
-            stats = self._solver.stats()
-            w, cost = np.asarray(sol["x"]).reshape(-1), float(sol["f"])
-            status = str(stats.get("return_status", "unknown"))
-            success, iterations = bool(stats.get("success", False)), int(stats.get("iter_count", -1))
+        # The previous multipliers, unshifted (a one-stage shift puts them at the wrong scale at the
+        # fine/coarse junction of the grid; solvers.py), warm start IPOPT and the SQP active set.
+        res = self._backend.solve(guess, p, self._lam_prev[0], self._lam_prev[1])
+        w, cost, status, success, iterations, solve_time_s = (
+            np.array(res.x, dtype=float), res.f, res.status, res.success, res.iterations, res.time_s)
+        lam = (res.lam_x, res.lam_g)
+        self._lam_prev = ((lam[0].copy(), lam[1].copy()) if success and all(np.isfinite(v).all() for v in lam)
+                          else (None, None))
         # IPOPT keeps iterates inside bounds up to round-off; make it exact for consumers.
         w = np.clip(w, tr.lbw, tr.ubw)
         if self.limits is not None and np.all(np.isfinite(w)):
@@ -363,10 +373,10 @@ class GuidanceOCP:
         tr = self.tr
         U, X, v, s = tr.split(w)
         href, hlow = tr.along(p, w)
-        h_min_along = (np.concatenate([[-np.inf], np.asarray(hlow).reshape(-1)]) if self.nf
+        h_min_along = (np.concatenate([[-np.inf], hlow]) if self.nf
                        else np.full(tr.N + 1, -np.inf))
         return GuidanceSolution(
             u0=U[0].copy(), U=U.copy(), X=np.vstack([x0, X]), t=tr.t.copy(),
-            h_r=np.asarray(href).reshape(-1), h_min_along=h_min_along,
+            h_r=href.copy(), h_min_along=h_min_along,
             floor_slack_max_m=float(np.max(s)) if self.nf else 0.0, speed_slack_max_mps=float(np.max(v)),
             cost=cost, status=status, success=success, iterations=iterations, solve_time_s=solve_time_s)

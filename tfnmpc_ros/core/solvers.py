@@ -44,7 +44,9 @@ ticks up to seconds on the ridge path).
 Gauss-Newton Hessian. If the NLP dict carries an extra key "r" (residual vector) with f = r'r + f_1
 where f_1 has a constant positive semi-definite Hessian (e.g. linear + L2 slack penalties), the
 Hessian of the Lagrangian is replaced by 2 J_r' J_r + hess(f_1): always PSD, cheap (no second
-derivatives of the terrain series or the dynamics), exact for the quadratic slack penalties. Without
+derivatives of the terrain series or the dynamics), exact for the quadratic slack penalties. Pass
+f_1 itself as "f1" when it is at hand: hess(f - r'r) is the same matrix, but CasADi differentiates
+the whole of f - r'r twice (the stage costs do not cancel symbolically), a much larger function. Without
 "r" (or with `hessian="exact"`) the exact Hessian of the Lagrangian is used.
 
 Code generation. The functions f/g, their first derivatives and the Hessian are generated as one C
@@ -179,6 +181,27 @@ def compile_functions(name: str, functions: list[ca.Function], options: SolverOp
         return None, f"cannot load {lib}: {str(exc).splitlines()[0]}"
 
 
+class BufferedFunction:
+    """A dense CasADi Function called on preallocated numpy arrays through `Function.buffer()`: a few
+    microseconds per call where the plain call spends ~0.1 ms converting numpy arrays. The returned
+    arrays are overwritten by the next call: copy what you keep."""
+
+    def __init__(self, fun: ca.Function):
+        self._buf, self._call = fun.buffer()
+        self.args = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
+        self.res = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for a, v in zip(self.args, args):
+            a[:] = v
+        self._call()
+        return self.res
+
+
 class NlpSolver:
     """Common part: problem sizes, bounds, preallocated buffers around one casadi nlpsol Function."""
 
@@ -188,6 +211,7 @@ class NlpSolver:
         self.options = options or SolverOptions()
         self.nlp = {k: nlp[k] for k in ("x", "p", "f", "g")}
         self.residual = nlp.get("r")
+        self.penalty = nlp.get("f1")  # f - r'r given explicitly: its Hessian is then cheap
         self.nx = int(nlp["x"].numel())
         self.np = int(nlp["p"].numel())
         self.ng = int(nlp["g"].numel())
@@ -327,9 +351,12 @@ class SqpSolver(NlpSolver):
             "jac_fg": funs["jac_fg"], "calc_lam_p": False, "no_nlp_grad": True,
             "error_on_fail": False,
         }
-        self._full = [self._full_solver("tfnmpc_sqp", k, o.max_iterations)
+        self._full = [self._full_solver(f"tfnmpc_{self.name}_full", k, self._full_iterations())
                       for k in ("exact", "gn") if k in kinds]
         self.fallbacks = 0
+
+    def _full_iterations(self) -> int:
+        return self.options.max_iterations
 
     def _full_solver(self, name, kind, max_iter):
         o = self.options
@@ -354,7 +381,8 @@ class SqpSolver(NlpSolver):
             if kind == "gn":
                 r = self.residual
                 J_r = ca.jacobian(r, x)
-                H = lam_f * (2 * ca.mtimes(J_r.T, J_r) + ca.hessian(f - ca.sumsqr(r), x)[0])
+                f_1 = self.penalty if self.penalty is not None else f - ca.sumsqr(r)
+                H = lam_f * (2 * ca.mtimes(J_r.T, J_r) + ca.hessian(f_1, x)[0])
             else:
                 H = ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0]
             out["hess_" + kind] = ca.Function(f"nlp_hess_{kind}", [x, p, lam_f, lam_g], [H],
@@ -394,11 +422,12 @@ class RtiSolver(SqpSolver):
         self.step_qpsol_options = dict(self._common["qpsol_options"])
         self._step = self._bind(self._nlpsol("tfnmpc_rti", step, max_iter=1, max_iter_ls=0,
                                              qpsol_options=self.step_qpsol_options))
-        self._full = [self._full_solver("tfnmpc_rti_start", k, self.options.rti_startup_iterations)
-                      for k in ("exact", "gn") if k in self.hessians]
         self._viol = np.zeros(self.ng)
         self._need_start = True
         self.safe_starts = 0
+
+    def _full_iterations(self) -> int:  # the safe start
+        return self.options.rti_startup_iterations
 
     def reset(self) -> None:
         self._need_start = True
