@@ -6,3 +6,4 @@
   ros__parameters:
     guidance:
       input_constraints: exact
+      solver: ipopt   # the SQP back-ends do not converge on the thrust constraints (README)

@@ -19,7 +19,7 @@ TOL_N = 1e-6
 
 
 def _exact(cfg: Config) -> Config:
-    return cfg.replace(guidance=dataclasses.replace(cfg.guidance, input_constraints="exact"))
+    return cfg.replace(guidance=dataclasses.replace(cfg.guidance, input_constraints="exact", solver="ipopt"))
 
 
 def test_paper_constraints_are_the_default_and_the_option_is_validated():
@@ -28,6 +28,9 @@ def test_paper_constraints_are_the_default_and_the_option_is_validated():
     assert load_config(["config/exact_constraints.yaml"]).guidance.input_constraints == "exact"
     with pytest.raises(ConfigError, match="guidance.input_constraints"):
         GuidanceParams(input_constraints="small_angle")
+    assert load_config(["config/exact_constraints.yaml"]).guidance.solver == "ipopt"
+    with pytest.raises(ConfigError, match="needs guidance.solver = ipopt"):
+        GuidanceParams(input_constraints="exact", solver="sqp")
     v = VehicleParams()
     assert limits_for(v, GuidanceParams()) is None
     # The paper's transcription: u in the box of eq (26)-(27), no thrust rows.
@@ -35,7 +38,7 @@ def test_paper_constraints_are_the_default_and_the_option_is_validated():
     lo, hi = input_bounds(v)
     assert np.array_equal(paper.lbw.reshape(4, -1)[:, :NU], np.tile(lo, (4, 1)))
     assert paper.lbg.size == 4 * (NX + 1)
-    exact = Transcription(v, GuidanceParams(input_constraints="exact").paper_design(), [0.1] * 4, nc=1, nf=0,
+    exact = Transcription(v, GuidanceParams(input_constraints="exact", solver="ipopt").paper_design(), [0.1] * 4, nc=1, nf=0,
                           limits=ExactThrustLimits(v))
     assert exact.lbg.size == 4 * (NX + 1 + 2) and np.all(np.isinf(exact.lbw.reshape(4, -1)[:, :NU]))
 

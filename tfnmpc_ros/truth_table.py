@@ -66,7 +66,9 @@ def task_config(path: str, sim: str, design: str, constraints: str):
     files = [config_dir() / f for f in PATHS[path] + (SIMS[sim] if sim in SIMS else ())]
     cfg = load_config(files)
     g = cfg.guidance.paper_design() if design == "paper" else cfg.guidance
-    return cfg.replace(guidance=dataclasses.replace(g, input_constraints=constraints))
+    # the exact thrust constraints are solved by IPOPT (GuidanceParams: the SQP back-ends do not converge)
+    solver = {"solver": "ipopt"} if constraints == "exact" else {}
+    return cfg.replace(guidance=dataclasses.replace(g, input_constraints=constraints, **solver))
 
 
 def thrust_shares(cfg, log) -> dict:

@@ -36,11 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.solvers import SUCCESS_STATUSES, solved  # noqa: F401 - SUCCESS_STATUSES is re-exported
+
 __all__ = ["BagError", "BagWarning", "TerrainModelMsg", "RunData", "load_run", "report", "main",
            "SUCCESS_STATUSES", "TERRAIN_MATCH_TOL"]
 
-# IPOPT return statuses CasADi reports as success (its `stats()["success"]`).
-SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_Point_Found"})
 # Rebuilt terrain fit vs the bag's terrain model.
 TERRAIN_MATCH_TOL = 1e-9
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -117,7 +117,7 @@ class RunData:
 
     @property
     def success(self) -> np.ndarray:
-        return np.array([s in SUCCESS_STATUSES for s in self.status], dtype=bool)
+        return np.array([solved(s) for s in self.status], dtype=bool)
 
     @property
     def p_x(self) -> np.ndarray:

@@ -236,9 +236,11 @@ class GuidanceParams:
         63,
         'cosine-coefficient slots of the NLP minus one (fits up to this order n)',
         lo=0, hi=1000)
-    solver: str = param("ipopt", 'NLP solver (ipopt)')
+    # core/solvers.py. sqp's C code is compiled on first use and cached (README "Solver back-ends").
+    solver: str = param("sqp", 'NLP solver: sqp (converged SQP on compiled C code), rti (one SQP '
+                        'iteration per tick, converged safe start) or ipopt (the reference)')
     tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0)
-    max_iterations: int = param(200, 'IPOPT iteration limit (max_iter)', lo=1, hi=100000)
+    max_iterations: int = param(200, 'iteration limit of IPOPT (max_iter) and of the SQP', lo=1, hi=100000)
 
     # Input constraints: "paper" = the box bounds on u of eq (26)-(27); "exact" = the rotor thrusts
     # T_R, T_F themselves within Table 1's limits through eq (14)-(15) at each predicted state, with
@@ -275,13 +277,19 @@ class GuidanceParams:
                 raise ConfigError(f"guidance.{name} must be finite and >= 0, got {w!r}")
         if self.solver not in self.SOLVERS:
             raise ConfigError(f"guidance.solver must be one of {self.SOLVERS}, got {self.solver!r}")
+        if self.input_constraints == "exact" and self.solver != "ipopt":
+            # measured: sqpmethod + qrqp do not converge on the nonlinear thrust rows (README)
+            raise ConfigError(f"guidance.input_constraints = exact needs guidance.solver = ipopt, got "
+                              f"{self.solver!r} (config/exact_constraints.yaml sets both)")
         if self.input_constraints not in self.INPUT_CONSTRAINTS:
             raise ConfigError(f"guidance.input_constraints must be one of {self.INPUT_CONSTRAINTS}, "
                               f"got {self.input_constraints!r}")
 
     def paper_design(self) -> "GuidanceParams":
-        """These settings with the paper's own design: a uniform grid and no floor (config/paper.yaml)."""
-        return dataclasses.replace(self, fine_steps=self.horizon_steps, floor_enabled=False, plan_enabled=False)
+        """These settings with the paper's own design: a uniform grid, no floor, no path plan, solved by
+        IPOPT (the reference solver) (config/paper.yaml)."""
+        return dataclasses.replace(self, fine_steps=self.horizon_steps, floor_enabled=False, plan_enabled=False,
+                                   solver="ipopt")
 
     def interval_lengths(self) -> tuple[float, ...]:
         """dt_0 .. dt_{N-1} of the horizon grid (s)."""

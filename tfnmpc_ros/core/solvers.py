@@ -19,12 +19,13 @@ Back-ends (`guidance.solver`):
            `ipopt_warm_start=False` uses x0 only. bench/bench_solvers.py measures both in one run:
            with multipliers the median solve is 1.6-2x faster (as many or fewer iterations).
   "sqp"    fast converged solver: CasADi sqpmethod (SQP with line search) + the qrqp active-set QP
-           solver, exact Hessian of the Lagrangian with a Gauss-Newton retry if a solve fails, the NLP
-           functions compiled to C. Same answer as IPOPT to the tolerance (tests: u0 within 1e-4 N).
+           solver, exact Hessian of the Lagrangian with a Gauss-Newton retry if a solve fails (and
+           IPOPT from the same guess if that fails too: `ipopt_rescue`), the NLP functions compiled
+           to C. Same answer as IPOPT to the tolerance (tests: u0 within 1e-4 N).
   "rti"    real-time iteration: one SQP iteration per call from the caller's (shifted) guess,
            Gauss-Newton Hessian, same compiled functions and QP solver as "sqp". Safe start: the
            first call after construction or `reset()` (cold start, new terrain) runs the converged
-           "sqp" solve (up to `rti_startup_iterations` iterations) instead, and so does a call whose
+           "sqp" solve (the same chain, same iteration limit) instead, and so does a call whose
            single iteration failed (same guess, same call): a failed step is never returned.
 
 Use in the OCP (built once; per tick only numbers):
@@ -83,6 +84,15 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 SOLVER_NAMES = ("ipopt", "sqp", "rti")
+# Return statuses of a successful solve: IPOPT's that CasADi reports as success (stats()["success"]),
+# sqpmethod's, and an accepted RTI step. A back-end prefixes what it did before the final solve
+# ("gn_retry:", "safe_start:", "rti_failed:...;safe_start:"), so the last part decides (`solved`).
+SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_Point_Found", "rti"})
+
+
+def solved(status: str) -> bool:
+    """Whether a SolveResult.status (as logged and recorded) is a successful solve."""
+    return str(status).rsplit(":", 1)[-1] in SUCCESS_STATUSES
 
 
 @dataclass(frozen=True)
@@ -101,12 +111,12 @@ class SolverOptions:
     cflags: tuple = ("-O1", "-fPIC", "-shared")
     ipopt_warm_start: bool = True      # pass multipliers with warm_start_init_point (faster, bench)
     sqp_tolerance: float = 1e-6        # sqpmethod tol_pr / tol_du (KKT residual, cost units)
-    rti_startup_iterations: int = 50   # full SQP iterations of an RTI safe start
     # The exact-Hessian pass gives up early (then the Gauss-Newton pass runs): on hard ticks
     # (ridge path, floor and inputs switching) its QPs can need hundreds of active-set iterations.
     exact_max_iterations: int = 15
     exact_qp_max_iterations: int = 100
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
+    ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
 
 
 @dataclass
@@ -351,12 +361,13 @@ class SqpSolver(NlpSolver):
             "jac_fg": funs["jac_fg"], "calc_lam_p": False, "no_nlp_grad": True,
             "error_on_fail": False,
         }
-        self._full = [self._full_solver(f"tfnmpc_{self.name}_full", k, self._full_iterations())
+        self._full = [self._full_solver(f"tfnmpc_{self.name}_full", k, o.max_iterations)
                       for k in ("exact", "gn") if k in kinds]
-        self.fallbacks = 0
-
-    def _full_iterations(self) -> int:
-        return self.options.max_iterations
+        self.fallbacks = self.rescues = 0
+        # Last resort of a tick on which both SQP passes failed (measured: 1 tick in 870 on a 250 m wall,
+        # "Search_Direction_Becomes_Too_Small"; RTI safe starts from a poor guess): IPOPT, from the same
+        # guess. Rare, so its interpreted speed does not matter.
+        self._rescue = IpoptSolver(nlp, lbx, ubx, lbg, ubg, self.options) if self.options.ipopt_rescue else None
 
     def _full_solver(self, name, kind, max_iter):
         o = self.options
@@ -369,7 +380,8 @@ class SqpSolver(NlpSolver):
 
     def _nlpsol(self, name, hessian, **extra) -> ca.Function:
         return ca.nlpsol(name, "sqpmethod", self._mx_nlp,
-                         {**self._common, "hess_lag": self._funs["hess_" + hessian], **extra})
+                         {**self._common, "hess_lag": self._funs["hess_" + hessian], **extra,
+                          **({"convexify_strategy": "regularize", "convexify_margin": 1e-6} if hessian == "exact" and os.environ.get("CVX") else {})})
 
     def _functions(self, kinds) -> dict:
         x, p, f, g = (self.nlp[k] for k in ("x", "p", "f", "g"))
@@ -398,6 +410,13 @@ class SqpSolver(NlpSolver):
             res.iterations += first.iterations
             res.time_s += first.time_s
             res.status = "gn_retry:" + res.status
+        if not res.success and self._rescue is not None:
+            self.rescues += 1
+            failed = res
+            res = self._rescue.solve(x0, p, lam_x0, lam_g0)
+            res.iterations += failed.iterations
+            res.time_s += failed.time_s
+            res.status = f"{failed.status};ipopt_rescue:{res.status}"
         return res
 
     def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:
@@ -425,9 +444,6 @@ class RtiSolver(SqpSolver):
         self._viol = np.zeros(self.ng)
         self._need_start = True
         self.safe_starts = 0
-
-    def _full_iterations(self) -> int:  # the safe start
-        return self.options.rti_startup_iterations
 
     def reset(self) -> None:
         self._need_start = True

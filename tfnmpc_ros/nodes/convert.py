@@ -161,6 +161,27 @@ def profile_to_path(p_x, h, stamps_ns, frame_id: str = PATH_FRAME) -> Path:
     return msg
 
 
+class PathBuffer:
+    """A Path of poses allocated once and refilled in place: the same message as `profile_to_path`
+    for a publisher of a fixed-size profile at 10 Hz (the guidance's predicted path), at a fraction of
+    the cost (no message construction per tick; rclpy serializes on publish, so reuse is safe)."""
+
+    def __init__(self, n: int, frame_id: str = PATH_FRAME):
+        self.msg = profile_to_path(np.zeros(n), np.zeros(n), 0, frame_id)
+        self._stamps = [pose.header.stamp for pose in self.msg.poses]
+        self._points = [pose.pose.position for pose in self.msg.poses]
+
+    def fill(self, p_x, h, stamps_ns) -> Path:
+        if len(p_x) != len(self._points):
+            raise ValueError(f"PathBuffer of {len(self._points)} poses given {len(p_x)} points")
+        for point, stamp, x, z, t in zip(self._points, self._stamps, np.asarray(p_x, float).tolist(),
+                                         np.asarray(h, float).tolist(), np.asarray(stamps_ns).tolist()):
+            point.x, point.z = x, z
+            stamp.sec, stamp.nanosec = divmod(int(t), 1_000_000_000)
+        self.msg.header.stamp = self._stamps[0]
+        return self.msg
+
+
 def path_to_points(msg: Path) -> np.ndarray:
     """(K, 3) positions of a Path's poses."""
     return np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in msg.poses],

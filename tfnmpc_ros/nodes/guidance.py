@@ -143,6 +143,8 @@ class Guidance(Node):
         self.cmd_pub = self.create_publisher(WrenchStamped, cv.COMMAND_TOPIC, cv.STREAM_QOS)
         self.thrust_pub = self.create_publisher(WrenchStamped, cv.THRUST_TOPIC, cv.STREAM_QOS)
         self.pred_pub = self.create_publisher(Path, cv.PREDICTED_PATH_TOPIC, cv.STREAM_QOS)
+        # the predicted path, allocated once (PathBuffer), for the grid times _pred_t
+        self._pred_buf, self._pred_t, self._pred_offsets = None, None, None
         self.diag_pub = self.create_publisher(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, 10)
         state_qos = cv.STATE_SUB_QOS if self.settings.state_reliability == "best_effort" else cv.STREAM_QOS
         self.state_sub = self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state, state_qos)
@@ -380,8 +382,10 @@ class Guidance(Node):
             self.last_solution = sol
             self._plan = (sol, stamp)
             self._publish(u, stamp, "nmpc")
-            offs = np.rint(sol.t * 1e9).astype(np.int64)  # times of X on the (non-uniform) grid
-            self.pred_pub.publish(cv.profile_to_path(sol.X[:, 0], sol.X[:, 1], stamp + offs))
+            if self._pred_buf is None or not np.array_equal(self._pred_t, sol.t):
+                self._pred_buf, self._pred_t = cv.PathBuffer(len(sol.t)), sol.t.copy()
+                self._pred_offsets = np.rint(sol.t * 1e9).astype(np.int64)  # times of X on the grid
+            self.pred_pub.publish(self._pred_buf.fill(sol.X[:, 0], sol.X[:, 1], stamp + self._pred_offsets))
             level = cv.OK if not stale else cv.WARN
             message = sol.status if not stale else f"{sol.status} (stale state, {age_s:.3f} s old)"
             self._diag(level, message, self._counters(values))

@@ -1,0 +1,140 @@
+"""The solver back-ends (issue 9) inside the guidance as it flies: the default terrain-safe OCP (floor,
+path plan, 64 terrain slots) on the default path and config/ridge_path.yaml. Not timed.
+
+The compiled library of the default OCP is built once per cache directory (about 10-30 s on a
+2-core machine) and shared by every test here and by the rest of the suite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tfnmpc_ros.core.floor import floor_for_fit
+from tfnmpc_ros.core.model import input_bounds
+from tfnmpc_ros.core.ocp import GuidanceOCP
+from tfnmpc_ros.core.params import load_config
+from tfnmpc_ros.core.plan import path_plan
+from tfnmpc_ros.core.sim import PointMassModel, Simulator, run_closed_loop
+from tfnmpc_ros.core.solvers import solved
+from tfnmpc_ros.core.terrain import fit_from_params
+
+ROOT = Path(__file__).resolve().parents[1]
+RIDGE = ROOT / "config" / "ridge_path.yaml"
+
+
+def with_solver(config, name):
+    return dataclasses.replace(config, guidance=dataclasses.replace(config.guidance, solver=name))
+
+
+@pytest.fixture(scope="module")
+def paths():
+    out = {}
+    for name, files in (("default", []), ("ridge", [str(RIDGE)])):
+        cfg = load_config(files)
+        fit = fit_from_params(cfg.terrain, cfg.base_dir)
+        floor = floor_for_fit(fit, cfg.terrain)
+        out[name] = (cfg, fit, floor)
+    return out
+
+
+def rms_error(log, fit, cfg) -> float:
+    e = log.x[:, 1] - (fit.model.h_t(log.x[:, 0]) + cfg.guidance.clearance_m)
+    return float(np.sqrt(np.mean(e ** 2)))
+
+
+def test_default_solver_is_the_converged_sqp_and_the_paper_keeps_ipopt():
+    cfg = load_config()
+    assert cfg.guidance.solver == "sqp"
+    assert cfg.guidance.paper_design().solver == "ipopt"
+    assert load_config([str(ROOT / "config" / "paper.yaml")]).guidance.solver == "ipopt"
+
+
+def test_success_statuses_of_all_back_ends():
+    for status in ("Solve_Succeeded", "rti", "gn_retry:Solve_Succeeded", "safe_start:Solve_Succeeded",
+                   "rti_failed:qp_failed;safe_start:Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        assert solved(status), status
+    for status in ("Maximum_Iterations_Exceeded", "gn_retry:Infeasible_Problem_Detected",
+                   "rti_failed:error;safe_start:Maximum_Iterations_Exceeded", "", "unknown"):
+        assert not solved(status), status
+
+
+@pytest.mark.parametrize("path", ["default", "ridge"])
+def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
+    """The whole path, with the plan and the node's fallback (core/sim.py): the converged SQP within
+    2 % of IPOPT's RMS |h - h_r|, RTI within 10 %; every solve succeeds and the end is reached."""
+    cfg, fit, floor = paths[path]
+    runs = {}
+    for name in ("ipopt", "sqp", "rti"):
+        log = run_closed_loop(with_solver(cfg, name), fit.model, floor=floor)
+        assert log.reached_end, name
+        assert log.success.all(), (name, [s for s in log.status if not solved(s)])
+        assert all(solved(s) for s in log.status), name
+        runs[name] = (log, rms_error(log, fit, cfg))
+    rms_ref = runs["ipopt"][1]
+    assert abs(runs["sqp"][1] - rms_ref) <= 0.02 * rms_ref, (runs["sqp"][1], rms_ref)
+    assert abs(runs["rti"][1] - rms_ref) <= 0.10 * rms_ref, (runs["rti"][1], rms_ref)
+    # RTI really runs one iteration per tick: safe starts only at the start (and after a failed step)
+    rti_status = runs["rti"][0].status
+    assert rti_status[0].startswith("safe_start:")
+    assert sum(s == "rti" for s in rti_status) >= 0.95 * len(rti_status)
+
+
+def test_converged_u0_matches_ipopt_on_20_random_states(paths):
+    """Cold solves from 20 states scattered about the ridge path (the harder one): sqp, and RTI's
+    converged safe start, give IPOPT's u_0 within 1e-4 N. IPOPT's tolerance is 1e-10 and sqp's KKT
+    tolerance 1e-6 in cost units; 1e-4 N is the issue's bound."""
+    cfg, fit, floor = paths["ridge"]
+    plan = path_plan(cfg, fit.model, floor)
+    ocps = {n: GuidanceOCP(cfg.vehicle, with_solver(cfg, n).guidance) for n in ("ipopt", "sqp", "rti")}
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for i in range(20):
+        p_x = rng.uniform(0.0, fit.model.length_m - 300.0)
+        h = float(fit.model.h_t(p_x)) + cfg.guidance.clearance_m + rng.normal(0.0, 4.0)
+        x0 = np.array([p_x, h, rng.uniform(23.0, 27.0), rng.uniform(-0.06, 0.06)])
+        sols = {}
+        for name, ocp in ocps.items():
+            ocp.reset()
+            sols[name] = ocp.solve(x0, fit.model, floor=floor, plan=plan)
+            assert sols[name].success, (i, name, sols[name].status)
+        assert sols["rti"].status.startswith("safe_start:")
+        for name in ("sqp", "rti"):
+            worst = max(worst, float(np.abs(sols[name].u0 - sols["ipopt"].u0).max()))
+    assert worst < 1e-4, worst
+
+
+def test_rti_terrain_change_mid_flight_stays_within_bounds(paths):
+    """RTI flies the ridge path; at tick 30 a re-fit of the same path (M = 61 samples, order 60, as a
+    terrain server with other settings would send) comes in force with its plan, and the solver is
+    reset as the node does on a new /tfnmpc/terrain_model. The tick after the change is a converged
+    safe start, every command stays inside U, the floor is kept and the vehicle tracks the new model."""
+    cfg, fit, floor = paths["ridge"]
+    terrain2 = dataclasses.replace(cfg.terrain, num_samples=61, order=60)
+    fit2 = fit_from_params(terrain2, cfg.base_dir)
+    assert np.abs(fit2.model.h_t(fit.dense_p_x_m) - fit.model.h_t(fit.dense_p_x_m)).max() > 2.0
+    ocp = GuidanceOCP(cfg.vehicle, with_solver(cfg, "rti").guidance)
+    plans = [path_plan(cfg, fit.model, floor), path_plan(cfg, fit2.model, floor)]
+    lo, hi = input_bounds(cfg.vehicle)
+    sim = Simulator(PointMassModel(cfg.vehicle), cfg.guidance.step_s, cfg.sim.substeps)
+    x = np.array([0.0, float(fit.model.h_t(0.0)) + cfg.guidance.clearance_m, 25.0, 0.0])
+    statuses, clearance, err = [], [], []
+    for k in range(200):
+        if k == 30:
+            ocp.reset()
+        terrain, plan = (fit2.model, plans[1]) if k >= 30 else (fit.model, plans[0])
+        sol = ocp.solve(x, terrain, floor=floor, plan=plan)
+        statuses.append(sol.status)
+        assert sol.success, (k, sol.status)
+        assert np.all(sol.u0 >= lo - 1e-8) and np.all(sol.u0 <= hi + 1e-8), (k, sol.u0)
+        assert np.all(sol.U >= lo - 1e-8) and np.all(sol.U <= hi + 1e-8)
+        x = sim.advance(x, sol.u0, cfg.guidance.step_s)
+        clearance.append(x[1] - float(floor.at(x[0])))
+        err.append(x[1] - (float(terrain.h_t(x[0])) + cfg.guidance.clearance_m))
+    assert statuses[0].startswith("safe_start:") and statuses[30].startswith("safe_start:")
+    assert sum(s == "rti" for s in statuses) >= 0.9 * len(statuses), statuses
+    assert min(clearance) > cfg.guidance.min_clearance_m - 0.5, min(clearance)
+    assert np.sqrt(np.mean(np.square(err[60:]))) < 10.0, err
