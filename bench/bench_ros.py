@@ -6,8 +6,8 @@ as processes, no recorder) with an observer node in this process.
                observer hears every /tfnmpc/state and /tfnmpc/command; latency = arrival of the
                command stamped t_k - arrival of the state stamped t_k (both at the observer: one DDS
                hop to the guidance, the solve, one hop back). Period jitter = |interval between
-               commands - guidance.step_s|. Baseline of the same run: the jitter of the sim's 10 Hz
-               ticks (every 5th state at 50 Hz), i.e. what the guidance is handed.
+               commands - guidance.step_s|. Baseline of the same run: the same jitter of the states the
+               commands answer (the sim's 10 Hz ticks as they arrive), i.e. what the guidance is handed.
   accelerated  the whole default path with /clock (lockstep): simulated seconds per wall second
                between the first and the last /clock message the observer hears.
 
@@ -143,8 +143,7 @@ def realtime_stats(res: dict, dt_ns: int) -> dict:
     lat = [(arr - states[stamp]) * 1e-6 for stamp, arr in cmds if stamp in states]
     arrivals = np.array([arr for _s, arr in cmds], dtype=float)
     jitter = np.abs(np.diff(arrivals) - dt_ns) * 1e-6
-    ticks = np.array(sorted(arr for stamp, arr in states.items() if stamp % dt_ns < 1_000_000
-                            or dt_ns - stamp % dt_ns < 1_000_000), dtype=float)
+    ticks = np.array(sorted(states[stamp] for stamp, _arr in cmds if stamp in states), dtype=float)
     base = np.abs(np.diff(ticks) - dt_ns) * 1e-6
     return {"commands": len(cmds), "latency_ms": {"median": pct(lat, 50), "p99": pct(lat, 99), "max": max(lat, default=np.nan)},
             "jitter_ms": {"median": pct(jitter, 50), "p99": pct(jitter, 99), "max": float(jitter.max(initial=np.nan))},
@@ -171,7 +170,7 @@ def main() -> int:
         full = fit_from_params(load_config().terrain).model.length_m
         f = min(1.0, args.realtime_m / full)
         wp = f"{x0},{y0},{x0 + f * (x1 - x0)},{y0 + f * (y1 - y0)}"
-        res = run_mission("realtime", [*common, "--waypoints", wp], env, timeout_s=600)
+        res = run_mission("realtime", [*common, f"--waypoints={wp}"], env, timeout_s=600)
         st = realtime_stats(res, dt_ns)
         st.update(rc=res["rc"], wall_s=res["wall_s"], guidance_rss=res["rss"])
         report["realtime"] = st

@@ -56,10 +56,13 @@ class FloorProfile:
         object.__setattr__(self, "values", v)
         object.__setattr__(self, "spacing_m", float(self.spacing_m))
         object.__setattr__(self, "length_m", float(self.length_m))
+        p_x = np.arange(v.size) * self.spacing_m  # made once: `at` runs several times per guidance tick
+        p_x.setflags(write=False)
+        object.__setattr__(self, "_p_x_m", p_x)
 
     @property
     def p_x_m(self) -> np.ndarray:
-        return np.arange(self.values.size) * self.spacing_m
+        return self._p_x_m
 
     def at(self, p_x) -> np.ndarray:
         """h_floor(p_x) [m], linear between samples, held beyond the ends (vectorised)."""
