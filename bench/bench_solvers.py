@@ -7,7 +7,8 @@ all of them alike and the ratios are meaningful on a busy machine. Plant: the po
 Simulator), the solver's u_0 held over the tick.
 
 Designs: paper (GuidanceParams.paper_design(): uniform 2 s grid, no floor, no plan) and safe (the
-defaults: non-uniform 15.8 s grid, floor, path plan). Paths: default, ridge (config/ridge_path.yaml).
+defaults: non-uniform 15.8 s grid, floor, path plan). Paths: default, paper_scenario
+(config/paper_scenario.yaml, the paper's Fig 3 conditions), ridge (config/ridge_path.yaml).
 
 Output: a table per design and path (per-solve median / p95 / p99 / max in ms, iterations median /
 max, failures, solver time of the flight, RMS |h - h_r|, max |u - u_ipopt|, ratios IPOPT / solver
@@ -15,7 +16,9 @@ at p99 and median), the in-process closed loop of `tfnmpc run` (core/sim.run_clo
 fallback included) per solver, the step time against N = 10, 20, 40, 80 (safe design on a uniform
 0.1 s grid), the build times, and JSON (--json, default out/bench_solvers.json).
 
-    python bench/bench_solvers.py [--designs paper,safe] [--paths default,ridge] [--sweep 10,20,40,80]
+    python bench/bench_solvers.py [--designs paper,safe] [--paths default,paper_scenario,ridge]
+                                  [--sweep 10,20,40,80] [--no-run]
+    python bench/bench_solvers.py --markdown out/bench_solvers.json [...]     README tables
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ from tfnmpc_ros.core.sim import PointMassModel, Simulator, initial_guidance_stat
 from tfnmpc_ros.core.terrain import fit_from_params  # noqa: E402
 
 SOLVERS = ("ipopt", "sqp", "rti")
-PATHS = {"default": [], "ridge": [str(ROOT / "config" / "ridge_path.yaml")]}
+PATHS = {"default": [], "paper_scenario": [str(ROOT / "config" / "paper_scenario.yaml")],
+         "ridge": [str(ROOT / "config" / "ridge_path.yaml")]}
 
 
 def design_config(config, design: str, solver: str, N: int | None = None):
@@ -112,10 +116,39 @@ def print_table(title, rows):
               f"{r['rms_h_err_m']:7.3f} {r.get('max_du_vs_ipopt_n', 0.0):8.1e} {ratio_p99:6.1f} {ratio_med:6.1f}")
 
 
+def markdown(reports: list[dict]) -> str:
+    """README tables (per-solve rows, in-process run, N sweep) from one or more JSON reports."""
+    out = ["| design, path | solver | median | p95 | p99 | max | iterations med/max | solver s (flight) | "
+           "RMS m | p99 ratio | median ratio |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for rep in reports:
+        for key, rows in rep["closed_loop"].items():
+            for i, (name, r) in enumerate(rows.items()):
+                base = rows.get("ipopt", r)
+                out.append(f"| {key.replace('/', ', ') if i == 0 else ''} | {name} | {r['median_ms']:.2f} | "
+                           f"{r['p95_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} | {r['iter_median']:.0f} / "
+                           f"{r['iter_max']} | {r['solver_time_s']:.2f} | {r['rms_h_err_m']:.3f} | "
+                           f"{base['p99_ms'] / r['p99_ms']:.1f} | {base['median_ms'] / r['median_ms']:.1f} |")
+    for rep in reports:
+        if rep.get("run"):
+            out += ["", "| `run_closed_loop`, default path | wall s | solver s |", "|---|---|---|"]
+            out += [f"| {n} | {r['wall_s']:.2f} | {r['solver_time_s']:.2f} |" for n, r in rep["run"].items()]
+        if rep.get("sweep"):
+            names = [n for n in next(iter(rep["sweep"].values())) if n != "build_s"]
+            out += ["", "| N | " + " | ".join(f"{n} median / p99" for n in names) + " | first build s (sqp) |",
+                    "|---|" + "---|" * (len(names) + 1)]
+            for N, rows in rep["sweep"].items():
+                out.append(f"| {N} | " + " | ".join(f"{rows[n]['median_ms']:.2f} / {rows[n]['p99_ms']:.2f}"
+                                                   for n in names) + f" | {rows['build_s'].get('sqp', 0):.0f} |")
+    return "\n".join(out) + "\n"
+
+
 def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":  # tables from saved reports
+        print(markdown([json.loads(Path(f).read_text()) for f in sys.argv[2:]]), end="")
+        return 0
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=0, help="ticks per closed loop (default: whole path)")
-    ap.add_argument("--paths", default="default,ridge")
+    ap.add_argument("--paths", default="default,paper_scenario,ridge")
     ap.add_argument("--designs", default="paper,safe")
     ap.add_argument("--solvers", default=",".join(SOLVERS))
     ap.add_argument("--sweep", default="10,20,40,80", help="horizon lengths N for the step-time sweep ('' skips)")

@@ -1,6 +1,7 @@
-"""Stand-in NLPs for the solver back-ends (core/solvers.py), shared by tests and bench/.
+"""Stand-in NLPs for the solver back-ends' mechanics tests (test_solvers.py); the guidance's own OCP
+is tested through the back-ends in test_solvers_guidance.py and measured by bench/bench_solvers.py.
 
-`terrain_safe_nlp` mimics the structure the terrain-safe OCP (issue 7) will have: a non-uniform
+`terrain_safe_nlp` has the structure of the terrain-safe OCP, built independently of core/ocp.py: a non-uniform
 horizon grid (stage cost weighted by dt_k / dt_0), a floor slack s_k >= 0 and a speed slack v_k >= 0
 per predicted state with L1 + L2 penalties, inequality constraints
 
@@ -28,7 +29,6 @@ import numpy as np
 from tfnmpc_ros.core.model import NU, NX, f_d, input_bounds
 from tfnmpc_ros.core.ocp import GuidanceOCP, reference_altitude
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
-from tfnmpc_ros.core.series import cosine_series
 
 
 @dataclass
@@ -144,8 +144,7 @@ def _grid(guidance: GuidanceParams):
 
 def terrain_safe_nlp(vehicle: VehicleParams | None = None, guidance: GuidanceParams | None = None,
                      N: int | None = None, nc: int = 64, floor_points: int = 64,
-                     floor_spacing: float = 10.0, h_min: float = 10.0, series: str = "cos") -> Problem:
-    """series: "cos" (today's reference_altitude, n + 1 cosines) or "clenshaw" (one cosine)."""
+                     floor_spacing: float = 10.0, h_min: float = 10.0) -> Problem:
     vehicle = vehicle or VehicleParams()
     guidance = guidance or GuidanceParams()
     if N is not None:
@@ -172,10 +171,7 @@ def terrain_safe_nlp(vehicle: VehicleParams | None = None, guidance: GuidancePar
     for k in range(N):
         wt = dts[k] / dts[0]
         u_k = ca.SX.sym(f"u{k}", NU)
-        if series == "clenshaw":
-            h_r = cosine_series(ca.fmin(ca.fmax(x_k[0] / L, 0.0), 1.0), c, ca.cos) + h_c
-        else:
-            h_r = reference_altitude(x_k[0], L, h_c, c, ca)
+        h_r = reference_altitude(x_k[0], L, h_c, c, ca)
         res = [math.sqrt(wt * w_V) * (x_k[2] - V_bar), math.sqrt(wt * w_h) * (x_k[1] - h_r),
                math.sqrt(wt * w_u1) * u_k[0], math.sqrt(wt * w_u2) * u_k[1]]
         x_n = ca.SX.sym(f"x{k + 1}", NX)

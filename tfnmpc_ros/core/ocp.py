@@ -246,7 +246,22 @@ class GuidanceOCP:
         # iteration; built once, called with numbers only.
         self._backend = make_solver(guidance.solver, self._nlp_dict(), tr.lbw, tr.ubw, tr.lbg,
                                     tr.ubg, options_from_guidance(guidance))
+        self._shift = self._shift_operator()
         self.reset()
+
+    def _shift_operator(self):
+        """The warm start's shift by one command period, made once: (S, beyond, idx) with
+        X_new = S @ [x_0, X] (linear interpolation on the grid at t_k + dt_0), `beyond` the (k, dt) of
+        times past t_N (propagated from x_N with the last input) and idx the input held at each k."""
+        tr = self.tr
+        t_new = tr.t[1:] + self.dt
+        inside = t_new <= tr.t[-1] + 1e-12
+        S = np.zeros((tr.N, tr.N + 1))
+        for j in range(tr.N + 1):  # column j: the interpolant of the j-th unit vector
+            S[inside, j] = np.interp(t_new[inside], tr.t, np.eye(tr.N + 1)[j])
+        beyond = [(int(k), float(t_new[k] - tr.t[-1])) for k in np.flatnonzero(~inside)]
+        idx = np.clip(np.searchsorted(tr.t, tr.t[:-1] + self.dt, side="right") - 1, 0, tr.N - 1)
+        return S, beyond, idx
 
     def _nlp_dict(self) -> dict:
         return {**self.tr.nlp, "r": self.tr.residual, "f1": self.tr.penalty}
@@ -316,17 +331,10 @@ class GuidanceOCP:
             U = np.zeros((tr.N, NU))
         else:
             U_prev, X_prev, _, _ = tr.split(self._w_prev)
-            X_all = np.vstack([self._x0_prev, X_prev])
-            t_new = tr.t[1:] + self.dt
-            X = np.empty((tr.N, NX))
-            inside = t_new <= tr.t[-1] + 1e-12
-            for i in range(NX):
-                X[inside, i] = np.interp(t_new[inside], tr.t, X_all[:, i])
-            if not inside.all():
-                x_end = X_all[-1]
-                for k in np.flatnonzero(~inside):
-                    X[k] = np.asarray(f_d(x_end, U_prev[-1], self.vehicle, t_new[k] - tr.t[-1])).reshape(-1)
-            idx = np.clip(np.searchsorted(tr.t, tr.t[:-1] + self.dt, side="right") - 1, 0, tr.N - 1)
+            S, beyond, idx = self._shift
+            X = S @ np.vstack([self._x0_prev, X_prev])
+            for k, dt_k in beyond:
+                X[k] = np.asarray(f_d(X_prev[-1], U_prev[-1], self.vehicle, dt_k)).reshape(-1)
             U = U_prev[idx]
         v = np.maximum(self.vehicle.min_speed_mps - X[:, 2], 0.0)
         s = np.zeros(tr.N)
