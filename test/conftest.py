@@ -7,6 +7,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Compiled solver libraries (core/solvers.py) of the suite's problem shapes: kept under out/ (ignored by
+# git), so the user's cache is not touched and a second run compiles nothing. Node processes inherit it.
+os.environ.setdefault("TFNMPC_CACHE_DIR", str(ROOT / "out" / "test_solver_cache"))
 
 # Slow tier: long soaks and the >= 10 000-case property runs. Off by default; TFNMPC_SLOW=1 turns it on
 # (README "Tests"). Tests marked `slow` are skipped otherwise; property tests read SLOW for their size.
