@@ -27,6 +27,8 @@ def standin():
 
 
 def build(name, prob, cache, **opts):
+    # The SQP mechanics are tested: cold calls run the SQP chain, not the IPOPT cold start.
+    opts.setdefault("ipopt_cold_start", False)
     return S.make_solver(name, prob.nlp, prob.lbx, prob.ubx, prob.lbg, prob.ubg,
                          S.SolverOptions(cache_dir=cache, **opts))
 

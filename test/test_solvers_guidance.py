@@ -84,27 +84,34 @@ def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
 
 
 def test_converged_u0_matches_ipopt_on_20_random_states(paths):
-    """Cold solves from 20 states scattered about the ridge path (the harder one): sqp, and RTI's
-    converged safe start, give IPOPT's u_0 within 1e-4 N. IPOPT's tolerance is 1e-10 and sqp's KKT
-    tolerance 1e-6 in cost units; 1e-4 N is the issue's bound."""
+    """20 states scattered about the ridge path (the harder one). The converged SQP, warm started from
+    its solution at a different state 1 s earlier (so it iterates, from a guess 25 m and a few m/s
+    away), gives IPOPT's cold u_0 within 1e-4 N. IPOPT's tolerance is 1e-10 and sqp's KKT tolerance
+    1e-6 in cost units; 1e-4 N is the issue's bound. A cold start of sqp (and of RTI's safe start)
+    is IPOPT itself (solvers.py, `ipopt_cold_start`)."""
     cfg, fit, floor = paths["ridge"]
     plan = path_plan(cfg, fit.model, floor)
-    ocps = {n: GuidanceOCP(cfg.vehicle, with_solver(cfg, n).guidance) for n in ("ipopt", "sqp", "rti")}
+    ipopt = GuidanceOCP(cfg.vehicle, with_solver(cfg, "ipopt").guidance)
+    sqp = GuidanceOCP(cfg.vehicle, with_solver(cfg, "sqp").guidance)
     rng = np.random.default_rng(11)
-    worst = 0.0
+    worst, iterations = 0.0, []
     for i in range(20):
-        p_x = rng.uniform(0.0, fit.model.length_m - 300.0)
+        p_x = rng.uniform(30.0, fit.model.length_m - 300.0)
         h = float(fit.model.h_t(p_x)) + cfg.guidance.clearance_m + rng.normal(0.0, 4.0)
         x0 = np.array([p_x, h, rng.uniform(23.0, 27.0), rng.uniform(-0.06, 0.06)])
-        sols = {}
-        for name, ocp in ocps.items():
-            ocp.reset()
-            sols[name] = ocp.solve(x0, fit.model, floor=floor, plan=plan)
-            assert sols[name].success, (i, name, sols[name].status)
-        assert sols["rti"].status.startswith("safe_start:")
-        for name in ("sqp", "rti"):
-            worst = max(worst, float(np.abs(sols[name].u0 - sols["ipopt"].u0).max()))
+        earlier = x0 + np.array([-25.0, rng.normal(0.0, 2.0), rng.normal(0.0, 1.0), rng.normal(0.0, 0.02)])
+        ipopt.reset()
+        ref = ipopt.solve(x0, fit.model, floor=floor, plan=plan)
+        assert ref.success, (i, ref.status)
+        sqp.reset()
+        first = sqp.solve(earlier, fit.model, floor=floor, plan=plan)
+        assert first.success and first.status.startswith("cold_ipopt:"), (i, first.status)
+        sol = sqp.solve(x0, fit.model, floor=floor, plan=plan)
+        assert sol.success and not sol.status.startswith("cold_ipopt"), (i, sol.status)
+        iterations.append(sol.iterations)
+        worst = max(worst, float(np.abs(sol.u0 - ref.u0).max()))
     assert worst < 1e-4, worst
+    assert max(iterations) >= 2, iterations  # the SQP really iterated
 
 
 def test_rti_terrain_change_mid_flight_stays_within_bounds(paths):

@@ -21,7 +21,7 @@ Back-ends (`guidance.solver`):
   "sqp"    fast converged solver: CasADi sqpmethod (SQP with line search) + the qrqp active-set QP
            solver, exact Hessian of the Lagrangian with a Gauss-Newton retry if a solve fails (and
            IPOPT from the same guess if that fails too: `ipopt_rescue`), the NLP functions compiled
-           to C. Same answer as IPOPT to the tolerance (tests: u0 within 1e-4 N).
+           to C. A cold start (no multipliers) is solved by IPOPT (`ipopt_cold_start`). Same answer as IPOPT to the tolerance (tests: u0 within 1e-4 N).
   "rti"    real-time iteration: one SQP iteration per call from the caller's (shifted) guess,
            Gauss-Newton Hessian, same compiled functions and QP solver as "sqp". Safe start: the
            first call after construction or `reset()` (cold start, new terrain) runs the converged
@@ -117,6 +117,7 @@ class SolverOptions:
     exact_qp_max_iterations: int = 100
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
+    ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
 
 
 @dataclass
@@ -364,10 +365,12 @@ class SqpSolver(NlpSolver):
         self._full = [self._full_solver(f"tfnmpc_{self.name}_full", k, o.max_iterations)
                       for k in ("exact", "gn") if k in kinds]
         self.fallbacks = self.rescues = 0
-        # Last resort of a tick on which both SQP passes failed (measured: 1 tick in 870 on a 250 m wall,
-        # "Search_Direction_Becomes_Too_Small"; RTI safe starts from a poor guess): IPOPT, from the same
-        # guess. Rare, so its interpreted speed does not matter.
-        self._rescue = IpoptSolver(nlp, lbx, ubx, lbg, ubg, self.options) if self.options.ipopt_rescue else None
+        # IPOPT on the same NLP: the last resort of a tick on which both SQP passes failed (measured:
+        # 2 ticks in 870 on a 250 m wall, "Search_Direction_Becomes_Too_Small"), and the cold start:
+        # from a guess without multipliers the SQP chain needs 20-30 iterations of expensive QPs
+        # (140-210 ms on the default OCP, over the 100 ms tick), IPOPT 15-30 ms.
+        self._ipopt = (IpoptSolver(nlp, lbx, ubx, lbg, ubg, self.options)
+                       if self.options.ipopt_rescue or self.options.ipopt_cold_start else None)
 
     def _full_solver(self, name, kind, max_iter):
         o = self.options
@@ -380,8 +383,7 @@ class SqpSolver(NlpSolver):
 
     def _nlpsol(self, name, hessian, **extra) -> ca.Function:
         return ca.nlpsol(name, "sqpmethod", self._mx_nlp,
-                         {**self._common, "hess_lag": self._funs["hess_" + hessian], **extra,
-                          **({"convexify_strategy": "regularize", "convexify_margin": 1e-6} if hessian == "exact" and os.environ.get("CVX") else {})})
+                         {**self._common, "hess_lag": self._funs["hess_" + hessian], **extra})
 
     def _functions(self, kinds) -> dict:
         x, p, f, g = (self.nlp[k] for k in ("x", "p", "f", "g"))
@@ -402,6 +404,19 @@ class SqpSolver(NlpSolver):
         return out
 
     def _solve_full(self, x0, p, lam_x0, lam_g0) -> SolveResult:
+        if lam_x0 is None and self.options.ipopt_cold_start and self._ipopt is not None:
+            res = self._ipopt.solve(x0, p)
+            res.status = "cold_ipopt:" + res.status
+            if res.success:
+                return res
+            spent, tried = res.time_s, res.iterations
+            res = self._sqp_chain(x0, p, lam_x0, lam_g0)
+            res.time_s += spent
+            res.iterations += tried
+            return res
+        return self._sqp_chain(x0, p, lam_x0, lam_g0)
+
+    def _sqp_chain(self, x0, p, lam_x0, lam_g0) -> SolveResult:
         res = self._run(self._full[0], x0, p, lam_x0, lam_g0)
         if not res.success and len(self._full) > 1:
             self.fallbacks += 1
@@ -410,10 +425,10 @@ class SqpSolver(NlpSolver):
             res.iterations += first.iterations
             res.time_s += first.time_s
             res.status = "gn_retry:" + res.status
-        if not res.success and self._rescue is not None:
+        if not res.success and self.options.ipopt_rescue and self._ipopt is not None:
             self.rescues += 1
             failed = res
-            res = self._rescue.solve(x0, p, lam_x0, lam_g0)
+            res = self._ipopt.solve(x0, p, lam_x0, lam_g0)
             res.iterations += failed.iterations
             res.time_s += failed.time_s
             res.status = f"{failed.status};ipopt_rescue:{res.status}"
