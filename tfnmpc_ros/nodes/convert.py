@@ -110,6 +110,18 @@ def odometry_to_state(msg: Odometry) -> tuple[np.ndarray, int]:
     return x, time_to_ns(msg.header.stamp)
 
 
+def odometry_to_map_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray, int]:
+    """Odometry in a local ENU map frame (REP 105) -> (position, velocity in the map frame, stamp_ns).
+
+    The twist of nav_msgs/Odometry is expressed in child_frame_id (the body); it is rotated into the
+    map frame by the pose's orientation (core.leg.rotate)."""
+    from ..core.leg import rotate
+
+    p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear
+    velocity = rotate([q.x, q.y, q.z, q.w], [v.x, v.y, v.z])
+    return np.array([p.x, p.y, p.z]), velocity, time_to_ns(msg.header.stamp)
+
+
 # --- truth-model extra states ---------------------------------------------------------------
 def truth_state_to_msg(names, values, stamp_ns: int) -> JointState:
     """Named extra states of the truth model -> JointState (name[], position[]), frame base_link."""
