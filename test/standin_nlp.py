@@ -46,6 +46,7 @@ class Problem:
     floor_points: int = 0
     floor_spacing: float = 0.0
     h_min: float = 10.0
+    tail: tuple = ()     # parameters after the terrain (and floor): the guidance OCP's cost weights
 
     @property
     def stride(self) -> int:
@@ -60,7 +61,7 @@ class Problem:
             if floor is None:
                 floor = self.default_floor(x0, terrain, h_c)
             p += [[floor[0]], floor[1]]
-        return np.concatenate(p)
+        return np.concatenate(p + [np.asarray(self.tail, dtype=float)])
 
     def default_floor(self, x0, terrain, h_c):
         """A floor window starting 20 m behind the vehicle: floor + h_min runs from h_r - 15 m to
@@ -206,4 +207,4 @@ def paper_nlp(vehicle: VehicleParams | None = None, guidance: GuidanceParams | N
     ocp = GuidanceOCP(vehicle, guidance)
     prob = ocp.nlp_problem()
     return Problem(prob["nlp"], prob["lbx"], prob["ubx"], prob["lbg"], prob["ubg"], ocp.N, ocp.tr.nv - NU,
-                   vehicle, tuple(ocp.tr.dts), ocp.nc)
+                   vehicle, tuple(ocp.tr.dts), ocp.nc, tail=tuple(ocp.tr.weight_values(guidance)))

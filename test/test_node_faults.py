@@ -285,7 +285,6 @@ def test_non_uniform_plan_times_are_used_for_the_path_and_the_fallback(fit):
         assert rig.modes() == ["nmpc"] * 3 + ["plan"] * 3
 
 
-@pytest.mark.timeout(300)  # a weight change compiles a new solver library
 def test_weight_change_in_flight_takes_over_at_a_tick(fit):
     from rclpy.parameter import Parameter
 
@@ -293,7 +292,7 @@ def test_weight_change_in_flight_takes_over_at_a_tick(fit):
         rig = Rig(ctx, ex, nodes, fit)
         rig.run(0, 300_000_000)
         assert rig.g.set_parameters([Parameter("guidance.weight_altitude", value=3.0)])[0].successful
-        assert spin_until(ex, lambda: rig.g._pending_ocp is not None, 180)  # compiles a new library
+        assert spin_until(ex, lambda: rig.g._pending_ocp is not None, 30)
         rig.run(300_000_000, 600_000_000)
         assert rig.g.parameter_updates == 1 and rig.g.ocp.weights[1] == 3.0
         assert rig.modes() == ["nmpc"] * 6

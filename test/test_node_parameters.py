@@ -62,7 +62,6 @@ def test_describe_shows_every_parameter_with_default_description_range(cls, sett
         assert dynamic == expected
 
 
-@pytest.mark.timeout(300)  # a weight change compiles a new solver library
 def test_guidance_in_flight_sets_are_validated_and_applied():
     with ros_context() as (ctx, ex, nodes):
         g = add(ex, nodes, Guidance(context=ctx))
@@ -85,8 +84,7 @@ def test_guidance_in_flight_sets_are_validated_and_applied():
         assert r.successful, r.reason
         r = set_("guidance.weight_u1", 0.002)   # a second set while the first solver is being built
         assert r.successful, r.reason
-        # a weight change compiles a new solver library (10-25 s, longer on a loaded machine)
-        assert spin_until(ex, lambda: g._pending_ocp is not None and g._pending_ocp[1].weight_u1 == 0.002, 180)
+        assert spin_until(ex, lambda: g._pending_ocp is not None and g._pending_ocp[1].weight_u1 == 0.002, 30)
         g._swap_ocp()  # what the next tick does
         assert g.ocp.weights[1] == 2.5 and g.config.guidance.weight_altitude == 2.5
         assert g.ocp.weights[2] == 0.002

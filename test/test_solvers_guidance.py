@@ -145,3 +145,26 @@ def test_rti_terrain_change_mid_flight_stays_within_bounds(paths):
     assert sum(s == "rti" for s in statuses) >= 0.9 * len(statuses), statuses
     assert min(clearance) > cfg.guidance.min_clearance_m - 0.5, min(clearance)
     assert np.sqrt(np.mean(np.square(err[60:]))) < 10.0, err
+
+
+def test_a_weight_change_reuses_the_compiled_code_and_takes_effect(paths):
+    """The cost weights are NLP parameters: a new weight (as `ros2 param set` in flight) builds a solver
+    on the same compiled library, and its SQP solve (warm, from a state 1 s earlier) gives IPOPT's
+    answer with that weight."""
+    cfg, fit, floor = paths["default"]
+    heavier = dataclasses.replace(cfg.guidance, weight_altitude=4 * cfg.guidance.weight_altitude,
+                                  weight_u2=0.25 * cfg.guidance.weight_u2)
+    base = GuidanceOCP(cfg.vehicle, cfg.guidance)
+    other = GuidanceOCP(cfg.vehicle, heavier)
+    assert base._backend.compiled and other._backend.library == base._backend.library
+    x0 = np.array([500.0, float(fit.model.h_t(500.0)) + cfg.guidance.clearance_m + 0.5, 24.8, 0.0])
+    earlier = x0 - np.array([25.0, 0.3, 0.0, 0.0])
+    ref = GuidanceOCP(cfg.vehicle, dataclasses.replace(heavier, solver="ipopt")).solve(x0, fit.model, floor=floor)
+    sols = []
+    for ocp in (base, other):
+        ocp.solve(earlier, fit.model, floor=floor)
+        sols.append(ocp.solve(x0, fit.model, floor=floor))
+        assert sols[-1].success and not sols[-1].status.startswith("cold_ipopt"), sols[-1].status
+    assert ref.success
+    assert np.abs(sols[0].u0 - sols[1].u0).max() > 1e-2, (sols[0].u0, sols[1].u0)  # the weights matter
+    np.testing.assert_allclose(sols[1].u0, ref.u0, atol=1e-4, rtol=0)

@@ -13,9 +13,10 @@ Math names:
   F, f_0, ds       floor window table (K values), the downrange of its first slot, its spacing
 
 Transcription: multiple shooting. Decision variables w = [u_0, x_1, v_1, (s_1), u_1, x_2, ...]; x_0 is
-the measured state (a parameter). Parameters p = [x_0, L, h_c, c_0 .. c_nmax, (f_0, ds, h_min, F)]:
-terrain and floor are parameters, so a re-fit or a new path never rebuilds the solver; fits of lower
-order are zero-padded.
+the measured state (a parameter). Parameters p = [x_0, L, h_c, c_0 .. c_nmax, (f_0, ds, h_min, F),
+(plan: sqrt W_T, x_T, delta_T), w_V, w_h, w_u1, w_u2, rho_1 and rho_2 of the floor, of the speed]:
+terrain, floor and weights are parameters, so a re-fit, a new path or a new weight never rebuilds
+the solver's code; fits of lower order are zero-padded.
 
 Time grid: the paper uses N = 20 intervals of 0.1 s (a 2 s preview). The terrain-safe design keeps N
 but lets later intervals be longer (guidance.fine_steps, guidance.coarse_step_s), so the vehicle, whose
@@ -104,6 +105,11 @@ def slack_penalty(s, rho_1: float, rho_2: float):
     return rho_1 * s + rho_2 * s ** 2
 
 
+# Cost weights in the order of the NLP's last parameters (Transcription.weight_values).
+WEIGHT_FIELDS = ("weight_speed", "weight_altitude", "weight_u1", "weight_u2", "floor_weight_l1",
+                 "floor_weight_l2", "speed_weight_l1", "speed_weight_l2")
+
+
 class Transcription:
     """Multiple-shooting NLP over intervals `dts` (module docstring), shared by the receding-horizon
     guidance and the whole-path optimum. `nc` series slots, `nf` floor-table slots (0: no floor)."""
@@ -118,7 +124,10 @@ class Transcription:
         self.t = np.concatenate([[0.0], np.cumsum(self.dts)])
         self.nv = NU + NX + 1 + (1 if nf else 0)          # variables per stage: u, x, v, (s)
         self.ns = 1 + (1 if nf else 0)                    # soft constraints per stage
-        weights = (guidance.weight_speed, guidance.weight_altitude, guidance.weight_u1, guidance.weight_u2)
+        # The cost weights are parameters too (weight_values), so changing one in flight needs no new
+        # solver code (no recompile of the C back-ends).
+        cw = ca.SX.sym("cost_weights", len(WEIGHT_FIELDS))
+        weights = (cw[0], cw[1], cw[2], cw[3])
         V_bar, V_min = vehicle.nominal_speed_mps, vehicle.min_speed_mps
         x0, L, h_c, c = ca.SX.sym("x0", NX), ca.SX.sym("L"), ca.SX.sym("h_c"), ca.SX.sym("c", nc)
         p = [x0, L, h_c, c]
@@ -132,7 +141,7 @@ class Transcription:
         w, g, J, href, hlow = [], [], 0, [reference_altitude(x0[0], L, h_c, c, ca)], [-ca.inf]
         r = []  # least-squares residual: J = r'r + P (Gauss-Newton back-ends)
         P = 0   # the slack penalties (constant PSD Hessian)
-        sq = [math.sqrt(v) for v in weights]
+        sq = [ca.sqrt(v) for v in weights]
         self._steps = {}
         x_k = x0
         for k in range(N):
@@ -147,14 +156,14 @@ class Transcription:
             g.append(x_next - self._step(float(self.dts[k]))(x_k, u_k))
             # eq (28), softened
             g.append(x_next[2] + v_next - V_min)
-            P += weight * slack_penalty(v_next, guidance.speed_weight_l1, guidance.speed_weight_l2)
+            P += weight * slack_penalty(v_next, cw[6], cw[7])
             href.append(reference_altitude(x_next[0], L, h_c, c, ca))
             if nf:
                 s_next = ca.SX.sym(f"s{k + 1}")
                 w.append(s_next)
                 hlow.append(h_low(x_next[0]))
                 g.append(x_next[1] + s_next - hlow[-1])
-                P += weight * slack_penalty(s_next, guidance.floor_weight_l1, guidance.floor_weight_l2)
+                P += weight * slack_penalty(s_next, cw[4], cw[5])
             if limits is not None:
                 # T_lo <= T(x_k, u_k) <= T_hi replaces eq (20)-(27) (exact_limits.py)
                 g.append(ca.vertcat(*limits.thrusts(x_k, u_k)))
@@ -173,6 +182,7 @@ class Transcription:
                 r_i = sqrt_W[i] * e / (1.0 + (e / delta[i]) ** 2) ** 0.25
                 J += r_i ** 2
                 r.append(r_i)
+        p.append(cw)
         self.w_sym, self.p_sym = ca.vertcat(*w), ca.vertcat(*p)
         # eq (34)
         self.nlp = {"x": self.w_sym, "p": self.p_sym, "f": J + P, "g": ca.vertcat(*g)}
@@ -191,6 +201,11 @@ class Transcription:
         lo = np.concatenate([u_lo, np.full(NX, -np.inf), np.zeros(self.nv - NU - NX)])
         hi = np.concatenate([u_hi, np.full(NX, np.inf), np.full(self.nv - NU - NX, np.inf)])
         self.lbw, self.ubw = np.tile(lo, N), np.tile(hi, N)
+
+    @staticmethod
+    def weight_values(guidance: GuidanceParams) -> np.ndarray:
+        """The cost-weight parameters (the last entries of p) of `guidance`."""
+        return np.array([float(getattr(guidance, name)) for name in WEIGHT_FIELDS])
 
     def _step(self, dt: float) -> ca.Function:
         """f_d over one interval of length dt as an SX Function, one per distinct dt: calling it with
@@ -241,6 +256,7 @@ class GuidanceOCP:
         self.N, self.t = tr.N, tr.t
         self.u_lo, self.u_hi = input_bounds(vehicle)
         self.weights = (guidance.weight_speed, guidance.weight_altitude, guidance.weight_u1, guidance.weight_u2)
+        self._weight_values = Transcription.weight_values(guidance)
 
         # core/solvers.py: IPOPT (the reference), converged SQP with code generation, or real-time
         # iteration; built once, called with numbers only.
@@ -321,6 +337,7 @@ class GuidanceOCP:
                 if self.nf:  # the target never below the floor: the terminal cost must not fight it
                     x_T[1] = max(x_T[1], float(floor.at(x_T[0])) + h_min + g.plan_margin_m)
                 p += [np.sqrt(W), x_T, delta]
+        p.append(self._weight_values)
         return np.concatenate(p)
 
     def _initial_guess(self, x0: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 
 from .exact_limits import limits_for
 from .model import NU
-from .ocp import Transcription, reference_altitude
+from .ocp import WEIGHT_FIELDS, Transcription, reference_altitude
 from .params import Config
 from .sim import RunLog, initial_guidance_state
 
@@ -34,8 +34,10 @@ _BUILT_MAX = 4
 
 def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_iterations: int):
     """The NLP and its IPOPT solver, built once per problem shape and settings. h_c, h_min, the
-    terrain, the floor and x0 are parameters, so they are not part of the key."""
-    g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0)
+    weights, the terrain, the floor and x0 are parameters, so they are not part of the key."""
+    # h_c, h_min and the cost weights are NLP parameters: not part of the problem's shape
+    g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0,
+                            **{name: 1.0 for name in WEIGHT_FIELDS})
     key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations)
     if key not in _BUILT:
         limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
@@ -73,7 +75,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     p = [x0, [L, g.clearance_m], c]
     if use_floor:
         p += [[0.0, floor.spacing_m, g.min_clearance_m], floor.values]
-    p = np.concatenate(p)
+    p = np.concatenate(p + [Transcription.weight_values(g)])
     # Initial guess: fly at V_bar on the reference, lifted onto the floor where it lies below.
     t = tr.t[1:]
     p_x = x0[0] + config.vehicle.nominal_speed_mps * t
