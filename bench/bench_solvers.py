@@ -87,8 +87,9 @@ def interleaved_loops(ocps: dict, cfg, fit, floor, plan, steps: int):
     return st
 
 
-def summary(s, fit, h_c, ref_U=None):
-    ms = np.array(s["t"]) * 1e3
+def summary(s, fit, h_c, ref_U=None, skip: int = 0):
+    """`skip`: leave out the first ticks (the sweep's short loops: the cold start would be their p99)."""
+    ms = np.array(s["t"][skip:]) * 1e3
     X, U = np.array(s["X"]), np.array(s["U"])
     err = X[:, 1] - (np.asarray(fit.model.h_t(X[:, 0])) + h_c)
     out = {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
@@ -197,13 +198,13 @@ def main() -> int:
     if args.sweep and "default" in data:
         cfg, fit, floor = data["default"]
         print(f"\nstep time against N (safe design on a uniform 0.1 s grid, no plan, default path, "
-              f"{args.sweep_steps} ticks, interleaved; ms)")
+              f"{args.sweep_steps} ticks after the cold start, interleaved; ms)")
         print(f"{'N':>4s} " + " ".join(f"{n + ' med':>10s} {n + ' p99':>10s}" for n in names) + "   build s")
         for N in [int(v) for v in args.sweep.split(",")]:
             configs = {n: design_config(cfg, "safe", n, N) for n in names}
             ocps, build_s = build_all(configs)
             st = interleaved_loops(ocps, configs[names[0]], fit, floor, None, args.sweep_steps)
-            rows = {n: summary(st[n], fit, cfg.guidance.clearance_m) for n in names}
+            rows = {n: summary(st[n], fit, cfg.guidance.clearance_m, skip=1) for n in names}
             rows["build_s"] = build_s
             report["sweep"][N] = rows
             print(f"{N:4d} " + " ".join(f"{rows[n]['median_ms']:10.3f} {rows[n]['p99_ms']:10.3f}" for n in names)
