@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -37,7 +38,9 @@ def fly(files) -> dict:
     fit = fit_from_params(cfg.terrain, cfg.base_dir)
     floor = floor_for_fit(fit, cfg.terrain)
     out = {}
-    paper = cfg.replace(guidance=cfg.guidance.paper_design())
+    # The paper's design on the same solver as the terrain-safe one, so the solve-time ratio compares
+    # the designs (paper_design() itself flies the reference IPOPT).
+    paper = cfg.replace(guidance=dataclasses.replace(cfg.guidance.paper_design(), solver=cfg.guidance.solver))
     out["paper"] = metrics_for_run(run_closed_loop(paper, fit.model), fit, paper)
     out["terrain_safe"] = metrics_for_run(run_closed_loop(cfg, fit.model, floor=floor), fit, cfg)
     log, solve_s = whole_path_optimum(cfg, fit.model, floor)
