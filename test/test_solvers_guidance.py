@@ -168,3 +168,32 @@ def test_a_weight_change_reuses_the_compiled_code_and_takes_effect(paths):
     assert ref.success
     assert np.abs(sols[0].u0 - sols[1].u0).max() > 1e-2, (sols[0].u0, sols[1].u0)  # the weights matter
     np.testing.assert_allclose(sols[1].u0, ref.u0, atol=1e-4, rtol=0)
+
+
+def test_solvers_built_in_parallel_threads_are_sound(paths):
+    """CasADi construction is not thread-safe; GuidanceOCP and the whole-path NLP serialise it
+    (ocp.BUILD_LOCK), as the guidance node builds new solvers in background threads while it plans.
+    Four threads build at once (the default sqp on the compiled library, and IPOPT), with a plan
+    being built in this thread meanwhile; every solver then gives the same command."""
+    import threading
+
+    cfg, fit, floor = paths["default"]
+    built, errors = [], []
+
+    def build(name):
+        try:
+            built.append(GuidanceOCP(cfg.vehicle, with_solver(cfg, name).guidance))
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=build, args=(n,)) for n in ("sqp", "ipopt", "sqp", "ipopt")]
+    for t in threads:
+        t.start()
+    plan = path_plan(dataclasses.replace(cfg, guidance=dataclasses.replace(cfg.guidance, min_clearance_m=11.0)),
+                     fit.model, floor)
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors and len(built) == 4 and plan.success
+    x0 = np.array([700.0, float(fit.model.h_t(700.0)) + cfg.guidance.clearance_m, 25.0, 0.0])
+    u0 = [ocp.solve(x0, fit.model, floor=floor, plan=plan).u0 for ocp in built]
+    np.testing.assert_allclose(u0, np.tile(u0[0], (4, 1)), atol=1e-6, rtol=0)

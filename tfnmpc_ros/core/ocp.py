@@ -40,6 +40,7 @@ held reference is C1-continuous.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import casadi as ca
@@ -238,6 +239,14 @@ class Transcription:
         return X
 
 
+# CasADi's symbolic graphs are not thread-safe (unsynchronised reference counts, global state in
+# Function construction): two threads building at once can crash the process (seen: the guidance node
+# building a new solver in its background thread while another build ran). Every construction of a
+# solver (GuidanceOCP, the whole-path NLP of optimum.py) holds this lock; evaluating built Functions
+# does not need it.
+BUILD_LOCK = threading.RLock()
+
+
 class GuidanceOCP:
     """The NLP of eq (34) on the guidance grid, built once for given vehicle and guidance parameters."""
 
@@ -245,6 +254,10 @@ class GuidanceOCP:
                  pitch_offset_rad: float = 0.0):
         """`aero` and `pitch_offset_rad` (truth.pitch_offset_rad) define the airframe and the held
         attitude of guidance.input_constraints = "exact"; the paper's constraints ignore them."""
+        with BUILD_LOCK:
+            self._build(vehicle, guidance, aero, pitch_offset_rad)
+
+    def _build(self, vehicle, guidance, aero, pitch_offset_rad) -> None:
         self.vehicle = vehicle
         self.guidance = guidance
         self.dt = guidance.step_s

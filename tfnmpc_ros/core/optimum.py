@@ -23,7 +23,7 @@ import numpy as np
 
 from .exact_limits import limits_for
 from .model import NU
-from .ocp import WEIGHT_FIELDS, Transcription, reference_altitude
+from .ocp import BUILD_LOCK, WEIGHT_FIELDS, Transcription, reference_altitude
 from .params import Config
 from .sim import RunLog, initial_guidance_state
 
@@ -39,6 +39,11 @@ def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_
     g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0,
                             **{name: 1.0 for name in WEIGHT_FIELDS})
     key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations)
+    with BUILD_LOCK:  # CasADi construction is not thread-safe (ocp.py)
+        return _built_locked(key, config, g, dt, K, nc, nf, tol, max_iterations)
+
+
+def _built_locked(key, config, g, dt, K, nc, nf, tol, max_iterations):
     if key not in _BUILT:
         limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
         tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits)
