@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
-import casadi as ca
 import numpy as np
 
 from .exact_limits import limits_for
@@ -26,6 +24,7 @@ from .model import NU
 from .ocp import BUILD_LOCK, WEIGHT_FIELDS, Transcription, reference_altitude
 from .params import Config
 from .sim import RunLog, initial_guidance_state
+from .solvers import IpoptSolver, SolverOptions
 
 
 _BUILT: dict = {}  # (problem key) -> (Transcription, nlpsol): a re-plan of the same path builds nothing
@@ -40,21 +39,15 @@ def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_
                             **{name: 1.0 for name in WEIGHT_FIELDS})
     key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations)
     with BUILD_LOCK:  # CasADi construction is not thread-safe (ocp.py)
-        return _built_locked(key, config, g, dt, K, nc, nf, tol, max_iterations)
-
-
-def _built_locked(key, config, g, dt, K, nc, nf, tol, max_iterations):
-    if key not in _BUILT:
-        limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
-        tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits)
-        solver = ca.nlpsol("tfnmpc_optimum", "ipopt", tr.nlp, {
-            "print_time": False,
-            "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iterations,
-                      "bound_relax_factor": 0.0, "mu_strategy": "adaptive"}})
-        while len(_BUILT) >= _BUILT_MAX:
-            _BUILT.pop(next(iter(_BUILT)))
-        _BUILT[key] = (tr, solver)
-    return _BUILT[key]
+        if key not in _BUILT:
+            limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
+            tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits)
+            solver = IpoptSolver(tr.nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
+                                 SolverOptions(tolerance=tol, max_iterations=max_iterations, ipopt_warm_start=False))
+            while len(_BUILT) >= _BUILT_MAX:
+                _BUILT.pop(next(iter(_BUILT)))
+            _BUILT[key] = (tr, solver)
+        return _BUILT[key]
 
 
 def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterations: int = 3000,
@@ -90,18 +83,12 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     X = np.column_stack([p_x, h, np.full(K, config.vehicle.nominal_speed_mps),
                          np.gradient(h, p_x)])
     w0 = tr.join(np.zeros((K, NU)), X, np.zeros(K), np.zeros(K))
-    t0 = time.perf_counter()
-    sol = solver(x0=w0, p=p, lbx=tr.lbw, ubx=tr.ubw, lbg=tr.lbg, ubg=tr.ubg)
-    solve_time_s = time.perf_counter() - t0
-    stats = solver.stats()
-    w = np.clip(np.asarray(sol["x"]).reshape(-1), tr.lbw, tr.ubw)
-    U, Xs, _v, s = tr.split(w)
+    res = solver.solve(w0, p)
+    U, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
     X_all = np.vstack([x0, Xs])
     reached = np.flatnonzero(X_all[:, 0] >= L)
     end = int(reached[0]) if reached.size else K
-    success = bool(stats.get("success", False))
-    status = str(stats.get("return_status", "unknown"))
     return RunLog(t=tr.t[:end + 1].copy(), x=X_all[:end + 1], u=U[:end].reshape(-1, NU),
-                  solve_time_s=np.full(end, np.nan), iterations=np.full(end, int(stats.get("iter_count", -1))),
-                  success=np.full(end, success), floor_slack_m=s[:end].copy(), status=[status] * end,
-                  reached_end=bool(reached.size)), solve_time_s
+                  solve_time_s=np.full(end, np.nan), iterations=np.full(end, res.iterations),
+                  success=np.full(end, res.success), floor_slack_m=s[:end].copy(), status=[res.status] * end,
+                  reached_end=bool(reached.size)), res.time_s
