@@ -50,8 +50,10 @@ def test_describe_shows_every_parameter_with_default_description_range(cls, sett
             d = described[name]
             assert d.description == meta["description"]
             got = Parameter.from_parameter_msg(type("P", (), {"name": name, "value": value})()).value
-            as_list = (lambda v: list(v)) if isinstance(default, tuple) else (lambda v: v)
-            assert as_list(got) == as_list(default), name
+            if isinstance(default, tuple):  # NaN entries (e.g. node.map_origin's "unset") compare equal
+                assert len(got) == len(default) and all(g == v or (g != g and v != v) for g, v in zip(got, default)), name
+            else:
+                assert got == default, name
             lo, hi = meta["range"]
             if lo is not None:
                 r = (d.floating_point_range or d.integer_range)[0]

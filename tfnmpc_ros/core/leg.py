@@ -16,6 +16,10 @@ Math names:
                (negative, or beyond L), so a vehicle approaching or leaving a leg has a defined p_x
   e_y          cross-track distance: signed, positive to the left of the direction of travel
   h            altitude: r_U + h_0, the altitude of the map origin above the DEM's vertical datum
+  kappa        L / s_n: the fitted path's length L (measured in the DEM's own local frame about the
+               path, core/terrain.py) over the leg's length in the map frame; p_x is scaled by it, so
+               the leg's ends are p_x = 0 and L whatever the map projection (kappa - 1 <= 2e-3 on the
+               bundled DEM)
   v_a          along-track speed v . t_i of the segment of the closest point
   V_T, gamma   speed and flight-path angle in the leg's vertical plane: V_T = hypot(v_a, v_U),
                gamma = atan2(v_U, v_a); the cross-track velocity is reported, not flown
@@ -57,6 +61,11 @@ class LegState:
         return np.array([self.p_x, self.h, self.V_T, self.gamma])
 
 
+def yaw_quaternion(yaw: float) -> np.ndarray:
+    """[x, y, z, w] of a rotation by yaw (rad) about the map's z (up) axis."""
+    return np.array([0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)])
+
+
 def rotate(q, v) -> np.ndarray:
     """v rotated by the unit quaternion q = [x, y, z, w] (body to map: v_map = q v_body q*)."""
     x, y, z, w = (float(c) for c in q)
@@ -74,7 +83,8 @@ def rotate(q, v) -> np.ndarray:
 class Leg:
     """A horizontal polyline in the map frame and the projection of module docstring."""
 
-    def __init__(self, vertices_en, origin_altitude_m: float = 0.0, name: str = "leg"):
+    def __init__(self, vertices_en, origin_altitude_m: float = 0.0, name: str = "leg",
+                 path_length_m: float | None = None):
         P = np.asarray(vertices_en, dtype=float)
         if P.ndim != 2 or P.shape[1] != 2 or P.shape[0] < 2:
             raise LegError(f"{name}: needs >= 2 vertices (E, N) in metres, got shape {P.shape}")
@@ -94,15 +104,40 @@ class Leg:
         self.t = d / lengths[:, None]
         self.n = np.column_stack([-self.t[:, 1], self.t[:, 0]])
         self.h_0 = float(origin_altitude_m)
+        if path_length_m is not None and not (math.isfinite(path_length_m) and path_length_m > 0):
+            raise LegError(f"{name}: path length must be finite and > 0, got {path_length_m}")
+        self.kappa = 1.0 if path_length_m is None else float(path_length_m) / float(self.s[-1])
+        if abs(self.kappa - 1.0) > 0.05:
+            raise LegError(f"{name}: the path is {path_length_m:.1f} m long but its map-frame leg "
+                           f"{self.s[-1]:.1f} m: not the same path")
 
     @property
     def length_m(self) -> float:
-        return float(self.s[-1])
+        """L: the length p_x runs over (the fitted path's when given)."""
+        return float(self.s[-1]) * self.kappa
+
+    def _segment(self, p_x: float) -> int:
+        return int(np.clip(np.searchsorted(self.s, p_x / self.kappa, side="right") - 1, 0, len(self.lengths) - 1))
 
     def point_at(self, p_x: float) -> np.ndarray:
         """(E, N) of the leg at along-leg distance p_x (continued beyond the ends)."""
-        i = int(np.clip(np.searchsorted(self.s, p_x, side="right") - 1, 0, len(self.lengths) - 1))
-        return self.P[i] + (p_x - self.s[i]) * self.t[i]
+        i = self._segment(p_x)
+        return self.P[i] + (p_x / self.kappa - self.s[i]) * self.t[i]
+
+    def heading_at(self, p_x: float) -> float:
+        """Yaw of the leg's direction at p_x (rad, ENU: 0 = east, counter-clockwise)."""
+        t = self.t[self._segment(p_x)]
+        return math.atan2(float(t[1]), float(t[0]))
+
+    def map_state(self, x, cross_track_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Inverse of `project` for a vehicle on the leg's vertical plane offset by e_y:
+        x = [p_x, h, V_T, gamma] -> (r, v) in the map frame."""
+        p_x, h, V_T, gamma = (float(v) for v in x)
+        i = self._segment(p_x)
+        en = self.point_at(p_x) + cross_track_m * self.n[i]
+        r = np.array([en[0], en[1], h - self.h_0])
+        v = np.array([*(V_T * math.cos(gamma) * self.t[i]), V_T * math.sin(gamma)])
+        return r, v
 
     def project(self, r, v) -> LegState:
         """LegState of a vehicle at r = (E, N, U) with velocity v = (v_E, v_N, v_U), map frame."""
@@ -122,6 +157,28 @@ class Leg:
         i = int(np.argmin(dist))                              # first of equals: the earlier segment
         e_y = float(np.dot(r[:2] - closest[i], self.n[i]))
         v_a = float(np.dot(v[:2], self.t[i]))
-        return LegState(p_x=float(self.s[i] + tau_c[i]), h=float(r[2]) + self.h_0,
+        return LegState(p_x=float(self.s[i] + tau_c[i]) * self.kappa, h=float(r[2]) + self.h_0,
                         V_T=math.hypot(v_a, float(v[2])), gamma=math.atan2(float(v[2]), v_a),
                         cross_track_m=e_y, cross_speed_mps=float(np.dot(v[:2], self.n[i])), segment=i)
+
+
+def map_origin(dem, origin_xy=None) -> tuple[float, float, float]:
+    """(x0, y0, h_0): the map frame's origin in DEM coordinates and the DEM elevation there (m).
+    `origin_xy` None or NaN: the centre of the DEM's extent."""
+    xmin, xmax, ymin, ymax = dem.extent
+    if origin_xy is None or not all(math.isfinite(float(v)) for v in origin_xy):
+        x0, y0 = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
+    else:
+        x0, y0 = (float(v) for v in origin_xy)
+        if not (xmin <= x0 <= xmax and ymin <= y0 <= ymax):
+            raise LegError(f"map origin ({x0}, {y0}) is outside the DEM {dem.source}")
+    return x0, y0, float(dem.elevation_at(x0, y0))
+
+
+def leg_in_map(dem, origin, waypoints, path_length_m: float | None = None, name: str = "path") -> Leg:
+    """The path through `waypoints` (DEM coordinates) as a Leg in the map frame about `origin`
+    (map_origin's (x0, y0, h_0)): ENU in the DEM's local frame at the origin (dem.LocalFrame)."""
+    frame = dem.local_frame(origin[0], origin[1])
+    w = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+    e, n = frame.forward(w[:, 0], w[:, 1])
+    return Leg(np.column_stack([e, n]), origin_altitude_m=origin[2], name=name, path_length_m=path_length_m)

@@ -6,6 +6,8 @@ model has none), so base_link is aligned with tfnmpc_path and velocities are the
 
 Topics (published reliable; the guidance subscribes /tfnmpc/state best effort, see STATE_SUB_QOS):
   /tfnmpc/state           nav_msgs/Odometry           volatile depth 10   sim -> guidance
+  /tfnmpc/odometry        nav_msgs/Odometry           sensor data (best effort, depth 5): the vehicle in
+      the map frame (REP 105, ENU about terrain_server's node.map_origin); guidance node.state_input = map
       pose.position.x = p_x, .z = h (m); orientation identity;
       twist.linear.x = V_T cos(gamma), .z = V_T sin(gamma) (m/s); stamp = sim time of the state
       (truth model: V_T and gamma are air-relative, so in wind this is the air-relative velocity)
@@ -15,7 +17,8 @@ Topics (published reliable; the guidance subscribes /tfnmpc/state best effort, s
   /tfnmpc/thrust          geometry_msgs/WrenchStamped volatile depth 10   force.x = T_R, .z = T_F (N)
   /tfnmpc/predicted_path  nav_msgs/Path               volatile depth 10   N+1 predicted states
   /tfnmpc/reference_path  nav_msgs/Path               transient_local 1   h_r = h_t + h_c along the path
-  /tfnmpc/terrain_model   std_msgs/Float64MultiArray  transient_local 1   [L, h_c, c_0 .. c_n, ds, F_0 .. F_K-1]
+  /tfnmpc/terrain_model   std_msgs/Float64MultiArray  transient_local 1   [L, h_c, c_0 .. c_n, ds, F_0 .. F_K-1,
+      x0, y0, h_0, E_0, N_0 .. ]: model, floor, map origin and the path in the map frame
   /tfnmpc/floor_path      nav_msgs/Path               transient_local 1   h_floor (z) every ds along the path
   /tfnmpc/set_path        nav_msgs/Path               volatile depth 10   new waypoints (DEM coordinates)
   /tfnmpc/truth_state     sensor_msgs/JointState      volatile depth 10   sim, truth model only: stamp =
@@ -39,6 +42,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from builtin_interfaces.msg import Time
 
 PATH_FRAME = "tfnmpc_path"
+# Local ENU map frame (REP 105): x east, y north, z up (m) about terrain_server's node.map_origin.
+MAP_FRAME = "map"
 BODY_FRAME = "base_link"
 # The command's frame: u1 acts along the velocity vector, u2 normal to it (model.py: V_T' = u1 / m,
 # gamma' = u2 / (m V_T)). x = along the velocity, z = normal to it in the vertical plane, up; it is
@@ -46,6 +51,7 @@ BODY_FRAME = "base_link"
 VELOCITY_FRAME = "tfnmpc_velocity"
 
 STATE_TOPIC = "/tfnmpc/state"
+MAP_ODOMETRY_TOPIC = "/tfnmpc/odometry"
 COMMAND_TOPIC = "/tfnmpc/command"
 THRUST_TOPIC = "/tfnmpc/thrust"
 PREDICTED_PATH_TOPIC = "/tfnmpc/predicted_path"
@@ -63,6 +69,10 @@ STREAM_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=R
 # (autopilot bridges and sensor drivers publish odometry with the sensor-data profile).
 STATE_SUB_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
                            durability=DurabilityPolicy.VOLATILE)
+# Map-frame odometry as autopilots and sensor drivers send it: the sensor-data profile (rclpy's
+# qos_profile_sensor_data: best effort, volatile, depth 5).
+SENSOR_QOS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
 # Latched: a late subscriber still gets the current terrain model / reference profile.
 LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -120,6 +130,26 @@ def odometry_to_map_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray, int]:
     p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear
     velocity = rotate([q.x, q.y, q.z, q.w], [v.x, v.y, v.z])
     return np.array([p.x, p.y, p.z]), velocity, time_to_ns(msg.header.stamp)
+
+
+def map_state_to_odometry(r, v_map, yaw: float, stamp_ns: int) -> Odometry:
+    """Map-frame position r (E, N, U) and velocity v_map -> Odometry in MAP_FRAME, oriented by yaw,
+    with the twist in base_link as nav_msgs/Odometry defines it (inverse of odometry_to_map_state)."""
+    from ..core.leg import rotate, yaw_quaternion
+
+    q = yaw_quaternion(yaw)
+    v_body = rotate([-q[0], -q[1], -q[2], q[3]], v_map)
+    msg = Odometry()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = MAP_FRAME
+    msg.child_frame_id = BODY_FRAME
+    p = msg.pose.pose.position
+    p.x, p.y, p.z = (float(c) for c in r)
+    o = msg.pose.pose.orientation
+    o.x, o.y, o.z, o.w = (float(c) for c in q)
+    t = msg.twist.twist.linear
+    t.x, t.y, t.z = (float(c) for c in v_body)
+    return msg
 
 
 # --- truth-model extra states ---------------------------------------------------------------
@@ -217,62 +247,84 @@ def waypoints_to_path(waypoints, frame_id: str = "dem") -> Path:
 # --- terrain model ----------------------------------------------------------------------------
 _MODEL_LABELS = ["length_m", "clearance_m", "coefficients"]
 _FLOOR_LABELS = ["floor_spacing_m", "floor"]
+_LEG_LABELS = ["map_origin", "leg_en_m"]
+_LAYOUTS = (_MODEL_LABELS, _MODEL_LABELS + _FLOOR_LABELS, _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS)
 
 
-def encode_terrain_model(length_m: float, clearance_m: float, coefficients, floor=None) -> Float64MultiArray:
-    """data = [L, h_c, c_0 .. c_n] and, with a clearance floor (core.floor.FloorProfile), then
-    [ds, F_0 .. F_{K-1}], with labelled layout dims. Model and floor travel in one message, so a
-    subscriber always switches both at once."""
+def encode_terrain_model(length_m: float, clearance_m: float, coefficients, floor=None,
+                         leg=None) -> Float64MultiArray:
+    """data = [L, h_c, c_0 .. c_n], then with a clearance floor (core.floor.FloorProfile)
+    [ds, F_0 .. F_{K-1}], then with the path in the map frame (`leg` = (origin (x0, y0, h_0), vertices
+    (J, 2) east/north in metres)) [x0, y0, h_0, E_0, N_0 .. E_{J-1}, N_{J-1}]; labelled layout dims.
+    Model, floor and path geometry travel in one message, so a subscriber always switches all at once."""
     c = [float(v) for v in np.asarray(coefficients, dtype=float).reshape(-1)]
-    f = [] if floor is None else [float(v) for v in floor.values]
-    n1, nf = len(c), len(f)
-    total = n1 + 2 + (nf + 1 if f else 0)
+    groups = [("length_m", [float(length_m)]), ("clearance_m", [float(clearance_m)]), ("coefficients", c)]
+    if floor is not None:
+        groups += [("floor_spacing_m", [float(floor.spacing_m)]), ("floor", [float(v) for v in floor.values])]
+    if leg is not None:
+        if floor is None:
+            raise ValueError("a terrain model with a map-frame path needs its floor too")
+        origin, vertices = leg
+        groups += [("map_origin", [float(v) for v in origin]),
+                   ("leg_en_m", [float(v) for v in np.asarray(vertices, dtype=float).reshape(-1)])]
     msg = Float64MultiArray()
-    msg.layout.dim = [
-        MultiArrayDimension(label="length_m", size=1, stride=total),
-        MultiArrayDimension(label="clearance_m", size=1, stride=total - 1),
-        MultiArrayDimension(label="coefficients", size=n1, stride=total - 2),
-    ]
-    data = [float(length_m), float(clearance_m)] + c
-    if f:
-        msg.layout.dim += [MultiArrayDimension(label="floor_spacing_m", size=1, stride=nf + 1),
-                           MultiArrayDimension(label="floor", size=nf, stride=nf)]
-        data += [float(floor.spacing_m)] + f
+    total = sum(len(v) for _l, v in groups)
+    for label, values in groups:
+        msg.layout.dim.append(MultiArrayDimension(label=label, size=len(values), stride=total))
+        total -= len(values)
     msg.layout.data_offset = 0
-    msg.data = data
+    msg.data = [v for _l, values in groups for v in values]
     return msg
 
 
-def _terrain_layout(msg: Float64MultiArray) -> tuple[np.ndarray, int, int]:
+def _terrain_layout(msg: Float64MultiArray) -> dict[str, np.ndarray]:
+    """{label: values} of a terrain model message; ValueError naming what is wrong."""
     labels = [d.label for d in msg.layout.dim]
-    if labels not in (_MODEL_LABELS, _MODEL_LABELS + _FLOOR_LABELS):
-        raise ValueError(f"terrain model layout labels must be {_MODEL_LABELS} (+ {_FLOOR_LABELS}), got {labels}")
+    if labels not in _LAYOUTS:
+        raise ValueError(f"terrain model layout labels must be {_MODEL_LABELS} (+ {_FLOOR_LABELS} "
+                         f"(+ {_LEG_LABELS})), got {labels}")
     data = np.asarray(msg.data, dtype=float)
-    n1 = int(msg.layout.dim[2].size)
-    nf = int(msg.layout.dim[4].size) if len(labels) == 5 else 0
-    expected = n1 + 2 + (nf + 1 if len(labels) == 5 else 0)
-    if n1 < 1 or data.size != expected:
-        raise ValueError(f"terrain model has {data.size} values, layout says {n1} coefficients + 2"
-                         + (f" + {nf} floor values + 1" if len(labels) == 5 else ""))
+    sizes = [int(d.size) for d in msg.layout.dim]
+    if sizes[2] < 1 or data.size != sum(sizes) or sizes[:2] != [1, 1] or (len(sizes) > 3 and sizes[3] != 1):
+        raise ValueError(f"terrain model has {data.size} values, layout says {dict(zip(labels, sizes))}")
+    if len(sizes) > 5 and (sizes[5] != 3 or sizes[6] < 4 or sizes[6] % 2):
+        raise ValueError(f"terrain model map_origin needs 3 values and leg_en_m an even count >= 4, "
+                         f"got {sizes[5]} and {sizes[6]}")
     if not np.all(np.isfinite(data)) or data[0] <= 0:
         raise ValueError(f"terrain model must be finite with L > 0, got L = {data[0]}")
-    return data, n1, nf
+    out, i = {}, 0
+    for label, n in zip(labels, sizes):
+        out[label] = data[i:i + n].copy()
+        i += n
+    return out
 
 
 def decode_terrain_model(msg: Float64MultiArray) -> tuple[float, float, np.ndarray]:
     """Inverse of encode_terrain_model -> (L, h_c, c). Raises ValueError if malformed."""
-    data, n1, _nf = _terrain_layout(msg)
-    return float(data[0]), float(data[1]), data[2:2 + n1].copy()
+    d = _terrain_layout(msg)
+    return float(d["length_m"][0]), float(d["clearance_m"][0]), d["coefficients"]
 
 
 def decode_terrain_floor(msg: Float64MultiArray):
     """The clearance floor (core.floor.FloorProfile) of a terrain model message, or None if it has none."""
     from ..core.floor import FloorProfile
 
-    data, n1, nf = _terrain_layout(msg)
-    if not nf:
+    d = _terrain_layout(msg)
+    if "floor" not in d:
         return None
-    return FloorProfile(spacing_m=float(data[2 + n1]), values=data[3 + n1:].copy(), length_m=float(data[0]))
+    return FloorProfile(spacing_m=float(d["floor_spacing_m"][0]), values=d["floor"], length_m=float(d["length_m"][0]))
+
+
+def decode_terrain_leg(msg: Float64MultiArray):
+    """The path in the map frame (core.leg.Leg, p_x scaled to the model's L), or None if it has none."""
+    from ..core.leg import Leg
+
+    d = _terrain_layout(msg)
+    if "leg_en_m" not in d:
+        return None
+    origin = d["map_origin"]
+    return Leg(d["leg_en_m"].reshape(-1, 2), origin_altitude_m=float(origin[2]), name="terrain model path",
+               path_length_m=float(d["length_m"][0]))
 
 
 # --- diagnostics ------------------------------------------------------------------------------

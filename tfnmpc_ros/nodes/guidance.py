@@ -1,6 +1,9 @@
 """guidance: the NMPC terrain-following guidance law (core GuidanceOCP) as a ROS 2 node.
 
-Subscribes /tfnmpc/state (Odometry, best effort by default so that sensor-data publishers match) and
+Subscribes /tfnmpc/state (Odometry along the path, best effort by default so that sensor-data
+publishers match) or, with node.state_input = map, /tfnmpc/odometry (Odometry in the map frame, REP 105,
+sensor-data QoS), projected onto the terrain model's path by core/leg.py (cross-track distance on the
+diagnostics; a state more than node.max_cross_track_m across the path is rejected), and
 /tfnmpc/terrain_model (latched; the cosine-series model and the clearance floor of the true DEM in one
 message, so both switch together). Ticks every guidance.step_s (dt, 10 Hz by default) on the node
 clock, so it follows /clock with use_sim_time. At tick t_k it solves from the latest state and publishes:
@@ -54,6 +57,7 @@ from .common import add_dynamic_callback, declare_node_parameters, load_node_con
 NAME = "guidance"
 DIAG_NAME = "tfnmpc/guidance"
 RELIABILITIES = ("best_effort", "reliable")
+STATE_INPUTS = ("path", "map")
 # Applied in flight (a new solver is built in the background and swapped in at a tick).
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
     "weight_speed", "weight_altitude", "weight_u1", "weight_u2", "min_clearance_m",
@@ -83,6 +87,14 @@ class GuidanceNodeSettings:
         'best_effort',
         'QoS reliability of the /tfnmpc/state subscription: best_effort (matches every publisher) or '
         'reliable')
+    state_input: str = param(
+        'path',
+        'path: the state along the path on /tfnmpc/state (tfnmpc_path frame); map: nav_msgs/Odometry in the '
+        'map frame (REP 105) on /tfnmpc/odometry, projected onto the terrain model\'s path (core/leg.py)')
+    max_cross_track_m: float = param(
+        50.0,
+        'map input: a state farther than this (m) across the path is rejected (not on this path, e.g. '
+        'turning to the next leg)', 0.0, 100000.0)
     reset_on_new_terrain: bool = param(True, "cold start the solver after a different terrain model")
     diagnostics_period_s: float = param(1.0, "period of the waiting diagnostic (wall s)", 0.01, 3600.0)
     history_length: int = param(
@@ -102,6 +114,10 @@ class GuidanceNodeSettings:
                               f"got {self.state_reliability!r}")
         if self.history_length < 1:
             raise ConfigError(f"node.history_length must be >= 1, got {self.history_length}")
+        if self.state_input not in STATE_INPUTS:
+            raise ConfigError(f"node.state_input must be one of {STATE_INPUTS}, got {self.state_input!r}")
+        if not (math.isfinite(self.max_cross_track_m) and self.max_cross_track_m > 0):
+            raise ConfigError(f"node.max_cross_track_m must be a finite number > 0, got {self.max_cross_track_m!r}")
 
 
 class Guidance(Node):
@@ -128,7 +144,11 @@ class Guidance(Node):
         self.warm = False
         self.solves = self.deadline_misses = self.stale_solves = self.missed_ticks = 0
         self.failures = self.plan_commands = self.safe_commands = self.stale_ticks = 0
-        self.bad_states = self.rejected_stamps = self.clock_resets = 0
+        self.bad_states = self.rejected_stamps = self.clock_resets = self.off_path_states = 0
+        self.leg = None              # core.leg.Leg: the path in the map frame (map input)
+        self._map_raw = None         # (r, v, stamp) of the newest map-frame state, for a re-projection
+        self.leg_state = None        # core.leg.LegState of the state in use (map input)
+        self._new_path = False       # a different path since the last tick: the gap is not missed ticks
         self.commands_published = 0
         self.last_solution = None
         self._plan = None            # (good solution, stamp of its state)
@@ -146,8 +166,13 @@ class Guidance(Node):
         # the predicted path, allocated once (PathBuffer), for the grid times _pred_t
         self._pred_buf, self._pred_t, self._pred_offsets = None, None, None
         self.diag_pub = self.create_publisher(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, 10)
-        state_qos = cv.STATE_SUB_QOS if self.settings.state_reliability == "best_effort" else cv.STREAM_QOS
-        self.state_sub = self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state, state_qos)
+        best_effort = self.settings.state_reliability == "best_effort"
+        if self.settings.state_input == "map":
+            self.state_sub = self.create_subscription(Odometry, cv.MAP_ODOMETRY_TOPIC, self._on_map_odometry,
+                                                      cv.SENSOR_QOS if best_effort else cv.STREAM_QOS)
+        else:
+            self.state_sub = self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state,
+                                                      cv.STATE_SUB_QOS if best_effort else cv.STREAM_QOS)
         self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
         self.create_timer(self.config.guidance.step_s, self._try_solve)
         # A /clock step wakes the deferred-solve check between ticks (the work runs in the executor).
@@ -225,7 +250,51 @@ class Guidance(Node):
 
     # --- inputs ---------------------------------------------------------------------------------
     def _on_state(self, msg: Odometry) -> None:
-        x, stamp = cv.odometry_to_state(msg)
+        self._accept_state(*cv.odometry_to_state(msg))
+
+    def _on_map_odometry(self, msg: Odometry) -> None:
+        """Map-frame odometry (node.state_input = map): projected onto the current path (core/leg.py)."""
+        try:
+            r, v, stamp = cv.odometry_to_map_state(msg)
+        except ValueError as exc:  # not a rotation
+            self.bad_states += 1
+            self.get_logger().error(f"rejected map-frame state ({exc}); rejected so far: {self.bad_states}",
+                                    throttle_duration_sec=2.0)
+            return
+        self._map_raw = (r, v, stamp)
+        if self.leg is not None:
+            self._project_map_state(r, v, stamp)
+        elif self.terrain is not None:
+            self.bad_states += 1
+            self.get_logger().error("rejected map-frame state: the terrain model carries no map-frame path "
+                                    f"(node.state_input = map needs one); rejected so far: {self.bad_states}",
+                                    throttle_duration_sec=2.0)
+
+    def _project_map_state(self, r, v, stamp, held: bool = False) -> None:
+        try:
+            ls = self.leg.project(r, v)
+        except ValueError as exc:  # non-finite position or velocity
+            self.bad_states += 1
+            self.get_logger().error(f"rejected map-frame state ({exc}); rejected so far: {self.bad_states}",
+                                    throttle_duration_sec=2.0)
+            return
+        if abs(ls.cross_track_m) > self.settings.max_cross_track_m:
+            if held:  # the last measurement is not on the new path (the end of the previous leg): drop it
+                self.state, self.state_ns = None, -(1 << 62)
+                return
+            self.off_path_states += 1
+            self.get_logger().warning(
+                f"rejected map-frame state: {ls.cross_track_m:.1f} m across the path (node.max_cross_track_m = "
+                f"{self.settings.max_cross_track_m} m); rejected so far: {self.off_path_states}",
+                throttle_duration_sec=2.0)
+            return
+        self.leg_state = ls
+        if held:  # the same measurement on a new path: not a new stamp
+            self.state = ls.x
+            return
+        self._accept_state(ls.x, stamp)
+
+    def _accept_state(self, x, stamp: int) -> None:
         why = state_problem(x)
         if why is not None:
             self.bad_states += 1
@@ -254,6 +323,7 @@ class Guidance(Node):
             L, h_c, c = cv.decode_terrain_model(msg)
             model = TerrainModel(length_m=L, coefficients=c)
             floor = cv.decode_terrain_floor(msg)
+            leg = cv.decode_terrain_leg(msg)
             if c.size > self.ocp.nc:
                 raise ValueError(f"{c.size} coefficients > {self.ocp.nc} (guidance.max_terrain_order)")
         except ValueError as exc:
@@ -269,6 +339,14 @@ class Guidance(Node):
             self.warm = False
             self._plan = None  # a plan over the old terrain must not outlive it
         self.terrain, self.clearance_m, self.floor = model, h_c, floor
+        self._new_path = self._new_path or changed
+        if leg is not None and (self.leg is None or not np.array_equal(leg.P, self.leg.P) or leg.kappa != self.leg.kappa):
+            self.leg = leg
+            if self._map_raw is not None and self.settings.state_input == "map":
+                r, v, stamp = self._map_raw  # the newest measurement, measured against the new path
+                self._project_map_state(r, v, stamp, held=stamp == self.state_ns)
+        elif leg is None:
+            self.leg = None
         self.floor_fn = self._floor_fn if floor is not None else None
         if changed or self.path_plan is None:
             self._make_plan()
@@ -341,9 +419,10 @@ class Guidance(Node):
             stale = True
         else:
             return  # defer: the state of t_k is on its way
-        if self.last_tick >= 0 and k > self.last_tick + 1:
-            self.missed_ticks += k - self.last_tick - 1
+        if self.last_tick >= 0 and k > self.last_tick + 1 and not self._new_path:
+            self.missed_ticks += k - self.last_tick - 1  # (the time between two paths, a turn, is not)
         self.last_tick = k
+        self._new_path = False
         age_s = (now - self.state_ns) * 1e-9 if self.state is not None else math.inf
         if age_s > self.settings.max_state_age_s:
             self.stale_ticks += 1
@@ -370,6 +449,8 @@ class Guidance(Node):
             self.deadline_misses += sol.solve_time_s > self.ocp.dt
         values = {"stamp_ns": stamp, "state_age_s": age_s, "start": "warm" if warm else "cold",
                   "solves": self.solves}
+        if self.leg_state is not None:
+            values.update(cross_track_m=self.leg_state.cross_track_m, cross_speed_mps=self.leg_state.cross_speed_mps)
         if sol is not None:
             values.update(solve_time_ms=sol.solve_time_s * 1e3, status=sol.status, iterations=sol.iterations,
                           cost=sol.cost, floor_slack_max_m=sol.floor_slack_max_m,
@@ -445,7 +526,7 @@ class Guidance(Node):
                     solver_failures=self.failures, plan_commands=self.plan_commands,
                     safe_commands=self.safe_commands, stale_ticks=self.stale_ticks,
                     bad_states=self.bad_states, rejected_stamps=self.rejected_stamps,
-                    clock_resets=self.clock_resets)
+                    clock_resets=self.clock_resets, off_path_states=self.off_path_states)
 
     def _report_waiting(self) -> None:
         missing = self.missing()

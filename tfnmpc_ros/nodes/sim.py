@@ -19,7 +19,13 @@ node.mode:
                node.lockstep_timeout_s wall seconds (then it holds the previous command, warns and counts
                it). While it waits it sends the tick's state again every 0.5 wall s, so a guidance
                restarted meanwhile gets it. Event-driven (guard condition), so it shares one SingleThreadedExecutor with others.
-When p_x >= L at a tick it logs the end, publishes a final diagnostic and sets `finished`
+Map-frame odometry (node.map_odometry): the published state also goes out on /tfnmpc/odometry as
+nav_msgs/Odometry in the map frame (REP 105), placed on the terrain model's path (core/leg.py), with the
+sensor-data QoS. Survey (node.legs = K >= 1): at the end of each leg but the last, sim time stops until a
+terrain model of a different path arrives (plus 0.2 wall s, so the other nodes have it too); then the turn
+is flown as `_start_next_leg` describes and the next leg starts. Diagnostics add leg, legs_completed,
+between_legs and leg_start_ns.
+When p_x >= L at a tick (of the last leg) it logs the end, publishes a final diagnostic and sets `finished`
 (exit code 0; 1 if sim.max_time_s passed first). Diagnostics: tfnmpc/sim (mode, sim time, lockstep
 waits/timeouts) every node.diagnostics_period_s wall seconds.
 
@@ -79,6 +85,11 @@ class SimNodeSettings:
                                      0.0, 3600.0)
     history_length: int = param(6000, "tick history kept in memory for in-process use (a ring buffer)",
                                 1, 10_000_000)
+    map_odometry: bool = param(False, "also publish the vehicle as nav_msgs/Odometry in the map frame (REP 105) "
+                                      "on /tfnmpc/odometry, sensor-data QoS, on the terrain model's path")
+    legs: int = param(0, "0: fly one path, finish at its end; K >= 1: a survey of K legs: at the end of a leg "
+                         "wait for the next path's terrain model, fly the turn (climb and hold), go on; "
+                         "finish at the end of the K-th", 0, 100000)
 
     def __post_init__(self) -> None:
         if self.history_length < 1:
@@ -124,6 +135,13 @@ class Sim(Node):
         self.terrain: TerrainModel | None = None
         self.clearance_m = g.clearance_m
         self.started = self.finished = self.reached_end = False
+        self.leg = None               # core.leg.Leg of the terrain model (map frame), if it has one
+        self.legs_completed = 0       # survey (node.legs >= 1): legs flown to their end
+        self.leg_start_ns = 0         # sim time the current leg started at
+        self.between_legs = False     # at the end of a leg, waiting for the next path
+        self._finished_leg = None     # (Leg, x_g at its end) of the leg just completed
+        self._next_since: float | None = None  # wall time the next leg's model arrived
+        self.turns: list[dict] = []   # the transitions flown (survey)
         self.exit_code = 0
         self._ready_since: float | None = None
         self.waiting_ns: int | None = None   # tick stamp the lockstep waits a command for
@@ -138,6 +156,8 @@ class Sim(Node):
         self.on_safe = False
 
         self.state_pub = self.create_publisher(Odometry, cv.STATE_TOPIC, cv.STREAM_QOS)
+        self.map_pub = (self.create_publisher(Odometry, cv.MAP_ODOMETRY_TOPIC, cv.SENSOR_QOS)
+                        if self.settings.map_odometry else None)
         self.truth_pub = (self.create_publisher(JointState, cv.TRUTH_STATE_TOPIC, cv.STREAM_QOS)
                           if self._extra is not None else None)
         self.clock_pub = self.create_publisher(ClockMsg, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.accelerated else None
@@ -159,12 +179,21 @@ class Sim(Node):
         try:
             L, h_c, c = cv.decode_terrain_model(msg)
             model = TerrainModel(length_m=L, coefficients=c)
+            leg = cv.decode_terrain_leg(msg)
         except ValueError as exc:
             self.get_logger().error(f"ignoring invalid terrain model: {exc}")
             return
-        if self.started:
+        if (self.settings.map_odometry or self.settings.legs) and leg is None:
+            self.get_logger().error("ignoring a terrain model without a map-frame path: node.map_odometry and "
+                                    "node.legs need one")
+            return
+        if self.between_legs:
+            if np.array_equal(leg.P, self._finished_leg[0].P):
+                return  # the finished leg's model again (e.g. a new h_c): still waiting for the next path
+            self._next_since = time.monotonic()
+        elif self.started:
             self.get_logger().info(f"terrain model updated in flight: L = {L:.1f} m")
-        self.terrain, self.clearance_m = model, h_c
+        self.terrain, self.clearance_m, self.leg = model, h_c, leg
 
     def _on_command(self, msg: WrenchStamped) -> None:
         u, stamp = cv.wrench_to_vector(msg)
@@ -187,8 +216,9 @@ class Sim(Node):
             return True
         # Observers (monitor, recorder) must hear the first state *and* the first command: the command
         # subscribers are counted in the graph (it includes the sim's own subscription).
-        ready = (self.cmd_sub.get_publisher_count() >= 1
-                 and self.state_pub.get_subscription_count() >= self.settings.start_subscribers
+        maps = self.map_pub.get_subscription_count() if self.map_pub is not None else 0
+        ready = (self.cmd_sub.get_publisher_count() >= 1 and (self.map_pub is None or maps >= 1)
+                 and self.state_pub.get_subscription_count() + maps >= self.settings.start_subscribers
                  and self.count_subscribers(cv.COMMAND_TOPIC) >= self.settings.start_subscribers)
         if not ready:
             self._ready_since = None
@@ -218,6 +248,10 @@ class Sim(Node):
             if self._ready_to_start():
                 self._start()
             return
+        if self._next_since is not None and time.monotonic() - self._next_since >= START_SETTLE_S:
+            self._next_since = None  # the others have had the new model as long as at the start
+            self._start_next_leg()
+            return
         if self.waiting_ns is not None and time.monotonic() - self._last_pub > REPUBLISH_S:
             # A guidance restarted while we wait has not seen the state of this tick: send it again.
             self._publish_state()
@@ -237,7 +271,11 @@ class Sim(Node):
     def _publish_state(self) -> None:
         self._last_pub = time.monotonic()
         stamp = self.t0_ns + self._t_ns()
-        self.state_pub.publish(cv.state_to_odometry(self._measure(self.x), stamp))
+        measured = self._measure(self.x)
+        self.state_pub.publish(cv.state_to_odometry(measured, stamp))
+        if self.map_pub is not None:
+            r, v = self.leg.map_state(measured)
+            self.map_pub.publish(cv.map_state_to_odometry(r, v, self.leg.heading_at(measured[0]), stamp))
         if self.truth_pub is not None:
             from ..core.longitudinal import EXTRA_NAMES
 
@@ -260,8 +298,12 @@ class Sim(Node):
         x_g = self.sim.model.guidance_state(self.x)
         t_s = self._t_ns() * 1e-9
         if x_g[0] >= self.terrain.length_m:
-            self._finish(True, f"end of path reached: p_x = {x_g[0]:.2f} m >= L = {self.terrain.length_m:.2f} m "
-                               f"at t = {t_s:.2f} s")
+            where = f"p_x = {x_g[0]:.2f} m >= L = {self.terrain.length_m:.2f} m at t = {t_s:.2f} s"
+            if self.settings.legs and self.legs_completed + 1 < self.settings.legs:
+                self._end_leg(x_g, where)
+                return True
+            self.legs_completed += bool(self.settings.legs)
+            self._finish(True, f"end of {'the last leg' if self.settings.legs else 'path'} reached: {where}")
             return True
         if t_s >= self.config.sim.max_time_s - 1e-9:
             self._finish(False, f"sim.max_time_s = {self.config.sim.max_time_s} s passed at p_x = {x_g[0]:.1f} m")
@@ -275,6 +317,50 @@ class Sim(Node):
                 self.lockstep_waits += 1
         return False
 
+    def _end_leg(self, x_g, where: str) -> None:
+        """Survey: the end of a leg. Sim time stops until the next path's terrain model arrives."""
+        self.legs_completed += 1
+        self.between_legs = True
+        self._finished_leg = (self.leg, x_g.copy())
+        if self._rt_timer is not None:
+            self._rt_timer.cancel()
+            self._rt_timer = None
+        self.get_logger().info(f"leg {self.legs_completed} of {self.settings.legs} done: {where}; "
+                               "waiting for the next path")
+        self._publish_diagnostics()
+
+    def _start_next_leg(self) -> None:
+        """The turn to the next leg, `climb_and_hold`: along a half circle whose diameter joins the end
+        of the leg flown to the start of the next, at the higher of the end altitude and the next leg's
+        entry height h_t(0) + h_c, level, at the speed reached; sim time advances by its duration
+        (whole guidance ticks). The new leg starts there: x = [0, h_turn, V_T, 0]."""
+        leg, x_end = self._finished_leg
+        gap_m = float(np.linalg.norm(self.leg.point_at(0.0) - leg.point_at(x_end[0])))
+        V_T = max(float(x_end[2]), 1.0)
+        h_entry = float(self.terrain.h_t(0.0)) + self.clearance_m
+        h_turn = max(float(x_end[1]), h_entry)
+        tick_steps = self.pubs_per_tick * self.pub_steps
+        steps = tick_steps * max(1, math.ceil(0.5 * math.pi * gap_m / V_T / (tick_steps * self.sim.h)))
+        if not self.accelerated:  # wall time passed while waiting: the next leg's first state is stamped now
+            self.t0_ns = self._system.now().nanoseconds - (self._t_ns() + steps * self.h_ns)
+        self.n += steps
+        self.j += steps // self.pub_steps
+        x_g = np.array([0.0, h_turn, V_T, 0.0])
+        self.x = self.sim.model.initial_state(x_g)
+        self.between_legs = False
+        self.leg_start_ns = self.t0_ns + self._t_ns()
+        self.turns.append({"after_leg": self.legs_completed, "gap_m": gap_m, "duration_s": steps * self.sim.h,
+                           "altitude_m": h_turn, "speed_mps": V_T})
+        self.get_logger().info(f"turn to leg {self.legs_completed + 1}: {gap_m:.0f} m gap in {steps * self.sim.h:.1f} s "
+                               f"at {h_turn:.1f} m; start at t = {self._t_ns() * 1e-9:.2f} s")
+        self._publish_diagnostics()
+        self._publish_state()
+        if not self._tick() and not self.accelerated:
+            self._rt_timer = self.create_timer(1.0 / self.settings.publish_rate_hz, self._realtime_step,
+                                               clock=self._wall)
+        elif self.accelerated and self.waiting_ns is None:
+            self._step_gc.trigger()
+
     def _release(self) -> None:
         """Command for the current tick known (or timed out): record it and go on."""
         self.waiting_ns = None
@@ -282,7 +368,7 @@ class Sim(Node):
         self._step_gc.trigger()
 
     def _accelerated_step(self) -> None:
-        if self.finished or self.waiting_ns is not None or not self.started:
+        if self.finished or self.waiting_ns is not None or not self.started or self.between_legs:
             return
         self._advance()
         if self.j % self.pubs_per_tick == 0:
@@ -294,7 +380,7 @@ class Sim(Node):
     def _realtime_step(self) -> None:
         # Catch up to the wall clock: a late timer (busy executor) must not make sim time lag.
         due = (self._system.now().nanoseconds - self.t0_ns) // (self.pub_steps * self.h_ns)
-        while not self.finished and self.j < due:
+        while not self.finished and not self.between_legs and self.j < due:
             self._check_command_timeout()
             if self.j % self.pubs_per_tick == 0:
                 self.ticks.append((self._t_ns(), self.sim.model.guidance_state(self.x), self.u.copy()))
@@ -327,6 +413,10 @@ class Sim(Node):
                   "lockstep_waits": self.lockstep_waits, "lockstep_timeouts": self.lockstep_timeouts,
                   "commands_received": self.commands, "command_timeouts": self.command_timeouts,
                   "safe_command": self.on_safe}
+        if self.settings.legs:
+            values.update(leg=self.legs_completed - self.between_legs, legs=self.settings.legs,
+                          legs_completed=self.legs_completed, between_legs=self.between_legs,
+                          leg_start_ns=self.leg_start_ns)
         if self.x is not None:
             x_g = self.sim.model.guidance_state(self.x)
             values.update(p_x_m=float(x_g[0]), h_m=float(x_g[1]))

@@ -1,8 +1,9 @@
 """terrain_server: fits the cosine-series terrain model (core) and publishes it latched.
 
 Publishes (reliable, transient_local, depth 1):
-  /tfnmpc/terrain_model   std_msgs/Float64MultiArray  [L (m), h_c (m), c_0 .. c_n (m), ds (m), F_0 .. (m)]:
-                          the model and the clearance floor of the true DEM (core/floor.py), one message
+  /tfnmpc/terrain_model   std_msgs/Float64MultiArray  [L (m), h_c (m), c_0 .. c_n (m), ds (m), F_0 .. (m),
+                          x0, y0, h_0, E_0, N_0 ..]: the model, the clearance floor of the true DEM
+                          (core/floor.py) and the path in the map frame (core/leg.py), one message
   /tfnmpc/floor_path      nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_floor every ds (no h_min added)
   /tfnmpc/reference_path  nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_r = h_t + h_c (m) at the
                           fit's dense check points (spacing <= terrain.check_spacing_m)
@@ -12,7 +13,9 @@ Subscribes:
   /tfnmpc/set_path        nav_msgs/Path: poses' position.x/.y = waypoints in DEM coordinates
                           (lon, lat for the bundled DEM). Re-fit and re-publish; a bad path is logged
                           and the old model stays published.
-Parameters: all core sections (terrain.* drives the fit) plus node.diagnostics_period_s (float, 1.0 s).
+Parameters: all core sections (terrain.* drives the fit) plus node.diagnostics_period_s (float, 1.0 s)
+and node.map_origin ([x, y] in DEM coordinates, NaN = the DEM's centre): the origin of the map frame
+(ENU, REP 105) in which map-frame odometry is given; its altitude h_0 is the DEM elevation there.
 guidance.clearance_m here is THE h_c of the system (its one source): it is sent in the terrain model, and
 may be set in flight (`ros2 param set /terrain_server guidance.clearance_m 40.0`): the model is then
 re-published with it, no re-fit.
@@ -31,6 +34,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.dem import DemError, load_dem
 from ..core.floor import floor_for_fit
+from ..core.leg import LegError, leg_in_map, map_origin
 from ..core.params import ConfigError, param
 from ..core.terrain import TerrainError, fit_terrain
 from . import convert as cv
@@ -46,8 +50,14 @@ DIAG_NAME = "tfnmpc/terrain_server"
 class TerrainServerSettings:
     SECTION = "node"
     diagnostics_period_s: float = param(1.0, "period of the fit diagnostic (wall s)", 0.0, 3600.0)
+    map_origin: tuple = param(
+        (math.nan, math.nan),
+        "origin [x, y] of the map frame (ENU, REP 105) in DEM coordinates (lon, lat for a geographic DEM); "
+        "NaN = the centre of the DEM; its altitude is the DEM elevation there")
 
     def __post_init__(self) -> None:
+        if len(self.map_origin) != 2:
+            raise ConfigError(f"node.map_origin must be [x, y], got {list(self.map_origin)}")
         if not (math.isfinite(self.diagnostics_period_s) and self.diagnostics_period_s > 0):
             raise ConfigError(f"node.diagnostics_period_s must be > 0, got {self.diagnostics_period_s}")
 
@@ -61,7 +71,11 @@ class TerrainServer(Node):
         dem_path = tp.resolved_dem_file()
         try:
             self.dem = load_dem(dem_path)
-            self.fit, self.floor = self._fit(tp.waypoint_array())
+            self.origin = map_origin(self.dem, self.settings.map_origin)
+        except (DemError, LegError) as exc:
+            raise ConfigError(f"node {name}: terrain.dem_file / node.map_origin: {exc}") from None
+        try:
+            self.fit, self.floor, self.leg = self._fit(tp.waypoint_array())
         except (TerrainError, DemError, ValueError) as exc:
             raise ConfigError(f"node {name}: terrain.dem_file / terrain.waypoints: {exc}") from None
         self.fits = 1
@@ -84,7 +98,8 @@ class TerrainServer(Node):
     def _fit(self, points):
         tp = self.config.terrain
         fit = fit_terrain(self.dem, points, tp.num_samples, tp.order, tp.check_spacing_m)
-        return fit, floor_for_fit(fit, tp)
+        leg = leg_in_map(self.dem, self.origin, fit.path.waypoints, fit.model.length_m)
+        return fit, floor_for_fit(fit, tp), leg
 
     def _on_set(self, config, changed: dict) -> str | None:
         """guidance.clearance_m (h_c) in flight: the model is re-published with it (no re-fit)."""
@@ -96,7 +111,7 @@ class TerrainServer(Node):
     def _publish_fit(self) -> None:
         fit, h_c = self.fit, self.config.guidance.clearance_m
         self.model_pub.publish(cv.encode_terrain_model(fit.model.length_m, h_c, fit.model.coefficients,
-                                                       self.floor))
+                                                       self.floor, (self.origin, self.leg.P)))
         stamp = self.get_clock().now().nanoseconds
         self.reference_pub.publish(cv.profile_to_path(fit.dense_p_x_m, fit.dense_model_m + h_c, stamp))
         self.floor_pub.publish(cv.profile_to_path(self.floor.p_x_m, self.floor.values, stamp))
@@ -105,14 +120,14 @@ class TerrainServer(Node):
     def _on_set_path(self, msg: Path) -> None:
         points = cv.path_to_points(msg)[:, :2]
         try:
-            fit, floor = self._fit(points)
+            fit, floor, leg = self._fit(points)
         except (TerrainError, DemError, ValueError) as exc:
             self.rejected += 1
             self.last_error = f"set_path rejected ({len(points)} waypoints): {exc}"
             self.get_logger().error(f"{self.last_error}; keeping the previous terrain model")
             self._publish_diagnostics()
             return
-        self.fit, self.floor, self.last_error = fit, floor, ""
+        self.fit, self.floor, self.leg, self.last_error = fit, floor, leg, ""
         self.fits += 1
         self.get_logger().info(f"new path ({len(points)} waypoints): L = {fit.model.length_m:.1f} m, "
                                f"dense RMS {fit.rms_error_m:.3f} m")
@@ -125,7 +140,9 @@ class TerrainServer(Node):
                   "order_n": fit.model.order, "num_samples_M": int(fit.sample_p_x_m.size),
                   "fits": self.fits, "rejected_paths": self.rejected,
                   "floor_samples": int(self.floor.values.size), "floor_spacing_m": self.floor.spacing_m,
-                  "floor_above_dem_max_m": float(np.max(self.floor.at(fit.dense_p_x_m) - fit.dense_dem_m))}
+                  "floor_above_dem_max_m": float(np.max(self.floor.at(fit.dense_p_x_m) - fit.dense_dem_m)),
+                  "map_origin_x": self.origin[0], "map_origin_y": self.origin[1],
+                  "map_origin_altitude_m": self.origin[2]}
         if self.last_error:
             level, message = cv.ERROR, self.last_error
         elif fit.rank < fit.num_columns:
