@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS
-from tfnmpc_ros.nodes.convert import TRUTH_STATE_TOPIC
+from tfnmpc_ros.nodes.convert import MAP_ODOMETRY_TOPIC, SET_PATH_TOPIC, TRUTH_STATE_TOPIC
 
 SAMPLE = Path(__file__).resolve().parents[1] / "bags" / "sample_mission.mcap"
 PAPER = Path(__file__).resolve().parents[1] / "config" / "paper.yaml"
@@ -22,9 +22,10 @@ def test_sample_bag_is_small_and_a_rosbag2_mcap():
         summary = reader.get_summary()
     assert summary is not None and summary.statistics.message_count > 10_000
     channels = {c.topic: c for c in summary.channels.values()}
-    # Recorded before the clearance floor existed, on the point-mass model (no truth-model topic; the
-    # recorder records what is published): every other default topic.
-    expected = {t: ty for t, ty in DEFAULT_TOPICS.items() if t not in ("/tfnmpc/floor_path", TRUTH_STATE_TOPIC)}
+    # Recorded before the clearance floor and map-frame odometry existed, on the point-mass model with
+    # no path change (no truth-model topic; the recorder records what is published): every other default topic.
+    absent = ("/tfnmpc/floor_path", TRUTH_STATE_TOPIC, MAP_ODOMETRY_TOPIC, SET_PATH_TOPIC)
+    expected = {t: ty for t, ty in DEFAULT_TOPICS.items() if t not in absent}
     assert set(channels) == set(expected)
     for topic in ("/tfnmpc/terrain_model", "/tfnmpc/reference_path"):
         assert "transient_local" in channels[topic].metadata["offered_qos_profiles"]

@@ -57,6 +57,8 @@ __all__ = ["DEFAULT_TOPICS", "Recorder", "drain", "import_message_type", "resolv
 # Everything our package publishes, plus /diagnostics and /clock (topic names: nodes/convert.py).
 DEFAULT_TOPICS: dict[str, str] = {
     cv.STATE_TOPIC: "nav_msgs/msg/Odometry",
+    cv.MAP_ODOMETRY_TOPIC: "nav_msgs/msg/Odometry",
+    cv.SET_PATH_TOPIC: "nav_msgs/msg/Path",
     cv.COMMAND_TOPIC: "geometry_msgs/msg/WrenchStamped",
     cv.THRUST_TOPIC: "geometry_msgs/msg/WrenchStamped",
     cv.PREDICTED_PATH_TOPIC: "nav_msgs/msg/Path",

@@ -216,9 +216,11 @@ class Sim(Node):
             return True
         # Observers (monitor, recorder) must hear the first state *and* the first command: the command
         # subscribers are counted in the graph (it includes the sim's own subscription).
-        maps = self.map_pub.get_subscription_count() if self.map_pub is not None else 0
-        ready = (self.cmd_sub.get_publisher_count() >= 1 and (self.map_pub is None or maps >= 1)
-                 and self.state_pub.get_subscription_count() + maps >= self.settings.start_subscribers
+        # With map odometry the guidance listens there, the observers on /tfnmpc/state.
+        on_map = self.map_pub is not None
+        ready = (self.cmd_sub.get_publisher_count() >= 1
+                 and (not on_map or self.map_pub.get_subscription_count() >= 1)
+                 and self.state_pub.get_subscription_count() >= self.settings.start_subscribers - on_map
                  and self.count_subscribers(cv.COMMAND_TOPIC) >= self.settings.start_subscribers)
         if not ready:
             self._ready_since = None
