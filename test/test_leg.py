@@ -117,3 +117,40 @@ def test_map_odometry_through_the_leg_gives_the_guidance_state():
     s = Leg([[0.0, 0.0], [0.0, 1000.0]], origin_altitude_m=300.0).project(r, v)
     np.testing.assert_allclose(s.x, [250.0, 342.0, 25.0, gamma], atol=1e-12)
     assert s.cross_track_m == pytest.approx(3.0)  # 3 m west of a northbound leg: left
+
+
+def test_map_state_is_the_inverse_of_project_and_p_x_is_scaled_to_the_fitted_length():
+    # A polyline leg whose fitted path measures 0.1 % longer than its map-frame image (kappa).
+    leg = Leg([[0.0, 0.0], [300.0, 0.0], [500.0, 150.0]], origin_altitude_m=250.0, path_length_m=550.55)
+    assert leg.kappa == pytest.approx(550.55 / 550.0)
+    assert leg.length_m == pytest.approx(550.55)
+    for p_x, e_y in [(10.0, 0.0), (150.0, 7.5), (420.0, -12.0), (550.55, 0.0)]:
+        x = np.array([p_x, 400.0, 25.0, 0.05])
+        r, v = leg.map_state(x, cross_track_m=e_y)
+        s = leg.project(r, v)
+        np.testing.assert_allclose(s.x, x, rtol=0, atol=1e-9)
+        assert s.cross_track_m == pytest.approx(e_y, abs=1e-9)
+        assert r[2] == pytest.approx(400.0 - 250.0)
+    assert leg.point_at(550.55) == pytest.approx([500.0, 150.0])
+    assert leg.heading_at(100.0) == pytest.approx(0.0) and leg.heading_at(500.0) == pytest.approx(math.atan2(150, 200))
+    with pytest.raises(LegError, match="not the same path"):
+        Leg([[0.0, 0.0], [100.0, 0.0]], path_length_m=200.0)
+
+
+def test_map_origin_and_leg_in_map_on_the_bundled_dem():
+    from tfnmpc_ros.core.dem import load_dem
+    from tfnmpc_ros.core.leg import leg_in_map, map_origin
+    from tfnmpc_ros.core.params import Config
+    from tfnmpc_ros.core.terrain import fit_terrain
+
+    dem = load_dem(Config().dem_path())
+    x0, y0, h0 = map_origin(dem)
+    xmin, xmax, ymin, ymax = dem.extent
+    assert (x0, y0) == (0.5 * (xmin + xmax), 0.5 * (ymin + ymax)) and h0 == pytest.approx(float(dem.elevation_at(x0, y0)))
+    with pytest.raises(LegError, match="outside the DEM"):
+        map_origin(dem, (0.0, 0.0))
+    tp = Config().terrain
+    fit = fit_terrain(dem, tp.waypoint_array(), tp.num_samples, tp.order, tp.check_spacing_m)
+    leg = leg_in_map(dem, (x0, y0, h0), fit.path.waypoints, fit.model.length_m)
+    # the fitted length and the map image agree to the local frame's accuracy (dem.LocalFrame: 1.9e-3)
+    assert abs(leg.kappa - 1.0) < 2e-3 and leg.length_m == pytest.approx(fit.model.length_m)

@@ -8,6 +8,7 @@
   tfnmpc truth-table  both designs x both input constraints x (point mass, truth, truth in wind) on the
                  default and ridge paths + the whole-path optimum -> markdown table, JSON, figures
   tfnmpc mission the ROS 2 system as separate processes (see launcher.py)
+  tfnmpc survey  a survey area's lawnmower legs flown through the ROS nodes -> report + map (survey_mission.py)
   tfnmpc report  a recorded bag -> figures + metrics (bag/report.py)
   tfnmpc replay-check  a recorded bag through a fresh guidance; max command difference (bag/replay_check.py)
   tfnmpc play / record / recover   bag player, recorder, recovery of a killed recording (bag/)
@@ -321,6 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
 # executables (in FULL_ARGV) take a full argv, program name first, as rclpy does.
 PASS_THROUGH = {
     "mission": ("tfnmpc_ros.launcher", "run the ROS 2 system as separate processes"),
+    "survey": ("tfnmpc_ros.survey_mission", "fly a survey's lawnmower legs through the ROS nodes -> report + map"),
     "campaign": ("tfnmpc_ros.campaign", "random paths x (paper, terrain-safe, optimum) in parallel"),
     "truth-table": ("tfnmpc_ros.truth_table", "both designs x (paper, exact) constraints x (point mass, truth, "
                     "truth in wind) on the default and ridge paths, in parallel: README table + figures"),

@@ -89,3 +89,60 @@ def run_figures(out_dir: Path, fit, p_x_m, h_m, V_T_mps, u_n, h_r_m, h_dem_m, co
                      config.vehicle.min_speed_mps, config.vehicle.nominal_speed_mps),
         fig_inputs(out_dir / "fig4_inputs.png", p_x_m, u_n, u_lo, u_hi),
     ]
+
+
+def fig_survey_map(out: Path, dem, frame, area_dem, legs, turns=(), limit_m: float = 3.0,
+                   margin_m: float = 150.0, title: str = "") -> Path:
+    """Map of a survey: DEM hillshade, the area, and each leg's flown track coloured by the clearance
+    error h - h_DEM - h_c (m, clipped at +-limit_m). `legs`: [(points (K, 2) DEM coordinates, error (K,),
+    label)], `turns`: [points (K, 2) DEM coordinates]. Axes in metres east / north of `frame`."""
+    from matplotlib import patheffects
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import LightSource, Normalize
+
+    def en(points):
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        e, n = frame.forward(p[:, 0], p[:, 1])
+        return np.column_stack([np.asarray(e, dtype=float), np.asarray(n, dtype=float)])
+
+    tracks = [en(p) for p, _e, _l in legs]
+    allp = np.vstack(tracks + [en(area_dem)])
+    lo, hi = allp.min(axis=0) - margin_m, allp.max(axis=0) + margin_m
+    # The DEM sampled bilinearly (as the guidance sees it) on a grid of <= 10 m within the box and the DEM
+    xmin, xmax, ymin, ymax = dem.extent
+    (e0, e1), (n0, n1) = (np.sort(np.asarray(v, dtype=float)) for v in frame.forward(np.array([xmin, xmax]),
+                                                                                        np.array([ymin, ymax])))
+    lo, hi = np.maximum(lo, [e0, n0]), np.minimum(hi, [e1, n1])
+    e_cells = np.linspace(lo[0], hi[0], int(min(600, max(2, (hi[0] - lo[0]) / 10.0))))
+    n_cells = np.linspace(lo[1], hi[1], int(min(600, max(2, (hi[1] - lo[1]) / 10.0))))
+    gx, gy = frame.inverse(*np.meshgrid(e_cells, n_cells))
+    z = dem.elevation_at(gx, gy)
+    dx_m, dy_m = float(e_cells[1] - e_cells[0]), float(n_cells[1] - n_cells[0])
+    shade = LightSource(azdeg=315, altdeg=45).hillshade(np.nan_to_num(z, nan=np.nanmean(z)), vert_exag=2.0,
+                                                          dx=dx_m, dy=dy_m)
+    fig, ax = plt.subplots(figsize=(9, 8))
+    ax.imshow(shade, cmap="gray", origin="lower", alpha=0.85,
+              extent=[e_cells[0] - dx_m / 2, e_cells[-1] + dx_m / 2, n_cells[0] - dy_m / 2, n_cells[-1] + dy_m / 2])
+    a = en(area_dem)
+    ax.plot(*np.vstack([a, a[:1]]).T, "--", color="k", lw=1.0, label="survey area")
+    for p in turns:
+        ax.plot(*en(p).T, ":", color="0.25", lw=1.0)
+    norm = Normalize(-limit_m, limit_m)
+    lc = None
+    for track, (_p, err, label) in zip(tracks, legs):
+        seg = np.stack([track[:-1], track[1:]], axis=1)
+        lc = LineCollection(seg, cmap="coolwarm", norm=norm, linewidths=2.5)
+        lc.set_path_effects([patheffects.Stroke(linewidth=4.0, foreground="0.1"), patheffects.Normal()])
+        lc.set_array(np.clip(0.5 * (np.asarray(err)[:-1] + np.asarray(err)[1:]), -limit_m, limit_m))
+        ax.add_collection(lc)
+        ax.annotate(label, track[0], fontsize=8, xytext=(3, 3), textcoords="offset points")
+    if lc is not None:
+        fig.colorbar(lc, ax=ax, shrink=0.8, label="clearance error h - h_DEM - h_c [m]")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_title(title or "Survey: legs coloured by clearance error")
+    ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, out)

@@ -77,13 +77,14 @@ def parse_waypoints(text: str) -> list[float]:
     return values
 
 
-def overrides_document(args, processes) -> dict:
-    """Per-node params-file document with the launcher's overrides.
+def overrides_document(args, processes, common_extra=None, per_node=None) -> dict:
+    """Per-node params-file document with the launcher's overrides (plus `common_extra` for every
+    node and `per_node` {name: {param: value}}, e.g. a survey's).
 
     Node-specific keys, because rcl lets a node's own entry (e.g. `sim:` in sim.yaml) beat `-p` and
     `/**` values; this file comes last, so it wins over the config files.
     """
-    common = {}
+    common = dict(common_extra or {})
     if args.mode == "accelerated":
         common["use_sim_time"] = True
     if args.waypoints:
@@ -97,6 +98,7 @@ def overrides_document(args, processes) -> dict:
             params["node.mode"] = args.mode
             # Everyone who must see the very first state: guidance, monitor, recorder.
             params["node.start_subscribers"] = 1 + (not args.no_metrics) + (not args.no_record)
+        params.update(copy.deepcopy((per_node or {}).get(name, {})))
         if params:
             doc[name] = {"ros__parameters": params}
     return doc
@@ -158,7 +160,7 @@ def _stop(children: list[_Child]) -> None:
 class _Monitor:
     """RunMonitor in its own context and executor thread."""
 
-    def __init__(self, domain_id: int | None):
+    def __init__(self, domain_id: int | None, node_factory=None):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -167,7 +169,7 @@ class _Monitor:
 
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain_id, signal_handler_options=None)
-        self.node = RunMonitor(context=self.ctx)
+        self.node = (node_factory or RunMonitor)(context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -248,7 +250,10 @@ def _verdict(metrics: dict) -> int:
     return 0 if metrics.get("reached_end") and not metrics.get("bound_violated") else 1
 
 
-def _run(args, commands, config, report_metrics: bool = True) -> int:
+def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
+    """Run the processes until the sim ends; `monitor_factory(context=...)` makes the in-process monitor
+    node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node) -> bool` reports
+    on it before it closes (False fails the run)."""
 
     env = dict(os.environ)
     if args.domain_id is not None:
@@ -260,7 +265,7 @@ def _run(args, commands, config, report_metrics: bool = True) -> int:
     domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
 
     lock = threading.Lock()
-    monitor = None if args.no_metrics else _Monitor(domain)
+    monitor = None if args.no_metrics else _Monitor(domain, monitor_factory)
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     children: list[_Child] = []
@@ -295,6 +300,9 @@ def _run(args, commands, config, report_metrics: bool = True) -> int:
             if time.monotonic() > deadline:
                 reason = f"mission timeout ({args.timeout} s)"
                 break
+            if monitor is not None and getattr(monitor.node, "abort_reason", None):
+                reason = monitor.node.abort_reason
+                break
             stop.wait(0.1)
         with lock:
             print(f"[launcher] stopping: {reason}", flush=True)
@@ -317,6 +325,8 @@ def _run(args, commands, config, report_metrics: bool = True) -> int:
     if monitor is not None:
         if report_metrics:
             ok = _report(monitor, config) and ok
+        if on_monitor is not None:
+            ok = on_monitor(monitor.node) and ok
         monitor.close()
     if reason == "interrupted" and all(code == 0 for code in rc.values()):
         return 130  # stopped cleanly by Ctrl-C / SIGTERM before the end of the path

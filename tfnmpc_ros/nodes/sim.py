@@ -356,6 +356,8 @@ class Sim(Node):
         self.get_logger().info(f"turn to leg {self.legs_completed + 1}: {gap_m:.0f} m gap in {steps * self.sim.h:.1f} s "
                                f"at {h_turn:.1f} m; start at t = {self._t_ns() * 1e-9:.2f} s")
         self._publish_diagnostics()
+        if self.clock_pub is not None:  # the clock's jump first: a state ahead of the others' clock is rejected
+            self.clock_pub.publish(ClockMsg(clock=cv.ns_to_time(self.t0_ns + self._t_ns())))
         self._publish_state()
         if not self._tick() and not self.accelerated:
             self._rt_timer = self.create_timer(1.0 / self.settings.publish_rate_hz, self._realtime_step,

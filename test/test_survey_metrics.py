@@ -1,0 +1,71 @@
+"""core/survey_metrics.py: surveyed-stretch shares, turn clearance, failure reasons (issue 11)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tfnmpc_ros.core.dem import load_dem
+from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.survey_metrics import LegTrack, leg_metrics, survey_failure, survey_totals, turn_clearance
+from tfnmpc_ros.core.terrain import dem_elevation_along, fit_terrain
+
+LEG = [[-84.1720, 36.6000], [-84.1686, 36.6000]]
+
+
+@pytest.fixture(scope="module")
+def fit():
+    tp = Config().terrain
+    return fit_terrain(load_dem(Config().dem_path()), LEG, tp.num_samples, tp.order, tp.check_spacing_m)
+
+
+def track_with_error(fit, error_of_p_x, h_c=30.0, step_m=2.5):
+    p_x = np.arange(0.0, fit.model.length_m + step_m, step_m)
+    h = dem_elevation_along(fit, p_x) + h_c + error_of_p_x(p_x)
+    x = np.column_stack([p_x, h, np.full_like(p_x, 25.0), np.zeros_like(p_x)])
+    k = len(p_x) - 1
+    return LegTrack(t_s=p_x / 25.0, x=x, u=np.zeros((k, 2)), solve_time_s=np.full(k, 1e-3))
+
+
+def test_shares_are_of_the_surveyed_distance_only(fit):
+    """Error 5 m on the lead-in (first 100 m), 1.5 m on the next 100 m, 0.5 m after: the lead-in does not
+    count, so within +-2 m is 100 % and within +-1 m is (L - 200) / (L - 100) up to one tick interval."""
+    L, s0 = fit.model.length_m, 100.0
+    tr = track_with_error(fit, lambda p: np.where(p < s0, 5.0, np.where(p < 200.0, 1.5, 0.5)))
+    m = leg_metrics(tr, fit, s0, 30.0, Config())
+    assert m["surveyed_length_m"] == pytest.approx(L - s0)
+    assert m["within_2m_dem_share"] == pytest.approx(1.0)
+    assert m["within_1m_dem_share"] == pytest.approx((L - 200.0) / (L - s0), abs=2.5 / (L - s0))
+    assert m["surveyed_clearance_error_max_m"] == pytest.approx(1.5)
+    assert m["min_clearance_m"] == pytest.approx(30.5, abs=1e-9)  # over the whole leg: the 0.5 m stretch
+    assert m["reached_end"] and not m["below_terrain"]
+    # against the fitted reference the shares differ by the fit's own error only
+    assert abs(m["within_2m_h_r_share"] - 1.0) < 0.05
+
+
+def test_totals_are_distance_weighted_and_a_low_leg_fails(fit):
+    good = leg_metrics(track_with_error(fit, lambda p: np.zeros_like(p)), fit, 100.0, 30.0, Config())
+    low = leg_metrics(track_with_error(fit, lambda p: np.where(p > 150.0, -25.0, 0.0)), fit, 100.0, 30.0, Config())
+    totals = survey_totals([good, low], [])
+    assert totals["within_1m_dem_share"] == pytest.approx(0.5 * (1.0 + low["within_1m_dem_share"]))
+    assert totals["min_clearance_m"] == pytest.approx(5.0, abs=1e-9)
+    why = survey_failure(totals, [good, low], [], 10.0)
+    assert why.startswith("leg 2: ") and "minimum clearance" in why
+    assert survey_failure(survey_totals([good], []), [good], [], 10.0) == ""
+
+
+def test_turn_clearance_samples_the_half_circle_and_fails_below_h_min():
+    dem = load_dem(Config().dem_path())
+    frame = dem.local_frame(-84.17, 36.60)
+    end, start = (-84.1686, 36.6000), (-84.1686, 36.6009)  # 100 m north, flying east at the end
+    t = turn_clearance(dem, frame, end, start, np.array([1.0, 0.0]), altitude_m=1000.0, corridor_m=10.0)
+    assert t["gap_m"] == pytest.approx(100.0, rel=0.01) and t["radius_m"] == pytest.approx(0.5 * t["gap_m"])
+    # the highest point of the arc region is at least the DEM at the apex, east of the leg ends
+    apex = frame.inverse(*(np.array(frame.forward(*end)) + np.array([t["radius_m"], 0.5 * t["gap_m"]])))
+    assert t["max_dem_m"] >= float(dem.elevation_at(*apex)) - 1e-9
+    assert t["clearance_m"] == pytest.approx(1000.0 - t["max_dem_m"])
+    low = dict(turn_clearance(dem, frame, end, start, np.array([1.0, 0.0]), t["max_dem_m"] + 5.0, 10.0), after_leg=0)
+    totals = {"legs": 1, "legs_completed": 1}
+    assert "turn after leg 1" in survey_failure(totals, [], [low], 10.0)
+    off = dict(turn_clearance(dem, frame, end, (-84.42, 36.6), np.array([1.0, 0.0]), 1000.0, 10.0), after_leg=0)
+    assert math.isnan(off["clearance_m"]) and "turn after leg 1" in survey_failure(totals, [], [off], 10.0)

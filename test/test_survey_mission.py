@@ -1,0 +1,77 @@
+"""`tfnmpc survey` end to end: 6 legs over the bundled DEM through the ROS nodes as separate processes,
+accelerated, the guidance on map-frame odometry through the adapter (issue 11)."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ros_helpers import DOMAIN_ID
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SURVEY = """survey:
+  area:
+    rectangle: {center: [-84.1700, 36.6110], width_m: 500.0, length_m: 300.0}
+  coordinates: lonlat
+  line_heading_deg: 90.0
+  line_spacing_m: 80.0
+  clearance_m: 30.0
+  min_clearance_m: 10.0
+  speed_mps: 25.0
+  lead_in_m: 50.0
+"""
+
+
+@pytest.mark.timeout(240)
+def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
+    (tmp_path / "field.yaml").write_text(SURVEY)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "tfnmpc_ros.survey_mission", "--survey", "field.yaml", "--domain-id", str(DOMAIN_ID),
+           "--timeout", "200"]
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=230, cwd=tmp_path)
+    out = proc.stdout + proc.stderr
+    print(f"\nsurvey mission took {time.monotonic() - t0:.1f} s")
+    assert proc.returncode == 0, out[-5000:]
+    assert "exit codes: recorder=0, terrain_server=0, guidance=0, sim=0" in out
+    # the leg-by-leg progress display
+    for k in range(1, 7):
+        assert f"[survey] leg {k}/6 done: clearance error RMS" in out, out[-5000:]
+    assert "[survey] leg 6 of 6 sent" in out and "[survey] leg 2/6 [####----] 50 %" in out
+    report = json.loads((tmp_path / "out" / "survey" / "survey_report.json").read_text())
+    assert report["passed"] and report["totals"]["legs_completed"] == 6 and len(report["turns"]) == 5
+    for leg in report["legs"]:
+        assert leg["reached_end"] and leg["surveyed_length_m"] == pytest.approx(300.0, abs=0.5)
+        assert leg["min_clearance_m"] >= 10.0 and leg["solver_failures"] == 0
+        assert 0.0 <= leg["within_1m_dem_share"] <= leg["within_2m_dem_share"] <= 1.0
+    for turn in report["turns"]:
+        assert turn["gap_m"] == pytest.approx((80.0 ** 2 + 50.0 ** 2) ** 0.5, rel=0.01)  # spacing and lead-in
+        assert turn["clearance_m"] >= 10.0
+    for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png"):
+        assert (tmp_path / "out" / "survey" / name).stat().st_size > 0
+    # The guidance flew from the map-frame odometry: it is in the bag, and every solve's diagnostic has
+    # the adapter's cross-track distance (0: the sim flies on the path).
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from tfnmpc_ros.bag.reader import read_bag
+    from tfnmpc_ros.nodes import convert as cv
+
+    (bag,) = sorted((tmp_path / "bags").glob("survey_*.mcap"))
+    odometry = cross = 0
+    for m in read_bag(bag, [cv.MAP_ODOMETRY_TOPIC, cv.DIAGNOSTICS_TOPIC]):
+        if m.topic == cv.MAP_ODOMETRY_TOPIC:
+            odometry += 1
+            continue
+        for s in deserialize_message(m.data, DiagnosticArray).status:
+            v = cv.diagnostic_values(s)
+            if s.name == "tfnmpc/guidance" and "solve_time_ms" in v:
+                assert abs(float(v["cross_track_m"])) < 1e-6
+                cross += 1
+    steps = sum(leg["steps"] for leg in report["legs"])
+    assert odometry >= 5 * steps and cross >= steps  # 50 Hz odometry, a diagnostic per solve
