@@ -102,15 +102,16 @@ def test_best_effort_map_odometry_drives_the_guidance(dem):
     assert len(cross) >= ticks and np.allclose(cross[:ticks], 7.0, atol=1e-6)
 
 
-def test_sim_flies_two_legs_on_map_odometry_through_the_adapter():
-    """terrain_server + guidance (map input) + sim (map odometry, 2 legs, accelerated): leg 1 is sent
-    through /tfnmpc/set_path when the sim reports leg 0 done; the turn climbs to the entry height."""
-    common = {"use_sim_time": True, "terrain.waypoints": [v for p in LEG0 for v in p]}
+@pytest.mark.parametrize("mode", ["accelerated", "realtime"])
+def test_sim_flies_two_legs_on_map_odometry_through_the_adapter(mode):
+    """terrain_server + guidance (map input) + sim (map odometry, 2 legs): leg 1 is sent through
+    /tfnmpc/set_path when the sim reports leg 0 done; the turn climbs to the entry height."""
+    common = {"use_sim_time": mode == "accelerated", "terrain.waypoints": [v for p in LEG0 for v in p]}
     with ros_context() as (ctx, ex, nodes):
         server = add(ex, nodes, TerrainServer(context=ctx, parameters=common))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters=dict(common, **{"node.state_input": "map"})))
         sim = add(ex, nodes, Sim(context=ctx, parameters=dict(common, **{
-            "node.mode": "accelerated", "node.map_odometry": True, "node.legs": 2, "node.start_subscribers": 1})))
+            "node.mode": mode, "node.map_odometry": True, "node.legs": 2, "node.start_subscribers": 1})))
         driver = add(ex, nodes, Node("survey_driver", context=ctx))
         path_pub = driver.create_publisher(Path, cv.SET_PATH_TOPIC, cv.STREAM_QOS)
         wait_for_subscribers(ex, path_pub)
@@ -128,8 +129,12 @@ def test_sim_flies_two_legs_on_map_odometry_through_the_adapter():
         spin_until(ex, lambda: False, 0.2)
     assert sim.exit_code == 0 and sim.reached_end and sim.legs_completed == 2
     assert server.fits == 2 and sent
-    assert sim.lockstep_timeouts == 0 and guidance.failures == 0 and guidance.missed_ticks == 0
+    assert guidance.failures == 0 and guidance.safe_commands == 0
     (turn,) = sim.turns
+    if mode == "realtime":  # wall-clock stamps: the next leg starts when its model is in, not after the turn
+        assert sim.command_timeouts == 0 and guidance.off_path_states == 0
+        return
+    assert sim.lockstep_timeouts == 0 and guidance.missed_ticks == 0
     assert turn["gap_m"] == pytest.approx(100.0, rel=0.02)  # 0.0009 deg of latitude, end to start
     entry = float(guidance.terrain.h_t(0.0)) + guidance.clearance_m
     assert turn["altitude_m"] >= entry - 1e-9

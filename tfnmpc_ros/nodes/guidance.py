@@ -279,8 +279,11 @@ class Guidance(Node):
                                     throttle_duration_sec=2.0)
             return
         if abs(ls.cross_track_m) > self.settings.max_cross_track_m:
-            if held:  # the last measurement is not on the new path (the end of the previous leg): drop it
+            if held:  # the last measurement is not on the new path (the end of the previous leg): drop it,
+                # and the dead-reckoning base with it: until a state on the new path arrives the guidance
+                # waits (WARN, no command) instead of predicting along a path the vehicle has left
                 self.state, self.state_ns = None, -(1 << 62)
+                self._est = self._plan = None
                 return
             self.off_path_states += 1
             self.get_logger().warning(
@@ -393,7 +396,7 @@ class Guidance(Node):
     def missing(self) -> list[str]:
         out = []
         if self.state is None and self._est is None:
-            out.append(f"state ({cv.STATE_TOPIC})")
+            out.append(f"state ({self.state_sub.topic_name})")
         if self.terrain is None:
             out.append(f"terrain model ({cv.TERRAIN_MODEL_TOPIC})")
         elif self.config.guidance.floor_enabled and self.floor is None:

@@ -345,6 +345,7 @@ class Sim(Node):
         steps = tick_steps * max(1, math.ceil(0.5 * math.pi * gap_m / V_T / (tick_steps * self.sim.h)))
         if not self.accelerated:  # wall time passed while waiting: the next leg's first state is stamped now
             self.t0_ns = self._system.now().nanoseconds - (self._t_ns() + steps * self.h_ns)
+            self.cmd_wall = max(self.cmd_wall, time.monotonic())  # the command timeout runs from the start
         self.n += steps
         self.j += steps // self.pub_steps
         x_g = np.array([0.0, h_turn, V_T, 0.0])
