@@ -75,3 +75,13 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
                 cross += 1
     steps = sum(leg["steps"] for leg in report["legs"])
     assert odometry >= 5 * steps and cross >= steps  # 50 Hz odometry, a diagnostic per solve
+    # A fresh guidance reproduces the survey's commands from its bag, legs and cold starts included;
+    # the one-path report refuses the bag instead of mixing the legs.
+    from tfnmpc_ros.bag.replay_check import replay_check, replay_tolerance_n
+    from tfnmpc_ros.bag.report import BagError, report as bag_report
+
+    result = replay_check(bag, params_files=[ROOT / "config" / "vehicle.yaml"])
+    assert result.complete and result.num_commands >= steps
+    assert result.max_abs_diff_n <= replay_tolerance_n()
+    with pytest.raises(BagError, match="survey of 6 legs"):
+        bag_report(bag, tmp_path / "report")

@@ -108,6 +108,7 @@ class RunData:
     solve_counts: np.ndarray | None = None  # (K,) the guidance's running solve count ("solves"), -1 unknown
     floor_slack_m: np.ndarray | None = None  # (K,) largest floor slack of each solve (NaN if not recorded)
     num_states: int = 0              # /tfnmpc/state messages in the bag
+    survey_legs: int = 0             # a survey's leg count (the sim's node.legs), 0 for one path
     warnings: list = field(default_factory=list)
 
     @property
@@ -278,6 +279,7 @@ def load_run(bag_path) -> RunData:
         thrusts[stamp].append(v)
     diags: dict[int, deque] = defaultdict(deque)
     reached_end = end_stamp = None
+    survey_legs = 0
     for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
         for status in arr.status:
             values = cv.diagnostic_values(status)
@@ -286,6 +288,8 @@ def load_run(bag_path) -> RunData:
             elif status.name.endswith("sim") and values.get("finished") == "True":
                 reached_end = values.get("reached_end") == "True"
                 end_stamp = cv.time_to_ns(arr.header.stamp)
+            if status.name.endswith("sim") and "legs" in values:
+                survey_legs = _diag_int(values, "legs")
 
     stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
     missing = 0
@@ -342,7 +346,7 @@ def load_run(bag_path) -> RunData:
                   model_index=model_index, reference_path=reference, reached_end=reached_end, end_stamp_ns=end_stamp,
                   has_final_state=has_final, commands_without_state=missing, num_states=len(state_msgs),
                   solve_counts=np.array(counts, dtype=int), floor_slack_m=np.array(slacks, dtype=float),
-                  warnings=notes)
+                  warnings=notes, survey_legs=max(survey_legs, 0))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
     return run
@@ -405,7 +409,12 @@ def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: b
     from ..core.terrain import TerrainError, dem_elevation_along, fit_from_params
 
     config = load_config(list(params_files))
-    run = load_run(bag_path).flown()
+    run = load_run(bag_path)
+    if run.survey_legs:
+        raise BagError(f"{bag_path}: the bag holds a survey of {run.survey_legs} legs; `tfnmpc report` measures "
+                       "one path (the survey's per-leg report is the one `tfnmpc survey` writes; "
+                       "`tfnmpc replay-check` works on survey bags)")
+    run = run.flown()
     out_dir = Path(out_dir)
     try:
         fit = fit_from_params(config.terrain, config.base_dir)
