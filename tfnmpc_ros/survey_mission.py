@@ -205,7 +205,7 @@ def leg_metrics_from(collector, leg_starts, k, plan, fits, config, modes=None) -
 def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, str]:
     """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason)."""
     from .core.ocp import reference_altitude
-    from .core.survey_metrics import leg_metrics, survey_failure, survey_totals, turn_clearance
+    from .core.survey_metrics import leg_metrics, survey_failure, survey_totals, turn_arc, turn_clearance
     from .core.terrain import dem_elevation_along
     from .figures import fig_survey_map
 
@@ -235,7 +235,8 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, 
                                float(tracks[k + 1].x[0, 1]), config.terrain.floor_corridor_m)
             turns.append(dict(t, after_leg=k, altitude_m=float(tracks[k + 1].x[0, 1]),
                               duration_s=float(tracks[k + 1].t_s[0] - track.t_s[-1])))
-            turn_paths.append(_arc_points(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d)))
+            gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d), spacing_m=10.0)
+            turn_paths.append(np.column_stack([gx[:, 0], gy[:, 0]]))
     if not legs:
         return {}, "no leg was flown"
     totals = survey_totals(legs, turns)
@@ -255,20 +256,6 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, 
                    title=f"Survey: {len(legs)} legs, h_c = {h_c:g} m; within +-1 m of h_c "
                          f"{totals['within_1m_dem_share']:.0%}, +-2 m {totals['within_2m_dem_share']:.0%}")
     return report, why
-
-
-def _arc_points(frame, end_dem, start_dem, heading_en, count: int = 40):
-    """The turn's half circle (core/survey_metrics.turn_clearance) in DEM coordinates, for the map."""
-    E = np.array([float(v) for v in frame.forward(*end_dem)])
-    S = np.array([float(v) for v in frame.forward(*start_dem)])
-    C, r = 0.5 * (E + S), 0.5 * float(np.linalg.norm(S - E))
-    a = (E - C) / r
-    b = heading_en - np.dot(heading_en, a) * a
-    b = b / np.linalg.norm(b) if np.linalg.norm(b) > 1e-9 else np.array([-a[1], a[0]])
-    phi = np.linspace(0.0, math.pi, count)
-    p = C + r * (np.cos(phi)[:, None] * a + np.sin(phi)[:, None] * b)
-    x, y = frame.inverse(p[:, 0], p[:, 1])
-    return np.column_stack([x, y])
 
 
 def report_markdown(report: dict) -> str:

@@ -79,13 +79,9 @@ def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float
     return m
 
 
-def turn_clearance(dem, frame, end_dem, start_dem, heading_en, altitude_m: float, corridor_m: float,
-                   spacing_m: float = 2.0) -> dict:
-    """Clearance of the turn from `end_dem` to `start_dem` (DEM coordinates) flown at `altitude_m`
-    (module docstring); `heading_en` the unit direction of travel (E, N) at the end of the leg, `frame`
-    a dem.LocalFrame. {gap_m, radius_m, max_dem_m, clearance_m}; clearance NaN if it leaves the DEM."""
-    from .dem import DemError
-
+def turn_arc(frame, end_dem, start_dem, heading_en, offsets_m=(0.0,), spacing_m: float = 2.0):
+    """The turn's half circle (module docstring) in DEM coordinates: (x, y) arrays of shape
+    (points along it, len(offsets_m)) at radius r + offset, r half the gap; and the gap (m)."""
     E = np.array([float(v) for v in frame.forward(*end_dem)])
     S = np.array([float(v) for v in frame.forward(*start_dem)])
     gap = float(np.linalg.norm(S - E))
@@ -94,16 +90,28 @@ def turn_clearance(dem, frame, end_dem, start_dem, heading_en, altitude_m: float
     t = np.asarray(heading_en, dtype=float)
     b = t - np.dot(t, a) * a  # the part of the travel direction across the diameter: where it bulges
     b = b / np.linalg.norm(b) if np.linalg.norm(b) > 1e-9 else np.array([-a[1], a[0]])
-    phi = np.linspace(0.0, math.pi, max(3, int(math.ceil(math.pi * (r + corridor_m) / spacing_m)) + 1))
-    radii = np.linspace(max(r - corridor_m, 0.0), r + corridor_m, max(2, int(math.ceil(2 * corridor_m / spacing_m)) + 1))
+    radii = np.maximum(r + np.asarray(offsets_m, dtype=float), 0.0)
+    phi = np.linspace(0.0, math.pi, max(3, int(math.ceil(math.pi * radii.max() / spacing_m)) + 1))
     R, PHI = np.meshgrid(radii, phi)
     pts = C + R[..., None] * (np.cos(PHI)[..., None] * a + np.sin(PHI)[..., None] * b)
-    gx, gy = frame.inverse(pts[..., 0], pts[..., 1])
+    x, y = frame.inverse(pts[..., 0], pts[..., 1])
+    return np.asarray(x), np.asarray(y), gap
+
+
+def turn_clearance(dem, frame, end_dem, start_dem, heading_en, altitude_m: float, corridor_m: float,
+                   spacing_m: float = 2.0) -> dict:
+    """Clearance of the turn from `end_dem` to `start_dem` (DEM coordinates) flown at `altitude_m`
+    (module docstring); `heading_en` the unit direction of travel (E, N) at the end of the leg, `frame`
+    a dem.LocalFrame. {gap_m, radius_m, max_dem_m, clearance_m}; clearance NaN if it leaves the DEM."""
+    from .dem import DemError
+
+    offsets = np.linspace(-corridor_m, corridor_m, max(2, int(math.ceil(2 * corridor_m / spacing_m)) + 1))
+    gx, gy, gap = turn_arc(frame, end_dem, start_dem, heading_en, offsets, spacing_m)
     try:
         top = float(np.nanmax(dem.elevation_at(gx, gy)))
     except DemError:
         top = math.nan
-    return {"gap_m": gap, "radius_m": r, "max_dem_m": top, "clearance_m": altitude_m - top}
+    return {"gap_m": gap, "radius_m": 0.5 * gap, "max_dem_m": top, "clearance_m": altitude_m - top}
 
 
 def survey_totals(legs: list[dict], turns: list[dict]) -> dict:
