@@ -169,7 +169,7 @@ def test_tiny_campaign_writes_rows_and_is_reproducible(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "terrain_safe" in out and "optimum" in out and "RMS/opt" in out
     rows = (tmp_path / "a" / "campaign.csv").read_text().splitlines()
-    assert len(rows) == 1 + 3 and rows[0].startswith("path,seed,design")
+    assert len(rows) == 1 + 3 and rows[0].startswith("run,path,replicate,seed,setting,design,")
     # --resume keeps what was measured and runs nothing more for the same campaign.
     assert campaign.main(args + ["--out", str(tmp_path / "a"), "--resume"]) == 0
     again = (tmp_path / "a" / "campaign.csv").read_text().splitlines()

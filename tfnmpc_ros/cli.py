@@ -4,7 +4,8 @@
   tfnmpc solve   one NMPC step for a state and a profile JSON -> JSON (u0, thrusts, prediction, status)
   tfnmpc run     closed loop over the path -> CSV + metrics (+ figures)
   tfnmpc optimum the whole flight as one NLP, terrain known in advance (the yardstick) -> as `run`
-  tfnmpc campaign  K seeded random paths x (paper, terrain-safe, optimum) in parallel -> CSV + summary
+  tfnmpc campaign  paths x wind/noise seeds x settings (campaign YAML, or K random paths x designs),
+                 local processes or a Dask scheduler -> Parquet + CSV + summary + plots
   tfnmpc truth-table  both designs x both input constraints x (point mass, truth, truth in wind) on the
                  default and ridge paths + the whole-path optimum -> markdown table, JSON, figures
   tfnmpc mission the ROS 2 system as separate processes (see launcher.py)
@@ -323,7 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
 PASS_THROUGH = {
     "mission": ("tfnmpc_ros.launcher", "run the ROS 2 system as separate processes"),
     "survey": ("tfnmpc_ros.survey_mission", "fly a survey's lawnmower legs through the ROS nodes -> report + map"),
-    "campaign": ("tfnmpc_ros.campaign", "random paths x (paper, terrain-safe, optimum) in parallel"),
+    "campaign": ("tfnmpc_ros.campaign", "paths x seeds x settings from a campaign YAML (or random paths x "
+                 "designs), local or on Dask: Parquet, CSV, summary, plots"),
     "truth-table": ("tfnmpc_ros.truth_table", "both designs x (paper, exact) constraints x (point mass, truth, "
                     "truth in wind) on the default and ridge paths, in parallel: README table + figures"),
     "report": ("tfnmpc_ros.bag.report", "figures and metrics from a bag"),
