@@ -585,17 +585,22 @@ def _flatten(prefix: str, tree: Mapping[str, Any], out: dict[str, Any], where: s
             out[name] = value
 
 
-def read_params_file(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
-    """Read a ROS 2 params file into {node key: {dotted parameter: value}}."""
+def read_yaml(path, what: str, error: type = ConfigError):
+    """The YAML document of a file; `error` (naming the file and `what` it is) if unreadable or not YAML."""
     import yaml
 
-    path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        return yaml.safe_load(Path(path).read_text())
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read parameter file: {exc.strerror}") from None
+        raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        raise error(f"{path}: not valid YAML: {exc}") from None
+
+
+def read_params_file(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """Read a ROS 2 params file into {node key: {dotted parameter: value}}."""
+    path = Path(path)
+    doc = read_yaml(path, "parameter file")
     if doc is None:
         return {}
     if not isinstance(doc, Mapping):

@@ -195,13 +195,10 @@ def _intervals(u: np.ndarray, w: np.ndarray, w_k: float) -> list[tuple[float, fl
 
 def load_survey(path, dem: Dem) -> Survey:
     """A Survey from a YAML file (module docstring); `dem` resolves rectangles and lon/lat."""
-    import yaml
+    from .params import read_yaml
 
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise SurveyError(f"{path}: cannot read the survey: {exc}") from None
+    doc = read_yaml(path, "the survey", SurveyError)
     if not isinstance(doc, dict) or not isinstance(doc.get("survey"), dict):
         raise SurveyError(f"{path}: needs a mapping 'survey:' at the top")
     s = dict(doc["survey"])
