@@ -85,3 +85,13 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     assert result.max_abs_diff_n <= replay_tolerance_n()
     with pytest.raises(BagError, match="survey of 6 legs"):
         bag_report(bag, tmp_path / "report")
+
+
+def test_bad_survey_is_an_input_error_naming_the_file_and_field(tmp_path, capsys):
+    from tfnmpc_ros import survey_mission
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SURVEY.replace("line_spacing_m: 80.0", "line_spacing_m: -5.0"))
+    assert survey_mission.main(["--survey", str(bad), "--no-record"]) == 2
+    err = capsys.readouterr().err
+    assert "tfnmpc survey: error:" in err and str(bad) in err and "line_spacing_m" in err
