@@ -104,3 +104,13 @@ def test_self_intersecting_polygon_and_area_outside_the_dem(tmp_path, dem):
     path = write(tmp_path, rectangle_yaml(extra="  coordinates: lonlat\n"))
     with pytest.raises(SurveyError, match="needs a geographic DEM"):
         load_survey(path, projected)
+
+
+def test_climb_and_hold_turn_climbs_to_the_entry_height_and_never_descends():
+    from tfnmpc_ros.core.survey import climb_and_hold
+
+    gap, duration, x0 = climb_and_hold([600.0, 0.0], [600.0, 100.0], [1300.0, 380.0, 25.0, 0.02], 395.0)
+    assert gap == pytest.approx(100.0) and duration == pytest.approx(math.pi * 50.0 / 25.0)
+    np.testing.assert_array_equal(x0, [0.0, 395.0, 25.0, 0.0])  # climbs to the entry height, level
+    _g, _d, x0 = climb_and_hold([600.0, 0.0], [600.0, 100.0], [1300.0, 410.0, 26.0, 0.0], 395.0)
+    np.testing.assert_array_equal(x0, [0.0, 410.0, 26.0, 0.0])  # holds a higher altitude

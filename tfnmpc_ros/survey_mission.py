@@ -32,10 +32,12 @@ import dataclasses
 import json
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from .core.params import ConfigError, config_dir, load_config
 
@@ -165,31 +167,23 @@ def make_driver(plan, fits, config):
 
 
 def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | None = None):
-    """Split the monitor's samples (at the command stamps) into one core LegTrack per leg; `modes`
-    {stamp: guidance mode} marks the fallback commands."""
+    """Split the monitor's samples (at the command stamps) into one core LegTrack per leg (None for a
+    leg not flown); `modes` {stamp: guidance mode} marks the fallback commands."""
     from .core.survey_metrics import LegTrack
 
-    with collector._lock:
-        states, commands, times = dict(collector.states), dict(collector.commands), dict(collector.solve_time_s)
-    starts = [leg_starts.get(k) for k in range(count)]
     out = []
     for k in range(count):
-        if starts[k] is None:
+        start = leg_starts.get(k)
+        end = next((leg_starts[j] for j in range(k + 1, count) if j in leg_starts), None)
+        try:
+            stamps, x, u, st = collector.aligned(start, end) if start is not None else (None,) * 4
+        except ValueError:  # no state of this leg
+            stamps = None
+        if stamps is None:
             out.append(None)
             continue
-        hi = next((s for s in starts[k + 1:] if s is not None), None)
-        inside = [t for t in sorted(states) if t >= starts[k] and (hi is None or t < hi)]
-        if not inside:
-            out.append(None)
-            continue
-        final = inside[-1]
-        stamps = [t for t in inside if t in commands and t < final]
-        x = np.array([states[t] for t in stamps] + [states[final]])
-        u = np.array([commands[t] for t in stamps]).reshape(-1, 2)
-        st = np.array([times.get(t, math.nan) for t in stamps])
-        fb = None if modes is None else np.array([modes.get(t, "nmpc") != "nmpc" for t in stamps], dtype=bool)
-        out.append(LegTrack(t_s=np.array(stamps + [final], dtype=float) * 1e-9, x=x, u=u, solve_time_s=st,
-                            fallback=fb))
+        fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in stamps[:-1]], dtype=bool)
+        out.append(LegTrack(t_s=stamps.astype(float) * 1e-9, x=x, u=u, solve_time_s=st, fallback=fb))
     return out
 
 
@@ -313,16 +307,10 @@ def main(argv=None) -> int:
         bag.parent.mkdir(parents=True, exist_ok=True)
         recorder = [("recorder", "tfnmpc_ros.bag.recorder", ["-p", f"output:={bag}"])]
     processes = recorder + launcher.PROCESSES
-    import tempfile
-
-    import yaml
-
-    result = {}
 
     def on_monitor(node) -> bool:
         tracks = leg_tracks(node.collector, node.leg_starts, len(plan.legs), node.modes)
         report, why = write_report(args.out, plan, fits, tracks, config, dem)
-        result.update(report=report, why=why)
         print((Path(args.out) / "survey_report.md").read_text() if report else "", flush=True)
         if why:
             print(f"[survey] FAILED: {why}", flush=True)

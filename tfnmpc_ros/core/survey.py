@@ -97,6 +97,17 @@ class SurveyPlan:
         return float(sum(leg.length_m - leg.surveyed_from_m for leg in self.legs))
 
 
+def climb_and_hold(end_en, start_en, x_end, h_entry_m: float) -> tuple[float, float, np.ndarray]:
+    """The `climb_and_hold` turn from a leg's end (E, N) to the next leg's start (E, N), map frame: a
+    half circle whose diameter joins them, flown level at the higher of the altitude reached and the
+    next leg's entry height h_entry_m (h_t(0) + h_c), at the speed reached (x_end = [p_x, h, V_T, gamma]
+    at the end). Returns (gap_m, duration_s, x_0 of the next leg = [0, h_turn, V_T, 0])."""
+    gap_m = float(np.linalg.norm(np.asarray(start_en, dtype=float) - np.asarray(end_en, dtype=float)))
+    V_T = max(float(x_end[2]), 1.0)
+    h_turn = max(float(x_end[1]), float(h_entry_m))
+    return gap_m, 0.5 * math.pi * gap_m / V_T, np.array([0.0, h_turn, V_T, 0.0])
+
+
 def _segments_cross(p1, p2, q1, q2) -> bool:
     def orient(a, b, c):
         return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])

@@ -53,19 +53,26 @@ class MetricsCollector:
         with self._lock:
             self.terrain = (float(length_m), float(clearance_m), np.asarray(coefficients, dtype=float))
 
-    def series(self):
-        """(t_s (K+1,), x (K+1, 4), u (K, 2), solve_time_s (K,)) aligned at the command stamps."""
+    def aligned(self, start_ns: int | None = None, end_ns: int | None = None):
+        """(stamps (K+1,) ns, x (K+1, 4), u (K, 2), solve_time_s (K,)) at the command stamps, plus the
+        final state, of the states stamped in [start_ns, end_ns) (all by default)."""
         with self._lock:
-            states, commands, times = dict(self.states), dict(self.commands), dict(self.solve_time_s)
+            states = {t: x for t, x in self.states.items()
+                      if (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns)}
+            commands, times = dict(self.commands), dict(self.solve_time_s)
         if not states:
-            raise ValueError("no state received")
+            raise ValueError("no state received" + ("" if start_ns is None and end_ns is None else " in the window"))
         final = max(states)
         stamps = [t for t in sorted(commands) if t in states and t < final]
         xs = [states[t] for t in stamps] + [states[final]]
         us = [commands[t] for t in stamps]
         ts = [times.get(t, float("nan")) for t in stamps]
-        t_s = np.array(stamps + [final], dtype=float) * 1e-9
-        return t_s, np.array(xs), np.array(us).reshape(-1, 2), np.array(ts)
+        return np.array(stamps + [final], dtype=np.int64), np.array(xs), np.array(us).reshape(-1, 2), np.array(ts)
+
+    def series(self):
+        """(t_s (K+1,), x (K+1, 4), u (K, 2), solve_time_s (K,)) aligned at the command stamps."""
+        stamps, x, u, times = self.aligned()
+        return stamps.astype(float) * 1e-9, x, u, times
 
     def metrics(self, config, fit=None) -> dict:
         """Core metrics; h_r from the received terrain model, true DEM elevation from `fit` (core)."""

@@ -23,7 +23,7 @@ Map-frame odometry (node.map_odometry): the published state also goes out on /tf
 nav_msgs/Odometry in the map frame (REP 105), placed on the terrain model's path (core/leg.py), with the
 sensor-data QoS. Survey (node.legs = K >= 1): at the end of each leg but the last, sim time stops until a
 terrain model of a different path arrives (plus 0.2 wall s, so the other nodes have it too); then the turn
-is flown as `_start_next_leg` describes and the next leg starts. Diagnostics add leg, legs_completed,
+is flown as core survey.climb_and_hold describes and the next leg starts. Diagnostics add leg, legs_completed,
 between_legs and leg_start_ns.
 When p_x >= L at a tick (of the last leg) it logs the end, publishes a final diagnostic and sets `finished`
 (exit code 0; 1 if sim.max_time_s passed first). Diagnostics: tfnmpc/sim (mode, sim time, lockstep
@@ -59,6 +59,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.fallback import safe_command
 from ..core.params import ConfigError, param
 from ..core.sim import Simulator, initial_guidance_state, make_model
+from ..core.survey import climb_and_hold
 from ..core.terrain import TerrainModel
 from . import convert as cv
 from .common import declare_node_parameters, load_node_config, overrides, run_node
@@ -332,30 +333,25 @@ class Sim(Node):
         self._publish_diagnostics()
 
     def _start_next_leg(self) -> None:
-        """The turn to the next leg, `climb_and_hold`: along a half circle whose diameter joins the end
-        of the leg flown to the start of the next, at the higher of the end altitude and the next leg's
-        entry height h_t(0) + h_c, level, at the speed reached; sim time advances by its duration
-        (whole guidance ticks). The new leg starts there: x = [0, h_turn, V_T, 0]."""
+        """The turn to the next leg (core survey.climb_and_hold); sim time advances by its duration in
+        whole guidance ticks, and the next leg starts where it ends."""
         leg, x_end = self._finished_leg
-        gap_m = float(np.linalg.norm(self.leg.point_at(0.0) - leg.point_at(x_end[0])))
-        V_T = max(float(x_end[2]), 1.0)
-        h_entry = float(self.terrain.h_t(0.0)) + self.clearance_m
-        h_turn = max(float(x_end[1]), h_entry)
+        gap_m, duration_s, x_g = climb_and_hold(leg.point_at(x_end[0]), self.leg.point_at(0.0), x_end,
+                                                float(self.terrain.h_t(0.0)) + self.clearance_m)
         tick_steps = self.pubs_per_tick * self.pub_steps
-        steps = tick_steps * max(1, math.ceil(0.5 * math.pi * gap_m / V_T / (tick_steps * self.sim.h)))
+        steps = tick_steps * max(1, math.ceil(duration_s / (tick_steps * self.sim.h)))
         if not self.accelerated:  # wall time passed while waiting: the next leg's first state is stamped now
             self.t0_ns = self._system.now().nanoseconds - (self._t_ns() + steps * self.h_ns)
             self.cmd_wall = max(self.cmd_wall, time.monotonic())  # the command timeout runs from the start
         self.n += steps
         self.j += steps // self.pub_steps
-        x_g = np.array([0.0, h_turn, V_T, 0.0])
         self.x = self.sim.model.initial_state(x_g)
         self.between_legs = False
         self.leg_start_ns = self.t0_ns + self._t_ns()
         self.turns.append({"after_leg": self.legs_completed, "gap_m": gap_m, "duration_s": steps * self.sim.h,
-                           "altitude_m": h_turn, "speed_mps": V_T})
+                           "altitude_m": float(x_g[1]), "speed_mps": float(x_g[2])})
         self.get_logger().info(f"turn to leg {self.legs_completed + 1}: {gap_m:.0f} m gap in {steps * self.sim.h:.1f} s "
-                               f"at {h_turn:.1f} m; start at t = {self._t_ns() * 1e-9:.2f} s")
+                               f"at {x_g[1]:.1f} m; start at t = {self._t_ns() * 1e-9:.2f} s")
         self._publish_diagnostics()
         if self.clock_pub is not None:  # the clock's jump first: a state ahead of the others' clock is rejected
             self.clock_pub.publish(ClockMsg(clock=cv.ns_to_time(self.t0_ns + self._t_ns())))
