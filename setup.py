@@ -24,7 +24,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "tfnmpc = tfnmpc_ros.cli:main",
+            "tfnmpc = tfnmpc_ros.app.cli:main",
             "terrain_server = tfnmpc_ros.nodes.terrain_server:main",
             "guidance = tfnmpc_ros.nodes.guidance:main",
             "sim = tfnmpc_ros.nodes.sim:main",

@@ -33,8 +33,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tfnmpc_ros.campaign import CLEARANCE_TOLERANCE_M, deterministic_table, run_campaign  # noqa: E402
-from tfnmpc_ros.campaign_spec import Setting, load_campaign  # noqa: E402
+from tfnmpc_ros.app.campaign.runner import CLEARANCE_TOLERANCE_M, deterministic_table, run_campaign  # noqa: E402
+from tfnmpc_ros.app.campaign.spec import Setting, load_campaign  # noqa: E402
 
 
 def markdown(summary: dict, runs: int, wall_s: float, where: str, flyable: set | None = None) -> str:

@@ -109,7 +109,7 @@ class Observer:
 
 def run_mission(mode: str, extra_args: list[str], env: dict, timeout_s: float) -> dict:
     obs = Observer()
-    cmd = [sys.executable, "-m", "tfnmpc_ros.cli", "mission", "--mode", mode, "--no-record", "--no-metrics",
+    cmd = [sys.executable, "-m", "tfnmpc_ros.app.cli", "mission", "--mode", mode, "--no-record", "--no-metrics",
            "--domain-id", str(DOMAIN_ID), *extra_args]
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -165,7 +165,7 @@ def main() -> int:
     if "realtime" in args.modes:
         (x0, y0, x1, y1) = DEFAULT_WAYPOINTS
         from tfnmpc_ros.core.params import load_config
-        from tfnmpc_ros.core.terrain import fit_from_params
+        from tfnmpc_ros.core.terrain.profile import fit_from_params
 
         full = fit_from_params(load_config().terrain).model.length_m
         f = min(1.0, args.realtime_m / full)

@@ -15,10 +15,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tfnmpc_ros.core.ocp import GuidanceOCP  # noqa: E402
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP  # noqa: E402
 from tfnmpc_ros.core.params import Config  # noqa: E402
-from tfnmpc_ros.core.sim import run_closed_loop  # noqa: E402
-from tfnmpc_ros.core.terrain import fit_from_params  # noqa: E402
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402
+from tfnmpc_ros.core.terrain.profile import fit_from_params  # noqa: E402
 
 
 def stats(ms: np.ndarray) -> str:

@@ -1,9 +1,9 @@
 """Solver back-ends of the guidance (issue 9): IPOPT (the baseline) vs converged SQP vs RTI, one run.
 
-Every solver flies its own closed loop of the whole path with its own GuidanceOCP (core/ocp.py: warm
+Every solver flies its own closed loop of the whole path with its own GuidanceOCP (core/guidance/ocp.py: warm
 start from the shifted previous solution and its multipliers, path plan, floor), the loops
 interleaved tick by tick (tick k of every solver before tick k+1 of any), so the machine's load hits
-all of them alike and the ratios are meaningful on a busy machine. Plant: the point mass (core/sim.py
+all of them alike and the ratios are meaningful on a busy machine. Plant: the point mass (core/mission/closed_loop.py
 Simulator), the solver's u_0 held over the tick.
 
 Designs: paper (GuidanceParams.paper_design(): uniform 2 s grid, no floor, no plan) and safe (the
@@ -37,13 +37,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT)]
 
-from tfnmpc_ros.core import solvers as S  # noqa: E402
-from tfnmpc_ros.core.floor import floor_for_fit  # noqa: E402
-from tfnmpc_ros.core.ocp import GuidanceOCP  # noqa: E402
+from tfnmpc_ros.core.guidance import solvers as S  # noqa: E402
+from tfnmpc_ros.core.terrain.floor import floor_for_fit  # noqa: E402
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP  # noqa: E402
 from tfnmpc_ros.core.params import load_config  # noqa: E402
-from tfnmpc_ros.core.plan import path_plan  # noqa: E402
-from tfnmpc_ros.core.sim import PointMassModel, Simulator, initial_guidance_state, run_closed_loop  # noqa: E402
-from tfnmpc_ros.core.terrain import fit_from_params  # noqa: E402
+from tfnmpc_ros.core.guidance.plan import path_plan  # noqa: E402
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
+from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402
+from tfnmpc_ros.core.terrain.profile import fit_from_params  # noqa: E402
 
 SOLVERS = ("ipopt", "sqp", "rti")
 PATHS = {"default": [], "paper_scenario": [str(ROOT / "config" / "paper_scenario.yaml")],

@@ -22,12 +22,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tfnmpc_ros.core.floor import floor_for_fit  # noqa: E402
-from tfnmpc_ros.core.metrics import metrics_for_run  # noqa: E402
-from tfnmpc_ros.core.optimum import whole_path_optimum  # noqa: E402
+from tfnmpc_ros.core.terrain.floor import floor_for_fit  # noqa: E402
+from tfnmpc_ros.core.mission.metrics import metrics_for_run  # noqa: E402
+from tfnmpc_ros.core.guidance.optimum import whole_path_optimum  # noqa: E402
 from tfnmpc_ros.core.params import load_config  # noqa: E402
-from tfnmpc_ros.core.sim import run_closed_loop  # noqa: E402
-from tfnmpc_ros.core.terrain import fit_from_params  # noqa: E402
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402
+from tfnmpc_ros.core.terrain.profile import fit_from_params  # noqa: E402
 
 PATHS = {"default path": [], "ridge path": [ROOT / "config" / "ridge_path.yaml"]}
 DESIGNS = ("paper", "terrain_safe", "optimum")

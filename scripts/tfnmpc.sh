@@ -37,8 +37,8 @@ cmd="${1:-mission}"
 [ $# -gt 0 ] && shift
 case "$cmd" in
   test)    exec "$py" -m pytest -p no:cacheprovider -q test "$@" ;;
-  run)     exec "$py" -m tfnmpc_ros.cli run "$@" ;;
-  mission) exec "$py" -m tfnmpc_ros.cli mission "$@" ;;
-  tfnmpc)  exec "$py" -m tfnmpc_ros.cli "$@" ;;
+  run)     exec "$py" -m tfnmpc_ros.app.cli run "$@" ;;
+  mission) exec "$py" -m tfnmpc_ros.app.cli mission "$@" ;;
+  tfnmpc)  exec "$py" -m tfnmpc_ros.app.cli "$@" ;;
   *) echo "usage: scripts/tfnmpc.sh {mission|run|test|tfnmpc} [args...]" >&2; exit 2 ;;
 esac

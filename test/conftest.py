@@ -7,7 +7,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MPLBACKEND", "Agg")
-# Compiled solver libraries (core/solvers.py) of the suite's problem shapes: kept under out/ (ignored by
+# Compiled solver libraries (core/guidance/solvers.py) of the suite's problem shapes: kept under out/ (ignored by
 # git), so the user's cache is not touched and a second run compiles nothing. Node processes inherit it.
 os.environ.setdefault("TFNMPC_CACHE_DIR", str(ROOT / "out" / "test_solver_cache"))
 

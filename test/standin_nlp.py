@@ -1,7 +1,7 @@
 """Stand-in NLPs for the solver back-ends' mechanics tests (test_solvers.py); the guidance's own OCP
 is tested through the back-ends in test_solvers_guidance.py and measured by bench/bench_solvers.py.
 
-`terrain_safe_nlp` has the structure of the terrain-safe OCP, built independently of core/ocp.py: a non-uniform
+`terrain_safe_nlp` has the structure of the terrain-safe OCP, built independently of core/guidance/ocp.py: a non-uniform
 horizon grid (stage cost weighted by dt_k / dt_0), a floor slack s_k >= 0 and a speed slack v_k >= 0
 per predicted state with L1 + L2 penalties, inequality constraints
 
@@ -11,7 +11,7 @@ and the clearance floor as a parameter table evaluated inside the NLP by a param
 `interpolant('F', 'linear', [grid], 1)` called on SX symbols. It also returns the least-squares
 residual r (f - r'r is linear in the slacks) that the Gauss-Newton back-ends use.
 
-`paper_nlp` wraps today's core/ocp.py NLP (uniform grid, hard V_min bound) through
+`paper_nlp` wraps today's core/guidance/ocp.py NLP (uniform grid, hard V_min bound) through
 `GuidanceOCP.nlp_problem()` and adds the residual r built on the same symbols.
 
 Decision layout of both: w = [u_0, z_1, u_1, z_2, ..., u_{N-1}, z_N], z = x (paper) or [x, s, v].
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from tfnmpc_ros.core.model import NU, NX, f_d, input_bounds
-from tfnmpc_ros.core.ocp import GuidanceOCP, reference_altitude
+from tfnmpc_ros.core.vehicle.point_mass import NU, NX, f_d, input_bounds
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, reference_altitude
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
 
 

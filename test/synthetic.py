@@ -4,7 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tfnmpc_ros.core.series import cosine_series
+from tfnmpc_ros.core.terrain.series import cosine_series
 
 
 @dataclass(frozen=True)
@@ -19,7 +19,7 @@ class SeriesTerrain:
 
 def floor_of(terrain, spacing_m: float = 5.0):
     """Clearance floor of a synthetic terrain: the series is the true terrain here, sampled every 5 m."""
-    from tfnmpc_ros.core.floor import FloorProfile
+    from tfnmpc_ros.core.terrain.floor import FloorProfile
 
     count = int(np.ceil(terrain.length_m / spacing_m)) + 1
     return FloorProfile(spacing_m, terrain.h_t(np.arange(count) * spacing_m), terrain.length_m)

@@ -13,8 +13,14 @@ from tfnmpc_ros.bag import qos
 from tfnmpc_ros.bag.reader import bag_info, has_summary, read_bag
 from tfnmpc_ros.bag.recover import main as recover_main
 from tfnmpc_ros.bag.recover import recover
-from tfnmpc_ros.bag.schema import (SEPARATOR, dependency_names, message_definition,
-                                   msg_dependencies, schema_name, type_hash)
+from tfnmpc_ros.bag.schema import (
+    SEPARATOR,
+    dependency_names,
+    message_definition,
+    msg_dependencies,
+    schema_name,
+    type_hash,
+)
 from tfnmpc_ros.bag.writer import BagWriter
 
 OUR_TYPES = ["nav_msgs/msg/Odometry", "std_msgs/msg/Float64MultiArray", "nav_msgs/msg/Path",

@@ -21,14 +21,15 @@ from rclpy.serialization import serialize_message
 
 from tfnmpc_ros.bag.report import BagError, BagWarning, load_run, main, report
 from tfnmpc_ros.bag.writer import BagWriter
-from tfnmpc_ros.core.metrics import metrics_for_run
-from tfnmpc_ros.core.model import thrusts
-from tfnmpc_ros.core.ocp import GuidanceOCP
-from tfnmpc_ros.core.plan import path_plan
-from tfnmpc_ros.core.floor import floor_for_fit
+from tfnmpc_ros.core.mission.metrics import metrics_for_run
+from tfnmpc_ros.core.vehicle.point_mass import thrusts
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
+from tfnmpc_ros.core.guidance.plan import path_plan
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.params import load_config
-from tfnmpc_ros.core.sim import PointMassModel, Simulator, run_closed_loop
-from tfnmpc_ros.core.terrain import TerrainModel, fit_from_params
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.terrain.profile import TerrainModel, fit_from_params
 from tfnmpc_ros.nodes import convert as cv
 
 END_M = 300.0

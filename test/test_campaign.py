@@ -9,11 +9,17 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from tfnmpc_ros import campaign
-from tfnmpc_ros.campaign_spec import expand_runs, load_campaign, run_seed, spec_lines
-from tfnmpc_ros.campaign_table import (COLUMNS, METRIC_COLUMNS, TIMING_COLUMNS, campaign_metadata,
-                                       deterministic_table, read_csv)
-from tfnmpc_ros.core.dem import load_dem
+from tfnmpc_ros.app.campaign import runner as campaign
+from tfnmpc_ros.app.campaign.spec import expand_runs, load_campaign, run_seed, spec_lines
+from tfnmpc_ros.app.campaign.table import (
+    COLUMNS,
+    METRIC_COLUMNS,
+    TIMING_COLUMNS,
+    campaign_metadata,
+    deterministic_table,
+    read_csv,
+)
+from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.params import Config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,8 +159,8 @@ def test_run_seeds_are_a_function_of_the_master_seed_and_the_run_only(tmp_path):
 
 
 def test_grid_survey_and_polyline_paths(tmp_path):
-    from tfnmpc_ros.core.survey import lawnmower, load_survey
-    from tfnmpc_ros.core.terrain import HorizontalPath
+    from tfnmpc_ros.core.mission.survey import lawnmower, load_survey
+    from tfnmpc_ros.core.terrain.profile import HorizontalPath
 
     grid = BASE.replace("random: {count: 1, length_m: 300.0}",
                         "grid: {rows: 2, cols: 3, heading_deg: 30.0, length_m: 500.0, margin_m: 200.0}")
@@ -251,7 +257,7 @@ def test_dask_scheduler_gives_the_same_table_as_the_local_pool(tiny, tmp_path):
 
     f, out, _ = tiny
     # Dask's nanny also sets MALLOC_TRIM_THRESHOLD_=65536 in its workers: measured 2-2.5x slower runs
-    # (campaign.py docstring); these workers get only the thread settings the local pool uses.
+    # (app/campaign/runner.py docstring); these workers get only the thread settings the local pool uses.
     with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(campaign.WORKER_ENV)}):
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
     try:
@@ -291,7 +297,7 @@ def test_resume_keeps_finished_runs_and_flies_the_rest(tiny, tmp_path):
 
 
 def test_summarise_uses_each_runs_h_min_and_counts_paths_and_runs():
-    from tfnmpc_ros.campaign import summarise
+    from tfnmpc_ros.app.campaign.runner import summarise
 
     def row(run, path, setting, clearance, h_min):
         r = {k: 1.0 for k in METRIC_COLUMNS}
@@ -310,7 +316,7 @@ def test_summarise_uses_each_runs_h_min_and_counts_paths_and_runs():
 
 
 def test_flag_form_is_the_built_in_campaign():
-    from tfnmpc_ros.campaign_spec import flag_spec
+    from tfnmpc_ros.app.campaign.spec import flag_spec
 
     cfg = Config()
     spec = flag_spec(cfg, 2, 7, 500.0, 100.0, ("paper", "optimum"))
@@ -324,7 +330,7 @@ def test_flag_form_is_the_built_in_campaign():
 
 def test_csv_log_round_trips_rows_as_a_worker_returns_them(tmp_path):
     """The CSV lines appended while the campaign runs are what --resume reads back after a kill."""
-    from tfnmpc_ros.campaign_table import CsvLog, clean
+    from tfnmpc_ros.app.campaign.table import CsvLog, clean
 
     row = {"run": np.int64(3), "path": 1, "replicate": 0, "seed": 7, "setting": "s", "design": "terrain_safe",
            "overrides": "{}", "config_sha": "abc", "model": "point_mass", "input_constraints": "paper",

@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from tfnmpc_ros.cli import CSV_COLUMNS, main
-from tfnmpc_ros.core.solvers import solved
+from tfnmpc_ros.app.cli import CSV_COLUMNS, main
+from tfnmpc_ros.core.guidance.solvers import solved
 
 
 def test_fit_then_solve(tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""Tests of tfnmpc_ros.core.dem: loading the three DEM formats, bilinear sampling, metric frame."""
+"""Tests of tfnmpc_ros.core.terrain.dem: loading the three DEM formats, bilinear sampling, metric frame."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.dem import Dem, DemError, LocalFrame, load_dem, radii_of_curvature
+from tfnmpc_ros.core.terrain.dem import Dem, DemError, LocalFrame, load_dem, radii_of_curvature
 from tfnmpc_ros.core.params import DEFAULT_DEM_FILE, config_dir
 
 # Planar test surface z = A + B (x - X_REF) + C (y - Y_REF) on a projected (metre) grid.
@@ -315,7 +315,7 @@ def test_dem_rejects_invalid_geotransform():
 def test_bilinear_is_exact_on_the_saddle_z_equals_xy():
     """A plane cannot tell bilinear from triangle or other linear schemes; z = x y can: bilinear
     interpolation is exact on it, linear-on-triangles is off by |dx dy| / 4 at a cell centre."""
-    from tfnmpc_ros.core.dem import Dem
+    from tfnmpc_ros.core.terrain.dem import Dem
 
     x0, y0, dx, dy, rows, cols = 100.0, 500.0, 10.0, -10.0, 12, 15
     xc = x0 + dx * np.arange(cols)

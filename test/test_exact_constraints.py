@@ -1,4 +1,4 @@
-"""Exact input constraints (guidance.input_constraints = "exact", core/exact_limits.py)."""
+"""Exact input constraints (guidance.input_constraints = "exact", core/vehicle/exact_limits.py)."""
 
 import dataclasses
 import math
@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from synthetic import SeriesTerrain, floor_of
-from tfnmpc_ros.core.exact_limits import ExactThrustLimits, limits_for
-from tfnmpc_ros.core.longitudinal import LongitudinalModel
-from tfnmpc_ros.core.model import NU, NX, input_bounds
-from tfnmpc_ros.core.ocp import GuidanceOCP, Transcription
-from tfnmpc_ros.core.optimum import whole_path_optimum
+from tfnmpc_ros.core.vehicle.exact_limits import ExactThrustLimits, limits_for
+from tfnmpc_ros.core.vehicle.longitudinal import LongitudinalModel
+from tfnmpc_ros.core.vehicle.point_mass import NU, NX, input_bounds
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription
+from tfnmpc_ros.core.guidance.optimum import whole_path_optimum
 from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams, VehicleParams, load_config
-from tfnmpc_ros.core.sim import run_closed_loop
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 
 TOL_N = 1e-6
 
@@ -90,7 +90,7 @@ def _excess(T, lim):
 
 
 def test_exact_variant_never_commands_thrusts_outside_the_limits_where_the_paper_does():
-    from tfnmpc_ros.core.terrain import fit_from_params
+    from tfnmpc_ros.core.terrain.profile import fit_from_params
 
     base = load_config(["config/paper.yaml", "config/truth_model.yaml"])
     fit = fit_from_params(base.terrain, base.base_dir)
@@ -127,9 +127,9 @@ def test_ridge_path_on_the_truth_model_keeps_h_min_with_exact_constraints():
     """The whole ridge path (185 m of relief) on the truth model, terrain-safe design, exact
     constraints: the minimum clearance above the true DEM stays >= h_min - 1 m (a full flight, the
     slowest test of this file: about 1-2.5 min on 2 cores)."""
-    from tfnmpc_ros.core.floor import floor_for_fit
-    from tfnmpc_ros.core.metrics import metrics_for_run
-    from tfnmpc_ros.core.terrain import fit_from_params
+    from tfnmpc_ros.core.terrain.floor import floor_for_fit
+    from tfnmpc_ros.core.mission.metrics import metrics_for_run
+    from tfnmpc_ros.core.terrain.profile import fit_from_params
 
     cfg = _exact(load_config(["config/ridge_path.yaml", "config/truth_model.yaml"]))
     assert cfg.guidance.floor_enabled and cfg.sim.model == "longitudinal"
@@ -145,7 +145,7 @@ def test_ridge_path_on_the_truth_model_keeps_h_min_with_exact_constraints():
 
 
 def test_truth_table_command_on_short_paths(tmp_path):
-    from tfnmpc_ros.truth_table import COLUMNS, main
+    from tfnmpc_ros.app.truth_table import COLUMNS, main
 
     assert main(["--jobs", "2", "--paths", "default", "--sims", "point_mass", "truth_windy", "--end-m", "80",
                  "--out", str(tmp_path)]) == 0
@@ -168,7 +168,7 @@ def test_truth_table_command_on_short_paths(tmp_path):
 
 
 def test_bound_metrics_measure_the_constrained_inputs():
-    from tfnmpc_ros.core.metrics import constrained_inputs
+    from tfnmpc_ros.core.mission.metrics import constrained_inputs
 
     x = np.array([[0.0, 300.0, 25.0, 0.0], [2.5, 300.0, 25.0, 0.0]])
     u = np.zeros((1, 2))

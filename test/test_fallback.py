@@ -1,4 +1,4 @@
-"""core/fallback.py: the safe command, the previous-plan fallback, solution and state checks."""
+"""core/guidance/fallback.py: the safe command, the previous-plan fallback, solution and state checks."""
 
 import math
 from types import SimpleNamespace
@@ -6,9 +6,16 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.fallback import (SafeCommandSettings, clip_to_bounds, plan_input, predict_state,
-                                      safe_command, state_problem, usable_solution)
-from tfnmpc_ros.core.model import f_d, input_bounds
+from tfnmpc_ros.core.guidance.fallback import (
+    SafeCommandSettings,
+    clip_to_bounds,
+    plan_input,
+    predict_state,
+    safe_command,
+    state_problem,
+    usable_solution,
+)
+from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.core.params import VehicleParams
 
 V = VehicleParams()
@@ -162,8 +169,8 @@ def test_infeasible_start_recovers_through_the_safe_command():
     V_min at full u1 and never leaves nmpc mode; no failure loop."""
     from synthetic import GENTLE
 
-    from tfnmpc_ros.core.fallback import choose_command
-    from tfnmpc_ros.core.ocp import GuidanceOCP
+    from tfnmpc_ros.core.guidance.fallback import choose_command
+    from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
     from tfnmpc_ros.core.params import GuidanceParams
 
     ocp = GuidanceOCP(V, GuidanceParams().paper_design())
@@ -190,10 +197,10 @@ def test_core_closed_loop_never_flies_a_failed_solve(monkeypatch):
     import dataclasses
 
     from synthetic import GENTLE, floor_of
-    from tfnmpc_ros.core import ocp as ocp_module
-    from tfnmpc_ros.core.fallback import plan_input
+    from tfnmpc_ros.core.guidance import ocp as ocp_module
+    from tfnmpc_ros.core.guidance.fallback import plan_input
     from tfnmpc_ros.core.params import Config
-    from tfnmpc_ros.core.sim import run_closed_loop
+    from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 
     solve, calls, sols = ocp_module.GuidanceOCP.solve, [0], []
 

@@ -61,7 +61,7 @@ def cases(tmp):
                                   "path outside the extent"])
 def test_bad_dem_or_path(tmp_path, case):
     args, needles = cases(tmp_path)[case]
-    one_line_error(run(["-m", "tfnmpc_ros.cli", *args], tmp_path), *needles)
+    one_line_error(run(["-m", "tfnmpc_ros.app.cli", *args], tmp_path), *needles)
 
 
 YAML = {
@@ -82,7 +82,7 @@ YAML = {
 def test_bad_yaml_in_the_cli(tmp_path, case):
     text, needles = YAML[case]
     (tmp_path / "bad.yaml").write_text(text)
-    one_line_error(run(["-m", "tfnmpc_ros.cli", "fit", "--params", str(tmp_path / "bad.yaml")], tmp_path),
+    one_line_error(run(["-m", "tfnmpc_ros.app.cli", "fit", "--params", str(tmp_path / "bad.yaml")], tmp_path),
                    *needles)
 
 

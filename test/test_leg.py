@@ -1,11 +1,11 @@
-"""core/leg.py: a map-frame (ENU) state projected onto a survey leg (issue 11)."""
+"""core/mission/leg.py: a map-frame (ENU) state projected onto a survey leg (issue 11)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.leg import Leg, LegError, rotate
+from tfnmpc_ros.core.mission.leg import Leg, LegError, rotate
 
 
 def test_straight_leg_projection_and_cross_track_sign():
@@ -138,10 +138,10 @@ def test_map_state_is_the_inverse_of_project_and_p_x_is_scaled_to_the_fitted_len
 
 
 def test_map_origin_and_leg_in_map_on_the_bundled_dem():
-    from tfnmpc_ros.core.dem import load_dem
-    from tfnmpc_ros.core.leg import leg_in_map, map_origin
+    from tfnmpc_ros.core.terrain.dem import load_dem
+    from tfnmpc_ros.core.mission.leg import leg_in_map, map_origin
     from tfnmpc_ros.core.params import Config
-    from tfnmpc_ros.core.terrain import fit_terrain
+    from tfnmpc_ros.core.terrain.profile import fit_terrain
 
     dem = load_dem(Config().dem_path())
     x0, y0, h0 = map_origin(dem)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.model import f, f_d, input_bounds, rk4_step, thrusts
+from tfnmpc_ros.core.vehicle.point_mass import f, f_d, input_bounds, rk4_step, thrusts
 from tfnmpc_ros.core.params import VehicleParams
 
 V = VehicleParams()

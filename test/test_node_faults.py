@@ -14,12 +14,12 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
-from tfnmpc_ros.core.floor import floor_for_fit
-from tfnmpc_ros.core.fallback import safe_command
-from tfnmpc_ros.core.model import f_d, input_bounds
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
+from tfnmpc_ros.core.guidance.fallback import safe_command
+from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.core.params import Config
-from tfnmpc_ros.core.sim import initial_guidance_state
-from tfnmpc_ros.core.terrain import fit_from_params
+from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.terrain.profile import fit_from_params
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 

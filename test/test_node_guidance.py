@@ -10,13 +10,13 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
-from tfnmpc_ros.core.model import input_bounds
-from tfnmpc_ros.core.floor import floor_for_fit
-from tfnmpc_ros.core.ocp import GuidanceOCP
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.params import Config
-from tfnmpc_ros.core.plan import path_plan
-from tfnmpc_ros.core.sim import initial_guidance_state
-from tfnmpc_ros.core.terrain import fit_from_params
+from tfnmpc_ros.core.guidance.plan import path_plan
+from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.terrain.profile import fit_from_params
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 

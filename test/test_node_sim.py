@@ -10,7 +10,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ros_helpers import add, ros_context, spin_until
 from tfnmpc_ros.core.params import Config
-from tfnmpc_ros.core.sim import PointMassModel, Simulator
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.sim import Sim
 
@@ -70,7 +70,7 @@ def test_truth_model_publishes_its_extra_states():
     go out on /tfnmpc/truth_state with the state's stamps."""
     from sensor_msgs.msg import JointState
 
-    from tfnmpc_ros.core.longitudinal import EXTRA_NAMES, LongitudinalModel
+    from tfnmpc_ros.core.vehicle.longitudinal import EXTRA_NAMES, LongitudinalModel
 
     u_c = np.array([1.5, 2.0])
     L, h_c, c = 5000.0, 30.0, np.array([400.0, 10.0])
@@ -110,7 +110,7 @@ def test_truth_model_publishes_its_extra_states():
 def test_realtime_command_timeout_flies_the_safe_command_and_recovers():
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from tfnmpc_ros.core.fallback import safe_command
+    from tfnmpc_ros.core.guidance.fallback import safe_command
 
     L, h_c, c = 50_000.0, 30.0, np.array([400.0])
     params = {"node.mode": "realtime", "sim.max_time_s": 60.0, "node.diagnostics_period_s": 0.1}

@@ -8,9 +8,9 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from ros_helpers import add, ros_context, spin_until, wait_for_subscribers
-from tfnmpc_ros.core.dem import load_dem
+from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.params import TerrainParams
-from tfnmpc_ros.core.terrain import fit_from_params, fit_terrain
+from tfnmpc_ros.core.terrain.profile import fit_from_params, fit_terrain
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.terrain_server import TerrainServer
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from synthetic import GENTLE, ROUGH
-from tfnmpc_ros.core.model import input_bounds
-from tfnmpc_ros.core.ocp import GuidanceError, GuidanceOCP
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+from tfnmpc_ros.core.guidance.ocp import GuidanceError, GuidanceOCP
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
 
 V = VehicleParams()

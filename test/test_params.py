@@ -4,8 +4,14 @@ import textwrap
 
 import pytest
 
-from tfnmpc_ros.core.params import (Config, ConfigError, GuidanceParams, TerrainParams, VehicleParams,
-                                    load_config)
+from tfnmpc_ros.core.params import (
+    Config,
+    ConfigError,
+    GuidanceParams,
+    TerrainParams,
+    VehicleParams,
+    load_config,
+)
 
 
 def write(tmp_path, name, text):

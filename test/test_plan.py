@@ -1,4 +1,4 @@
-"""Path plan (core/plan.py): the coarse whole-path optimum and the terminal cost that pulls towards it."""
+"""Path plan (core/guidance/plan.py): the coarse whole-path optimum and the terminal cost that pulls towards it."""
 
 import dataclasses
 
@@ -12,10 +12,10 @@ from std_msgs.msg import Float64MultiArray
 
 from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from synthetic import GENTLE, ROUGH, floor_of
-from tfnmpc_ros.core.model import NX
-from tfnmpc_ros.core.ocp import WEIGHT_FIELDS, GuidanceOCP
+from tfnmpc_ros.core.vehicle.point_mass import NX
+from tfnmpc_ros.core.guidance.ocp import WEIGHT_FIELDS, GuidanceOCP
 from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams
-from tfnmpc_ros.core.plan import PlanProfile, path_plan
+from tfnmpc_ros.core.guidance.plan import PlanProfile, path_plan
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 
@@ -143,7 +143,7 @@ def test_guidance_node_plans_the_path_and_flies_the_core_solve():
 
 
 def test_a_replan_reuses_the_built_nlp_and_gives_the_fresh_answer():
-    from tfnmpc_ros.core import optimum
+    from tfnmpc_ros.core.guidance import optimum
 
     config = planned_config()
     floor = floor_of(ROUGH)

@@ -13,12 +13,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tfnmpc_ros.core.dem import Dem, DemError
-from tfnmpc_ros.core.fallback import choose_command, safe_command, usable_solution
-from tfnmpc_ros.core.model import input_bounds
-from tfnmpc_ros.core.ocp import GuidanceOCP
+from tfnmpc_ros.core.terrain.dem import Dem, DemError
+from tfnmpc_ros.core.guidance.fallback import choose_command, safe_command, usable_solution
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
-from tfnmpc_ros.core.terrain import TerrainError, TerrainModel, fit_terrain
+from tfnmpc_ros.core.terrain.profile import TerrainError, TerrainModel, fit_terrain
 from synthetic import floor_of
 
 SLOW = os.environ.get("TFNMPC_SLOW", "") not in ("", "0")

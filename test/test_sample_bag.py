@@ -44,10 +44,10 @@ def test_sample_bag_replays_with_zero_difference():
 
 def test_sample_bag_report_matches_core_closed_loop(tmp_path):
     from tfnmpc_ros.bag.report import report
-    from tfnmpc_ros.core.metrics import metrics_for_run
+    from tfnmpc_ros.core.mission.metrics import metrics_for_run
     from tfnmpc_ros.core.params import load_config
-    from tfnmpc_ros.core.sim import run_closed_loop
-    from tfnmpc_ros.core.terrain import fit_from_params
+    from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+    from tfnmpc_ros.core.terrain.profile import fit_from_params
 
     metrics = report(SAMPLE, tmp_path, [PAPER], quiet=True)
     assert metrics["reached_end"] and not metrics["bound_violated"]

@@ -21,7 +21,7 @@ from ros_helpers import add, ros_context, spin_until
 from tfnmpc_ros.bag.reader import bag_info, read_bag
 from tfnmpc_ros.bag.recorder import Recorder, drain
 from tfnmpc_ros.bag.report import load_run
-from tfnmpc_ros.core.model import input_bounds
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance

@@ -1,4 +1,4 @@
-"""Solver back-ends of core/solvers.py (issue 9) on the stand-in terrain-safe NLP and today's OCP NLP.
+"""Solver back-ends of core/guidance/solvers.py (issue 9) on the stand-in terrain-safe NLP and today's OCP NLP.
 
 Not timed. Problems use few terrain slots so the C code compiles in about a second; the cache
 directory is per test session (tmp), so the user's cache is never touched.
@@ -9,10 +9,10 @@ import warnings
 import numpy as np
 import pytest
 
-import tfnmpc_ros.core.solvers as S
+import tfnmpc_ros.core.guidance.solvers as S
 from standin_nlp import paper_nlp, terrain_safe_nlp
 from synthetic import GENTLE, ROUGH
-from tfnmpc_ros.core.model import NU, f_d
+from tfnmpc_ros.core.vehicle.point_mass import NU, f_d
 from tfnmpc_ros.core.params import ConfigError, GuidanceParams
 
 

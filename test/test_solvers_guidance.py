@@ -13,14 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.floor import floor_for_fit
-from tfnmpc_ros.core.model import input_bounds
-from tfnmpc_ros.core.ocp import GuidanceOCP
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.params import load_config
-from tfnmpc_ros.core.plan import path_plan
-from tfnmpc_ros.core.sim import PointMassModel, Simulator, run_closed_loop
-from tfnmpc_ros.core.solvers import solved
-from tfnmpc_ros.core.terrain import fit_from_params
+from tfnmpc_ros.core.guidance.plan import path_plan
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.guidance.solvers import solved
+from tfnmpc_ros.core.terrain.profile import fit_from_params
 
 ROOT = Path(__file__).resolve().parents[1]
 RIDGE = ROOT / "config" / "ridge_path.yaml"
@@ -64,7 +65,7 @@ def test_success_statuses_of_all_back_ends():
 
 @pytest.mark.parametrize("path", ["default", "ridge"])
 def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
-    """The whole path, with the plan and the node's fallback (core/sim.py): the converged SQP within
+    """The whole path, with the plan and the node's fallback (core/mission/closed_loop.py): the converged SQP within
     2 % of IPOPT's RMS |h - h_r|, RTI within 10 %; every solve succeeds and the end is reached."""
     cfg, fit, floor = paths[path]
     runs = {}

@@ -1,13 +1,13 @@
-"""core/survey.py: survey description, validation errors and lawnmower legs (issue 11)."""
+"""core/mission/survey.py: survey description, validation errors and lawnmower legs (issue 11)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.dem import Dem, load_dem
+from tfnmpc_ros.core.terrain.dem import Dem, load_dem
 from tfnmpc_ros.core.params import DEFAULT_DEM_FILE, config_dir
-from tfnmpc_ros.core.survey import Survey, SurveyError, lawnmower, load_survey
+from tfnmpc_ros.core.mission.survey import Survey, SurveyError, lawnmower, load_survey
 
 CENTER = (-84.17, 36.60)  # on the bundled DEM, near the default path
 
@@ -107,7 +107,7 @@ def test_self_intersecting_polygon_and_area_outside_the_dem(tmp_path, dem):
 
 
 def test_climb_and_hold_turn_climbs_to_the_entry_height_and_never_descends():
-    from tfnmpc_ros.core.survey import climb_and_hold
+    from tfnmpc_ros.core.mission.survey import climb_and_hold
 
     gap, duration, x0 = climb_and_hold([600.0, 0.0], [600.0, 100.0], [1300.0, 380.0, 25.0, 0.02], 395.0)
     assert gap == pytest.approx(100.0) and duration == pytest.approx(math.pi * 50.0 / 25.0)

@@ -1,14 +1,20 @@
-"""core/survey_metrics.py: surveyed-stretch shares, turn clearance, failure reasons (issue 11)."""
+"""core/mission/survey_metrics.py: surveyed-stretch shares, turn clearance, failure reasons (issue 11)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.dem import load_dem
+from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.params import Config
-from tfnmpc_ros.core.survey_metrics import LegTrack, leg_metrics, survey_failure, survey_totals, turn_clearance
-from tfnmpc_ros.core.terrain import dem_elevation_along, fit_terrain
+from tfnmpc_ros.core.mission.survey_metrics import (
+    LegTrack,
+    leg_metrics,
+    survey_failure,
+    survey_totals,
+    turn_clearance,
+)
+from tfnmpc_ros.core.terrain.profile import dem_elevation_along, fit_terrain
 
 LEG = [[-84.1720, 36.6000], [-84.1686, 36.6000]]
 

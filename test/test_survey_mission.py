@@ -31,7 +31,7 @@ SURVEY = """survey:
 def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     (tmp_path / "field.yaml").write_text(SURVEY)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "tfnmpc_ros.survey_mission", "--survey", "field.yaml", "--domain-id", str(DOMAIN_ID),
+    cmd = [sys.executable, "-m", "tfnmpc_ros.app.survey_mission", "--survey", "field.yaml", "--domain-id", str(DOMAIN_ID),
            "--timeout", "200"]
     t0 = time.monotonic()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=230, cwd=tmp_path)
@@ -88,7 +88,7 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
 
 
 def test_bad_survey_is_an_input_error_naming_the_file_and_field(tmp_path, capsys):
-    from tfnmpc_ros import survey_mission
+    from tfnmpc_ros.app import survey_mission
 
     bad = tmp_path / "bad.yaml"
     bad.write_text(SURVEY.replace("line_spacing_m: 80.0", "line_spacing_m: -5.0"))

@@ -11,11 +11,11 @@ import pytest
 
 from ros_helpers import DOMAIN_ID, add, ros_context, spin_until
 from tfnmpc_ros.bag.replay_check import replay_tolerance_n
-from tfnmpc_ros.core.metrics import metrics_for_run
+from tfnmpc_ros.core.mission.metrics import metrics_for_run
 from tfnmpc_ros.core.params import Config
-from tfnmpc_ros.core.floor import floor_for_fit
-from tfnmpc_ros.core.sim import run_closed_loop
-from tfnmpc_ros.core.terrain import fit_from_params
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.terrain.profile import fit_from_params
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.monitor import RunMonitor
 from tfnmpc_ros.nodes.sim import Sim
@@ -74,7 +74,7 @@ def test_in_process_loop_matches_core_and_is_deterministic():
 @pytest.mark.timeout(120)
 def test_launcher_runs_mission_end_to_end(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "tfnmpc_ros.launcher", "--domain-id", str(DOMAIN_ID), "--timeout", "90",
+    cmd = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--domain-id", str(DOMAIN_ID), "--timeout", "90",
            "--waypoints=" + ",".join(repr(v) for v in SHORT_WAYPOINTS)]
     t0 = time.monotonic()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=110, cwd=tmp_path)

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from synthetic import GENTLE, floor_of
-from tfnmpc_ros.cli import main as cli
-from tfnmpc_ros.core.dem import Dem
-from tfnmpc_ros.core.floor import FloorProfile, floor_for_fit, floor_profile
-from tfnmpc_ros.core.ocp import GuidanceOCP, Transcription, stage_cost
+from tfnmpc_ros.app.cli import main as cli
+from tfnmpc_ros.core.terrain.dem import Dem
+from tfnmpc_ros.core.terrain.floor import FloorProfile, floor_for_fit, floor_profile
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription, stage_cost
 from tfnmpc_ros.core.params import Config, GuidanceParams, VehicleParams, load_config
-from tfnmpc_ros.core.sim import run_closed_loop
-from tfnmpc_ros.core.terrain import HorizontalPath, dem_elevation_along, fit_from_params
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.terrain.profile import HorizontalPath, dem_elevation_along, fit_from_params
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "config" / "paper.yaml"
@@ -145,7 +145,7 @@ def test_paper_yaml_reproduces_the_papers_design():
     # (commit c551639): RMS 27.411 m, max 77.105 m. IPOPT's tolerance (1e-10) moves these by < 1e-6 m.
     cfg = load_config([RIDGE, PAPER])
     fit = fit_from_params(cfg.terrain, cfg.base_dir)
-    from tfnmpc_ros.core.metrics import metrics_for_run
+    from tfnmpc_ros.core.mission.metrics import metrics_for_run
 
     m = metrics_for_run(run_closed_loop(cfg, fit.model), fit, cfg)
     assert m["altitude_error_rms_m"] == pytest.approx(27.411, abs=2e-3)
@@ -153,7 +153,7 @@ def test_paper_yaml_reproduces_the_papers_design():
 
 
 def test_guidance_needs_the_floor_when_enabled():
-    from tfnmpc_ros.core.ocp import GuidanceError
+    from tfnmpc_ros.core.guidance.ocp import GuidanceError
 
     ocp = GuidanceOCP(VehicleParams(), GuidanceParams())
     with pytest.raises(GuidanceError, match="floor"):
@@ -162,7 +162,7 @@ def test_guidance_needs_the_floor_when_enabled():
 
 @pytest.mark.timeout(300)
 def test_tiny_campaign_writes_rows_and_is_reproducible(tmp_path, capsys):
-    from tfnmpc_ros import campaign
+    from tfnmpc_ros.app.campaign import runner as campaign
 
     args = ["--paths", "1", "--jobs", "2", "--seed", "7", "--length-m", "500.0"]
     assert campaign.main(args + ["--out", str(tmp_path / "a")]) == 0
@@ -175,7 +175,7 @@ def test_tiny_campaign_writes_rows_and_is_reproducible(tmp_path, capsys):
     again = (tmp_path / "a" / "campaign.csv").read_text().splitlines()
     assert [r.split(",")[:9] for r in again] == [r.split(",")[:9] for r in rows]
     dem = Config().dem_path()
-    from tfnmpc_ros.core.dem import load_dem
+    from tfnmpc_ros.core.terrain.dem import load_dem
 
     a = campaign.random_paths(load_dem(dem), 5, 7, 500.0, 100.0)
     b = campaign.random_paths(load_dem(dem), 5, 7, 500.0, 100.0)
@@ -184,7 +184,7 @@ def test_tiny_campaign_writes_rows_and_is_reproducible(tmp_path, capsys):
 
 
 def test_campaign_counts_clearance_failures_on_the_paths_the_optimum_keeps():
-    from tfnmpc_ros.campaign import METRIC_COLUMNS, summarise
+    from tfnmpc_ros.app.campaign.runner import METRIC_COLUMNS, summarise
 
     def row(path, design, clearance):
         r = {k: 1.0 for k in METRIC_COLUMNS}

@@ -1,4 +1,4 @@
-"""Longitudinal truth model (core/aero.py, core/longitudinal.py, core/wind.py)."""
+"""Longitudinal truth model (core/vehicle/aero.py, core/vehicle/longitudinal.py, core/vehicle/wind.py)."""
 
 import dataclasses
 import math
@@ -8,14 +8,19 @@ import pytest
 from scipy.optimize import fsolve
 
 from synthetic import GENTLE
-from tfnmpc_ros.core.aero import (calibrate, exact_thrust_function, exact_thrusts, exact_thrusts_numeric,
-                                  thrusts_from_pseudo_controls)
-from tfnmpc_ros.core.longitudinal import LongitudinalModel
-from tfnmpc_ros.core.model import input_bounds
-from tfnmpc_ros.core.params import (AeroParams, Config, ConfigError, TruthParams, VehicleParams,
-                                    load_config)
-from tfnmpc_ros.core.sim import PointMassModel, Simulator, make_model, run_closed_loop
-from tfnmpc_ros.core.wind import DrydenField, low_altitude_turbulence
+from tfnmpc_ros.core.vehicle.aero import (
+    calibrate,
+    exact_thrust_function,
+    exact_thrusts,
+    exact_thrusts_numeric,
+    thrusts_from_pseudo_controls,
+)
+from tfnmpc_ros.core.vehicle.longitudinal import LongitudinalModel
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+from tfnmpc_ros.core.params import AeroParams, Config, ConfigError, TruthParams, VehicleParams, load_config
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator, make_model
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.vehicle.wind import DrydenField, low_altitude_turbulence
 
 
 def _truth_config(base: Config | None = None, **truth) -> Config:
@@ -230,7 +235,7 @@ def test_thrusts_from_pseudo_controls_is_a_rotation():
 @pytest.fixture(scope="module")
 def paper_mission_on_truth():
     """The default mission, the paper's guidance (config/paper.yaml), flown on the truth model."""
-    from tfnmpc_ros.core.terrain import fit_from_params
+    from tfnmpc_ros.core.terrain.profile import fit_from_params
 
     cfg = _truth_config(load_config(["config/paper.yaml"]))
     fit = fit_from_params(cfg.terrain, cfg.base_dir)
@@ -243,7 +248,7 @@ def paper_mission_on_truth():
     m = Recording(cfg)
     commanded = []
 
-    from tfnmpc_ros.core.ocp import GuidanceOCP
+    from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 
     ocp = GuidanceOCP(cfg.vehicle, cfg.guidance)
 
@@ -275,7 +280,7 @@ def test_attitude_hold_through_default_mission(paper_mission_on_truth):
 
 
 def test_run_csv_and_metrics_carry_the_truth_states(tmp_path):
-    from tfnmpc_ros.cli import CSV_COLUMNS, TRUTH_COLUMNS, truth_metrics, write_run_csv
+    from tfnmpc_ros.app.cli import CSV_COLUMNS, TRUTH_COLUMNS, truth_metrics, write_run_csv
 
     cfg = _truth_config()
     log = _short_flight(cfg, seconds=3.0)
@@ -290,7 +295,7 @@ def test_run_csv_and_metrics_carry_the_truth_states(tmp_path):
 
 
 def test_steady_flight_path_range_at_constant_attitude():
-    from tfnmpc_ros.core.aero import attitude_hold_solution, steady_flight_path_range
+    from tfnmpc_ros.core.vehicle.aero import attitude_hold_solution, steady_flight_path_range
 
     af = calibrate(VehicleParams(), AeroParams())
     lo, hi = steady_flight_path_range(af, 25.0)
@@ -317,7 +322,7 @@ def test_shipped_truth_configs_load():
 
 
 def test_cli_run_model_option_selects_the_truth_model():
-    from tfnmpc_ros.cli import _config, build_parser
+    from tfnmpc_ros.app.cli import _config, build_parser
 
     args = build_parser().parse_args(["run", "--model", "longitudinal", "--params", "config/paper.yaml"])
     assert _config(args).sim.model == "longitudinal"

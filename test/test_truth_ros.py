@@ -10,7 +10,7 @@ from sensor_msgs.msg import JointState
 from ros_helpers import add, ros_context, spin_until
 from tfnmpc_ros.bag.reader import read_bag
 from tfnmpc_ros.bag.recorder import Recorder
-from tfnmpc_ros.core.longitudinal import EXTRA_NAMES, LongitudinalModel
+from tfnmpc_ros.core.vehicle.longitudinal import EXTRA_NAMES, LongitudinalModel
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance

@@ -1,4 +1,5 @@
-"""MCAP recording and replay in the rosbag2 layout.
+"""MCAP recording and replay in the rosbag2 layout, reports and the replay check.
 
-schema, qos, writer, reader and recover work without rclpy; recorder and player are the nodes.
+schema, qos, writer, reader and recover work without rclpy; recorder and player are nodes.
+May import: nodes, plots, core.
 """

@@ -117,9 +117,9 @@ def unrecorded_solves(solve_counts) -> int:
 
 def replay_run(run, config, reset_on_new_terrain: bool = True) -> ReplayResult:
     """Replay a report.RunData through a fresh GuidanceOCP built from `config`."""
-    from ..core.ocp import GuidanceOCP
-    from ..core.plan import path_plan
-    from ..core.terrain import TerrainModel
+    from ..core.guidance.ocp import GuidanceOCP
+    from ..core.guidance.plan import path_plan
+    from ..core.terrain.profile import TerrainModel
 
     ocp = GuidanceOCP(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
     K = len(run.u)
@@ -185,7 +185,7 @@ def build_parser(prog: str = "tfnmpc replay-check") -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """0 if max |du| <= tolerance and every command was replayed, 1 otherwise, 2 on bad input."""
-    from ..core.ocp import GuidanceError
+    from ..core.guidance.ocp import GuidanceError
     from ..core.params import ConfigError
 
     args = build_parser().parse_args(argv)

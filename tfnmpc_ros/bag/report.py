@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.solvers import SUCCESS_STATUSES, solved  # noqa: F401 - SUCCESS_STATUSES is re-exported
+from ..core.guidance.solvers import SUCCESS_STATUSES, solved  # noqa: F401 - SUCCESS_STATUSES is re-exported
 
 __all__ = ["BagError", "BagWarning", "TerrainModelMsg", "RunData", "load_run", "report", "main",
            "SUCCESS_STATUSES", "TERRAIN_MATCH_TOL"]
@@ -355,7 +355,7 @@ def load_run(bag_path) -> RunData:
 # --- metrics and figures ----------------------------------------------------------------------
 def reference_along(run: RunData) -> np.ndarray:
     """h_r at every tick state, with the terrain model in force at that tick."""
-    from ..core.ocp import reference_altitude
+    from ..core.guidance.ocp import reference_altitude
 
     h_r = np.empty(len(run.x))
     for i, model in enumerate(run.terrain_models):
@@ -386,7 +386,7 @@ def check_terrain(run: RunData, fit, config) -> list[str]:
 
 def run_metrics(run: RunData, config, h_dem) -> dict:
     """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
-    from ..core.metrics import compute_metrics, constrained_inputs
+    from ..core.mission.metrics import compute_metrics, constrained_inputs
 
     u, u_lo, u_hi = constrained_inputs(config, run.x, run.u)
     m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], u, reference_along(run), h_dem,
@@ -403,10 +403,10 @@ def run_metrics(run: RunData, config, h_dem) -> dict:
 
 def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: bool = False) -> dict:
     """Figures (fig2/3/4 PNG), metrics.json and the printed metrics table of a bag; returns the metrics."""
-    from ..core.dem import DemError
-    from ..core.metrics import format_metrics
+    from ..core.terrain.dem import DemError
+    from ..core.mission.metrics import format_metrics
     from ..core.params import load_config
-    from ..core.terrain import TerrainError, dem_elevation_along, fit_from_params
+    from ..core.terrain.profile import TerrainError, dem_elevation_along, fit_from_params
 
     config = load_config(list(params_files))
     run = load_run(bag_path)
@@ -452,8 +452,8 @@ def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: b
 
 
 def _figures(out_dir: Path, run: RunData, fit, config, h_dem) -> list[Path]:
-    from ..figures import fig_inputs, fig_tracking, run_figures
-    from ..core.model import input_bounds
+    from ..plots.figures import fig_inputs, fig_tracking, run_figures
+    from ..core.vehicle.point_mass import input_bounds
 
     h_r = reference_along(run)
     p_x, h, V_T = run.x[:, 0], run.x[:, 1], run.x[:, 2]
@@ -478,9 +478,9 @@ def build_parser(prog: str = "tfnmpc report") -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """0 on success, 1 if a bound was violated or the end was not reached, 2 on bad input."""
-    from ..core.dem import DemError
+    from ..core.terrain.dem import DemError
     from ..core.params import ConfigError
-    from ..core.terrain import TerrainError
+    from ..core.terrain.profile import TerrainError
 
     args = build_parser().parse_args(argv)
     bag = Path(args.bag)

@@ -125,7 +125,7 @@ def odometry_to_map_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray, int]:
 
     The twist of nav_msgs/Odometry is expressed in child_frame_id (the body); it is rotated into the
     map frame by the pose's orientation (core.leg.rotate)."""
-    from ..core.leg import rotate
+    from ..core.mission.leg import rotate
 
     p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear
     velocity = rotate([q.x, q.y, q.z, q.w], [v.x, v.y, v.z])
@@ -135,7 +135,7 @@ def odometry_to_map_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray, int]:
 def map_state_to_odometry(r, v_map, yaw: float, stamp_ns: int) -> Odometry:
     """Map-frame position r (E, N, U) and velocity v_map -> Odometry in MAP_FRAME, oriented by yaw,
     with the twist in base_link as nav_msgs/Odometry defines it (inverse of odometry_to_map_state)."""
-    from ..core.leg import rotate, yaw_quaternion
+    from ..core.mission.leg import rotate, yaw_quaternion
 
     q = yaw_quaternion(yaw)
     v_body = rotate([-q[0], -q[1], -q[2], q[3]], v_map)
@@ -307,7 +307,7 @@ def decode_terrain_model(msg: Float64MultiArray) -> tuple[float, float, np.ndarr
 
 def decode_terrain_floor(msg: Float64MultiArray):
     """The clearance floor (core.floor.FloorProfile) of a terrain model message, or None if it has none."""
-    from ..core.floor import FloorProfile
+    from ..core.terrain.floor import FloorProfile
 
     d = _terrain_layout(msg)
     if "floor" not in d:
@@ -317,7 +317,7 @@ def decode_terrain_floor(msg: Float64MultiArray):
 
 def decode_terrain_leg(msg: Float64MultiArray):
     """The path in the map frame (core.leg.Leg, p_x scaled to the model's L), or None if it has none."""
-    from ..core.leg import Leg
+    from ..core.mission.leg import Leg
 
     d = _terrain_layout(msg)
     if "leg_en_m" not in d:

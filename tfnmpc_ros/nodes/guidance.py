@@ -2,7 +2,7 @@
 
 Subscribes /tfnmpc/state (Odometry along the path, best effort by default so that sensor-data
 publishers match) or, with node.state_input = map, /tfnmpc/odometry (Odometry in the map frame, REP 105,
-sensor-data QoS), projected onto the terrain model's path by core/leg.py (cross-track distance on the
+sensor-data QoS), projected onto the terrain model's path by core/mission/leg.py (cross-track distance on the
 diagnostics; a state more than node.max_cross_track_m across the path is rejected), and
 /tfnmpc/terrain_model (latched; the cosine-series model and the clearance floor of the true DEM in one
 message, so both switch together). Ticks every guidance.step_s (dt, 10 Hz by default) on the node
@@ -44,13 +44,19 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.fallback import (choose_command, clip_to_bounds, predict_state, safe_command, state_problem,
-                             usable_solution)
-from ..core.model import thrusts
-from ..core.ocp import GuidanceOCP
+from ..core.guidance.fallback import (
+    choose_command,
+    clip_to_bounds,
+    predict_state,
+    safe_command,
+    state_problem,
+    usable_solution,
+)
+from ..core.vehicle.point_mass import thrusts
+from ..core.guidance.ocp import GuidanceOCP
 from ..core.params import ConfigError, param
-from ..core.plan import path_plan
-from ..core.terrain import TerrainModel
+from ..core.guidance.plan import path_plan
+from ..core.terrain.profile import TerrainModel
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
 
@@ -90,7 +96,7 @@ class GuidanceNodeSettings:
     state_input: str = param(
         'path',
         'path: the state along the path on /tfnmpc/state (tfnmpc_path frame); map: nav_msgs/Odometry in the '
-        'map frame (REP 105) on /tfnmpc/odometry, projected onto the terrain model\'s path (core/leg.py)')
+        'map frame (REP 105) on /tfnmpc/odometry, projected onto the terrain model\'s path (core/mission/leg.py)')
     max_cross_track_m: float = param(
         50.0,
         'map input: a state farther than this (m) across the path is rejected (not on this path, e.g. '
@@ -192,7 +198,7 @@ class Guidance(Node):
                               plan=self.path_plan)
 
     def _make_plan(self) -> None:
-        """The whole-path plan of the current terrain (core/plan.py), solved here in the executor:
+        """The whole-path plan of the current terrain (core/guidance/plan.py), solved here in the executor:
         a path change costs one plan solve (typically 0.2-2 s); ticks missed meanwhile are counted."""
         self.path_plan = None
         if not self.config.guidance.plan_enabled or self.terrain is None:
@@ -253,7 +259,7 @@ class Guidance(Node):
         self._accept_state(*cv.odometry_to_state(msg))
 
     def _on_map_odometry(self, msg: Odometry) -> None:
-        """Map-frame odometry (node.state_input = map): projected onto the current path (core/leg.py)."""
+        """Map-frame odometry (node.state_input = map): projected onto the current path (core/mission/leg.py)."""
         try:
             r, v, stamp = cv.odometry_to_map_state(msg)
         except ValueError as exc:  # not a rotation

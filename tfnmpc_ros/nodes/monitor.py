@@ -19,9 +19,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
-from ..core.metrics import compute_metrics
-from ..core.model import input_bounds
-from ..core.ocp import reference_altitude
+from ..core.mission.metrics import compute_metrics
+from ..core.vehicle.point_mass import input_bounds
+from ..core.guidance.ocp import reference_altitude
 from . import convert as cv
 
 # Deep enough that a monitor slower than the 50 Hz state stream loses nothing.
@@ -83,7 +83,7 @@ class MetricsCollector:
         p_x = x[:, 0]
         h_r = reference_altitude(p_x, L, h_c, c)
         if fit is not None:
-            from ..core.terrain import dem_elevation_along
+            from ..core.terrain.profile import dem_elevation_along
 
             h_dem = dem_elevation_along(fit, p_x)
         else:

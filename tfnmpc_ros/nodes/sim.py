@@ -1,7 +1,7 @@
 """sim: closed-loop vehicle simulator (core Simulator and the VehicleModel of sim.model) as a ROS 2 node.
 
 sim.model = "point_mass" (default, the paper's eq 16-19) or "longitudinal" (the truth model of
-core/longitudinal.py). The truth model's published state is its `measured_state` (with the seeded
+core/vehicle/longitudinal.py). The truth model's published state is its `measured_state` (with the seeded
 truth.noise_* if set), and its extra states go out on /tfnmpc/truth_state with the same stamp.
 
 Waits for /tfnmpc/terrain_model (L and h_t(0) give the paper's initial state, core
@@ -20,7 +20,7 @@ node.mode:
                it). While it waits it sends the tick's state again every 0.5 wall s, so a guidance
                restarted meanwhile gets it. Event-driven (guard condition), so it shares one SingleThreadedExecutor with others.
 Map-frame odometry (node.map_odometry): the published state also goes out on /tfnmpc/odometry as
-nav_msgs/Odometry in the map frame (REP 105), placed on the terrain model's path (core/leg.py), with the
+nav_msgs/Odometry in the map frame (REP 105), placed on the terrain model's path (core/mission/leg.py), with the
 sensor-data QoS. Survey (node.legs = K >= 1): at the end of each leg but the last, sim time stops until a
 terrain model of a different path arrives (plus 0.2 wall s, so the other nodes have it too); then the turn
 is flown as core survey.climb_and_hold describes and the next leg starts. Diagnostics add leg, legs_completed,
@@ -56,11 +56,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.fallback import safe_command
+from ..core.guidance.fallback import safe_command
 from ..core.params import ConfigError, param
-from ..core.sim import Simulator, initial_guidance_state, make_model
-from ..core.survey import climb_and_hold
-from ..core.terrain import TerrainModel
+from ..core.vehicle.simulator import Simulator, make_model
+from ..core.guidance.trajectory import initial_guidance_state
+from ..core.mission.survey import climb_and_hold
+from ..core.terrain.profile import TerrainModel
 from . import convert as cv
 from .common import declare_node_parameters, load_node_config, overrides, run_node
 
@@ -280,7 +281,7 @@ class Sim(Node):
             r, v = self.leg.map_state(measured)
             self.map_pub.publish(cv.map_state_to_odometry(r, v, self.leg.heading_at(measured[0]), stamp))
         if self.truth_pub is not None:
-            from ..core.longitudinal import EXTRA_NAMES
+            from ..core.vehicle.longitudinal import EXTRA_NAMES
 
             self.truth_pub.publish(cv.truth_state_to_msg(EXTRA_NAMES, self._extra(self.x), stamp))
         if self.clock_pub is not None:

@@ -3,7 +3,7 @@
 Publishes (reliable, transient_local, depth 1):
   /tfnmpc/terrain_model   std_msgs/Float64MultiArray  [L (m), h_c (m), c_0 .. c_n (m), ds (m), F_0 .. (m),
                           x0, y0, h_0, E_0, N_0 ..]: the model, the clearance floor of the true DEM
-                          (core/floor.py) and the path in the map frame (core/leg.py), one message
+                          (core/terrain/floor.py) and the path in the map frame (core/mission/leg.py), one message
   /tfnmpc/floor_path      nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_floor every ds (no h_min added)
   /tfnmpc/reference_path  nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_r = h_t + h_c (m) at the
                           fit's dense check points (spacing <= terrain.check_spacing_m)
@@ -32,11 +32,11 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.dem import DemError, load_dem
-from ..core.floor import floor_for_fit
-from ..core.leg import LegError, leg_in_map, map_origin
+from ..core.terrain.dem import DemError, load_dem
+from ..core.terrain.floor import floor_for_fit
+from ..core.mission.leg import LegError, leg_in_map, map_origin
 from ..core.params import ConfigError, param
-from ..core.terrain import TerrainError, fit_terrain
+from ..core.terrain.profile import TerrainError, fit_terrain
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
 

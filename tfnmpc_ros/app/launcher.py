@@ -1,0 +1,359 @@
+"""`tfnmpc mission`: run terrain_server, guidance and sim as separate processes, then print metrics.
+
+Each node runs as `python -m tfnmpc_ros.nodes.<x> --ros-args --params-file <config>/vehicle.yaml
+--params-file <config>/<x>.yaml [extra files] [-p use_sim_time:=true] ...`. Output is forwarded line
+by line with a `[name]` prefix. An in-process monitor node (nodes/monitor.py) collects the states at
+the command stamps, the commands and solve times; when the sim exits 0 (end of path) the other
+processes are stopped (SIGINT, then SIGTERM, then SIGKILL) and the core metrics are printed.
+Ctrl-C / SIGTERM stops everything the same way. Exit code 0 only if every process ended cleanly and
+the sim reached the end of the path; 130 if interrupted cleanly; 2 for a configuration error.
+
+A recorder process (bag/recorder.py) writes every run to `<bag dir>/mission_<time>.mcap` (default
+`bags/`, `--no-record` to skip); the figures and metrics of the run are then made from that bag
+(bag/report.py) into `--out` (default `out/mission`). Without a bag the monitor's metrics are printed.
+
+The process list is extensible: `PROCESSES` (name, module, extra args) or `main(argv, extra=...)`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from ..core.params import ConfigError, config_dir, load_config
+
+PROCESSES = [
+    ("terrain_server", "tfnmpc_ros.nodes.terrain_server", []),
+    ("guidance", "tfnmpc_ros.nodes.guidance", []),
+    ("sim", "tfnmpc_ros.nodes.sim", []),
+]
+SIGINT_WAIT_S = 5.0
+SIGTERM_WAIT_S = 3.0
+# The guidance subscribes after building its solver: on the first use of a problem shape that includes
+# compiling its C code (10-25 s on 2 cores, README "Solver back-ends"), later runs load it in ms.
+MATCH_TIMEOUT_S = 60.0
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="tfnmpc mission", description=__doc__.splitlines()[0])
+    p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated",
+                   help="accelerated: sim publishes /clock, lockstep with the guidance (default)")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
+    p.add_argument("--params-file", action="append", default=[], type=Path,
+                   help="extra ROS params file for every node (repeatable, applied after the defaults)")
+    p.add_argument("--waypoints", default=None,
+                   help="path override: comma-separated x0,y0,x1,y1,... in DEM coordinates (lon,lat)")
+    p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the mission (s)")
+    p.add_argument("--no-metrics", action="store_true", help="do not run the metrics monitor")
+    p.add_argument("--bag-dir", type=Path, default=Path("bags"), help="folder for the run's bag (default bags/)")
+    p.add_argument("--no-record", action="store_true", help="do not record a bag")
+    p.add_argument("--out", type=Path, default=Path("out/mission"),
+                   help="folder for the figures and metrics.json made from the bag (default out/mission)")
+    args = p.parse_args(argv)
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        p.error("--domain-id must be in 0..101")
+    return args
+
+
+def parse_waypoints(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError:
+        raise ConfigError(f"--waypoints must be comma-separated numbers, got {text!r}") from None
+    if len(values) < 4 or len(values) % 2:
+        raise ConfigError(f"--waypoints needs an even count >= 4 of values, got {len(values)}")
+    return values
+
+
+def overrides_document(args, processes, common_extra=None, per_node=None) -> dict:
+    """Per-node params-file document with the launcher's overrides (plus `common_extra` for every
+    node and `per_node` {name: {param: value}}, e.g. a survey's).
+
+    Node-specific keys, because rcl lets a node's own entry (e.g. `sim:` in sim.yaml) beat `-p` and
+    `/**` values; this file comes last, so it wins over the config files.
+    """
+    common = dict(common_extra or {})
+    if args.mode == "accelerated":
+        common["use_sim_time"] = True
+    if args.waypoints:
+        common["terrain.waypoints"] = parse_waypoints(args.waypoints)
+    doc = {}
+    for name, _module, _extra in processes:
+        if name == "recorder":
+            continue  # wall-clock timers: under sim time it would wait for a /clock nobody sends yet
+        params = copy.deepcopy(common)  # no shared objects: rcl's YAML parser rejects aliases
+        if name == "sim":
+            params["node.mode"] = args.mode
+            # Everyone who must see the very first state: guidance, monitor, recorder.
+            params["node.start_subscribers"] = 1 + (not args.no_metrics) + (not args.no_record)
+        params.update(copy.deepcopy((per_node or {}).get(name, {})))
+        if params:
+            doc[name] = {"ros__parameters": params}
+    return doc
+
+
+def build_commands(args, processes, cfg_dir: Path, overrides_file: Path | None) -> list[tuple[str, list[str]]]:
+    out = []
+    for name, module, extra in processes:
+        cmd = [sys.executable, "-m", module, "--ros-args", "--params-file", str(cfg_dir / "vehicle.yaml")]
+        own = cfg_dir / f"{name}.yaml"
+        if own.exists():
+            cmd += ["--params-file", str(own)]
+        for f in args.params_file:
+            cmd += ["--params-file", str(f)]
+        if overrides_file is not None:
+            cmd += ["--params-file", str(overrides_file)]
+        out.append((name, cmd + list(extra)))
+    return out
+
+
+class _Child:
+    def __init__(self, name: str, cmd: list[str], env: dict, lock: threading.Lock):
+        self.name = name
+        self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, text=True, bufsize=1,
+                                     start_new_session=True)  # signals come only from us
+        self.thread = threading.Thread(target=self._forward, args=(lock,), daemon=True)
+        self.thread.start()
+
+    def _forward(self, lock: threading.Lock) -> None:
+        for line in self.proc.stdout:
+            with lock:
+                print(f"[{self.name}] {line.rstrip()}", flush=True)
+
+
+def _stop(children: list[_Child]) -> None:
+    for sig, wait_s in ((signal.SIGINT, SIGINT_WAIT_S), (signal.SIGTERM, SIGTERM_WAIT_S), (signal.SIGKILL, 5.0)):
+        alive = [c for c in children if c.proc.poll() is None]
+        if not alive:
+            return
+        if sig == signal.SIGTERM:  # still alive after SIGINT: get its stacks into the log first
+            for c in alive:
+                print(f"[launcher] {c.name} did not stop on SIGINT; its stacks:", flush=True)
+                c.proc.send_signal(signal.SIGUSR1)
+            time.sleep(0.5)
+        for c in alive:
+            try:
+                c.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait_s
+        for c in alive:
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+
+
+class _Monitor:
+    """RunMonitor in its own context and executor thread."""
+
+    def __init__(self, domain_id: int | None, node_factory=None):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        from ..nodes.monitor import RunMonitor
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id, signal_handler_options=None)
+        self.node = (node_factory or RunMonitor)(context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.ctx.ok():
+                self.executor.spin_once(timeout_sec=0.1)
+        except Exception:  # shutdown races end the thread quietly
+            pass
+
+    def close(self) -> None:
+        self.ctx.try_shutdown()
+        self.thread.join(timeout=5.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+
+def main(argv=None, extra=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    cfg_dir = (args.config_dir or config_dir()).resolve()
+    bag, recorder = None, []
+    if not args.no_record:
+        bag = (args.bag_dir / time.strftime("mission_%Y%m%d-%H%M%S.mcap")).resolve()
+        bag.parent.mkdir(parents=True, exist_ok=True)
+        # First, so it is subscribed before anything is published.
+        recorder = [("recorder", "tfnmpc_ros.bag.recorder", ["-p", f"output:={bag}"])]
+    processes = recorder + PROCESSES + list(extra or [])
+    tmp = tempfile.TemporaryDirectory(prefix="tfnmpc_mission_")
+    try:
+        doc = overrides_document(args, processes)
+        overrides_file = None
+        if doc:
+            overrides_file = Path(tmp.name) / "launcher_overrides.yaml"
+            overrides_file.write_text(yaml.safe_dump(doc))
+        commands = build_commands(args, processes, cfg_dir, overrides_file)
+        files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in processes
+                                              if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
+        config = load_config(files)
+        if args.waypoints:
+            config = config.replace(terrain=dataclasses.replace(
+                config.terrain, waypoints=tuple(parse_waypoints(args.waypoints))))
+    except ConfigError as exc:
+        print(f"tfnmpc mission: {exc}", file=sys.stderr)
+        tmp.cleanup()
+        return 2
+    try:
+        rc = _run(args, commands, config, report_metrics=bag is None)
+        if bag is not None and bag.exists():
+            rc = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else [])) or rc
+        return rc
+    finally:
+        tmp.cleanup()
+
+
+def _report_bag(bag: Path, out: Path, params_files) -> int:
+    """Figures + metrics from the recorded bag; 1 if the bag shows a failed run."""
+    from ..bag.report import BagError, report
+
+    print(f"[launcher] bag: {bag}", flush=True)
+    try:
+        metrics = report(bag, out, params_files=params_files)
+    except BagError as exc:
+        print(f"[launcher] cannot report on the bag: {exc}", flush=True)
+        return 1
+    return _verdict(metrics)
+
+
+def _verdict(metrics: dict) -> int:
+    """0 for a good run; 1 (with the reason printed) if it failed or was unsafe."""
+    from ..core.mission.metrics import unsafe
+
+    why = unsafe(metrics)
+    if why:
+        print(f"[launcher] FAILED: {why}", flush=True)
+        return 1
+    return 0 if metrics.get("reached_end") and not metrics.get("bound_violated") else 1
+
+
+def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
+    """Run the processes until the sim ends; `monitor_factory(context=...)` makes the in-process monitor
+    node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node) -> bool` reports
+    on it before it closes (False fails the run)."""
+
+    env = dict(os.environ)
+    if args.domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    root = str(Path(__file__).resolve().parents[1])  # children run this same package
+    env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
+
+    lock = threading.Lock()
+    monitor = None if args.no_metrics else _Monitor(domain, monitor_factory)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    children: list[_Child] = []
+    rc = {}
+    reason = "interrupted"
+    try:
+        for name, cmd in commands:
+            if name == "sim" and monitor is not None:
+                # Endpoint matches can come seconds late; the sim only sees its own, so the monitor must
+                # hear the guidance before the first command is sent.
+                end = time.monotonic() + MATCH_TIMEOUT_S
+                while not monitor.node.guidance_matched() and time.monotonic() < end and not stop.is_set():
+                    time.sleep(0.05)
+                if not monitor.node.guidance_matched():
+                    with lock:
+                        print("[launcher] warning: monitor not matched with the guidance; metrics may be "
+                              "incomplete", flush=True)
+            children.append(_Child(name, cmd, env, lock))
+        deadline = time.monotonic() + args.timeout
+        while not stop.is_set():
+            for c in children:
+                code = c.proc.poll()
+                if code is not None and c.name not in rc:
+                    rc[c.name] = code
+            if "sim" in rc:
+                reason = "sim finished" if rc["sim"] == 0 else f"sim failed (rc {rc['sim']})"
+                break
+            failed = [n for n, code in rc.items() if code != 0]
+            if failed:
+                reason = f"{', '.join(failed)} failed"
+                break
+            if time.monotonic() > deadline:
+                reason = f"mission timeout ({args.timeout} s)"
+                break
+            if monitor is not None and getattr(monitor.node, "abort_reason", None):
+                reason = monitor.node.abort_reason
+                break
+            stop.wait(0.1)
+        with lock:
+            print(f"[launcher] stopping: {reason}", flush=True)
+        if monitor is not None and reason == "sim finished":
+            # The sim's final diagnostic follows its last state: wait for it, then drain a little.
+            end = time.monotonic() + 5.0
+            while not monitor.node.collector.sim_finished and time.monotonic() < end:
+                time.sleep(0.05)
+            time.sleep(0.3)
+        _stop(children)
+    finally:
+        _stop(children)
+        for c in children:
+            c.thread.join(timeout=2.0)
+            rc.setdefault(c.name, c.proc.returncode)
+        for s, h in previous.items():
+            signal.signal(s, h)
+    ok = reason == "sim finished" and all(code == 0 for code in rc.values())
+    print("[launcher] exit codes: " + ", ".join(f"{n}={rc[n]}" for n, _c in commands), flush=True)
+    if monitor is not None:
+        if report_metrics:
+            ok = _report(monitor, config) and ok
+        if on_monitor is not None:
+            ok = on_monitor(monitor.node) and ok
+        monitor.close()
+    if reason == "interrupted" and all(code == 0 for code in rc.values()):
+        return 130  # stopped cleanly by Ctrl-C / SIGTERM before the end of the path
+    return 0 if ok else 1
+
+
+def _report(monitor, config) -> bool:
+    from ..core.mission.metrics import format_metrics
+    from ..core.terrain.profile import fit_from_params
+
+    col = monitor.node.collector
+    print(f"[launcher] monitor received {len(col.states)} states, {len(col.commands)} commands, "
+          f"{len(col.solve_time_s)} solve times", flush=True)
+    try:
+        fit = fit_from_params(config.terrain)
+        metrics = monitor.node.collector.metrics(config, fit)
+    except (ValueError, OSError) as exc:
+        print(f"[launcher] no metrics: {exc}", flush=True)
+        return False
+    print("[launcher] mission metrics:\n" + format_metrics(metrics), flush=True)
+    from ..core.mission.metrics import unsafe
+
+    why = unsafe(metrics)
+    if why:
+        print(f"[launcher] FAILED: {why}", flush=True)
+    return not why
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

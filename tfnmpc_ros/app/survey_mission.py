@@ -1,0 +1,336 @@
+"""`tfnmpc survey`: fly a survey's lawnmower legs through the ROS nodes, then report per leg and in total.
+
+  tfnmpc survey [--survey config/survey_field.yaml] [--mode accelerated|realtime] [--params-file F]...
+                [--out out/survey] [--bag-dir bags] [--no-record] [--timeout S] [--domain-id D]
+
+The legs come from core/mission/survey.py (`lawnmower`). The processes are those of `tfnmpc mission`
+(app/launcher.py: recorder, terrain_server, guidance, sim), started with the survey's settings:
+  every node    guidance.clearance_m = the survey's clearance_m (h_c), guidance.min_clearance_m =
+                its min_clearance_m (h_min), vehicle.nominal_speed_mps and sim.initial_speed_mps = its
+                speed_mps, terrain.waypoints = leg 0
+  guidance      node.state_input = map: it flies from nav_msgs/Odometry in the map frame (REP 105,
+                /tfnmpc/odometry, sensor-data QoS) through the adapter (core/mission/leg.py)
+  sim           node.map_odometry = true, node.legs = the number of legs
+An in-process driver node (SurveyDriver, a RunMonitor) sends each next leg on /tfnmpc/set_path when
+the sim reports the previous one done; the terrain_server fits it (profile and floor) and publishes it
+with its map-frame geometry; the sim flies the turn (climb and hold, nodes/sim.py) and the next leg.
+It prints a line per leg started, progress every 25 % of a leg, and the leg's metrics when it ends.
+
+Output in --out: survey_report.json (per-leg and total metrics, turns), survey_report.md (the same as
+tables), survey_ticks.csv (one row per guidance tick: leg, t_s, p_x_m, h_m, V_T_mps, gamma_rad,
+h_r_m, h_dem_m, clearance_error_m, east_m, north_m, u1_n, u2_n, solve_time_ms), survey_map.png
+(core/mission/survey_metrics.py has the definitions), and the bag under --bag-dir. Exit code 0 when every leg
+was flown to its end and no leg or turn went below h_min (core/survey_metrics.survey_failure), 1
+otherwise, 2 for a bad survey or configuration, 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..core.params import ConfigError, config_dir, load_config
+
+DEFAULT_SURVEY = "survey_field.yaml"
+PROGRESS_STEPS = 4  # progress lines per leg
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
+    p.add_argument("--survey", type=Path, default=None, help=f"survey YAML (default config/{DEFAULT_SURVEY})")
+    p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
+    p.add_argument("--params-file", action="append", default=[], type=Path,
+                   help="extra ROS params file for every node (repeatable)")
+    p.add_argument("--timeout", type=float, default=3600.0, help="wall-clock limit (s)")
+    p.add_argument("--bag-dir", type=Path, default=Path("bags"), help="folder for the bag (default bags/)")
+    p.add_argument("--no-record", action="store_true", help="do not record a bag")
+    p.add_argument("--out", type=Path, default=Path("out/survey"), help="report folder (default out/survey)")
+    args = p.parse_args(argv)
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        p.error("--domain-id must be in 0..101")
+    args.no_metrics = False  # the driver is the monitor; launcher._run needs it
+    args.waypoints = None
+    return args
+
+
+def survey_parameters(plan, config) -> tuple[dict, dict]:
+    """(parameters for every node, {node: parameters}) that make the mission fly `plan`."""
+    s = plan.survey
+    common = {"guidance.clearance_m": float(s.clearance_m), "guidance.min_clearance_m": float(s.min_clearance_m),
+              "terrain.waypoints": [float(v) for v in plan.legs[0].waypoints.reshape(-1)]}
+    if s.speed_mps != config.vehicle.nominal_speed_mps:
+        common.update({"vehicle.nominal_speed_mps": float(s.speed_mps), "sim.initial_speed_mps": float(s.speed_mps)})
+    per_node = {"guidance": {"node.state_input": "map"},
+                "sim": {"node.map_odometry": True, "node.legs": len(plan.legs)}}
+    return common, per_node
+
+
+def make_driver(plan, fits, config):
+    """A SurveyDriver node factory (launcher._Monitor calls it with context=)."""
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.clock import Clock, ClockType
+
+    from ..nodes import convert as cv
+    from ..nodes.monitor import RunMonitor
+
+    class SurveyDriver(RunMonitor):
+        """Sends the legs in order and prints the progress (module docstring)."""
+
+        def __init__(self, *, context=None):
+            super().__init__(context=context, name="tfnmpc_survey")
+            self.plan, self.fits, self.config = plan, fits, config
+            self.path_pub = self.create_publisher(PathMsg, cv.SET_PATH_TOPIC, cv.STREAM_QOS)
+            self.leg_starts: dict[int, int] = {0: 0}
+            self.pending: int | None = None   # leg index to send once terrain_server listens
+            self.sent = {0}
+            self.reported: set[int] = set()
+            self.progress: dict[int, int] = {}
+            self.rejected = 0
+            self.modes: dict[int, str] = {}
+            self.abort_reason: str | None = None
+            self.t0 = time.monotonic()
+            self.create_timer(0.1, self._send_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._say(f"{len(plan.legs)} legs, {plan.surveyed_length_m / 1000:.2f} km surveyed; leg 1 of "
+                      f"{len(plan.legs)}: {plan.legs[0].length_m:.0f} m")
+
+        def _say(self, text: str) -> None:
+            print(f"[survey] {text}", flush=True)
+
+        def _send_pending(self) -> None:
+            if self.pending is not None and self.path_pub.get_subscription_count() >= 1:
+                leg = self.plan.legs[self.pending]
+                self.path_pub.publish(cv.waypoints_to_path(leg.waypoints))
+                self._say(f"leg {self.pending + 1} of {len(self.plan.legs)} sent: {leg.length_m:.0f} m")
+                self.pending = None
+
+        def _on_diag(self, msg) -> None:
+            super()._on_diag(msg)
+            for status in msg.status:
+                v = cv.diagnostic_values(status)
+                if status.name == "tfnmpc/guidance" and "stamp_ns" in v and "mode" in v:
+                    self.modes[int(v["stamp_ns"])] = v["mode"]  # nmpc, or plan / safe after a failed solve
+                if status.name == "tfnmpc/terrain_server" and int(float(v.get("rejected_paths", 0))) > self.rejected:
+                    self.rejected = int(float(v["rejected_paths"]))
+                    self.abort_reason = f"terrain_server rejected a leg: {status.message}"
+                if status.name != "tfnmpc/sim" or "legs_completed" not in v:
+                    continue
+                done, between = int(v["legs_completed"]), v.get("between_legs") == "True"
+                if not between and done < len(self.plan.legs) and done not in self.leg_starts:
+                    self.leg_starts[done] = int(v["leg_start_ns"])
+                for k in range(done):
+                    if k not in self.reported:
+                        self.reported.add(k)
+                        self._leg_done(k)
+                if between and done < len(self.plan.legs) and done not in self.sent:
+                    self.sent.add(done)
+                    self.pending = done
+
+        def _on_state(self, msg) -> None:
+            super()._on_state(msg)
+            k = max(self.leg_starts)
+            x, stamp = cv.odometry_to_state(msg)
+            if stamp >= self.leg_starts[k]:
+                self._progress(k, float(x[0]))
+
+        def _progress(self, k: int, p_x: float) -> None:
+            step = int(PROGRESS_STEPS * max(p_x, 0.0) / self.plan.legs[k].length_m)
+            if 0 < step < PROGRESS_STEPS and step > self.progress.get(k, 0):
+                self.progress[k] = step
+                bar = "#" * (2 * step) + "-" * (2 * (PROGRESS_STEPS - step))
+                self._say(f"leg {k + 1}/{len(self.plan.legs)} [{bar}] {100 * step // PROGRESS_STEPS} % "
+                          f"({time.monotonic() - self.t0:.0f} s)")
+
+        def _leg_done(self, k: int) -> None:
+            try:
+                m = leg_metrics_from(self.collector, self.leg_starts, k, self.plan, self.fits, self.config,
+                                     self.modes)
+            except (ValueError, KeyError) as exc:
+                self._say(f"leg {k + 1} done (no metrics yet: {exc})")
+                return
+            self._say(f"leg {k + 1}/{len(self.plan.legs)} done: clearance error RMS "
+                      f"{m['surveyed_clearance_error_rms_m']:.2f} m, within +-1 m {m['within_1m_dem_share']:.1%}, "
+                      f"+-2 m {m['within_2m_dem_share']:.1%}, min clearance {m['min_clearance_m']:.1f} m")
+
+    return SurveyDriver
+
+
+def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | None = None):
+    """Split the monitor's samples (at the command stamps) into one core LegTrack per leg (None for a
+    leg not flown); `modes` {stamp: guidance mode} marks the fallback commands."""
+    from ..core.mission.survey_metrics import LegTrack
+
+    out = []
+    for k in range(count):
+        start = leg_starts.get(k)
+        end = next((leg_starts[j] for j in range(k + 1, count) if j in leg_starts), None)
+        try:
+            stamps, x, u, st = collector.aligned(start, end) if start is not None else (None,) * 4
+        except ValueError:  # no state of this leg
+            stamps = None
+        if stamps is None:
+            out.append(None)
+            continue
+        fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in stamps[:-1]], dtype=bool)
+        out.append(LegTrack(t_s=stamps.astype(float) * 1e-9, x=x, u=u, solve_time_s=st, fallback=fb))
+    return out
+
+
+def leg_metrics_from(collector, leg_starts, k, plan, fits, config, modes=None) -> dict:
+    from ..core.mission.survey_metrics import leg_metrics
+
+    track = leg_tracks(collector, leg_starts, len(plan.legs), modes)[k]
+    if track is None:
+        raise ValueError(f"no samples of leg {k}")
+    return leg_metrics(track, fits[k], plan.legs[k].surveyed_from_m, plan.survey.clearance_m, config)
+
+
+def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, str]:
+    """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason)."""
+    from ..core.guidance.ocp import reference_altitude
+    from ..core.mission.survey_metrics import (
+        leg_metrics,
+        survey_failure,
+        survey_totals,
+        turn_arc,
+        turn_clearance,
+    )
+    from ..core.terrain.profile import dem_elevation_along
+    from ..plots.figures import fig_survey_map
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    s, h_c = plan.survey, plan.survey.clearance_m
+    legs, turns, map_legs, turn_paths, rows = [], [], [], [], []
+    for k, (leg, fit, track) in enumerate(zip(plan.legs, fits, tracks)):
+        if track is None:
+            break
+        m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config)
+        legs.append(dict(m, leg=k))
+        p_x = track.x[:, 0]
+        pts = fit.path.point_at(np.clip(p_x, 0.0, fit.model.length_m))
+        h_dem = dem_elevation_along(fit, p_x)
+        err = track.x[:, 1] - h_dem - h_c
+        map_legs.append((pts, err, str(k + 1)))
+        en = np.column_stack(plan.frame.forward(pts[:, 0], pts[:, 1]))
+        h_r = reference_altitude(p_x, fit.model.length_m, h_c, fit.model.coefficients)
+        for i in range(len(p_x)):
+            u = track.u[i] if i < len(track.u) else (math.nan, math.nan)
+            st = track.solve_time_s[i] * 1e3 if i < len(track.solve_time_s) else math.nan
+            rows.append([k, track.t_s[i], *track.x[i], h_r[i], h_dem[i], err[i], en[i, 0], en[i, 1], u[0], u[1], st])
+        if k + 1 < len(tracks) and tracks[k + 1] is not None:
+            nxt = plan.legs[k + 1]
+            d = np.diff(np.asarray(leg.vertices_m, dtype=float), axis=0)[-1]
+            t = turn_clearance(dem, plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d),
+                               float(tracks[k + 1].x[0, 1]), config.terrain.floor_corridor_m)
+            turns.append(dict(t, after_leg=k, altitude_m=float(tracks[k + 1].x[0, 1]),
+                              duration_s=float(tracks[k + 1].t_s[0] - track.t_s[-1])))
+            gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d), spacing_m=10.0)
+            turn_paths.append(np.column_stack([gx[:, 0], gy[:, 0]]))
+    if not legs:
+        return {}, "no leg was flown"
+    totals = survey_totals(legs, turns)
+    totals["legs"] = len(plan.legs)
+    why = survey_failure(totals, legs, turns, config.guidance.min_clearance_m)
+    report = {"survey": s.source, "legs_planned": len(plan.legs), "clearance_m": h_c,
+              "min_clearance_m": config.guidance.min_clearance_m, "totals": totals, "legs": legs, "turns": turns,
+              "passed": not why, "failure": why}
+    (out_dir / "survey_report.json").write_text(json.dumps(report, indent=2, default=float))
+    (out_dir / "survey_report.md").write_text(report_markdown(report))
+    with open(out_dir / "survey_ticks.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["leg", "t_s", "p_x_m", "h_m", "V_T_mps", "gamma_rad", "h_r_m", "h_dem_m", "clearance_error_m",
+                    "east_m", "north_m", "u1_n", "u2_n", "solve_time_ms"])
+        w.writerows(rows)
+    fig_survey_map(out_dir / "survey_map.png", dem, plan.frame, s.area, map_legs, turn_paths,
+                   title=f"Survey: {len(legs)} legs, h_c = {h_c:g} m; within +-1 m of h_c "
+                         f"{totals['within_1m_dem_share']:.0%}, +-2 m {totals['within_2m_dem_share']:.0%}")
+    return report, why
+
+
+def report_markdown(report: dict) -> str:
+    t = report["totals"]
+    lines = [f"# Survey report: {report['survey']}", "",
+             f"h_c = {report['clearance_m']:g} m, h_min = {report['min_clearance_m']:g} m; "
+             f"{t['legs_completed']} of {report['legs_planned']} legs, {t['surveyed_length_m'] / 1000:.2f} km surveyed, "
+             f"{t['flight_time_s']:.0f} s on the legs. Result: " + ("passed" if report["passed"] else f"FAILED: {report['failure']}"),
+             "", "| leg | length m | surveyed m | clr err RMS m | max m | within ±1 m | ±2 m | ±2 m of h_r | "
+             "min clearance m | failures | solve p99 ms |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for m in report["legs"]:
+        lines.append(f"| {m['leg'] + 1} | {m['length_m']:.0f} | {m['surveyed_length_m']:.0f} | "
+                     f"{m['surveyed_clearance_error_rms_m']:.2f} | {m['surveyed_clearance_error_max_m']:.2f} | "
+                     f"{m['within_1m_dem_share']:.1%} | {m['within_2m_dem_share']:.1%} | {m['within_2m_h_r_share']:.1%} | "
+                     f"{m['min_clearance_m']:.1f} | {m.get('solver_failures', 0)} | {m['solve_time_p99_ms']:.2f} |")
+    lines.append(f"| total | | {t['surveyed_length_m']:.0f} | {t['surveyed_clearance_error_rms_m']:.2f} | "
+                 f"{t['surveyed_clearance_error_max_m']:.2f} | {t['within_1m_dem_share']:.1%} | "
+                 f"{t['within_2m_dem_share']:.1%} | {t['within_2m_h_r_share']:.1%} | {t['min_clearance_m']:.1f} | | |")
+    if report["turns"]:
+        lines += ["", "| turn after leg | gap m | duration s | altitude m | highest DEM m | clearance m |",
+                  "|---|---|---|---|---|---|"]
+        for tr in report["turns"]:
+            lines.append(f"| {tr['after_leg'] + 1} | {tr['gap_m']:.0f} | {tr['duration_s']:.1f} | {tr['altitude_m']:.1f} | "
+                         f"{tr['max_dem_m']:.1f} | {tr['clearance_m']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    from . import launcher
+    from ..core.terrain.dem import DemError, load_dem
+    from ..core.mission.survey import SurveyError, lawnmower, load_survey
+    from ..core.terrain.profile import TerrainError, fit_terrain
+
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    cfg_dir = (args.config_dir or config_dir()).resolve()
+    survey_path = args.survey or cfg_dir / DEFAULT_SURVEY
+    try:
+        files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in launcher.PROCESSES
+                                              if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
+        config = load_config(files)
+        dem = load_dem(config.dem_path())
+        plan = lawnmower(load_survey(survey_path, dem), dem)
+        common, per_node = survey_parameters(plan, config)
+        # the configuration the nodes run with (survey_parameters), for the report
+        config = config.replace(guidance=dataclasses.replace(
+            config.guidance, clearance_m=plan.survey.clearance_m, min_clearance_m=plan.survey.min_clearance_m))
+        tp = config.terrain
+        fits = [fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m) for leg in plan.legs]
+    except (ConfigError, DemError, SurveyError, TerrainError) as exc:
+        print(f"tfnmpc survey: error: {exc}", file=sys.stderr)
+        return 2
+    bag, recorder = None, []
+    if not args.no_record:
+        bag = (args.bag_dir / time.strftime("survey_%Y%m%d-%H%M%S.mcap")).resolve()
+        bag.parent.mkdir(parents=True, exist_ok=True)
+        recorder = [("recorder", "tfnmpc_ros.bag.recorder", ["-p", f"output:={bag}"])]
+    processes = recorder + launcher.PROCESSES
+
+    def on_monitor(node) -> bool:
+        tracks = leg_tracks(node.collector, node.leg_starts, len(plan.legs), node.modes)
+        report, why = write_report(args.out, plan, fits, tracks, config, dem)
+        print((Path(args.out) / "survey_report.md").read_text() if report else "", flush=True)
+        if why:
+            print(f"[survey] FAILED: {why}", flush=True)
+        print(f"[survey] report in {args.out}" + (f", bag {bag}" if bag else ""), flush=True)
+        return not why
+
+    with tempfile.TemporaryDirectory(prefix="tfnmpc_survey_") as tmp:
+        overrides = Path(tmp) / "survey_overrides.yaml"
+        overrides.write_text(yaml.safe_dump(launcher.overrides_document(args, processes, common, per_node)))
+        commands = launcher.build_commands(args, processes, cfg_dir, overrides)
+        rc = launcher._run(args, commands, config, report_metrics=False,
+                           monitor_factory=make_driver(plan, fits, config), on_monitor=on_monitor)
+    return rc
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

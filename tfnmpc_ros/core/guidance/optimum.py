@@ -1,0 +1,94 @@
+"""Whole-path optimum: the best any guidance could do with the same model, cost, limits and floor.
+
+One NLP over the whole flight with the terrain fully known in advance (no receding horizon, no
+preview limit). It is the yardstick of the terrain-safe guidance: a causal guidance cannot beat it.
+
+Math names as in ocp.py. The grid is uniform, K intervals of dt = guidance.step_s, long enough to
+reach the end of the path at V_min: K = ceil(L / (V_min dt)) + 1 (0.8 V_min with the exact input
+constraints, exact_limits.py). The cost (eq 33, summed as in
+eq 34) runs over every interval, the reference held beyond the end of the path as in the guidance;
+the reported run stops at the first tick at or beyond L, like the closed loop. The floor is the whole
+profile as one table (f_0 = 0). The penalties, bounds and slack are those of the guidance, so a
+floor the vehicle cannot keep shows up as slack, not as an infeasible problem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..vehicle.exact_limits import limits_for
+from ..vehicle.point_mass import NU
+from .ocp import BUILD_LOCK, WEIGHT_FIELDS, Transcription, reference_altitude
+from ..params import Config
+from .trajectory import RunLog, initial_guidance_state
+from .solvers import IpoptSolver, SolverOptions
+
+
+_BUILT: dict = {}  # (problem key) -> (Transcription, nlpsol): a re-plan of the same path builds nothing
+_BUILT_MAX = 4
+
+
+def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_iterations: int):
+    """The NLP and its IPOPT solver, built once per problem shape and settings. h_c, h_min, the
+    weights, the terrain, the floor and x0 are parameters, so they are not part of the key."""
+    # h_c, h_min and the cost weights are NLP parameters: not part of the problem's shape
+    g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0,
+                            **{name: 1.0 for name in WEIGHT_FIELDS})
+    key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations)
+    with BUILD_LOCK:  # CasADi construction is not thread-safe (ocp.py)
+        if key not in _BUILT:
+            limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
+            tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits)
+            solver = IpoptSolver(tr.nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
+                                 SolverOptions(tolerance=tol, max_iterations=max_iterations, ipopt_warm_start=False))
+            while len(_BUILT) >= _BUILT_MAX:
+                _BUILT.pop(next(iter(_BUILT)))
+            _BUILT[key] = (tr, solver)
+        return _BUILT[key]
+
+
+def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterations: int = 3000,
+                       step_s: float | None = None, tol: float = 1e-8) -> tuple[RunLog, float]:
+    """Solve the whole flight offline: (RunLog like `run_closed_loop`, solver wall time in s).
+
+    `step_s` (default guidance.step_s) is the interval of the grid; the path plan (plan.py) uses a
+    coarse one."""
+    g = config.guidance
+    dt = g.step_s if step_s is None else float(step_s)
+    L = float(terrain.length_m)
+    # With the exact thrust limits the vehicle may trade the (soft) V_min for altitude on climbs; the
+    # grid then also covers a flight at 0.8 V_min.
+    V_grid = config.vehicle.min_speed_mps * (0.8 if g.input_constraints == "exact" else 1.0)
+    K = int(math.ceil(L / (V_grid * dt))) + 1
+    c = np.asarray(terrain.coefficients, dtype=float)
+    use_floor = g.floor_enabled and floor is not None
+    if g.floor_enabled and floor is None:
+        raise ValueError("the whole-path optimum with guidance.floor_enabled needs the floor profile")
+    nf = floor.values.size if use_floor else 0
+    tr, solver = _built(config, dt, K, c.size, nf, tol, max_iterations)
+    x0 = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
+    p = [x0, [L, g.clearance_m], c]
+    if use_floor:
+        p += [[0.0, floor.spacing_m, g.min_clearance_m], floor.values]
+    p = np.concatenate(p + [Transcription.weight_values(g)])
+    # Initial guess: fly at V_bar on the reference, lifted onto the floor where it lies below.
+    t = tr.t[1:]
+    p_x = x0[0] + config.vehicle.nominal_speed_mps * t
+    h = reference_altitude(p_x, L, g.clearance_m, c)
+    if use_floor:
+        h = np.maximum(h, floor.at(p_x) + g.min_clearance_m)
+    X = np.column_stack([p_x, h, np.full(K, config.vehicle.nominal_speed_mps),
+                         np.gradient(h, p_x)])
+    w0 = tr.join(np.zeros((K, NU)), X, np.zeros(K), np.zeros(K))
+    res = solver.solve(w0, p)
+    U, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
+    X_all = np.vstack([x0, Xs])
+    reached = np.flatnonzero(X_all[:, 0] >= L)
+    end = int(reached[0]) if reached.size else K
+    return RunLog(t=tr.t[:end + 1].copy(), x=X_all[:end + 1], u=U[:end].reshape(-1, NU),
+                  solve_time_s=np.full(end, np.nan), iterations=np.full(end, res.iterations),
+                  success=np.full(end, res.success), floor_slack_m=s[:end].copy(), status=[res.status] * end,
+                  reached_end=bool(reached.size)), res.time_s

@@ -1,0 +1,86 @@
+"""Path plan: a coarse whole-path optimum, flown once per path, that the receding-horizon guidance
+uses as the target of a terminal cost.
+
+Why: with Table 1's limits the vehicle pushes over along a radius of more than 1 km, so what it
+should do now depends on terrain far beyond any preview that fits in N = 20 intervals. The terrain
+along the path is known in advance (the terrain server sends all of it), so the best flight over the
+whole path can be computed once, on a coarse grid, and its state where the preview ends stands in for
+the cost-to-go the preview cannot see. The stage cost (eq 33), the limits and the floor inside the
+preview are unchanged; only the end of the preview is pulled towards the plan.
+
+Math names: t_P, X_P the plan's times and states [p_x, h, V_T, gamma]; x_T the terminal target.
+The target is taken from where the vehicle is, not from the clock: x_T is the plan's state one
+preview T after the plan passed the vehicle's downrange p_x,0. A vehicle that runs early or late
+(wind, a late start) so meets the plan's shape at the right place, with the plan's timing from there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..vehicle.point_mass import NX
+from ..params import Config
+
+__all__ = ["PlanProfile", "path_plan"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlanProfile:
+    """The plan's states X_P (K, 4) = [p_x, h, V_T, gamma] at times t_P (K,), p_x increasing."""
+
+    t: np.ndarray
+    x: np.ndarray
+    length_m: float
+    success: bool = True     # the plan's solver converged; the guidance ignores a plan that did not
+    status: str = ""
+
+    def __post_init__(self) -> None:
+        t = np.array(self.t, dtype=float).reshape(-1)
+        x = np.array(self.x, dtype=float).reshape(t.size, -1) if t.size else np.zeros((0, NX))
+        if t.size < 2 or x.shape[1] != NX:
+            raise ValueError(f"plan needs >= 2 states of {NX} values, got shape {x.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x))):
+            raise ValueError("plan times and states must be finite")
+        if np.any(np.diff(t) <= 0) or np.any(np.diff(x[:, 0]) <= 0):
+            raise ValueError("plan times and downrange must increase")
+        for name, a in (("t", t), ("x", x)):
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    def state_at(self, tau) -> np.ndarray:
+        """X_P at plan time tau (linear; beyond the end, straight on at the final state)."""
+        tau = float(tau)
+        if tau >= self.t[-1]:
+            x = self.x[-1].copy()
+            x[0] += x[2] * math.cos(x[3]) * (tau - self.t[-1])
+            return x
+        return np.array([np.interp(tau, self.t, self.x[:, i]) for i in range(NX)])
+
+    def target(self, p_x: float, horizon_s: float) -> np.ndarray:
+        """x_T: the plan's state `horizon_s` after it passed downrange p_x."""
+        tau0 = float(np.interp(p_x, self.x[:, 0], self.t, left=0.0, right=np.nan))
+        if not math.isfinite(tau0):  # beyond the plan's end
+            tau0 = self.t[-1] + (p_x - self.x[-1, 0]) / max(self.x[-1, 2], 1e-6)
+        return self.state_at(tau0 + horizon_s)
+
+
+def path_plan(config: Config, terrain, floor=None, clearance_m: float | None = None) -> PlanProfile:
+    """The whole-path optimum on a grid of guidance.plan_step_s, from the nominal entry
+    [0, h_t(0) + h_c, V_bar, 0] (h_c = clearance_m, default guidance.clearance_m), keeping
+    h_min + plan_margin_m above the floor."""
+    from .optimum import whole_path_optimum
+
+    g = config.guidance
+    h_c = g.clearance_m if clearance_m is None else float(clearance_m)
+    config = config.replace(guidance=dataclasses.replace(
+        g, clearance_m=h_c, min_clearance_m=g.min_clearance_m + g.plan_margin_m))
+    x0 = np.array([0.0, float(terrain.h_t(0.0)) + h_c, config.vehicle.nominal_speed_mps, 0.0])
+    log, _ = whole_path_optimum(config, terrain, floor if g.floor_enabled else None, x0=x0,
+                                step_s=g.plan_step_s, tol=1e-6, max_iterations=g.plan_max_iterations)
+    keep = np.concatenate([[True], np.diff(log.x[:, 0]) > 1e-9])  # V_T > 0; guard against round-off
+    return PlanProfile(t=log.t[keep], x=log.x[keep], length_m=float(terrain.length_m),
+                       success=bool(log.success.all()), status=log.status[0] if log.status else "")

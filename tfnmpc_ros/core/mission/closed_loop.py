@@ -1,0 +1,90 @@
+"""The ROS-free closed loop: a guidance controller flying a vehicle model along one path.
+
+Math names: x (model state), x_g = [p_x, h, V_T, gamma] (the state the guidance sees), u (N), dt (s).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from ..guidance.trajectory import RunLog, initial_guidance_state
+from ..params import Config
+from ..vehicle.simulator import Simulator, VehicleModel, make_model
+
+
+Controller = Callable[[float, np.ndarray], tuple]  # (t, x_g) -> (u, GuidanceSolution-like info)
+
+
+
+def run_closed_loop(config: Config, terrain, controller: Controller | None = None,
+                    model: VehicleModel | None = None, x0=None, end_m: float | None = None,
+                    floor=None) -> RunLog:
+    """Fly from x0 (default: paper's initial state) until p_x reaches the end of the path.
+
+    `terrain` is a TerrainModel (length_m, coefficients, h_t) and `floor` the clearance floor
+    (floor.FloorProfile; needed by the terrain-safe guidance). The default controller is a fresh
+    GuidanceOCP built from `config`, with the path plan of `terrain` and the guidance node's fallback
+    (core/guidance/fallback.py): a failed solve is never flown.
+    """
+    if controller is None:
+        from ..guidance.ocp import GuidanceOCP
+
+        from ..guidance.fallback import choose_command, usable_solution
+        from ..guidance.plan import path_plan
+
+        ocp = GuidanceOCP(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
+        plan = path_plan(config, terrain, floor) if config.guidance.plan_enabled else None
+        h_min = config.guidance.min_clearance_m
+        floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
+        last_good = [None, 0.0]  # the last good solution and its time, as the guidance node keeps them
+
+        def controller(t, x_g):
+            # As the guidance node (nodes/guidance.py): a failed solve is never flown; the last good
+            # solution's plan is, while it lasts, then the safe command, and the next solve cold starts.
+            sol = ocp.solve(x_g, terrain, floor=floor, plan=plan)
+            u, mode = choose_command(sol, usable_solution(sol, config.vehicle), last_good[0], t - last_good[1],
+                                     x_g, config.vehicle, config.guidance.step_s, floor_fn)
+            if mode == "nmpc":
+                last_good[:] = [sol, t]
+            else:
+                ocp.reset()
+                if mode == "safe":
+                    last_good[0] = None
+            if ocp.limits is not None:
+                u = np.asarray(ocp.limits.project(x_g, u), dtype=float)
+            return u, sol
+
+    model = model or make_model(config)
+    dt = config.guidance.step_s
+    sim = Simulator(model, dt, config.sim.substeps)
+    end_m = float(terrain.length_m if end_m is None else end_m)
+    x_g = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
+    x = model.initial_state(x_g)
+    measure = getattr(model, "measured_state", model.guidance_state)
+    extra_of = getattr(model, "extra_state", None)
+    extras = [] if extra_of is None else [extra_of(x)]
+    max_steps = int(math.ceil(config.sim.max_time_s / dt))
+    ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
+    slacks = []
+    for k in range(max_steps):
+        if xs[-1][0] >= end_m:
+            break
+        u, info = controller(k * dt, measure(x))
+        x = sim.advance(x, u, dt)
+        if extra_of is not None:
+            extras.append(extra_of(x))
+        us.append(np.asarray(u, dtype=float))
+        times.append(getattr(info, "solve_time_s", float("nan")))
+        iters.append(getattr(info, "iterations", -1))
+        oks.append(bool(getattr(info, "success", True)))
+        status.append(str(getattr(info, "status", "")))
+        slacks.append(float(getattr(info, "floor_slack_max_m", 0.0)))
+        ts.append((k + 1) * dt)
+        xs.append(model.guidance_state(x))
+    return RunLog(t=np.array(ts), x=np.array(xs), u=np.array(us).reshape(-1, 2),
+                  solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
+                  floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
+                  extra=np.array(extras) if extra_of is not None else None)

@@ -1,0 +1,162 @@
+"""Run metrics, one definition for every run: pure-core closed loop, ROS runs, runs read from a bag.
+
+All inputs are plain arrays sampled at the guidance ticks, so any source can be measured alike.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# A command within this fraction of the bound range of a bound counts as "on the bound".
+ON_BOUND_REL = 1e-6
+# A value beyond a bound by more than this (N or m/s) is a violation.
+VIOLATION_TOL = 1e-6
+# The mine-detection sensor's altitude tolerance: the share of the path flown within this of h_r.
+SENSOR_BAND_M = 2.0
+
+
+def _pct(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if values.size else float("nan")
+
+
+def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
+                    clearance_m: float | None = None, min_clearance_m: float | None = None,
+                    floor_slack_m=None) -> dict:
+    """Metrics of a run.
+
+    p_x, h, V_T, h_r, h_dem: (K+1,) at the ticks (h_r the reference, h_dem the true DEM elevation
+    under the vehicle); u: (K, 2) commands; solve_time_s: (K,) (NaN where unknown); min_clearance_m:
+    h_min, the clearance above the true DEM below which a tick counts as unsafe; floor_slack_m: (K,)
+    largest floor slack of each solve, if known.
+    """
+    p_x, h, V_T, h_r, h_dem = (np.asarray(a, dtype=float).reshape(-1) for a in (p_x, h, V_T, h_r, h_dem))
+    u = np.asarray(u, dtype=float).reshape(-1, 2)
+    u_lo, u_hi = np.asarray(u_lo, dtype=float), np.asarray(u_hi, dtype=float)
+    err = np.abs(h - h_r)
+    span = u_hi - u_lo
+    on_bound = (u - u_lo <= ON_BOUND_REL * span) | (u_hi - u <= ON_BOUND_REL * span)
+    u_violation = np.maximum(np.max(u_lo - u, initial=0.0), np.max(u - u_hi, initial=0.0))
+    v_violation = max(0.0, V_min - float(np.min(V_T)))
+    times = np.asarray(solve_time_s, dtype=float).reshape(-1)
+    times = times[np.isfinite(times)]
+    clearance = h - h_dem
+    metrics = {
+        "steps": int(u.shape[0]),
+        "distance_m": float(p_x[-1] - p_x[0]) if p_x.size else 0.0,
+        "altitude_error_rms_m": float(np.sqrt(np.mean(err ** 2))),
+        "altitude_error_p95_m": _pct(err, 95),
+        "altitude_error_max_m": float(np.max(err)),
+        "min_clearance_m": float(np.min(clearance)),
+        "speed_min_mps": float(np.min(V_T)),
+        "speed_max_mps": float(np.max(V_T)),
+        "on_bound_fraction": float(np.mean(np.any(on_bound, axis=1))) if u.size else 0.0,
+        "on_bound_fraction_u1": float(np.mean(on_bound[:, 0])) if u.size else 0.0,
+        "on_bound_fraction_u2": float(np.mean(on_bound[:, 1])) if u.size else 0.0,
+        "max_input_violation_n": float(u_violation),
+        "max_speed_violation_mps": float(v_violation),
+        "bound_violated": bool(u_violation > VIOLATION_TOL or v_violation > VIOLATION_TOL),
+        "solve_time_median_ms": _pct(times, 50) * 1e3,
+        "solve_time_p99_ms": _pct(times, 99) * 1e3,
+        "solve_time_max_ms": float(np.max(times)) * 1e3 if times.size else float("nan"),
+    }
+    # Share of the distance flown (not of the ticks) with |h - h_r| <= SENSOR_BAND_M: each tick
+    # interval counts with its downrange length, as within the band when both ends are.
+    dp = np.abs(np.diff(p_x))
+    inside = (err[:-1] <= SENSOR_BAND_M) & (err[1:] <= SENSOR_BAND_M)
+    metrics["within_2m_share"] = float(np.sum(dp * inside) / np.sum(dp)) if np.sum(dp) > 0 else float("nan")
+    metrics["below_terrain"] = bool(np.min(clearance) < 0.0)
+    if clearance_m is not None:
+        metrics["clearance_error_rms_m"] = float(np.sqrt(np.mean((clearance - clearance_m) ** 2)))
+    if min_clearance_m is not None:
+        metrics["min_clearance_floor_m"] = float(min_clearance_m)
+        metrics["steps_below_h_min"] = int(np.sum(clearance < min_clearance_m))
+    if floor_slack_m is not None:
+        slack = np.asarray(floor_slack_m, dtype=float)
+        metrics["floor_slack_max_m"] = float(np.max(slack, initial=0.0))
+    return metrics
+
+
+def unsafe(metrics: dict) -> str:
+    """Why the run is a failure for terrain safety ('' if it is not): below the DEM or below h_min."""
+    if metrics.get("below_terrain"):
+        return f"the vehicle went below the terrain (minimum clearance {metrics['min_clearance_m']:.2f} m)"
+    if metrics.get("steps_below_h_min", 0) > 0:
+        return (f"the vehicle went below the minimum clearance h_min = {metrics['min_clearance_floor_m']} m "
+                f"on {metrics['steps_below_h_min']} ticks (minimum {metrics['min_clearance_m']:.2f} m)")
+    return ""
+
+
+def constrained_inputs(config, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(values, lower, upper) the bound metrics measure: u and eq (26)-(27) with the paper's input
+    constraints; with guidance.input_constraints = "exact" the thrusts T(x_k, u_k) at the logged
+    states x (K+1 or K rows) against Table 1's limits (exact_limits.py)."""
+    from ..vehicle.point_mass import input_bounds
+
+    u = np.asarray(u, dtype=float).reshape(-1, 2)
+    if config.guidance.input_constraints != "exact":
+        u_lo, u_hi = input_bounds(config.vehicle)
+        return u, u_lo, u_hi
+    from ..vehicle.exact_limits import ExactThrustLimits
+
+    lim = ExactThrustLimits(config.vehicle, config.aero, config.truth.pitch_offset_rad)
+    T = lim.thrusts(np.asarray(x, dtype=float)[:len(u)], u) if len(u) else np.zeros((0, 2))
+    return T, lim.T_lo, lim.T_hi
+
+
+def metrics_for_run(log, fit, config) -> dict:
+    """Metrics of a core RunLog flown over TerrainFit `fit` with Config `config`.
+
+    With guidance.input_constraints = "exact" the bound metrics (on bound, violation) are those of
+    the thrusts T(x, u) at the logged state against Table 1's limits, not of u against eq (26)-(27).
+    With state noise the guidance saw another state, so its thrusts can differ from these."""
+    from ..guidance.ocp import reference_altitude
+    from ..terrain.profile import dem_elevation_along
+
+    p_x = log.x[:, 0]
+    h_r = reference_altitude(p_x, fit.model.length_m, config.guidance.clearance_m, fit.model.coefficients)
+    u, u_lo, u_hi = constrained_inputs(config, log.x, log.u)
+    m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, dem_elevation_along(fit, p_x),
+                        log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
+                        clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
+                        floor_slack_m=getattr(log, "floor_slack_m", None))
+    m["solver_failures"] = int(np.sum(~np.asarray(log.success, dtype=bool)))
+    m["reached_end"] = bool(log.reached_end)
+    m["flight_time_s"] = float(log.t[-1])
+    return m
+
+
+_LABELS = [
+    ("distance_m", "distance flown", "m", "{:.1f}"),
+    ("flight_time_s", "flight time", "s", "{:.1f}"),
+    ("steps", "guidance steps", "", "{}"),
+    ("altitude_error_rms_m", "|h - h_r| RMS", "m", "{:.3f}"),
+    ("altitude_error_p95_m", "|h - h_r| p95", "m", "{:.3f}"),
+    ("altitude_error_max_m", "|h - h_r| max", "m", "{:.3f}"),
+    ("min_clearance_m", "min clearance above DEM", "m", "{:.2f}"),
+    ("steps_below_h_min", "ticks below h_min", "", "{}"),
+    ("floor_slack_max_m", "max floor slack", "m", "{:.3f}"),
+    ("within_2m_share", "path within +-2 m of h_r", "", "{:.1%}"),
+    ("speed_min_mps", "V_T min", "m/s", "{:.3f}"),
+    ("speed_max_mps", "V_T max", "m/s", "{:.3f}"),
+    ("on_bound_fraction", "steps with u on a bound", "", "{:.1%}"),
+    ("max_input_violation_n", "max input-bound violation", "N", "{:.2e}"),
+    ("max_speed_violation_mps", "max V_T-bound violation", "m/s", "{:.2e}"),
+    ("bound_violated", "any bound violated", "", "{}"),
+    ("solver_failures", "solver failures", "", "{}"),
+    ("solve_time_median_ms", "solve time median", "ms", "{:.2f}"),
+    ("solve_time_p99_ms", "solve time p99", "ms", "{:.2f}"),
+    ("reached_end", "reached end of path", "", "{}"),
+]
+
+
+def format_metrics(metrics: dict) -> str:
+    """Human-readable table of the metrics that are present."""
+    lines = []
+    for key, label, unit, fmt in _LABELS:
+        if key in metrics:
+            value = metrics[key]
+            text = fmt.format(value) if not (isinstance(value, float) and math.isnan(value)) else "n/a"
+            lines.append(f"  {label:<28} {text:>12} {unit}")
+    return "\n".join(lines)

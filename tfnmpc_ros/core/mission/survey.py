@@ -1,0 +1,255 @@
+"""Survey of an area: its description, validation, and the lawnmower legs over it (issue 11).
+
+Math names (all horizontal, metres, in the local ENU frame of the DEM about the area's centre,
+dem.LocalFrame):
+  A            the area: a simple polygon (no self-intersection), vertices A_j in either order
+  psi          line heading: direction of the legs, degrees clockwise from north (0 = north, 90 = east)
+  t, n         unit vector along the legs [sin psi, cos psi] and across them [cos psi, -sin psi]
+  u, w         coordinates along (t) and across (n) the legs: u = r . t, w = r . n
+  d            line spacing; leg k lies on w_k = w_min + d/2 + k d (w_min, w_max the area's extent in w)
+  legs         the intervals of each line w_k inside A (a concave area can give several per line),
+               flown in order of k, alternating direction (boustrophedon)
+
+A survey YAML document (`load_survey`) has one mapping `survey:` with
+  area:             {polygon: [[x, y], ...]} or {rectangle: {center: [x, y], width_m, length_m}}
+                    (a rectangle's length lies along the line heading)
+  coordinates:      dem (the DEM's CRS, default) or lonlat; lonlat needs a geographic DEM
+  line_heading_deg, line_spacing_m, clearance_m, min_clearance_m, speed_mps
+  turn:             climb_and_hold (the only transition: climb to the next leg's entry height, hold)
+  lead_in_m:        straight run before each leg's first surveyed metre (default 100), so the
+                    guidance is settled when the sensor's stretch begins
+Every error names the file and the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..terrain.dem import Dem, LocalFrame
+
+TURNS = ("climb_and_hold",)
+MAX_LEGS = 500
+
+
+class SurveyError(ValueError):
+    """An unusable survey description (names the file and field)."""
+
+
+@dataclass(frozen=True)
+class Survey:
+    area: np.ndarray                 # (K, 2) polygon in DEM coordinates
+    line_heading_deg: float
+    line_spacing_m: float
+    clearance_m: float = 30.0
+    min_clearance_m: float = 10.0
+    speed_mps: float = 25.0
+    turn: str = "climb_and_hold"
+    lead_in_m: float = 100.0
+    source: str = "survey"
+
+    def __post_init__(self) -> None:
+        s = self.source
+        A = np.asarray(self.area, dtype=float)
+        if A.ndim != 2 or A.shape[1] != 2 or A.shape[0] < 3:
+            raise SurveyError(f"{s}: area needs >= 3 vertices [x, y], got shape {A.shape}")
+        if not np.all(np.isfinite(A)):
+            raise SurveyError(f"{s}: area vertices must be finite, got {A.tolist()}")
+        for name, lo in (("line_spacing_m", 0.0), ("clearance_m", 0.0), ("speed_mps", 0.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
+                raise SurveyError(f"{s}: {name} must be > {lo:g}, got {v!r}")
+        for name in ("min_clearance_m", "lead_in_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise SurveyError(f"{s}: {name} must be >= 0, got {v!r}")
+        if not math.isfinite(self.line_heading_deg):
+            raise SurveyError(f"{s}: line_heading_deg must be finite, got {self.line_heading_deg!r}")
+        if self.turn not in TURNS:
+            raise SurveyError(f"{s}: turn must be one of {TURNS}, got {self.turn!r}")
+        crossing = _self_intersection(A)
+        if crossing is not None:
+            i, j = crossing
+            raise SurveyError(f"{s}: area polygon intersects itself (edge {i} crosses edge {j})")
+        object.__setattr__(self, "area", A)
+
+
+@dataclass(frozen=True)
+class SurveyLeg:
+    index: int
+    waypoints: np.ndarray   # (2, 2) start, end in DEM coordinates (lead-in included)
+    vertices_m: np.ndarray  # (2, 2) the same in the survey's local ENU frame
+    surveyed_from_m: float  # along-leg distance where the surveyed stretch starts (= lead-in)
+    length_m: float
+
+
+@dataclass(frozen=True)
+class SurveyPlan:
+    survey: Survey
+    frame: LocalFrame
+    legs: list = field(default_factory=list)
+
+    @property
+    def surveyed_length_m(self) -> float:
+        return float(sum(leg.length_m - leg.surveyed_from_m for leg in self.legs))
+
+
+def climb_and_hold(end_en, start_en, x_end, h_entry_m: float) -> tuple[float, float, np.ndarray]:
+    """The `climb_and_hold` turn from a leg's end (E, N) to the next leg's start (E, N), map frame: a
+    half circle whose diameter joins them, flown level at the higher of the altitude reached and the
+    next leg's entry height h_entry_m (h_t(0) + h_c), at the speed reached (x_end = [p_x, h, V_T, gamma]
+    at the end). Returns (gap_m, duration_s, x_0 of the next leg = [0, h_turn, V_T, 0])."""
+    gap_m = float(np.linalg.norm(np.asarray(start_en, dtype=float) - np.asarray(end_en, dtype=float)))
+    V_T = max(float(x_end[2]), 1.0)
+    h_turn = max(float(x_end[1]), float(h_entry_m))
+    return gap_m, 0.5 * math.pi * gap_m / V_T, np.array([0.0, h_turn, V_T, 0.0])
+
+
+def _segments_cross(p1, p2, q1, q2) -> bool:
+    def orient(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
+    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0 not in (d1, d2, d3, d4):
+        return True
+
+    def on(a, b, c):  # c on segment ab, given collinear
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    return any(d == 0 and on(a, b, c) for d, a, b, c in
+               ((d1, q1, q2, p1), (d2, q1, q2, p2), (d3, p1, p2, q1), (d4, p1, p2, q2)))
+
+
+def _self_intersection(A: np.ndarray):
+    """(i, j) of the first two non-adjacent edges that touch or cross, else None (O(K^2))."""
+    K = len(A)
+    edges = [(A[i], A[(i + 1) % K]) for i in range(K)]
+    for i in range(K):
+        for j in range(i + 1, K):
+            if j == i + 1 or (i == 0 and j == K - 1):
+                continue  # neighbours share a vertex
+            if _segments_cross(*edges[i], *edges[j]):
+                return i, j
+    return None
+
+
+def rectangle(center, width_m: float, length_m: float, heading_deg: float, frame: LocalFrame) -> np.ndarray:
+    """Corners (DEM coordinates) of a rectangle whose length runs along heading_deg."""
+    psi = math.radians(heading_deg)
+    t, n = np.array([math.sin(psi), math.cos(psi)]), np.array([math.cos(psi), -math.sin(psi)])
+    ce, cn = frame.forward(center[0], center[1])
+    c = np.array([float(ce), float(cn)])
+    corners = [c + a * 0.5 * length_m * t + b * 0.5 * width_m * n for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    x, y = frame.inverse(*np.array(corners).T)
+    return np.column_stack([x, y])
+
+
+def lawnmower(survey: Survey, dem: Dem) -> SurveyPlan:
+    """The legs of module docstring over `dem`; checks that the area and every leg lie on the DEM."""
+    s = survey.source
+    xmin, xmax, ymin, ymax = dem.extent
+    A = survey.area
+    outside = np.flatnonzero((A[:, 0] < xmin) | (A[:, 0] > xmax) | (A[:, 1] < ymin) | (A[:, 1] > ymax))
+    if outside.size:
+        raise SurveyError(f"{s}: area vertex {int(outside[0])} {A[outside[0]].tolist()} is outside the DEM "
+                          f"{dem.source} ({dem._describe_extent()})")
+    cx, cy = A.mean(axis=0)
+    frame = dem.local_frame(cx, cy)
+    e, nn = frame.forward(A[:, 0], A[:, 1])
+    P = np.column_stack([e, nn])
+    psi = math.radians(survey.line_heading_deg)
+    t, n = np.array([math.sin(psi), math.cos(psi)]), np.array([math.cos(psi), -math.sin(psi)])
+    u, w = P @ t, P @ n
+    d = survey.line_spacing_m
+    count = int(math.floor((w.max() - w.min()) / d))
+    if count < 1:
+        raise SurveyError(f"{s}: the area is {w.max() - w.min():.1f} m wide across the line heading, less "
+                          f"than one line_spacing_m = {d} m: no leg fits")
+    if count > MAX_LEGS:
+        raise SurveyError(f"{s}: {count} legs at line_spacing_m = {d} m (more than {MAX_LEGS})")
+    legs = []
+    offset = 0.5 * ((w.max() - w.min()) - (count - 1) * d)  # centre the lines in the area
+    for k in range(count):
+        w_k = w.min() + offset + k * d
+        for a, b in _intervals(u, w, w_k):
+            if len(legs) % 2:
+                a, b = b, a  # boustrophedon: every other leg flown back
+            direction = 1.0 if b > a else -1.0
+            start_u = a - direction * survey.lead_in_m
+            ends = np.array([start_u * t + w_k * n, b * t + w_k * n])
+            x, y = frame.inverse(ends[:, 0], ends[:, 1])
+            wp = np.column_stack([x, y])
+            bad = np.flatnonzero((wp[:, 0] < xmin) | (wp[:, 0] > xmax) | (wp[:, 1] < ymin) | (wp[:, 1] > ymax))
+            if bad.size:
+                raise SurveyError(f"{s}: leg {len(legs)} (with lead_in_m = {survey.lead_in_m}) leaves the DEM at "
+                                  f"{wp[bad[0]].tolist()}")
+            legs.append(SurveyLeg(index=len(legs), waypoints=wp, vertices_m=ends,
+                                  surveyed_from_m=survey.lead_in_m, length_m=abs(b - a) + survey.lead_in_m))
+    return SurveyPlan(survey=survey, frame=frame, legs=legs)
+
+
+def _intervals(u: np.ndarray, w: np.ndarray, w_k: float) -> list[tuple[float, float]]:
+    """Intervals of the line w = w_k inside the polygon (u, w), as (u_a, u_b) with u_a < u_b."""
+    K = len(u)
+    hits = []
+    for i in range(K):
+        j = (i + 1) % K
+        if (w[i] > w_k) != (w[j] > w_k):  # half-open rule: a vertex on the line counts once
+            hits.append(u[i] + (w_k - w[i]) * (u[j] - u[i]) / (w[j] - w[i]))
+    hits.sort()
+    return [(hits[m], hits[m + 1]) for m in range(0, len(hits) - 1, 2) if hits[m + 1] - hits[m] > 1e-6]
+
+
+def load_survey(path, dem: Dem) -> Survey:
+    """A Survey from a YAML file (module docstring); `dem` resolves rectangles and lon/lat."""
+    from ..params import read_yaml
+
+    path = Path(path)
+    doc = read_yaml(path, "the survey", SurveyError)
+    if not isinstance(doc, dict) or not isinstance(doc.get("survey"), dict):
+        raise SurveyError(f"{path}: needs a mapping 'survey:' at the top")
+    s = dict(doc["survey"])
+    src = f"{path}: survey"
+    known = {"area", "coordinates", "line_heading_deg", "line_spacing_m", "clearance_m", "min_clearance_m",
+             "speed_mps", "turn", "lead_in_m"}
+    unknown = sorted(set(s) - known)
+    if unknown:
+        raise SurveyError(f"{src}: unknown field(s) {unknown} (known: {sorted(known)})")
+    for name in ("area", "line_heading_deg", "line_spacing_m"):
+        if name not in s:
+            raise SurveyError(f"{src}: field '{name}' is missing")
+    coords = s.pop("coordinates", "dem")
+    if coords not in ("dem", "lonlat"):
+        raise SurveyError(f"{src}.coordinates must be dem or lonlat, got {coords!r}")
+    if coords == "lonlat" and not dem.geographic:
+        raise SurveyError(f"{src}.coordinates = lonlat needs a geographic DEM; {dem.source} is projected "
+                          f"({dem.crs}): give the area in the DEM's CRS")
+    area = s.pop("area")
+    numbers = {}
+    for name in ("line_heading_deg", "line_spacing_m", "clearance_m", "min_clearance_m", "speed_mps", "lead_in_m"):
+        if name in s:
+            try:
+                numbers[name] = float(s.pop(name))
+            except (TypeError, ValueError):
+                raise SurveyError(f"{src}.{name} must be a number, got {doc['survey'][name]!r}") from None
+    if not isinstance(area, dict) or len(area) != 1 or next(iter(area)) not in ("polygon", "rectangle"):
+        raise SurveyError(f"{src}.area must be {{polygon: [[x, y], ...]}} or {{rectangle: {{center, width_m, "
+                          f"length_m}}}}, got {area!r}")
+    try:
+        if "polygon" in area:
+            vertices = np.array(area["polygon"], dtype=float)
+        else:
+            r = area["rectangle"]
+            for name in ("width_m", "length_m"):
+                if not float(r[name]) > 0:
+                    raise SurveyError(f"{src}.area.rectangle.{name} must be > 0, got {r[name]!r}")
+            frame = dem.local_frame(float(r["center"][0]), float(r["center"][1]))
+            vertices = rectangle(r["center"], float(r["width_m"]), float(r["length_m"]),
+                                 numbers["line_heading_deg"], frame)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise SurveyError(f"{src}.area is malformed: {exc!r}") from None
+    return Survey(area=vertices, source=src, **numbers, **s)

@@ -1,0 +1,196 @@
+"""Guidance settings: the paper's Table 2, the terrain-safe extensions and the solver back-ends."""
+
+from __future__ import annotations
+
+import math
+import dataclasses
+from dataclasses import dataclass
+
+from .base import ConfigError, _positive, param
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    """Table 2 of the paper plus the terrain-safe extensions and solver settings.
+
+    Time grid of the horizon: `fine_steps` intervals of `step_s` (the command period), then
+    `horizon_steps - fine_steps` intervals of `coarse_step_s`. `fine_steps = horizon_steps` is the
+    paper's uniform grid. The clearance floor (h >= h_floor + min_clearance_m on every predicted state)
+    and the V_T >= V_min bound are soft: exact penalties on slack variables (ocp.py).
+    """
+
+    SECTION = "guidance"
+    step_s: float = param(0.1, 'discretisation interval dt = command period (s), > 0', lo=0.0, hi=10.0)
+    horizon_steps: int = param(20, 'horizon length N (intervals)', lo=1, hi=1000)
+    clearance_m: float = param(
+        30.0,
+        'clearance h_c above the terrain model (m), h_r = h_t + h_c, eq (32). One source: '
+        "terrain_server's value, sent in /tfnmpc/terrain_model; settable in flight on terrain_server",
+        lo=0.0, hi=10000.0, dynamic=True)
+    fine_steps: int = param(
+        8,
+        'horizon intervals of step_s before the coarse ones (fine_steps = horizon_steps: uniform grid)',
+        lo=1, hi=1000)
+    coarse_step_s: float = param(
+        1.25,
+        'length of the later horizon intervals (s), >= step_s',
+        lo=0.0, hi=100.0)
+    floor_enabled: bool = param(
+        True,
+        'clearance floor h >= floor + min_clearance_m on the predicted states (soft)')
+    min_clearance_m: float = param(
+        10.0,
+        'h_min: smallest allowed height above the true terrain floor (m); settable in flight',
+        lo=0.0, hi=10000.0, dynamic=True)
+    # Exact penalty on the floor slack s (m) and the speed slack v (m/s), per stage, scaled like the
+    # stage cost by interval length / step_s: w_l1 * s + w_l2 * s^2.
+    floor_weight_l1: float = param(
+        1000.0,
+        'exact-penalty weight on the floor slack (per m)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    floor_weight_l2: float = param(
+        100.0,
+        'quadratic penalty weight on the floor slack (per m^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    speed_weight_l1: float = param(
+        10000.0,
+        'exact-penalty weight on the V_min slack (per m/s)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    speed_weight_l2: float = param(
+        100.0,
+        'quadratic penalty weight on the V_min slack (per (m/s)^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    # Floor samples the solver sees: a window of this many terrain.floor_spacing_m samples that
+    # starts just behind the vehicle (the last slot holds the maximum of the rest of the path).
+    floor_window_points: int = param(
+        128,
+        'floor samples the solver sees (window along the path)',
+        lo=2, hi=100000)
+    # Path plan (core/guidance/plan.py): a coarse whole-path optimum flown once per path; its state at the end
+    # of the preview is the target of a terminal cost (the cost-to-go the preview cannot see).
+    plan_enabled: bool = param(
+        True,
+        'terminal cost towards a coarse whole-path plan of the path (core/guidance/plan.py)')
+    plan_step_s: float = param(
+        1.0,
+        'interval of the whole-path plan (s)',
+        lo=0.0, hi=100.0)
+    plan_max_iterations: int = param(
+        1000,
+        'iteration limit of the plan solve (IPOPT); a plan that does not converge is not used',
+        lo=1, hi=100000)
+    plan_margin_m: float = param(
+        2.0,
+        'the plan keeps this much above h_min, so tracking it never leans on the floor (m)',
+        lo=0.0, hi=1000.0)
+    plan_weight_downrange: float = param(
+        100.0,
+        'terminal weight on (p_x,N - p_x,plan)^2 (per m^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    plan_weight_altitude: float = param(
+        1000.0,
+        'terminal weight on (h_N - h_plan)^2 (per m^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    plan_weight_flight_path: float = param(
+        100000.0,
+        'terminal weight on (gamma_N - gamma_plan)^2 (per rad^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    plan_weight_speed: float = param(
+        1.0,
+        'terminal weight on (V_N - V_plan)^2 (per (m/s)^2)',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    # Beyond these deviations each terminal term grows linearly (its pull is bounded by 2 W delta).
+    plan_scale_downrange_m: float = param(
+        10.0, 'deviation of p_x,N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
+    plan_scale_altitude_m: float = param(
+        5.0, 'deviation of h_N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
+    plan_scale_speed_mps: float = param(
+        2.0, 'deviation of V_N beyond which its terminal cost grows linearly (m/s)', lo=0.0, hi=1e6, dynamic=True)
+    plan_scale_flight_path_rad: float = param(
+        0.05, 'deviation of gamma_N beyond which its terminal cost grows linearly (rad)', lo=0.0, hi=10.0,
+        dynamic=True)
+    weight_speed: float = param(
+        0.01,
+        'cost weight w_VT on (V_T - V_bar)^2, eq (33), Table 2',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    weight_altitude: float = param(
+        1.0,
+        'cost weight w_h on (h - h_r)^2, eq (33), Table 2',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    weight_u1: float = param(
+        0.0016,
+        'cost weight w_u1 on u1^2, eq (33), Table 2',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    weight_u2: float = param(
+        0.0016,
+        'cost weight w_u2 on u2^2, eq (33), Table 2',
+        lo=0.0, hi=1000000000.0, dynamic=True)
+    # The OCP has this many + 1 cosine-coefficient parameter slots; smaller fits are zero-padded,
+    # so a re-fit never rebuilds the solver.
+    max_terrain_order: int = param(
+        63,
+        'cosine-coefficient slots of the NLP minus one (fits up to this order n)',
+        lo=0, hi=1000)
+    # core/guidance/solvers.py. sqp's C code is compiled on first use and cached (README "Solver back-ends").
+    solver: str = param("sqp", 'NLP solver: sqp (converged SQP on compiled C code), rti (one SQP '
+                        'iteration per tick, converged safe start) or ipopt (the reference)')
+    tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0)
+    max_iterations: int = param(200, 'iteration limit of IPOPT (max_iter) and of the SQP', lo=1, hi=100000)
+
+    # Input constraints: "paper" = the box bounds on u of eq (26)-(27); "exact" = the rotor thrusts
+    # T_R, T_F themselves within Table 1's limits through eq (14)-(15) at each predicted state, with
+    # the attitude held and D, L from the aero model (core/vehicle/exact_limits.py; uses the aero.* section).
+    input_constraints: str = param("paper", 'input constraints: paper (box on u, eq 26-27) or exact '
+                                   '(T_R, T_F within limits through eq 14-15)')
+
+    SOLVERS = ("ipopt", "sqp", "rti")  # core/guidance/solvers.py back-ends
+    INPUT_CONSTRAINTS = ("paper", "exact")
+
+    def __post_init__(self) -> None:
+        _positive(self, "step_s", "clearance_m", "tolerance", "coarse_step_s", "plan_step_s", "plan_scale_downrange_m",
+                  "plan_scale_altitude_m", "plan_scale_speed_mps", "plan_scale_flight_path_rad")
+        for name in ("horizon_steps", "max_iterations", "plan_max_iterations"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"guidance.{name} must be >= 1, got {getattr(self, name)}")
+        if self.max_terrain_order < 0:
+            raise ConfigError(f"guidance.max_terrain_order must be >= 0, got {self.max_terrain_order}")
+        if not 1 <= self.fine_steps <= self.horizon_steps:
+            raise ConfigError(f"guidance.fine_steps must be in [1, guidance.horizon_steps = "
+                              f"{self.horizon_steps}], got {self.fine_steps}")
+        if self.coarse_step_s < self.step_s:
+            raise ConfigError(f"guidance.coarse_step_s ({self.coarse_step_s}) must be >= guidance.step_s "
+                              f"({self.step_s})")
+        if self.floor_window_points < 2:
+            raise ConfigError(f"guidance.floor_window_points must be >= 2, got {self.floor_window_points}")
+        if not (math.isfinite(self.min_clearance_m) and self.min_clearance_m >= 0):
+            raise ConfigError(f"guidance.min_clearance_m must be finite and >= 0, got {self.min_clearance_m!r}")
+        for name in ("weight_speed", "weight_altitude", "weight_u1", "weight_u2", "floor_weight_l1",
+                     "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange", "plan_weight_altitude",
+                     "plan_weight_flight_path", "plan_weight_speed", "plan_margin_m"):
+            w = getattr(self, name)
+            if not (math.isfinite(w) and w >= 0):
+                raise ConfigError(f"guidance.{name} must be finite and >= 0, got {w!r}")
+        if self.solver not in self.SOLVERS:
+            raise ConfigError(f"guidance.solver must be one of {self.SOLVERS}, got {self.solver!r}")
+        if self.input_constraints == "exact" and self.solver != "ipopt":
+            # measured: sqpmethod + qrqp do not converge on the nonlinear thrust rows (README)
+            raise ConfigError(f"guidance.input_constraints = exact needs guidance.solver = ipopt, got "
+                              f"{self.solver!r} (config/exact_constraints.yaml sets both)")
+        if self.input_constraints not in self.INPUT_CONSTRAINTS:
+            raise ConfigError(f"guidance.input_constraints must be one of {self.INPUT_CONSTRAINTS}, "
+                              f"got {self.input_constraints!r}")
+
+    def paper_design(self) -> "GuidanceParams":
+        """These settings with the paper's own design: a uniform grid, no floor, no path plan, solved by
+        IPOPT (the reference solver) (config/paper.yaml)."""
+        return dataclasses.replace(self, fine_steps=self.horizon_steps, floor_enabled=False, plan_enabled=False,
+                                   solver="ipopt")
+
+    def interval_lengths(self) -> tuple[float, ...]:
+        """dt_0 .. dt_{N-1} of the horizon grid (s)."""
+        n_fine = self.fine_steps
+        return (self.step_s,) * n_fine + (self.coarse_step_s,) * (self.horizon_steps - n_fine)
+
+    @property
+    def preview_s(self) -> float:
+        return float(sum(self.interval_lengths()))

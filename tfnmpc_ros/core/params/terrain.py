@@ -1,0 +1,77 @@
+"""Terrain settings: the DEM, the horizontal path, the fit (M, n) and the clearance floor."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from .base import DEFAULT_DEM_FILE, ConfigError, _positive, config_dir, param
+
+# Default 2.7 km path over the bundled DEM (lon, lat pairs in EPSG:4326), see config/README.md.
+DEFAULT_WAYPOINTS = (-84.1585, 36.603, -84.18750668, 36.596293504)
+
+
+@dataclass(frozen=True)
+class TerrainParams:
+    """Terrain model of paper section 2.2: DEM, horizontal path, sample count M, series order n."""
+
+    SECTION = "terrain"
+    dem_file: str = param(
+        DEFAULT_DEM_FILE,
+        "DEM file (GeoTIFF, .asc, .npz); relative names resolve against the params file's folder, then "
+        'config/')
+    # Flat list x0, y0, x1, y1, ... in the DEM's coordinate reference system (ROS parameters have no
+    # nested arrays). Geographic DEMs take lon, lat in degrees.
+    waypoints: tuple = param(
+        DEFAULT_WAYPOINTS,
+        "horizontal path: flat list x0, y0, x1, y1, ... in the DEM's CRS (lon, lat for geographic DEMs)")
+    num_samples: int = param(31, 'M: DEM samples along the path for the fit, eq (11)', lo=2, hi=100000)
+    order: int = param(31, 'n: order of the cosine series, eq (10)', lo=0, hi=1000)
+    check_spacing_m: float = param(
+        5.0,
+        'spacing of the dense fit check against the DEM (m), > 0',
+        lo=0.0, hi=100000.0)
+    # Clearance floor (floor.py): the true DEM along the path every floor_spacing_m, each sample the
+    # maximum over +-floor_spacing_m along the path and +-floor_corridor_m across it.
+    floor_spacing_m: float = param(
+        5.0,
+        'spacing of the clearance-floor samples along the path (m), > 0',
+        lo=0.0, hi=100000.0)
+    floor_corridor_m: float = param(
+        10.0,
+        'half-width across the path over which each floor sample takes the DEM maximum (m)',
+        lo=0.0, hi=100000.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "waypoints", tuple(float(v) for v in self.waypoints))
+        if len(self.waypoints) % 2 or len(self.waypoints) < 4:
+            raise ConfigError(
+                "terrain.waypoints must hold at least two x, y pairs (an even count >= 4), "
+                f"got {len(self.waypoints)} values")
+        if not all(math.isfinite(v) for v in self.waypoints):
+            raise ConfigError(f"terrain.waypoints must be finite, got {self.waypoints}")
+        if self.num_samples < 2:
+            raise ConfigError(f"terrain.num_samples must be >= 2, got {self.num_samples}")
+        if self.order < 0:
+            raise ConfigError(f"terrain.order must be >= 0, got {self.order}")
+        _positive(self, "check_spacing_m", "floor_spacing_m")
+        if not (math.isfinite(self.floor_corridor_m) and self.floor_corridor_m >= 0):
+            raise ConfigError(f"terrain.floor_corridor_m must be finite and >= 0, got {self.floor_corridor_m!r}")
+        if not self.dem_file:
+            raise ConfigError("terrain.dem_file must not be empty")
+
+    def waypoint_array(self):
+        import numpy as np
+
+        return np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
+
+    def resolved_dem_file(self, base: Path | None = None) -> Path:
+        """Absolute DEM path: as given if absolute, else relative to `base`, else the config dir."""
+        p = Path(os.path.expanduser(self.dem_file))
+        if p.is_absolute():
+            return p
+        if base is not None and (base / p).exists():
+            return base / p
+        return config_dir() / p

@@ -1,0 +1,154 @@
+"""Vehicle settings: the paper's Table 1, the airframe's aerodynamics and the truth model's attitude
+hold, actuators, wind and noise."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from .base import ConfigError, _positive, param
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Table 1 of the paper. Thrust limits feed the input bounds of eq (26)-(27)."""
+
+    SECTION = "vehicle"
+    mass_kg: float = param(18.7, 'vehicle mass m (kg), Table 1', lo=0.0, hi=10000.0)
+    nominal_speed_mps: float = param(25.0, 'nominal true airspeed V_bar_T (m/s), Table 1', lo=0.0, hi=200.0)
+    nominal_drag_n: float = param(22.9, 'nominal drag D_bar at trim (N), Table 1', lo=-100000.0, hi=100000.0)
+    nominal_lift_n: float = param(172.6, 'nominal lift L_bar at trim (N), Table 1', lo=-100000.0, hi=100000.0)
+    rear_thrust_min_n: float = param(
+        0.0,
+        'rear rotor thrust T_R lower limit (N), must be < rear_thrust_max_n',
+        lo=-100000.0, hi=100000.0)
+    rear_thrust_max_n: float = param(75.0, 'rear rotor thrust T_R upper limit (N)', lo=-100000.0, hi=100000.0)
+    front_thrust_min_n: float = param(
+        0.0,
+        'front rotor thrust T_F lower limit (N), must be < front_thrust_max_n',
+        lo=-100000.0, hi=100000.0)
+    front_thrust_max_n: float = param(
+        45.0,
+        'front rotor thrust T_F upper limit (N)',
+        lo=-100000.0, hi=100000.0)
+    min_speed_mps: float = param(
+        22.0,
+        'minimum true airspeed V_T,min (m/s), eq (28); must be <= nominal_speed_mps',
+        lo=0.0, hi=200.0)
+    gravity_mps2: float = param(9.81, 'gravitational acceleration g (m/s^2)', lo=0.0, hi=100.0)
+
+    def __post_init__(self) -> None:
+        _positive(self, "mass_kg", "nominal_speed_mps", "min_speed_mps", "gravity_mps2")
+        for lo, hi in (("rear_thrust_min_n", "rear_thrust_max_n"),
+                       ("front_thrust_min_n", "front_thrust_max_n")):
+            a, b = getattr(self, lo), getattr(self, hi)
+            if not (math.isfinite(a) and math.isfinite(b) and a < b):
+                raise ConfigError(f"vehicle.{lo} ({a}) must be finite and < vehicle.{hi} ({b})")
+        for name in ("nominal_drag_n", "nominal_lift_n"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"vehicle.{name} must be finite")
+        if self.min_speed_mps > self.nominal_speed_mps:
+            raise ConfigError(
+                f"vehicle.min_speed_mps ({self.min_speed_mps}) exceeds "
+                f"vehicle.nominal_speed_mps ({self.nominal_speed_mps})")
+
+
+@dataclass(frozen=True)
+class AeroParams:
+    """Airframe and aerodynamic model of the longitudinal truth model (core/vehicle/aero.py, eq 7-8).
+
+    Coefficient model (stability axes, qhat = q c / (2 V_T)):
+      C_L = C_L0 + C_La alpha + C_Lq qhat + C_Lde delta_e
+      C_D = C_D0 + K C_L^2                     (C_D0 is calibrated, not a parameter)
+      C_m = C_m0 + C_ma alpha + C_mq qhat + C_mde delta_e
+    Pitching moment M_y = qbar S c C_m + front_rotor_arm_m T_F. The default arm is 0 (front-rotor
+    thrust line through the CG, an assumption): with these derivatives the elevator's own lift
+    (C_Lde / C_mde = 0.72 c) would cancel l_F / (0.72 c) of every change of T_F, 80 % at l_F = 0.25 m.
+    Derivatives: the Aerosonde small UAV of Beard & McLain, "Small Unmanned Aircraft" (2012), App. E;
+    geometry scaled from it to m = 18.7 kg at the same wing loading (see README "Truth model"). The
+    trim angle of attack, trim elevator and C_D0 follow from Table 1 (D_bar, L_bar at V_bar).
+    """
+
+    SECTION = "aero"
+    air_density_kgpm3: float = param(1.225, 'air density rho (kg/m^3), > 0', lo=0.0, hi=10.0)
+    wing_area_m2: float = param(0.762, 'wing reference area S (m^2), > 0', lo=0.0, hi=100.0)
+    mean_chord_m: float = param(0.2236, 'mean aerodynamic chord c (m), > 0', lo=0.0, hi=10.0)
+    pitch_inertia_kgm2: float = param(2.18, 'pitch moment of inertia J_y (kg m^2), > 0', lo=0.0, hi=1000.0)
+    lift_zero: float = param(0.28, 'C_L0, lift coefficient at zero alpha', lo=-10.0, hi=10.0)
+    lift_slope_per_rad: float = param(3.45, 'C_La, lift-curve slope (1/rad), > 0', lo=0.0, hi=100.0)
+    lift_pitch_rate: float = param(0.0, 'C_Lq, lift per non-dimensional pitch rate', lo=-100.0, hi=100.0)
+    lift_elevator_per_rad: float = param(-0.36,
+        'C_Lde, lift per elevator deflection (1/rad)', lo=-100.0, hi=100.0)
+    induced_drag_factor: float = param(0.0232, 'K in C_D = C_D0 + K C_L^2, >= 0', lo=0.0, hi=10.0)
+    moment_zero: float = param(-0.02338, 'C_m0, pitching moment at zero alpha', lo=-10.0, hi=10.0)
+    moment_slope_per_rad: float = param(-0.38, 'C_ma, pitching moment slope (1/rad)', lo=-100.0, hi=100.0)
+    moment_pitch_rate: float = param(-3.6, 'C_mq, pitch damping derivative', lo=-1000.0, hi=1000.0)
+    moment_elevator_per_rad: float = param(-0.5,
+        'C_mde, elevator effectiveness (1/rad), non-zero', lo=-100.0, hi=100.0)
+    front_rotor_arm_m: float = param(0.0, 'front-rotor thrust arm ahead of the CG (m)', lo=-10.0, hi=10.0)
+
+    def __post_init__(self) -> None:
+        _positive(self, "air_density_kgpm3", "wing_area_m2", "mean_chord_m", "pitch_inertia_kgm2",
+                  "lift_slope_per_rad")
+        for f_ in fields(self):
+            if not math.isfinite(getattr(self, f_.name)):
+                raise ConfigError(f"aero.{f_.name} must be finite, got {getattr(self, f_.name)!r}")
+        if self.induced_drag_factor < 0:
+            raise ConfigError(f"aero.induced_drag_factor must be >= 0, got {self.induced_drag_factor}")
+        if self.moment_elevator_per_rad == 0:
+            raise ConfigError("aero.moment_elevator_per_rad must be non-zero (the elevator holds the attitude)")
+
+
+@dataclass(frozen=True)
+class TruthParams:
+    """Attitude hold, actuators, wind and sensor noise of the truth model (core/vehicle/longitudinal.py,
+    core/vehicle/wind.py). Used when sim.model = "longitudinal".
+
+    Pitch hold: PID on theta - theta_hold with rate damping; gains by pole placement at trim so the
+    pitch loop has poles s^2 + 2 zeta w s + w^2 and s + p_i (w = pitch_bandwidth_radps,
+    zeta = pitch_damping, p_i = pitch_integral_radps), scheduled with 1 / dynamic pressure.
+    Turbulence: Dryden, MIL-F-8785C low-altitude scale lengths and intensities from the wind speed at
+    6 m (20 ft) `turbulence_w20_mps` (light 7.7, moderate 15.4, severe 23.2 m/s; 0 = off) at height
+    `turbulence_height_m` above ground, as a frozen field along p_x sampled every `turbulence_grid_m`.
+    """
+
+    SECTION = "truth"
+    pitch_offset_rad: float = param(0.0, 'theta_hold - trim pitch angle (rad)', lo=-1.0, hi=1.0)
+    pitch_bandwidth_radps: float = param(8.0, 'pitch-hold natural frequency (rad/s), > 0', lo=0.0, hi=1000.0)
+    pitch_damping: float = param(0.8, 'pitch-hold damping ratio, > 0', lo=0.0, hi=10.0)
+    pitch_integral_radps: float = param(2.0, 'pitch-hold integral pole (rad/s), > 0', lo=0.0, hi=1000.0)
+    alpha_feedforward: bool = param(True, 'elevator feed-forward at the air-data alpha (theta_hold - gamma)')
+    elevator_limit_rad: float = param(0.4363, 'elevator deflection limit (rad), > 0', lo=0.0, hi=1.57)
+    elevator_time_constant_s: float = param(0.05, 'elevator servo time constant (s), > 0', lo=0.0, hi=10.0)
+    rotor_time_constant_s: float = param(0.1, 'rotor thrust first-order lag (s), > 0', lo=0.0, hi=10.0)
+    headwind_mps: float = param(0.0, 'steady headwind (m/s); negative = tailwind', lo=-50.0, hi=50.0)
+    turbulence_w20_mps: float = param(0.0,
+        'Dryden intensity: wind speed at 6 m (m/s); 0 = off, 7.7 light', lo=0.0, hi=50.0)
+    turbulence_height_m: float = param(30.0,
+        'height of the Dryden scale lengths and intensities (m), (0, 304.8]', lo=0.0, hi=304.8)
+    turbulence_grid_m: float = param(1.0,
+        'spacing of the frozen turbulence field along p_x (m), > 0', lo=0.0, hi=100.0)
+    seed: int = param(0, 'seed of turbulence and state noise, >= 0', lo=0, hi=2147483647)
+    noise_downrange_m: float = param(0.0, 'std dev of the noise on the published p_x (m)', lo=0.0, hi=1000.0)
+    noise_altitude_m: float = param(0.0, 'std dev of the noise on the published h (m)', lo=0.0, hi=1000.0)
+    noise_speed_mps: float = param(0.0, 'std dev of the noise on the published V_T (m/s)', lo=0.0, hi=100.0)
+    noise_flight_path_rad: float = param(0.0,
+        'std dev of the noise on the published gamma (rad)', lo=0.0, hi=1.0)
+
+    def __post_init__(self) -> None:
+        _positive(self, "pitch_bandwidth_radps", "pitch_damping", "pitch_integral_radps",
+                  "elevator_limit_rad", "elevator_time_constant_s", "rotor_time_constant_s",
+                  "turbulence_grid_m")
+        for name in ("pitch_offset_rad", "headwind_mps"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"truth.{name} must be finite, got {getattr(self, name)!r}")
+        for name in ("turbulence_w20_mps", "noise_downrange_m", "noise_altitude_m", "noise_speed_mps",
+                     "noise_flight_path_rad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"truth.{name} must be finite and >= 0, got {v!r}")
+        if not 0 < self.turbulence_height_m <= 304.8:
+            raise ConfigError("truth.turbulence_height_m must be in (0, 304.8] m (the low-altitude "
+                              f"Dryden model, below 1000 ft), got {self.turbulence_height_m!r}")
+        if self.seed < 0:
+            raise ConfigError(f"truth.seed must be >= 0, got {self.seed}")

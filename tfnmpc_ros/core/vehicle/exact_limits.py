@@ -1,0 +1,77 @@
+"""Exact input constraints of the guidance (guidance.input_constraints = "exact").
+
+The paper bounds the pseudo-controls by a box (eq 20-27), which assumes alpha, gamma small and
+D = D_bar, L = L_bar. With the attitude held at theta_hold the rotors must instead deliver the
+thrusts that eq (14)-(15) need at the predicted state:
+
+  T_min <= T(x_k, u_k) <= T_max,   T = [T_R, T_F] = aero.exact_thrusts(af, x_k, u_k, theta_hold)
+
+with alpha = theta_hold - gamma_k, D and L from the aero model at V_T,k (elevator trimmed for
+M_y = 0), and the m g sin gamma, m g cos gamma terms kept. These are four inequalities per stage of
+the transcription (ocp.Transcription); for a fixed state the set of admissible u is a rectangle
+rotated by alpha, never empty, so hard thrust constraints keep the NLP feasible (the V_min and floor
+constraints stay soft).
+
+Math names as in aero.py: x = [p_x, h, V_T, gamma], u = [u1, u2], T = [T_R, T_F], af the calibrated
+airframe, alpha, D, L, delta_e, m g. T_lo, T_hi the Table 1 thrust limits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .aero import Airframe, calibrate, exact_thrusts, forces_at_hold
+from ..params import AeroParams, GuidanceParams, VehicleParams
+
+
+class ExactThrustLimits:
+    """The thrust map and limits the "exact" guidance constrains (module docstring)."""
+
+    def __init__(self, vehicle: VehicleParams, aero: AeroParams | None = None, pitch_offset_rad: float = 0.0):
+        self.airframe: Airframe = calibrate(vehicle, aero or AeroParams())
+        self.theta_hold = self.airframe.theta_trim + float(pitch_offset_rad)
+        self.T_lo = np.array([vehicle.rear_thrust_min_n, vehicle.front_thrust_min_n])
+        self.T_hi = np.array([vehicle.rear_thrust_max_n, vehicle.front_thrust_max_n])
+
+    def thrusts(self, x, u):
+        """[T_R, T_F] for u at state x; numpy (also (K, 4), (K, 2) arrays -> (K, 2)) or CasADi (2-list)."""
+        if isinstance(x, np.ndarray) and x.ndim == 2:
+            x, u = np.asarray(x, float), np.asarray(u, float)
+            T = exact_thrusts(self.airframe, x.T, u.T, self.theta_hold)
+            return np.column_stack(T)
+        return exact_thrusts(self.airframe, x, u, self.theta_hold)
+
+    def pseudo_controls(self, x, T) -> np.ndarray:
+        """u = [u1, u2] that thrusts T give at state x with the attitude held (inverse of `thrusts`)."""
+        V_T, gamma = float(x[2]), float(x[3])
+        T_R, T_F = float(T[0]), float(T[1])
+        alpha = self.theta_hold - gamma
+        D, L = forces_at_hold(self.airframe, V_T, alpha, T_F)
+        mg = self.airframe.mg
+        # eq (14)-(15), forward: the net forces along and normal to the flight path
+        u1 = T_R * np.cos(alpha) - T_F * np.sin(alpha) - D - mg * np.sin(gamma)
+        u2 = T_R * np.sin(alpha) + T_F * np.cos(alpha) + L - mg * np.cos(gamma)
+        return np.array([u1, u2])
+
+    def project(self, x, u) -> np.ndarray:
+        """u moved so that T(x, u) lies within [T_lo, T_hi] (clipping T); unchanged if it does."""
+        u = np.asarray(u, dtype=float)
+        T = np.array(self.thrusts(np.asarray(x, float), u), dtype=float)
+        T_c = np.clip(T, self.T_lo, self.T_hi)
+        if np.array_equal(T_c, T):
+            return u
+        return self.pseudo_controls(x, T_c)
+
+    def excess(self, x, u) -> np.ndarray:
+        """Amount (N, >= 0) by which T(x, u) lies outside the limits; (K,) for (K, 4), (K, 2) arrays."""
+        T = np.atleast_2d(np.asarray(self.thrusts(np.asarray(x, float), np.asarray(u, float)), dtype=float))
+        out = np.maximum(np.max(self.T_lo - T, axis=-1), np.max(T - self.T_hi, axis=-1))
+        return np.maximum(out, 0.0)
+
+
+def limits_for(vehicle: VehicleParams, guidance: GuidanceParams, aero: AeroParams | None = None,
+               pitch_offset_rad: float = 0.0) -> ExactThrustLimits | None:
+    """The exact limits if guidance.input_constraints asks for them, else None (the paper's box)."""
+    if guidance.input_constraints == "exact":
+        return ExactThrustLimits(vehicle, aero, pitch_offset_rad)
+    return None

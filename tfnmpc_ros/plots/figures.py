@@ -1,0 +1,148 @@
+"""PNG figures in the style of the paper's Fig 2 (terrain fit), Fig 3 (altitude, speed, altitude error)
+and Fig 4 (inputs), all against downrange. Inputs are plain arrays so core runs and bags plot alike."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def fig_terrain(out: Path, sample_px_m, sample_elev_m, dense_px_m, dense_dem_m, model_px_m, model_elev_m,
+                title: str = "") -> Path:
+    """Fig 2: DEM samples used by the fit, the fitted cosine series, and the DEM along the path."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(dense_px_m, dense_dem_m, color="0.6", lw=1, label="DEM along path (bilinear)")
+    ax.plot(model_px_m, model_elev_m, color="C0", lw=1.6, label="cosine-series model")
+    ax.plot(sample_px_m, sample_elev_m, "o", ms=4, color="C3", label="fit samples")
+    ax.set_xlabel("downrange p_x [m]")
+    ax.set_ylabel("elevation [m]")
+    ax.set_title(title or "Elevation model (Fig 2)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, out)
+
+
+def fig_tracking(out: Path, p_x_m, h_m, h_r_m, h_dem_m, V_T_mps, V_min_mps: float, V_bar_mps: float) -> Path:
+    """Fig 3: altitude with reference and terrain, true airspeed, altitude error e_h = h_r - h."""
+    fig, axs = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    axs[0].plot(p_x_m, h_dem_m, color="0.5", lw=1, label="terrain (DEM)")
+    axs[0].plot(p_x_m, h_m, color="C0", lw=1.4, label="altitude h")
+    axs[0].plot(p_x_m, h_r_m, "--", color="C1", lw=1.2, label="reference h_r")
+    axs[0].set_ylabel("altitude [m]")
+    axs[0].legend()
+    axs[1].plot(p_x_m, V_T_mps, color="C0")
+    axs[1].axhline(V_min_mps, color="C3", ls=":", label="V_T,min")
+    axs[1].axhline(V_bar_mps, color="0.5", ls="--", label="nominal")
+    axs[1].set_ylabel("V_T [m/s]")
+    axs[1].legend()
+    axs[2].plot(p_x_m, np.asarray(h_r_m) - np.asarray(h_m), color="C0")
+    axs[2].set_ylabel("e_h = h_r - h [m]")
+    axs[2].set_xlabel("downrange p_x [m]")
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    axs[0].set_title("Altitude, true airspeed and altitude error (Fig 3)")
+    return _save(fig, out)
+
+
+def fig_inputs(out: Path, p_x_m, u_n, u_lo_n, u_hi_n) -> Path:
+    """Fig 4: pseudo-controls u1, u2 with their bounds."""
+    u_n = np.asarray(u_n).reshape(-1, 2)
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for i, ax in enumerate(axs):
+        ax.step(p_x_m[: len(u_n)], u_n[:, i], where="post", color="C0")
+        ax.axhline(u_lo_n[i], color="C3", ls=":")
+        ax.axhline(u_hi_n[i], color="C3", ls=":")
+        ax.set_ylabel(f"u{i + 1} [N]")
+        ax.grid(alpha=0.3)
+    axs[1].set_xlabel("downrange p_x [m]")
+    axs[0].set_title("Inputs (Fig 4)")
+    return _save(fig, out)
+
+
+def _save(fig, out: Path) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def run_figures(out_dir: Path, fit, p_x_m, h_m, V_T_mps, u_n, h_r_m, h_dem_m, config) -> list[Path]:
+    """All three figures of a run flown over TerrainFit `fit`."""
+    from ..core.vehicle.point_mass import input_bounds
+
+    out_dir = Path(out_dir)
+    model_px = np.linspace(0.0, fit.model.length_m, 1000)
+    u_lo, u_hi = input_bounds(config.vehicle)
+    return [
+        fig_terrain(out_dir / "fig2_terrain.png", fit.sample_p_x_m, fit.sample_h_t_m, fit.dense_p_x_m,
+                    fit.dense_dem_m, model_px, fit.model.h_t(model_px),
+                    title=f"Elevation model: L = {fit.model.length_m:.0f} m, M = {len(fit.sample_p_x_m)}, "
+                          f"n = {len(fit.model.coefficients) - 1}"),
+        fig_tracking(out_dir / "fig3_tracking.png", p_x_m, h_m, h_r_m, h_dem_m, V_T_mps,
+                     config.vehicle.min_speed_mps, config.vehicle.nominal_speed_mps),
+        fig_inputs(out_dir / "fig4_inputs.png", p_x_m, u_n, u_lo, u_hi),
+    ]
+
+
+def fig_survey_map(out: Path, dem, frame, area_dem, legs, turns=(), limit_m: float = 3.0,
+                   margin_m: float = 150.0, title: str = "") -> Path:
+    """Map of a survey: DEM hillshade, the area, and each leg's flown track coloured by the clearance
+    error h - h_DEM - h_c (m, clipped at +-limit_m). `legs`: [(points (K, 2) DEM coordinates, error (K,),
+    label)], `turns`: [points (K, 2) DEM coordinates]. Axes in metres east / north of `frame`."""
+    from matplotlib import patheffects
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import LightSource, Normalize
+
+    def en(points):
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        e, n = frame.forward(p[:, 0], p[:, 1])
+        return np.column_stack([np.asarray(e, dtype=float), np.asarray(n, dtype=float)])
+
+    tracks = [en(p) for p, _e, _l in legs]
+    allp = np.vstack(tracks + [en(area_dem)])
+    lo, hi = allp.min(axis=0) - margin_m, allp.max(axis=0) + margin_m
+    # The DEM sampled bilinearly (as the guidance sees it) on a grid of <= 10 m within the box and the DEM
+    xmin, xmax, ymin, ymax = dem.extent
+    (e0, e1), (n0, n1) = (np.sort(np.asarray(v, dtype=float)) for v in frame.forward(np.array([xmin, xmax]),
+                                                                                        np.array([ymin, ymax])))
+    lo, hi = np.maximum(lo, [e0, n0]), np.minimum(hi, [e1, n1])
+    e_cells = np.linspace(lo[0], hi[0], int(min(600, max(2, (hi[0] - lo[0]) / 10.0))))
+    n_cells = np.linspace(lo[1], hi[1], int(min(600, max(2, (hi[1] - lo[1]) / 10.0))))
+    gx, gy = frame.inverse(*np.meshgrid(e_cells, n_cells))
+    z = dem.elevation_at(gx, gy)
+    dx_m, dy_m = float(e_cells[1] - e_cells[0]), float(n_cells[1] - n_cells[0])
+    shade = LightSource(azdeg=315, altdeg=45).hillshade(np.nan_to_num(z, nan=np.nanmean(z)), vert_exag=2.0,
+                                                          dx=dx_m, dy=dy_m)
+    fig, ax = plt.subplots(figsize=(9, 8))
+    ax.imshow(shade, cmap="gray", origin="lower", alpha=0.85,
+              extent=[e_cells[0] - dx_m / 2, e_cells[-1] + dx_m / 2, n_cells[0] - dy_m / 2, n_cells[-1] + dy_m / 2])
+    a = en(area_dem)
+    ax.plot(*np.vstack([a, a[:1]]).T, "--", color="k", lw=1.0, label="survey area")
+    for p in turns:
+        ax.plot(*en(p).T, ":", color="0.25", lw=1.0)
+    norm = Normalize(-limit_m, limit_m)
+    lc = None
+    for track, (_p, err, label) in zip(tracks, legs):
+        seg = np.stack([track[:-1], track[1:]], axis=1)
+        lc = LineCollection(seg, cmap="coolwarm", norm=norm, linewidths=2.5)
+        lc.set_path_effects([patheffects.Stroke(linewidth=4.0, foreground="0.1"), patheffects.Normal()])
+        lc.set_array(np.clip(0.5 * (np.asarray(err)[:-1] + np.asarray(err)[1:]), -limit_m, limit_m))
+        ax.add_collection(lc)
+        ax.annotate(label, track[0], fontsize=8, xytext=(3, 3), textcoords="offset points")
+    if lc is not None:
+        fig.colorbar(lc, ax=ax, shrink=0.8, label="clearance error h - h_DEM - h_c [m]")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_title(title or "Survey: legs coloured by clearance error")
+    ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, out)
