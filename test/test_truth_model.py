@@ -280,7 +280,8 @@ def test_attitude_hold_through_default_mission(paper_mission_on_truth):
 
 
 def test_run_csv_and_metrics_carry_the_truth_states(tmp_path):
-    from tfnmpc_ros.app.cli import CSV_COLUMNS, TRUTH_COLUMNS, truth_metrics, write_run_csv
+    from tfnmpc_ros.app.cli import CSV_COLUMNS, TRUTH_COLUMNS, write_run_csv
+    from tfnmpc_ros.core.mission.metrics import truth_metrics
 
     cfg = _truth_config()
     log = _short_flight(cfg, seconds=3.0)

@@ -197,18 +197,6 @@ def write_run_csv(path: Path, log, h_r, h_dem, thrust) -> None:
             w.writerow(row)
 
 
-def truth_metrics(log, cfg) -> dict:
-    """Truth-model extras: max |theta - theta_hold| and the share of ticks with a rotor on a limit."""
-    from ..core.vehicle.aero import calibrate
-
-    theta_hold = calibrate(cfg.vehicle, cfg.aero).theta_trim + cfg.truth.pitch_offset_rad
-    v, ex, tol = cfg.vehicle, log.extra, 1e-3
-    on_limit = ((ex[:, 3] <= v.rear_thrust_min_n + tol) | (ex[:, 3] >= v.rear_thrust_max_n - tol)
-                | (ex[:, 4] <= v.front_thrust_min_n + tol) | (ex[:, 4] >= v.front_thrust_max_n - tol))
-    return {"theta_deviation_max_deg": float(np.degrees(np.abs(ex[:, 0] - theta_hold).max())),
-            "thrust_saturated_fraction": float(on_limit.mean())}
-
-
 def _terrain_banner(fit, cfg) -> None:
     print(f"terrain: L = {fit.model.length_m:.1f} m, M = {len(fit.sample_p_x_m)}, "
           f"n = {len(fit.model.coefficients) - 1}, rank {fit.rank}, dense residual RMS "
@@ -223,7 +211,7 @@ def write_outputs(out: Path, log, fit, cfg, what: str, figures: bool, extra: dic
 
     1 if the run did not reach the end, violated a bound, or went below the terrain or h_min.
     """
-    from ..core.mission.metrics import format_metrics, metrics_for_run, unsafe
+    from ..core.mission.metrics import format_metrics, metrics_for_run, truth_metrics, unsafe
 
     h_r, h_dem, thrust = run_columns(log, fit, cfg)
     write_run_csv(out / "run.csv", log, h_r, h_dem, thrust)

@@ -250,20 +250,64 @@ def _verdict(metrics: dict) -> int:
     return 0 if metrics.get("reached_end") and not metrics.get("bound_violated") else 1
 
 
-def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
-    """Run the processes until the sim ends; `monitor_factory(context=...)` makes the in-process monitor
-    node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node) -> bool` reports
-    on it before it closes (False fails the run)."""
+def _child_env(args) -> dict:
+    """The children's environment: the run's ROS domain, unbuffered output, this same package first."""
+    from ..nodes.common import package_root
 
     env = dict(os.environ)
     if args.domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(args.domain_id)
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
-    root = str(Path(__file__).resolve().parents[1])  # children run this same package
+    root = str(package_root())
     env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
-    domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
+    return env
 
+
+def _start(commands, env, lock, monitor, stop, children: list) -> None:
+    """Start the children in order into `children` (so a failed start still stops the earlier ones);
+    the sim only once the monitor hears the guidance."""
+    for name, cmd in commands:
+        if name == "sim" and monitor is not None:
+            # Endpoint matches can come seconds late; the sim only sees its own, so the monitor must
+            # hear the guidance before the first command is sent.
+            end = time.monotonic() + MATCH_TIMEOUT_S
+            while not monitor.node.guidance_matched() and time.monotonic() < end and not stop.is_set():
+                time.sleep(0.05)
+            if not monitor.node.guidance_matched():
+                with lock:
+                    print("[launcher] warning: monitor not matched with the guidance; metrics may be "
+                          "incomplete", flush=True)
+        children.append(_Child(name, cmd, env, lock))
+
+
+def _watch(children, rc: dict, timeout_s: float, monitor, stop) -> str:
+    """Why the run stops: the sim ended, a child failed, the timeout, the monitor's abort or a signal."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        for c in children:
+            code = c.proc.poll()
+            if code is not None and c.name not in rc:
+                rc[c.name] = code
+        if "sim" in rc:
+            return "sim finished" if rc["sim"] == 0 else f"sim failed (rc {rc['sim']})"
+        failed = [n for n, code in rc.items() if code != 0]
+        if failed:
+            return f"{', '.join(failed)} failed"
+        if time.monotonic() > deadline:
+            return f"mission timeout ({timeout_s} s)"
+        if monitor is not None and getattr(monitor.node, "abort_reason", None):
+            return monitor.node.abort_reason
+        stop.wait(0.1)
+    return "interrupted"
+
+
+def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
+    """Run the processes until the sim ends; `monitor_factory(context=...)` makes the in-process monitor
+    node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node) -> bool` reports
+    on it before it closes (False fails the run)."""
+    env = _child_env(args)
+    domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
     lock = threading.Lock()
     monitor = None if args.no_metrics else _Monitor(domain, monitor_factory)
     stop = threading.Event()
@@ -272,38 +316,8 @@ def _run(args, commands, config, report_metrics: bool = True, monitor_factory=No
     rc = {}
     reason = "interrupted"
     try:
-        for name, cmd in commands:
-            if name == "sim" and monitor is not None:
-                # Endpoint matches can come seconds late; the sim only sees its own, so the monitor must
-                # hear the guidance before the first command is sent.
-                end = time.monotonic() + MATCH_TIMEOUT_S
-                while not monitor.node.guidance_matched() and time.monotonic() < end and not stop.is_set():
-                    time.sleep(0.05)
-                if not monitor.node.guidance_matched():
-                    with lock:
-                        print("[launcher] warning: monitor not matched with the guidance; metrics may be "
-                              "incomplete", flush=True)
-            children.append(_Child(name, cmd, env, lock))
-        deadline = time.monotonic() + args.timeout
-        while not stop.is_set():
-            for c in children:
-                code = c.proc.poll()
-                if code is not None and c.name not in rc:
-                    rc[c.name] = code
-            if "sim" in rc:
-                reason = "sim finished" if rc["sim"] == 0 else f"sim failed (rc {rc['sim']})"
-                break
-            failed = [n for n, code in rc.items() if code != 0]
-            if failed:
-                reason = f"{', '.join(failed)} failed"
-                break
-            if time.monotonic() > deadline:
-                reason = f"mission timeout ({args.timeout} s)"
-                break
-            if monitor is not None and getattr(monitor.node, "abort_reason", None):
-                reason = monitor.node.abort_reason
-                break
-            stop.wait(0.1)
+        _start(commands, env, lock, monitor, stop, children)
+        reason = _watch(children, rc, args.timeout, monitor, stop)
         with lock:
             print(f"[launcher] stopping: {reason}", flush=True)
         if monitor is not None and reason == "sim finished":

@@ -42,10 +42,6 @@ PATHS = {"default": (), "ridge": ("ridge_path.yaml",)}
 SIMS = {"point_mass": (), "truth": ("truth_model.yaml",), "truth_windy": ("truth_model.yaml", "truth_windy.yaml")}
 DESIGNS = ("paper", "terrain_safe")
 CONSTRAINTS = ("paper", "exact")
-# A rotor thrust within this of a limit counts as saturated (N).
-SATURATION_TOL_N = 1e-3
-# A commanded thrust beyond a limit by more than this counts as outside (N).
-OUTSIDE_TOL_N = 1e-6
 COLUMNS = [("altitude_error_rms_m", "RMS \\|h−h_r\\| (m)", "{:.2f}"),
            ("altitude_error_max_m", "max \\|h−h_r\\| (m)", "{:.2f}"),
            ("min_clearance_m", "min clearance (m)", "{:.2f}"),
@@ -71,33 +67,14 @@ def task_config(path: str, sim: str, design: str, constraints: str):
     return cfg.replace(guidance=dataclasses.replace(g, input_constraints=constraints, **solver))
 
 
-def thrust_shares(cfg, log) -> dict:
-    """Shares of ticks with a thrust on a limit / asked outside the limits (module docstring)."""
-    from ..core.vehicle.exact_limits import ExactThrustLimits
-    from ..core.vehicle.point_mass import thrusts
-
-    lim = ExactThrustLimits(cfg.vehicle, cfg.aero, cfg.truth.pitch_offset_rad)
-    n = len(log.u)
-    if n == 0:
-        return {"thrust_saturated_fraction": math.nan, "thrust_outside_fraction": math.nan}
-    asked = lim.thrusts(log.x[:n], log.u)
-    own = asked if cfg.guidance.input_constraints == "exact" else thrusts(log.u, cfg.vehicle)
-    if log.extra is not None:
-        own = log.extra[1:n + 1, 3:5]  # the rotors' actual thrust over each tick's end
-    on = np.any((own <= lim.T_lo + SATURATION_TOL_N) | (own >= lim.T_hi - SATURATION_TOL_N), axis=1)
-    return {"thrust_saturated_fraction": float(on.mean()),
-            "thrust_outside_fraction": float(np.mean(lim.excess(log.x[:n], log.u) > OUTSIDE_TOL_N))}
-
-
 def fly(task) -> dict:
     """One run in a worker process; returns its row (errors are recorded, not raised)."""
     path, sim, design, constraints, end_m = task
     row = {"path": path, "sim": sim, "design": design, "constraints": constraints, "error": ""}
     t0 = time.perf_counter()
     try:
-        from .cli import truth_metrics
         from ..core.terrain.floor import floor_for_fit
-        from ..core.mission.metrics import metrics_for_run
+        from ..core.mission.metrics import metrics_for_run, thrust_shares, truth_metrics
         from ..core.guidance.optimum import whole_path_optimum
         from ..core.mission.closed_loop import run_closed_loop
         from ..core.terrain.profile import fit_from_params
@@ -110,9 +87,7 @@ def fly(task) -> dict:
         else:
             log = run_closed_loop(cfg, fit.model, floor=floor, end_m=end_m)
         m = metrics_for_run(log, fit, cfg)
-        if log.extra is not None:
-            m.update(truth_metrics(log, cfg))
-        m.update(thrust_shares(cfg, log))
+        m.update(truth_metrics(log, cfg) if log.extra is not None else thrust_shares(cfg, log))
         row.update({k: m.get(k, math.nan) for k, _, _ in COLUMNS})
         row.update({"steps_below_h_min": m.get("steps_below_h_min"),
                     "min_clearance_floor_m": cfg.guidance.min_clearance_m,

@@ -170,19 +170,8 @@ class Transcription:
                 g.append(ca.vertcat(*limits.thrusts(x_k, u_k)))
             x_k = x_next
         if terminal:
-            # Terminal cost towards the path plan (plan.py): it stands in for the cost-to-go beyond the
-            # preview, which a vehicle with a push-over radius over 1 km needs. x_T is the plan's state
-            # one preview after the plan passed x_0's downrange; W its weights (no plan: W = 0). Each term
-            # is W e^2 near e = 0 and grows like 2 W delta |e| beyond delta, so its pull is bounded and
-            # the exact penalties of the floor and V_min outweigh it when the plan is out of reach.
-            # sqrt(W) is the parameter, so d/dp stays finite at W = 0
-            sqrt_W, x_T, delta = ca.SX.sym("sqrt_W_T", NX), ca.SX.sym("x_T", NX), ca.SX.sym("delta_T", NX)
-            p += [sqrt_W, x_T, delta]
-            for i in range(NX):
-                e = x_k[i] - x_T[i]
-                r_i = sqrt_W[i] * e / (1.0 + (e / delta[i]) ** 2) ** 0.25
-                J += r_i ** 2
-                r.append(r_i)
+            J, p_T = self._terminal_cost(x_k, J, r)
+            p += p_T
         p.append(cw)
         self.w_sym, self.p_sym = ca.vertcat(*w), ca.vertcat(*p)
         # eq (34)
@@ -191,6 +180,28 @@ class Transcription:
         self.np_ = int(self.p_sym.numel())
         self.along = BufferedFunction(ca.Function("along", [self.p_sym, self.w_sym], [
             ca.densify(ca.vertcat(*href)), ca.densify(ca.vertcat(*hlow[1:])) if nf else ca.DM.zeros(0)]))
+        self._set_bounds(vehicle, limits)
+
+    @staticmethod
+    def _terminal_cost(x_N, J, r: list):
+        """J plus the terminal cost at x_N (its residuals appended to r) and the terminal parameters."""
+        # Terminal cost towards the path plan (plan.py): it stands in for the cost-to-go beyond the
+        # preview, which a vehicle with a push-over radius over 1 km needs. x_T is the plan's state
+        # one preview after the plan passed x_0's downrange; W its weights (no plan: W = 0). Each term
+        # is W e^2 near e = 0 and grows like 2 W delta |e| beyond delta, so its pull is bounded and
+        # the exact penalties of the floor and V_min outweigh it when the plan is out of reach.
+        # sqrt(W) is the parameter, so d/dp stays finite at W = 0
+        sqrt_W, x_T, delta = ca.SX.sym("sqrt_W_T", NX), ca.SX.sym("x_T", NX), ca.SX.sym("delta_T", NX)
+        for i in range(NX):
+            e = x_N[i] - x_T[i]
+            r_i = sqrt_W[i] * e / (1.0 + (e / delta[i]) ** 2) ** 0.25
+            J += r_i ** 2
+            r.append(r_i)
+        return J, [sqrt_W, x_T, delta]
+
+    def _set_bounds(self, vehicle: VehicleParams, limits) -> None:
+        """lbg/ubg (dynamics = 0, soft constraints >= 0, exact thrust rows) and lbw/ubw (the u box)."""
+        N = self.N
         u_lo, u_hi = input_bounds(vehicle)
         g_lo, g_hi = [np.zeros(NX), np.zeros(self.ns)], [np.zeros(NX), np.full(self.ns, np.inf)]
         if limits is not None:

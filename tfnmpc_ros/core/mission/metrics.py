@@ -127,6 +127,45 @@ def metrics_for_run(log, fit, config) -> dict:
     return m
 
 
+# A rotor thrust within this of a limit counts as saturated (N).
+SATURATION_TOL_N = 1e-3
+# A commanded thrust beyond a limit by more than this counts as outside (N).
+OUTSIDE_TOL_N = 1e-6
+
+
+def thrust_shares(config, log) -> dict:
+    """Shares of ticks with a rotor thrust on a limit, and with a command asking for thrusts outside them.
+
+    Saturated: the rotors' actual thrust at each tick's end (truth model, RunLog.extra columns 3:5) or,
+    without a truth model, the guidance's own thrusts (eq 24-25, or the exact ones with
+    guidance.input_constraints = exact), within SATURATION_TOL_N of a Table 1 limit. Outside: the exact
+    thrust map of the command at the logged state beyond a limit by more than OUTSIDE_TOL_N.
+    """
+    from ..vehicle.exact_limits import ExactThrustLimits
+    from ..vehicle.point_mass import thrusts
+
+    lim = ExactThrustLimits(config.vehicle, config.aero, config.truth.pitch_offset_rad)
+    n = len(log.u)
+    if n == 0:
+        return {"thrust_saturated_fraction": math.nan, "thrust_outside_fraction": math.nan}
+    asked = lim.thrusts(log.x[:n], log.u)
+    own = asked if config.guidance.input_constraints == "exact" else thrusts(log.u, config.vehicle)
+    if log.extra is not None:
+        own = log.extra[1:n + 1, 3:5]
+    on = np.any((own <= lim.T_lo + SATURATION_TOL_N) | (own >= lim.T_hi - SATURATION_TOL_N), axis=1)
+    return {"thrust_saturated_fraction": float(on.mean()),
+            "thrust_outside_fraction": float(np.mean(lim.excess(log.x[:n], log.u) > OUTSIDE_TOL_N))}
+
+
+def truth_metrics(log, config) -> dict:
+    """Truth-model extras: max |theta - theta_hold| (deg) and the thrust shares of `thrust_shares`."""
+    from ..vehicle.aero import calibrate
+
+    theta_hold = calibrate(config.vehicle, config.aero).theta_trim + config.truth.pitch_offset_rad
+    dev = float(np.degrees(np.abs(log.extra[:, 0] - theta_hold).max()))
+    return {"theta_deviation_max_deg": dev, **thrust_shares(config, log)}
+
+
 _LABELS = [
     ("distance_m", "distance flown", "m", "{:.1f}"),
     ("flight_time_s", "flight time", "s", "{:.1f}"),

@@ -1,0 +1,122 @@
+"""The survey driver: an in-process RunMonitor node that sends each next leg on /tfnmpc/set_path when the
+sim reports the previous one done, prints the progress of each leg and its metrics when it ends, and
+cuts the monitor's samples into one track per leg (app/survey_mission.py runs it)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from nav_msgs.msg import Path as PathMsg
+from rclpy.clock import Clock, ClockType
+
+from ..core.mission.survey_metrics import LegTrack, leg_metrics
+from ..nodes import convert as cv
+from ..nodes.monitor import RunMonitor
+
+PROGRESS_STEPS = 4  # progress lines per leg
+
+
+class SurveyDriver(RunMonitor):
+    """Sends the legs in order and prints the progress (module docstring)."""
+
+    def __init__(self, plan, fits, config, *, context=None):
+        super().__init__(context=context, name="tfnmpc_survey")
+        self.plan, self.fits, self.config = plan, fits, config
+        self.path_pub = self.create_publisher(PathMsg, cv.SET_PATH_TOPIC, cv.STREAM_QOS)
+        self.leg_starts: dict[int, int] = {0: 0}
+        self.pending: int | None = None   # leg index to send once terrain_server listens
+        self.sent = {0}
+        self.reported: set[int] = set()
+        self.progress: dict[int, int] = {}
+        self.rejected = 0
+        self.modes: dict[int, str] = {}
+        self.abort_reason: str | None = None
+        self.t0 = time.monotonic()
+        self.create_timer(0.1, self._send_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._say(f"{len(self.plan.legs)} legs, {self.plan.surveyed_length_m / 1000:.2f} km surveyed; leg 1 of "
+                  f"{len(self.plan.legs)}: {self.plan.legs[0].length_m:.0f} m")
+
+    def _say(self, text: str) -> None:
+        print(f"[survey] {text}", flush=True)
+
+    def _send_pending(self) -> None:
+        if self.pending is not None and self.path_pub.get_subscription_count() >= 1:
+            leg = self.plan.legs[self.pending]
+            self.path_pub.publish(cv.waypoints_to_path(leg.waypoints))
+            self._say(f"leg {self.pending + 1} of {len(self.plan.legs)} sent: {leg.length_m:.0f} m")
+            self.pending = None
+
+    def _on_diag(self, msg) -> None:
+        super()._on_diag(msg)
+        for status in msg.status:
+            v = cv.diagnostic_values(status)
+            if status.name == "tfnmpc/guidance" and "stamp_ns" in v and "mode" in v:
+                self.modes[int(v["stamp_ns"])] = v["mode"]  # nmpc, or plan / safe after a failed solve
+            if status.name == "tfnmpc/terrain_server" and int(float(v.get("rejected_paths", 0))) > self.rejected:
+                self.rejected = int(float(v["rejected_paths"]))
+                self.abort_reason = f"terrain_server rejected a leg: {status.message}"
+            if status.name != "tfnmpc/sim" or "legs_completed" not in v:
+                continue
+            done, between = int(v["legs_completed"]), v.get("between_legs") == "True"
+            if not between and done < len(self.plan.legs) and done not in self.leg_starts:
+                self.leg_starts[done] = int(v["leg_start_ns"])
+            for k in range(done):
+                if k not in self.reported:
+                    self.reported.add(k)
+                    self._leg_done(k)
+            if between and done < len(self.plan.legs) and done not in self.sent:
+                self.sent.add(done)
+                self.pending = done
+
+    def _on_state(self, msg) -> None:
+        super()._on_state(msg)
+        k = max(self.leg_starts)
+        x, stamp = cv.odometry_to_state(msg)
+        if stamp >= self.leg_starts[k]:
+            self._progress(k, float(x[0]))
+
+    def _progress(self, k: int, p_x: float) -> None:
+        step = int(PROGRESS_STEPS * max(p_x, 0.0) / self.plan.legs[k].length_m)
+        if 0 < step < PROGRESS_STEPS and step > self.progress.get(k, 0):
+            self.progress[k] = step
+            bar = "#" * (2 * step) + "-" * (2 * (PROGRESS_STEPS - step))
+            self._say(f"leg {k + 1}/{len(self.plan.legs)} [{bar}] {100 * step // PROGRESS_STEPS} % "
+                      f"({time.monotonic() - self.t0:.0f} s)")
+
+    def _leg_done(self, k: int) -> None:
+        try:
+            m = leg_metrics_from(self.collector, self.leg_starts, k, self.plan, self.fits, self.config,
+                                 self.modes)
+        except (ValueError, KeyError) as exc:
+            self._say(f"leg {k + 1} done (no metrics yet: {exc})")
+            return
+        self._say(f"leg {k + 1}/{len(self.plan.legs)} done: clearance error RMS "
+                  f"{m['surveyed_clearance_error_rms_m']:.2f} m, within +-1 m {m['within_1m_dem_share']:.1%}, "
+                  f"+-2 m {m['within_2m_dem_share']:.1%}, min clearance {m['min_clearance_m']:.1f} m")
+
+
+def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | None = None):
+    """Split the monitor's samples (at the command stamps) into one core LegTrack per leg (None for a
+    leg not flown); `modes` {stamp: guidance mode} marks the fallback commands."""
+    out = []
+    for k in range(count):
+        start = leg_starts.get(k)
+        end = next((leg_starts[j] for j in range(k + 1, count) if j in leg_starts), None)
+        try:
+            stamps, x, u, st = collector.aligned(start, end) if start is not None else (None,) * 4
+        except ValueError:  # no state of this leg
+            stamps = None
+        if stamps is None:
+            out.append(None)
+            continue
+        fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in stamps[:-1]], dtype=bool)
+        out.append(LegTrack(t_s=stamps.astype(float) * 1e-9, x=x, u=u, solve_time_s=st, fallback=fb))
+    return out
+
+
+def leg_metrics_from(collector, leg_starts, k, plan, fits, config, modes=None) -> dict:
+    track = leg_tracks(collector, leg_starts, len(plan.legs), modes)[k]
+    if track is None:
+        raise ValueError(f"no samples of leg {k}")
+    return leg_metrics(track, fits[k], plan.legs[k].surveyed_from_m, plan.survey.clearance_m, config)
