@@ -22,12 +22,14 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-rasterio</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- mcap and mcap-ros2-support (bag recording/replay) have no rosdep key we know of: they come from
-       PyPI, pinned in requirements.txt. -->
+  <!-- mcap and mcap-ros2-support (bag recording/replay) and foxglove-sdk (the live view) have no
+       rosdep key we know of: they come from PyPI, pinned in requirements.txt. -->
   <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <!-- Test-only, from PyPI (requirements-test.txt): rosbags, pytest-timeout, colcon-common-extensions. -->
+  <!-- Test-only, from PyPI (requirements-test.txt): rosbags, pytest-timeout, colcon-common-extensions,
+       websockets. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -12,7 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.tif")
-                                                     + glob("config/*.md"))),
+                                                     + glob("config/*.md") + glob("config/*.json"))),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
     ],
     install_requires=["setuptools"],

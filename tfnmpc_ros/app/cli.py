@@ -15,7 +15,8 @@
   tfnmpc play / record / recover   bag player, recorder, recovery of a killed recording (bag/)
 
 Every command takes `--params FILE` (repeatable; ROS params-file YAML, e.g. config/*.yaml) and exits 2
-with a one-line message naming the file/field/value on bad input.
+with a one-line message naming the file/field/value on bad input. Long work (run, optimum, mission,
+survey, campaign, truth-table) shows its progress on stderr (app/progress.py); `--quiet` turns it off.
 """
 
 from __future__ import annotations
@@ -238,22 +239,33 @@ def write_outputs(out: Path, log, fit, cfg, what: str, figures: bool, extra: dic
 
 
 def cmd_run(args) -> int:
+    from ..core.guidance.trajectory import initial_guidance_state
     from ..core.mission.closed_loop import run_closed_loop
+    from .progress import Progress
 
     cfg = _config(args)
     fit = _fit(cfg)
     _terrain_banner(fit, cfg)
-    log = run_closed_loop(cfg, fit.model, floor=_floor(cfg, fit))
+    p_x0 = float(initial_guidance_state(cfg, fit.model)[0])
+    with Progress("run", fit.model.length_m - p_x0, "m", enabled=not args.quiet) as progress:
+        log = run_closed_loop(cfg, fit.model, floor=_floor(cfg, fit),
+                              on_step=lambda t, x: progress.update(float(x[0]) - p_x0, sim_s=t))
     return write_outputs(Path(args.out), log, fit, cfg, "closed-loop", not args.no_figures)
 
 
 def cmd_optimum(args) -> int:
     from ..core.guidance.optimum import whole_path_optimum
+    from .progress import Progress
 
     cfg = _config(args)
     fit = _fit(cfg)
     _terrain_banner(fit, cfg)
-    log, solve_time_s = whole_path_optimum(cfg, fit.model, _floor(cfg, fit) if cfg.guidance.floor_enabled else None)
+    # One IPOPT solve: its iterations and objective are what can be shown; how many it will take is
+    # not known in advance (at most max_iter), so there is no ETA. A line every 25 iterations.
+    with Progress("optimum", None, "IPOPT iterations", enabled=not args.quiet, step=25) as progress:
+        log, solve_time_s = whole_path_optimum(
+            cfg, fit.model, _floor(cfg, fit) if cfg.guidance.floor_enabled else None,
+            on_iteration=lambda k, f: progress.update(k, extra=f"objective {f:.6g}"))
     print(f"whole-path NLP: {log.status[0] if log.status else 'empty'}, {len(log.u)} steps, "
           f"{solve_time_s:.1f} s", flush=True)
     rc = write_outputs(Path(args.out), log, fit, cfg, "whole-path optimum", not args.no_figures,
@@ -265,9 +277,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tfnmpc", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
 
-    def common(p, terrain=True):
+    def common(p, terrain=True, quiet=False):
         p.add_argument("--params", action="append", metavar="FILE",
                        help="ROS params-file YAML overriding the defaults (repeatable)")
+        if quiet:
+            p.add_argument("--quiet", action="store_true", help="no progress display")
         if terrain:
             p.add_argument("--dem", help="DEM file (.tif/.tiff, .asc, .npz); default: bundled DEM")
             p.add_argument("--waypoints", type=float, nargs="+", metavar="V",
@@ -289,7 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("run", help="closed loop to the end of the path: CSV, metrics, figures")
-    common(p)
+    common(p, quiet=True)
     p.add_argument("--out", default="out/run", help="output folder (default out/run)")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--model", choices=("point_mass", "longitudinal"),
@@ -297,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("optimum", help="the whole flight as one NLP (terrain known): CSV, metrics, figures")
-    common(p)
+    common(p, quiet=True)
     p.add_argument("--out", default="out/optimum", help="output folder (default out/optimum)")
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=cmd_optimum)

@@ -12,12 +12,18 @@ A recorder process (bag/recorder.py) writes every run to `<bag dir>/mission_<tim
 `bags/`, `--no-record` to skip); the figures and metrics of the run are then made from that bag
 (bag/report.py) into `--out` (default `out/mission`). Without a bag the monitor's metrics are printed.
 
+`--live` streams the run to Foxglove: a WebSocket server on 127.0.0.1:`--live-port` (app/live.py;
+the layout is config/foxglove_layout.json, docs/live-view.md). The distance flown, sim time,
+real-time factor and ETA of the run are shown on stderr from the monitor's states (app/progress.py);
+`--quiet` turns that off.
+
 The process list is extensible: `PROCESSES` (name, module, extra args) or `main(argv, extra=...)`.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import dataclasses
 import os
@@ -32,6 +38,7 @@ from pathlib import Path
 import yaml
 
 from ..core.params import ConfigError, config_dir, load_config
+from .progress import console
 
 PROCESSES = [
     ("terrain_server", "tfnmpc_ros.nodes.terrain_server", []),
@@ -61,10 +68,24 @@ def parse_args(argv):
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--out", type=Path, default=Path("out/mission"),
                    help="folder for the figures and metrics.json made from the bag (default out/mission)")
+    add_view_arguments(p)
     args = p.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         p.error("--domain-id must be in 0..101")
+    if args.live and args.no_metrics:
+        p.error("--live needs the monitor: it cannot be combined with --no-metrics")
     return args
+
+
+def add_view_arguments(p) -> None:
+    """--live, --live-port and --quiet (tfnmpc mission and tfnmpc survey)."""
+    from .live import DEFAULT_PORT
+
+    p.add_argument("--live", action="store_true",
+                   help="stream the run to Foxglove: a WebSocket server on 127.0.0.1 (docs/live-view.md)")
+    p.add_argument("--live-port", type=int, default=DEFAULT_PORT,
+                   help=f"port of the --live server on 127.0.0.1 (default {DEFAULT_PORT}; 0: any free port)")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
 
 
 def parse_waypoints(text: str) -> list[float]:
@@ -131,7 +152,7 @@ class _Child:
     def _forward(self, lock: threading.Lock) -> None:
         for line in self.proc.stdout:
             with lock:
-                print(f"[{self.name}] {line.rstrip()}", flush=True)
+                console(f"[{self.name}] {line.rstrip()}")
 
 
 def _stop(children: list[_Child]) -> None:
@@ -160,7 +181,7 @@ def _stop(children: list[_Child]) -> None:
 class _Monitor:
     """RunMonitor in its own context and executor thread."""
 
-    def __init__(self, domain_id: int | None, node_factory=None):
+    def __init__(self, domain_id: int | None, node_factory=None, **node_options):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -169,7 +190,7 @@ class _Monitor:
 
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain_id, signal_handler_options=None)
-        self.node = (node_factory or RunMonitor)(context=self.ctx)
+        self.node = (node_factory or RunMonitor)(context=self.ctx, **node_options)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -264,6 +285,48 @@ def _child_env(args) -> dict:
     return env
 
 
+class _RunView:
+    """What is shown while the run flies: its progress (app/progress.py, from the monitor's states) and
+    with --live the Foxglove server (app/live.py) the monitor forwards its messages to."""
+
+    def __init__(self, args, label: str):
+        self.label, self.enabled = label, not getattr(args, "quiet", False)
+        self.progress, self._ended = None, False
+        self.live = None
+        if getattr(args, "live", False):
+            from .live import LiveView
+
+            self.live = LiveView(args.live_port)
+            console(f"[{label}] live view: Foxglove WebSocket server on {self.live.url} (layout: "
+                    f"config/foxglove_layout.json, docs/live-view.md)")
+
+    def node_options(self) -> dict:
+        """The monitor's callbacks (nodes/monitor.py)."""
+        out = {"on_progress": self._on_progress} if self.enabled else {}
+        if self.live is not None:
+            out["forward"] = self.live.forward
+        return out
+
+    def _on_progress(self, done_m: float, total_m: float | None, sim_s: float) -> None:
+        from .progress import Progress
+
+        if self.progress is None:
+            if total_m is None or self._ended:  # no terrain model yet: nothing to measure against
+                return
+            self.progress = Progress(self.label, total_m, "m")
+        self.progress.update(done_m, sim_s=sim_s)
+
+    def end_progress(self) -> None:
+        self._ended = True
+        if self.progress is not None:
+            self.progress.close()
+
+    def close(self) -> None:
+        self.end_progress()
+        if self.live is not None:
+            self.live.close()
+
+
 def _start(commands, env, lock, monitor, stop, children: list) -> None:
     """Start the children in order into `children` (so a failed start still stops the earlier ones);
     the sim only once the monitor hears the guidance."""
@@ -276,8 +339,8 @@ def _start(commands, env, lock, monitor, stop, children: list) -> None:
                 time.sleep(0.05)
             if not monitor.node.guidance_matched():
                 with lock:
-                    print("[launcher] warning: monitor not matched with the guidance; metrics may be "
-                          "incomplete", flush=True)
+                    console("[launcher] warning: monitor not matched with the guidance; metrics may be "
+                            "incomplete")
         children.append(_Child(name, cmd, env, lock))
 
 
@@ -302,14 +365,28 @@ def _watch(children, rc: dict, timeout_s: float, monitor, stop) -> str:
     return "interrupted"
 
 
-def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
-    """Run the processes until the sim ends; `monitor_factory(context=...)` makes the in-process monitor
-    node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node) -> bool` reports
-    on it before it closes (False fails the run)."""
+def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None,
+         label: str = "mission") -> int:
+    """Run the processes until the sim ends; `monitor_factory(context=..., **callbacks)` makes the
+    in-process monitor node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node)
+    -> bool` reports on it before it closes (False fails the run). 2 if the live view cannot start."""
+    from .live import LiveError
+
     env = _child_env(args)
     domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
     lock = threading.Lock()
-    monitor = None if args.no_metrics else _Monitor(domain, monitor_factory)
+    try:
+        view = _RunView(args, label)
+    except LiveError as exc:
+        print(f"tfnmpc {label}: {exc}", file=sys.stderr)
+        return 2
+    with contextlib.closing(view):
+        monitor = None if args.no_metrics else _Monitor(domain, monitor_factory, **view.node_options())
+        return _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view)
+
+
+def _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view) -> int:
+    """_run with its monitor and view made."""
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     children: list[_Child] = []
@@ -318,6 +395,7 @@ def _run(args, commands, config, report_metrics: bool = True, monitor_factory=No
     try:
         _start(commands, env, lock, monitor, stop, children)
         reason = _watch(children, rc, args.timeout, monitor, stop)
+        view.end_progress()
         with lock:
             print(f"[launcher] stopping: {reason}", flush=True)
         if monitor is not None and reason == "sim finished":

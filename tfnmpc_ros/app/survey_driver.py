@@ -13,6 +13,7 @@ from rclpy.clock import Clock, ClockType
 from ..core.mission.survey_metrics import LegTrack, leg_metrics
 from ..nodes import convert as cv
 from ..nodes.monitor import RunMonitor
+from .progress import console
 
 PROGRESS_STEPS = 4  # progress lines per leg
 
@@ -20,8 +21,8 @@ PROGRESS_STEPS = 4  # progress lines per leg
 class SurveyDriver(RunMonitor):
     """Sends the legs in order and prints the progress (module docstring)."""
 
-    def __init__(self, plan, fits, config, *, context=None):
-        super().__init__(context=context, name="tfnmpc_survey")
+    def __init__(self, plan, fits, config, *, context=None, **monitor_options):
+        super().__init__(context=context, name="tfnmpc_survey", **monitor_options)
         self.plan, self.fits, self.config = plan, fits, config
         self.path_pub = self.create_publisher(PathMsg, cv.SET_PATH_TOPIC, cv.STREAM_QOS)
         self.leg_starts: dict[int, int] = {0: 0}
@@ -38,7 +39,14 @@ class SurveyDriver(RunMonitor):
                   f"{len(self.plan.legs)}: {self.plan.legs[0].length_m:.0f} m")
 
     def _say(self, text: str) -> None:
-        print(f"[survey] {text}", flush=True)
+        console(f"[survey] {text}")
+
+    def progress_distance(self, x) -> tuple[float, float]:
+        """(distance flown over the legs, their total length): the legs done plus p_x on this one."""
+        k = max(self.leg_starts)
+        done = sum(leg.length_m for leg in self.plan.legs[:k])
+        return done + min(max(float(x[0]), 0.0), self.plan.legs[k].length_m), \
+            sum(leg.length_m for leg in self.plan.legs)
 
     def _send_pending(self) -> None:
         if self.pending is not None and self.path_pub.get_subscription_count() >= 1:

@@ -2,6 +2,7 @@
 
   tfnmpc survey [--survey config/survey_field.yaml] [--mode accelerated|realtime] [--params-file F]...
                 [--out out/survey] [--bag-dir bags] [--no-record] [--timeout S] [--domain-id D]
+                [--live [--live-port P]] [--quiet]
 
 The legs come from core/mission/survey.py (`lawnmower`). The processes are those of `tfnmpc mission`
 (app/launcher.py: recorder, terrain_server, guidance, sim), started with the survey's settings:
@@ -14,7 +15,9 @@ The legs come from core/mission/survey.py (`lawnmower`). The processes are those
 An in-process driver node (SurveyDriver, a RunMonitor) sends each next leg on /tfnmpc/set_path when
 the sim reports the previous one done; the terrain_server fits it (profile and floor) and publishes it
 with its map-frame geometry; the sim flies the turn (climb and hold, nodes/sim.py) and the next leg.
-It prints a line per leg started, progress every 25 % of a leg, and the leg's metrics when it ends.
+It prints a line per leg started, progress every 25 % of a leg, and the leg's metrics when it ends;
+the distance flown over all legs, sim time, real-time factor and ETA go to stderr (app/progress.py,
+`--quiet`: none). `--live` streams the flight to Foxglove as `tfnmpc mission --live` does (app/live.py).
 
 Output in --out: survey_report.json (per-leg and total metrics, turns), survey_report.md (the same as
 tables), survey_ticks.csv (one row per guidance tick: leg, t_s, p_x_m, h_m, V_T_mps, gamma_rad,
@@ -45,6 +48,8 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 
 def parse_args(argv):
+    from . import launcher
+
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
     p.add_argument("--survey", type=Path, default=None, help=f"survey YAML (default config/{DEFAULT_SURVEY})")
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")
@@ -56,6 +61,7 @@ def parse_args(argv):
     p.add_argument("--bag-dir", type=Path, default=Path("bags"), help="folder for the bag (default bags/)")
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--out", type=Path, default=Path("out/survey"), help="report folder (default out/survey)")
+    launcher.add_view_arguments(p)
     args = p.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         p.error("--domain-id must be in 0..101")
@@ -219,7 +225,8 @@ def main(argv=None) -> int:
         overrides.write_text(yaml.safe_dump(launcher.overrides_document(args, processes, common, per_node)))
         commands = launcher.build_commands(args, processes, cfg_dir, overrides)
         rc = launcher._run(args, commands, config, report_metrics=False,
-                           monitor_factory=make_driver(plan, fits, config), on_monitor=on_monitor)
+                           monitor_factory=make_driver(plan, fits, config), on_monitor=on_monitor,
+                           label="survey")
     return rc
 
 

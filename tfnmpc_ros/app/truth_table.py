@@ -22,6 +22,7 @@ actual thrust within 1e-3 N of a limit; point mass and optimum: the guidance's o
 or the exact ones, within 1e-3 N); the share of ticks whose command asks for thrusts outside the
 limits at the logged state (exact thrust map, by > 1e-6 N); solver failures; path completed.
 Output: DIR/truth_table.md, DIR/truth_table.json, DIR/fig_<path>_altitude.png, DIR/fig_clearance.png.
+Progress on stderr, a line per finished run (app/progress.py; --quiet: none).
 Exit code 0 when every run finished without an error, 1 otherwise, 2 on bad input.
 """
 
@@ -89,7 +90,8 @@ def fly(task) -> dict:
         m = metrics_for_run(log, fit, cfg)
         m.update(truth_metrics(log, cfg) if log.extra is not None else thrust_shares(cfg, log))
         row.update({k: m.get(k, math.nan) for k, _, _ in COLUMNS})
-        row.update({"steps_below_h_min": m.get("steps_below_h_min"),
+        row.update({"steps_below_h_min": m.get("steps_below_h_min"), "distance_m": m.get("distance_m"),
+                    "flight_time_s": m.get("flight_time_s"),
                     "min_clearance_floor_m": cfg.guidance.min_clearance_m,
                     "p_x": log.x[:, 0].tolist(), "h": log.x[:, 1].tolist()})
     except Exception as exc:  # noqa: BLE001 - one failed run must not end the table
@@ -186,17 +188,24 @@ def figures(rows: list[dict], out: Path) -> list[Path]:
 
 
 def run_table(paths, jobs: int, out: Path, end_m: float | None = None, quiet: bool = False,
-              with_figures: bool = True, sims=tuple(SIMS)) -> list[dict]:
+              with_figures: bool = True, sims=tuple(SIMS), progress: bool | None = None) -> list[dict]:
+    """The table; `quiet` prints nothing, `progress` (default: not quiet) shows the progress alone
+    (app/progress.py), a line per finished run."""
+    from .progress import Progress
+
     tasks = tasks_for(paths, end_m, sims)
-    rows, t0 = [], time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    rows, flown = [], {"m": 0.0, "s": 0.0}
+    shown = Progress("truth-table", len(tasks), "runs", enabled=not quiet if progress is None else progress,
+                     from_start=True)
+    with shown, ProcessPoolExecutor(max_workers=jobs) as pool:
         for fut in as_completed([pool.submit(fly, t) for t in tasks]):
             r = fut.result()
             rows.append(r)
-            if not quiet:
-                print(f"[truth-table] {len(rows)}/{len(tasks)} {r['path']}/{r['sim']}/{r['design']}/"
-                      f"{r['constraints']}: {r['error'] or 'ok'} ({r['wall_s']:.0f} s; "
-                      f"{time.perf_counter() - t0:.0f} s elapsed)", file=sys.stderr, flush=True)
+            flown["m"] += r.get("distance_m") or 0.0
+            flown["s"] += r.get("flight_time_s") or 0.0
+            shown.update(len(rows), flown_m=flown["m"], sim_s=flown["s"],
+                         note=f"{r['path']}/{r['sim']}/{r['design']}/{r['constraints']}: {r['error'] or 'ok'} "
+                              f"({r['wall_s']:.0f} s)")
     rows.sort(key=_order)
     out.mkdir(parents=True, exist_ok=True)
     text = markdown(rows)
@@ -221,12 +230,13 @@ def main(argv=None) -> int:
     ap.add_argument("--end-m", type=float, default=None, help="fly only the first M metres of each path")
     ap.add_argument("--out", default="out/truth_table", help="output folder (default out/truth_table)")
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--quiet", action="store_true", help="no progress display")
     args = ap.parse_args(argv)
     if args.jobs < 1 or (args.end_m is not None and not args.end_m > 0):
         print("tfnmpc truth-table: error: --jobs must be >= 1 and --end-m > 0", file=sys.stderr)
         return 2
     rows = run_table(args.paths, args.jobs, Path(args.out), args.end_m, with_figures=not args.no_figures,
-                     sims=tuple(args.sims))
+                     sims=tuple(args.sims), progress=not args.quiet)
     errors = [r for r in rows if r["error"]]
     for r in errors:
         print(f"tfnmpc truth-table: {r['path']}/{r['sim']}/{r['design']}/{r['constraints']}: {r['error']}",

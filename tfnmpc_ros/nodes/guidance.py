@@ -11,7 +11,11 @@ clock, so it follows /clock with use_sim_time. At tick t_k it solves from the la
                                          force.z = u2 (normal to it) (N)
   /tfnmpc/thrust          WrenchStamped  force.x = T_R, force.z = T_F (N)
   /tfnmpc/predicted_path  Path           N+1 predicted states (x = p_x, z = h), good solves only
-  /diagnostics            tfnmpc/guidance: mode (nmpc / plan / safe), solve time, status, counters
+  /diagnostics            tfnmpc/guidance: mode (nmpc / plan / safe), solve time, status, counters, and
+                          where the vehicle is against the profile at the state solved from: p_x_m,
+                          h_m, V_T_mps, h_r_m (the reference), clearance_m = h - h_t(p_x) (above the terrain
+                          model), floor_clearance_m = h - h_floor(p_x) (above the clearance floor of
+                          the true DEM, when there is one; to be kept >= h_min)
 Lockstep determinism: if the latest state is older than t_k the solve is deferred until a state
 stamped >= t_k arrives; once the clock passes t_k + dt/2 it solves with the latest state and counts
 it as stale. So in accelerated mode every command comes from the state at exactly t_k, as in the
@@ -53,7 +57,7 @@ from ..core.guidance.fallback import (
     usable_solution,
 )
 from ..core.vehicle.point_mass import thrusts
-from ..core.guidance.ocp import GuidanceOCP
+from ..core.guidance.ocp import GuidanceOCP, reference_altitude
 from ..core.params import ConfigError, param
 from ..core.guidance.plan import path_plan
 from ..core.terrain.profile import TerrainModel
@@ -460,6 +464,7 @@ class Guidance(Node):
                   "solves": self.solves}
         if self.leg_state is not None:
             values.update(cross_track_m=self.leg_state.cross_track_m, cross_speed_mps=self.leg_state.cross_speed_mps)
+        values.update(self._profile_values())
         if sol is not None:
             values.update(solve_time_ms=sol.solve_time_s * 1e3, status=sol.status, iterations=sol.iterations,
                           cost=sol.cost, floor_slack_max_m=sol.floor_slack_max_m,
@@ -528,6 +533,16 @@ class Guidance(Node):
         thrust = (np.asarray(self.ocp.limits.thrusts(self.state, u), dtype=float).reshape(-1)
                   if self.ocp.limits is not None and self.state is not None else thrusts(u, self.vehicle))
         self.thrust_pub.publish(cv.vector_to_wrench(thrust, stamp))
+
+    def _profile_values(self) -> dict:
+        """The state solved from against the profile (module docstring), for displays and bags: one
+        status carries them all, so a plot of h and h_r over p_x pairs its samples."""
+        p_x, h, V_T = (float(v) for v in self.state[:3])
+        h_r = float(reference_altitude(p_x, self.terrain.length_m, self.clearance_m, self.terrain.coefficients))
+        out = {"p_x_m": p_x, "h_m": h, "V_T_mps": V_T, "h_r_m": h_r, "clearance_m": h - (h_r - self.clearance_m)}
+        if self.floor is not None:
+            out["floor_clearance_m"] = h - float(self.floor.at(p_x))
+        return out
 
     def _counters(self, values: dict) -> dict:
         return dict(values, mode=self.mode, deadline_misses=self.deadline_misses,

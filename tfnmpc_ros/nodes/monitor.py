@@ -4,7 +4,12 @@
 (stamps in ns), then `metrics(config, fit)` returns core `compute_metrics` for the run, sampled at the
 command stamps as the core closed loop is (state x_k at each command stamp, plus the final state).
 `RunMonitor` is an rclpy node that subscribes /tfnmpc/state, /tfnmpc/command, /diagnostics and
-/tfnmpc/terrain_model and fills a collector.
+/tfnmpc/terrain_model and fills a collector. Two optional callbacks let the app layer watch the run
+without ROS of its own:
+  forward(topic, data)             every message of FORWARDED_TOPICS as it arrives, serialized (CDR,
+                                   the bytes a bag records); the live view (app/live.py) sends them on
+  on_progress(done_m, total_m, sim_s)  on every state: distance flown along the path, the path length
+                                   (None before the terrain model) and the sim time since the first state
 """
 
 from __future__ import annotations
@@ -15,8 +20,11 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.mission.metrics import compute_metrics
@@ -26,6 +34,17 @@ from . import convert as cv
 
 # Deep enough that a monitor slower than the 50 Hz state stream loses nothing.
 _DEEP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+# What the monitor forwards. The first four are its own subscriptions, re-serialized, so a forwarding
+# monitor does not add a state or command subscriber (the sim counts those, node.start_subscribers);
+# the others get raw subscriptions of their own, only when forwarding. /tfnmpc/odometry is not
+# forwarded: the sim of a survey starts once the odometry has a subscriber, and that must be the guidance.
+FORWARDED_TOPICS = (cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.TERRAIN_MODEL_TOPIC,
+                    cv.THRUST_TOPIC, cv.PREDICTED_PATH_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.FLOOR_PATH_TOPIC,
+                    cv.TRUTH_STATE_TOPIC)
+_RAW_FORWARDED = {cv.THRUST_TOPIC: (WrenchStamped, _DEEP_QOS), cv.PREDICTED_PATH_TOPIC: (Path, _DEEP_QOS),
+                  cv.REFERENCE_PATH_TOPIC: (Path, cv.LATCHED_QOS), cv.FLOOR_PATH_TOPIC: (Path, cv.LATCHED_QOS),
+                  cv.TRUTH_STATE_TOPIC: (JointState, _DEEP_QOS)}
 
 
 class MetricsCollector:
@@ -98,16 +117,31 @@ class MetricsCollector:
 
 
 class RunMonitor(Node):
-    """Subscribes the mission topics and fills `self.collector`."""
+    """Subscribes the mission topics and fills `self.collector`; `forward` and `on_progress` as in the
+    module docstring (called in the executor's thread; they must not block)."""
 
-    def __init__(self, *, context=None, name: str = "tfnmpc_monitor"):
+    def __init__(self, *, context=None, name: str = "tfnmpc_monitor", forward=None, on_progress=None):
         super().__init__(name, context=context)
         self.collector = MetricsCollector()
+        self.forward, self.on_progress = forward, on_progress
+        self._first_state: tuple[int, float] | None = None  # (stamp ns, p_x) of the first state
         self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state, _DEEP_QOS)
         self._cmd_sub = self.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, self._on_command, _DEEP_QOS)
         self.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, self._on_diag, _DEEP_QOS)
         self._model_sub = self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model,
                                                    cv.LATCHED_QOS)
+        if forward is not None:
+            for topic, (msg_type, qos) in _RAW_FORWARDED.items():
+                self.create_subscription(msg_type, topic, lambda data, t=topic: self.forward(t, data), qos, raw=True)
+
+    def _forward(self, topic: str, msg) -> None:
+        if self.forward is not None:
+            self.forward(topic, serialize_message(msg))
+
+    def progress_distance(self, x) -> tuple[float, float | None]:
+        """(distance flown along the path, its length or None): p_x from the first state, and L."""
+        terrain = self.collector.terrain
+        return float(x[0]) - self._first_state[1], None if terrain is None else terrain[0]
 
     def guidance_matched(self) -> bool:
         """True once the guidance's command and the terrain model publishers are matched (start the sim)."""
@@ -116,12 +150,19 @@ class RunMonitor(Node):
     def _on_state(self, msg: Odometry) -> None:
         x, stamp = cv.odometry_to_state(msg)
         self.collector.add_state(stamp, x)
+        self._forward(cv.STATE_TOPIC, msg)
+        if self._first_state is None:
+            self._first_state = (stamp, float(x[0]))
+        if self.on_progress is not None:
+            self.on_progress(*self.progress_distance(x), (stamp - self._first_state[0]) * 1e-9)
 
     def _on_command(self, msg: WrenchStamped) -> None:
         u, stamp = cv.wrench_to_vector(msg)
         self.collector.add_command(stamp, u)
+        self._forward(cv.COMMAND_TOPIC, msg)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
+        self._forward(cv.DIAGNOSTICS_TOPIC, msg)
         for status in msg.status:
             values = cv.diagnostic_values(status)
             if status.name == "tfnmpc/guidance" and "stamp_ns" in values and "solve_time_ms" in values:
@@ -130,6 +171,7 @@ class RunMonitor(Node):
                 self.collector.sim_finished = True
 
     def _on_model(self, msg: Float64MultiArray) -> None:
+        self._forward(cv.TERRAIN_MODEL_TOPIC, msg)
         try:
             self.collector.set_terrain(*cv.decode_terrain_model(msg))
         except ValueError as exc:

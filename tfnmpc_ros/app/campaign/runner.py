@@ -14,7 +14,8 @@ Without --campaign the flags give the built-in campaign of earlier versions: K r
   terrain_safe  the given parameters (the default is the terrain-safe design)
   optimum       the whole-path optimum (core/guidance/optimum.py) with the given parameters
 
-Execution: by default a process pool of --jobs workers (default: the cores) with a progress bar; with
+Execution: by default a process pool of --jobs workers (default: the cores) with progress on stderr
+(app/progress.py: runs done, distance and sim time flown, real-time factor, ETA; --quiet: none); with
 --scheduler the same run function (`fly`, plain data in and out) goes to the Dask scheduler at that
 address through distributed.Client.map. The workers must import this same tfnmpc_ros and read the
 DEM at the same path (a shared file system), and should run one thread each (`dask worker --nthreads 1`):
@@ -133,18 +134,6 @@ def _lost_row(task: dict, exc: BaseException) -> dict:
     row = _input_row(task)
     row["error"] = f"{type(exc).__name__}: {exc}"
     return row
-
-
-def _progress(done: int, total: int, t0: float, stream=sys.stderr) -> None:
-    elapsed = time.perf_counter() - t0
-    eta = elapsed / done * (total - done) if done else float("nan")
-    width = 30
-    bar = "#" * int(width * done / total) + "-" * (width - int(width * done / total))
-    end = "\r" if stream.isatty() and done < total else "\n"
-    if end == "\n" and done < total and done % max(1, total // 20):
-        return  # not a terminal: a line every 5 %
-    stream.write(f"[campaign] [{bar}] {done}/{total} runs, {elapsed:.0f} s elapsed, ETA {eta:.0f} s{end}")
-    stream.flush()
 
 
 @contextmanager
@@ -360,8 +349,12 @@ def _key(r: dict) -> tuple:
 
 
 def run_campaign(spec, out_dir: Path, jobs: int | None = None, scheduler: str | None = None,
-                 quiet: bool = False, resume: bool = False, runs=None, plot: bool = True) -> tuple[list[dict], dict]:
-    """Fly the campaign `spec` (campaign_spec.CampaignSpec) into out_dir; `runs`: only these run indices."""
+                 quiet: bool = False, resume: bool = False, runs=None, plot: bool = True,
+                 progress: bool | None = None) -> tuple[list[dict], dict]:
+    """Fly the campaign `spec` (campaign_spec.CampaignSpec) into out_dir; `runs`: only these run indices.
+    `quiet` prints nothing; `progress` (default: not quiet) shows the progress alone."""
+    from ..progress import Progress
+
     dem = _dem(str(spec.config.dem_path()))
     tasks = expand_runs(spec, spec_lines(spec, dem))
     if runs is not None:
@@ -375,16 +368,21 @@ def run_campaign(spec, out_dir: Path, jobs: int | None = None, scheduler: str | 
             rows.append(r)
             seen.add(r["run"])
     todo = [t for t in tasks if t["run"] not in seen]
-    t0 = time.perf_counter()
+    shown = Progress("campaign", len(todo), "runs", enabled=not quiet if progress is None else progress,
+                     step=0.05, from_start=True)
+    flown = {"m": 0.0, "s": 0.0}
 
     def done(row):
         row = clean(row)
         rows.append(row)
         log.add(row)
-        if not quiet:
-            _progress(len(rows) - len(seen), len(todo), t0)
+        for key, column in (("m", "distance_m"), ("s", "flight_time_s")):
+            v = row.get(column)
+            flown[key] += float(v) if v not in (None, "") and math.isfinite(float(v)) else 0.0
+        shown.update(len(rows) - len(seen), flown_m=flown["m"], sim_s=flown["s"])
 
     with ExitStack() as stack:
+        stack.callback(shown.close)
         # connect first: a scheduler that is not there must not cost the CSV of an earlier run
         client = stack.enter_context(dask_client(scheduler)) if scheduler and todo else None
         log = CsvLog(csv_path, rows)
@@ -441,6 +439,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/campaign", help="output folder (default out/campaign)")
     ap.add_argument("--resume", action="store_true", help="keep the finished runs already in OUT/campaign.csv")
     ap.add_argument("--no-plot", action="store_true", help="do not write OUT/campaign_summary.png")
+    ap.add_argument("--quiet", action="store_true", help="no progress display")
     args = ap.parse_args(argv)
     try:
         if args.jobs is not None and args.jobs < 1:
@@ -465,7 +464,7 @@ def main(argv=None) -> int:
             spec = flag_spec(load_config(args.params), paths, 1 if args.seed is None else args.seed, length,
                              margin, tuple(args.designs or DESIGNS), args.params)
         rows, summary = run_campaign(spec, Path(args.out), args.jobs, args.scheduler, resume=args.resume,
-                                     plot=not args.no_plot)
+                                     plot=not args.no_plot, progress=not args.quiet)
     except (ConfigError, DemError, TerrainError, SurveyError, ValueError) as exc:
         print(f"tfnmpc campaign: error: {exc}", file=sys.stderr)
         return 2

@@ -31,19 +31,21 @@ _BUILT: dict = {}  # (problem key) -> (Transcription, nlpsol): a re-plan of the 
 _BUILT_MAX = 4
 
 
-def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_iterations: int):
+def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_iterations: int,
+           watch: bool = False):
     """The NLP and its IPOPT solver, built once per problem shape and settings. h_c, h_min, the
     weights, the terrain, the floor and x0 are parameters, so they are not part of the key."""
     # h_c, h_min and the cost weights are NLP parameters: not part of the problem's shape
     g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0,
                             **{name: 1.0 for name in WEIGHT_FIELDS})
-    key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations)
+    key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations, watch)
     with BUILD_LOCK:  # CasADi construction is not thread-safe (ocp.py)
         if key not in _BUILT:
             limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
             tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits)
             solver = IpoptSolver(tr.nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
-                                 SolverOptions(tolerance=tol, max_iterations=max_iterations, ipopt_warm_start=False))
+                                 SolverOptions(tolerance=tol, max_iterations=max_iterations, ipopt_warm_start=False),
+                                 watch=watch)
             while len(_BUILT) >= _BUILT_MAX:
                 _BUILT.pop(next(iter(_BUILT)))
             _BUILT[key] = (tr, solver)
@@ -51,11 +53,12 @@ def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_
 
 
 def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterations: int = 3000,
-                       step_s: float | None = None, tol: float = 1e-8) -> tuple[RunLog, float]:
+                       step_s: float | None = None, tol: float = 1e-8,
+                       on_iteration=None) -> tuple[RunLog, float]:
     """Solve the whole flight offline: (RunLog like `run_closed_loop`, solver wall time in s).
 
     `step_s` (default guidance.step_s) is the interval of the grid; the path plan (plan.py) uses a
-    coarse one."""
+    coarse one. `on_iteration(iteration, objective)` is called at each IPOPT iterate (progress)."""
     g = config.guidance
     dt = g.step_s if step_s is None else float(step_s)
     L = float(terrain.length_m)
@@ -68,7 +71,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     if g.floor_enabled and floor is None:
         raise ValueError("the whole-path optimum with guidance.floor_enabled needs the floor profile")
     nf = floor.values.size if use_floor else 0
-    tr, solver = _built(config, dt, K, c.size, nf, tol, max_iterations)
+    tr, solver = _built(config, dt, K, c.size, nf, tol, max_iterations, watch=on_iteration is not None)
     x0 = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
     p = [x0, [L, g.clearance_m], c]
     if use_floor:
@@ -83,7 +86,13 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     X = np.column_stack([p_x, h, np.full(K, config.vehicle.nominal_speed_mps),
                          np.gradient(h, p_x)])
     w0 = tr.join(np.zeros((K, NU)), X, np.zeros(K), np.zeros(K))
-    res = solver.solve(w0, p)
+    if solver.watch is not None:
+        solver.watch.start(on_iteration)
+    try:
+        res = solver.solve(w0, p)
+    finally:
+        if solver.watch is not None:
+            solver.watch.start(None)
     U, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
     X_all = np.vstack([x0, Xs])
     reached = np.flatnonzero(X_all[:, 0] >= L)

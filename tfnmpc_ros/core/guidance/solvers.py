@@ -285,19 +285,58 @@ class NlpSolver:
                            int(stats.get("iter_count", -1)), dt)
 
 
+class IterationWatch(ca.Callback):
+    """IPOPT's iteration callback: `listener(iteration, objective)` at each iterate (iteration 0 is
+    the starting point) while a listener is set; it never stops the solver."""
+
+    def __init__(self, nx: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
+        self.listener = None
+        self._k = 0
+        self.construct("tfnmpc_ipopt_watch", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
+
+    def start(self, listener) -> None:
+        self.listener, self._k = listener, 0
+
+    def eval(self, arg):
+        if self.listener is not None:
+            self.listener(self._k, float(arg[1]))
+            self._k += 1
+        return [0]
+
+
 class IpoptSolver(NlpSolver):
-    """The reference: IPOPT through nlpsol, interpreted SX, exact Hessian."""
+    """The reference: IPOPT through nlpsol, interpreted SX, exact Hessian. With `watch` the iterates
+    are reported to `self.watch` (an IterationWatch: progress of a long solve)."""
 
     name = "ipopt"
 
-    def __init__(self, nlp, lbx, ubx, lbg, ubg, options=None):
+    def __init__(self, nlp, lbx, ubx, lbg, ubg, options=None, watch: bool = False):
         super().__init__(nlp, lbx, ubx, lbg, ubg, options)
         o = self.options
         ipopt = {"print_level": 0, "sb": "yes", "tol": o.tolerance, "max_iter": o.max_iterations,
                  # Bounds are honoured exactly (no relaxation), as the caller relies on u in U.
                  "bound_relax_factor": 0.0, "mu_strategy": "adaptive"}
+        self.watch = IterationWatch(self.nx, self.ng, self.np) if watch else None
+        extra = {"iteration_callback": self.watch} if watch else {}
         self._cold = self._bind(ca.nlpsol("tfnmpc_ipopt", "ipopt", self.nlp,
-                                          {"print_time": False, "ipopt": ipopt}))
+                                          {"print_time": False, "ipopt": ipopt, **extra}))
         self._warm = None
         if o.ipopt_warm_start:
             warm = {**ipopt, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,

@@ -21,13 +21,14 @@ Controller = Callable[[float, np.ndarray], tuple]  # (t, x_g) -> (u, GuidanceSol
 
 def run_closed_loop(config: Config, terrain, controller: Controller | None = None,
                     model: VehicleModel | None = None, x0=None, end_m: float | None = None,
-                    floor=None) -> RunLog:
+                    floor=None, on_step: Callable[[float, np.ndarray], None] | None = None) -> RunLog:
     """Fly from x0 (default: paper's initial state) until p_x reaches the end of the path.
 
     `terrain` is a TerrainModel (length_m, coefficients, h_t) and `floor` the clearance floor
     (floor.FloorProfile; needed by the terrain-safe guidance). The default controller is a fresh
     GuidanceOCP built from `config`, with the path plan of `terrain` and the guidance node's fallback
-    (core/guidance/fallback.py): a failed solve is never flown.
+    (core/guidance/fallback.py): a failed solve is never flown. `on_step(t, x_g)` is called after each
+    step with the time and the state reached (progress displays).
     """
     if controller is None:
         from ..guidance.ocp import GuidanceOCP
@@ -84,6 +85,8 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
         slacks.append(float(getattr(info, "floor_slack_max_m", 0.0)))
         ts.append((k + 1) * dt)
         xs.append(model.guidance_state(x))
+        if on_step is not None:
+            on_step(ts[-1], xs[-1])
     return RunLog(t=np.array(ts), x=np.array(xs), u=np.array(us).reshape(-1, 2),
                   solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
                   floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
