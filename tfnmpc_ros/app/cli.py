@@ -261,8 +261,8 @@ def cmd_optimum(args) -> int:
     fit = _fit(cfg)
     _terrain_banner(fit, cfg)
     # One IPOPT solve: its iterations and objective are what can be shown; how many it will take is
-    # not known in advance (at most max_iter), so there is no ETA. A line every 25 iterations.
-    with Progress("optimum", None, "IPOPT iterations", enabled=not args.quiet, step=25) as progress:
+    # not known in advance (at most max_iter), so there is no ETA. A line every 10 iterations.
+    with Progress("optimum", None, "IPOPT iterations", enabled=not args.quiet, step=10) as progress:
         log, solve_time_s = whole_path_optimum(
             cfg, fit.model, _floor(cfg, fit) if cfg.guidance.floor_enabled else None,
             on_iteration=lambda k, f: progress.update(k, extra=f"objective {f:.6g}"))
