@@ -292,6 +292,7 @@ class _RunView:
     def __init__(self, args, label: str):
         self.label, self.enabled = label, not getattr(args, "quiet", False)
         self.progress, self._ended = None, False
+        self._lock = threading.Lock()  # the monitor's thread makes the progress, the main thread ends it
         self.live = None
         if getattr(args, "live", False):
             from .live import LiveView
@@ -310,14 +311,16 @@ class _RunView:
     def _on_progress(self, done_m: float, total_m: float | None, sim_s: float) -> None:
         from .progress import Progress
 
-        if self.progress is None:
-            if total_m is None or self._ended:  # no terrain model yet: nothing to measure against
-                return
-            self.progress = Progress(self.label, total_m, "m")
+        with self._lock:
+            if self.progress is None:
+                if total_m is None or self._ended:  # no terrain model yet: nothing to measure against
+                    return
+                self.progress = Progress(self.label, total_m, "m")
         self.progress.update(done_m, sim_s=sim_s)
 
     def end_progress(self) -> None:
-        self._ended = True
+        with self._lock:
+            self._ended = True
         if self.progress is not None:
             self.progress.close()
 
@@ -325,6 +328,8 @@ class _RunView:
         self.end_progress()
         if self.live is not None:
             self.live.close()
+            console(f"[{self.label}] live view closed: {sum(self.live.counts.values())} messages forwarded on "
+                    f"{len(self.live.counts)} topics")
 
 
 def _start(commands, env, lock, monitor, stop, children: list) -> None:

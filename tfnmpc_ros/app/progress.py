@@ -69,9 +69,9 @@ class Progress:
         self.bar = None
         tty = getattr(self.stream, "isatty", lambda: False)()
         if enabled and tty:
-            self.bar = tqdm(total=total, file=self.stream, dynamic_ncols=True, leave=True, desc=f"[{label}]",
-                            bar_format="{desc} {percentage:3.0f}%|{bar}| {postfix}" if total
-                            else "{desc} {postfix}")
+            # The fields go in the description: tqdm puts ", " before a postfix.
+            self.bar = tqdm(total=total, file=self.stream, dynamic_ncols=True, leave=True,
+                            bar_format=f"[{label}] " + ("{percentage:3.0f}%|{bar}| {desc}" if total else "{desc}"))
             _ACTIVE.add(self.bar)
 
     def __enter__(self):
@@ -80,8 +80,9 @@ class Progress:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def text(self, done: float, flown_m=None, sim_s=None, extra: str | None = None) -> str:
-        """The fields of one update (module docstring), without the label."""
+    def text(self, done: float, flown_m=None, sim_s=None, extra: str | None = None, percent: bool = True) -> str:
+        """The fields of one update (module docstring), without the label (and without the share
+        when a bar shows it)."""
         now = time.monotonic()
         if self._first is None:
             self._first = (now, done, sim_s)
@@ -90,7 +91,7 @@ class Progress:
         shown = min(done, self.total) if self.total else done  # a flight ends a little past the path's end
         amount = f"{self.fmt.format(shown)}" + (f"/{self.fmt.format(self.total)}" if self.total else "")
         parts = [f"{amount} {self.unit}".rstrip()]
-        if self.total:
+        if self.total and percent:
             parts[0] = f"{100.0 * min(done / self.total, 1.0):.0f}% " + parts[0]
         if flown_m is not None:
             parts.append(f"flown {flown_m / 1000.0:.2f} km")
@@ -115,7 +116,7 @@ class Progress:
             if self._closed:
                 return
             self._last = {"done": done, "flown_m": flown_m, "sim_s": sim_s, "extra": extra}
-            line = self.text(done, flown_m, sim_s, extra)
+            line = self.text(done, flown_m, sim_s, extra, percent=self.bar is None)
             if self.bar is not None:
                 self._draw(done, line, note, final)
                 return
@@ -135,7 +136,7 @@ class Progress:
         if final or note or now - self._drawn >= REDRAW_S:
             self._drawn = now
             self.bar.n = min(done, self.total) if self.total else done
-            self.bar.set_postfix_str(line, refresh=False)
+            self.bar.set_description_str(line, refresh=False)
             self.bar.refresh()
 
     def _finished_line(self) -> bool:
