@@ -18,9 +18,6 @@ from __future__ import annotations
 
 import threading
 
-import foxglove
-from foxglove.websocket import ServerListener
-
 from ..bag.recorder import DEFAULT_TOPICS
 from ..bag.schema import message_definition
 
@@ -32,30 +29,34 @@ class LiveError(RuntimeError):
     """The server cannot start (port taken, bad port)."""
 
 
-class _Replay(ServerListener):
-    """Sends a new subscriber the channel's latest message."""
+def _replay_listener(view: "LiveView"):
+    """A server listener that sends a new subscriber the channel's latest message."""
+    from foxglove.websocket import ServerListener  # the SDK is imported only for a live view
 
-    def __init__(self, view: "LiveView"):
-        self.view = view
+    class Replay(ServerListener):
+        def on_subscribe(self, client, channel) -> None:
+            view._replay(channel.topic)
 
-    def on_subscribe(self, client, channel) -> None:
-        self.view._replay(channel.topic)
+    return Replay()
 
 
 class LiveView:
     """The server and its channels; `forward(topic, data)` may be called from any thread."""
 
     def __init__(self, port: int = DEFAULT_PORT, name: str = "tfnmpc"):
+        import foxglove
+
         if not 0 <= int(port) <= 65535:
             raise LiveError(f"--live-port must be in 0..65535, got {port}")
+        self._foxglove = foxglove
         self._context = foxglove.Context()
         self._lock = threading.Lock()
-        self._channels: dict[str, foxglove.Channel] = {}
+        self._channels: dict = {}  # topic -> foxglove.Channel
         self._latest: dict[str, bytes] = {}
         self.counts: dict[str, int] = {}
         try:
             self.server = foxglove.start_server(name=name, host=HOST, port=int(port), context=self._context,
-                                                server_listener=_Replay(self))
+                                                server_listener=_replay_listener(self))
         except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
             raise LiveError(f"cannot start the Foxglove server on {HOST}:{port}: {exc}") from None
         self.port = self.server.port
@@ -64,10 +65,10 @@ class LiveView:
     def url(self) -> str:
         return f"ws://{HOST}:{self.port}"
 
-    def _channel(self, topic: str) -> foxglove.Channel:
-        definition = message_definition(DEFAULT_TOPICS[topic])
-        schema = foxglove.Schema(name=definition.name, encoding=definition.encoding, data=definition.data)
-        return foxglove.Channel(topic, schema=schema, message_encoding="cdr", context=self._context)
+    def _channel(self, topic: str):
+        fg, definition = self._foxglove, message_definition(DEFAULT_TOPICS[topic])
+        schema = fg.Schema(name=definition.name, encoding=definition.encoding, data=definition.data)
+        return fg.Channel(topic, schema=schema, message_encoding="cdr", context=self._context)
 
     def forward(self, topic: str, data: bytes) -> None:
         data = bytes(data)
