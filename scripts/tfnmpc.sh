@@ -36,10 +36,11 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
 fi
 # The package itself, editable (PEP 660: entry points in $venv/bin, imports from this tree): so
 # $venv/bin/tfnmpc, the node executables and `dask scheduler` / `dask worker` from $venv/bin import
-# tfnmpc_ros without PYTHONPATH. Done again when setup.py or setup.cfg change.
+# tfnmpc_ros without PYTHONPATH. Done again when setup.py or setup.cfg change (or it was uninstalled).
 estamp="$venv/.tfnmpc-editable"
 ewant="$root $(cat setup.py setup.cfg | sha256sum | cut -d' ' -f1)"
-if [ "$(cat "$owner" 2>/dev/null)" = "$root" ] && [ "$(cat "$estamp" 2>/dev/null)" != "$ewant" ]; then
+if [ "$(cat "$owner" 2>/dev/null)" = "$root" ] && { [ "$(cat "$estamp" 2>/dev/null)" != "$ewant" ] \
+     || [ ! -x "$venv/bin/tfnmpc" ]; }; then
   if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
        --use-pep517 -e "$root" > "$venv/pip-install-editable.log" 2>&1; then
     cat "$venv/pip-install-editable.log" >&2; echo "tfnmpc: editable install of $root failed (log above)" >&2
