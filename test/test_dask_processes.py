@@ -51,7 +51,7 @@ def clean_env(tmp_path: Path) -> dict:
 def installed_package(env: dict, cwd: Path) -> str:
     proc = subprocess.run([str(BIN / "python"), "-c", "import tfnmpc_ros; print(tfnmpc_ros.__file__)"],
                           env=env, cwd=cwd, capture_output=True, text=True, timeout=60)
-    return proc.stdout.strip() if proc.returncode == 0 else f"not importable: {proc.stderr.strip()[-200:]}"
+    return proc.stdout.strip() if proc.returncode == 0 else f"nowhere ({proc.stderr.strip().splitlines()[-1]})"
 
 
 def stop(proc: subprocess.Popen) -> None:
