@@ -201,7 +201,8 @@ def tail(path: Path | None, n: int = 15) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--readme", type=Path, help="read the commands from this file (default: the clone's README.md)")
-    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per command (default 900)")
+    ap.add_argument("--timeout", type=float, default=1800.0,
+                    help="seconds per command (default 1800: the truth table takes 12-13 min on 2 shared cores)")
     ap.add_argument("--skip", action="append", default=[], metavar="REGEX",
                     help="do not run commands matching REGEX (re.search); listed as skipped")
     ap.add_argument("--keep", action="store_true", help="keep the clone and the logs (their folder is printed)")
