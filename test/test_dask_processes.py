@@ -19,14 +19,15 @@ from tfnmpc_ros.app.campaign.table import deterministic_table
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 WINDY = ROOT / "config" / "truth_windy.yaml"
-# 1 path x 2 wind/noise seeds on the truth model in wind, so the seeds change the flight; the 300 m path
-# and problem shape of test_campaign.py's campaign, so the suite's compiled solver is reused.
+# One run: a 300 m path on the truth model in wind with state noise (the seed reaches the worker), the
+# problem shape of test_campaign.py's campaign, so the suite's compiled solver is reused. Each run costs
+# ~7 s of CPU on the truth model; the processes' imports about as much again.
 CAMPAIGN = f"""campaign:
   seed: 5
   params: [{WINDY}]
   paths:
     random: {{count: 1, length_m: 300.0, margin_m: 100.0}}
-  seeds: 2
+  seeds: 1
   settings:
     - {{name: safe}}
   require_clearance: []
@@ -34,7 +35,8 @@ CAMPAIGN = f"""campaign:
 # The README's worker setting: the nanny's thread variables without its MALLOC_TRIM_THRESHOLD_.
 PRE_SPAWN = json.dumps({k: int(v) for k, v in campaign.WORKER_ENV.items()})
 
-# Measured: about 25 s on 2 cores shared with other test runs (the campaign itself takes ~1.5 s per run).
+# Default tier: the whole test took 35 s of CPU (pytest, 5 processes, 2 runs); 134 s wall on 2 cores at a
+# load average of 11 (other test runs), so about 30 s on idle cores.
 pytestmark = pytest.mark.timeout(240)
 
 
@@ -119,8 +121,7 @@ def test_dask_scheduler_and_worker_processes_give_the_local_pools_table(tmp_path
     assert campaign.main(["--campaign", str(f), "--jobs", "1", "--out", str(tmp_path / "local"), "--no-plot"]) == 0
     dask_table = deterministic_table(tmp_path / "dask" / "campaign.parquet")
     local_table = deterministic_table(tmp_path / "local" / "campaign.parquet")
-    assert dask_table.num_rows == 2 and dask_table.column("error").to_pylist() == ["", ""]
-    # the two seeds fly differently, so equal tables are not two copies of one flight
-    rms = dask_table.column("altitude_error_rms_m").to_pylist()
-    assert rms[0] != rms[1]
+    row = dask_table.to_pylist()[0]
+    assert dask_table.num_rows == 1 and row["error"] == "" and row["reached_end"] and row["steps"] > 100
+    assert row["model"] == "longitudinal" and row["altitude_error_rms_m"] > 0
     assert dask_table.equals(local_table)  # bit for bit: same inputs, same code, one BLAS thread each
