@@ -41,6 +41,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from builtin_interfaces.msg import Time
 
+from ..core.guidance.tick import STAMP_TOL_NS, s_to_ns  # noqa: F401 - one definition, re-exported
+
 PATH_FRAME = "tfnmpc_path"
 # Local ENU map frame (REP 105): x east, y north, z up (m) about terrain_server's node.map_origin.
 MAP_FRAME = "map"
@@ -79,8 +81,8 @@ LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=R
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
-# Stamps closer than this are the same instant (ns round-off of float seconds).
-STAMP_TOL_NS = 1000
+# Stamps closer than STAMP_TOL_NS are the same instant (ns round-off of float seconds); s_to_ns rounds
+# seconds to ns. Both come from core/guidance/tick.py, where the guidance's tick bookkeeping uses them.
 
 
 # --- time -------------------------------------------------------------------------------------
@@ -91,10 +93,6 @@ def ns_to_time(t_ns: int) -> Time:
 
 def time_to_ns(stamp: Time) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def s_to_ns(t_s: float) -> int:
-    return int(round(t_s * 1e9))
 
 
 # --- state ------------------------------------------------------------------------------------

@@ -19,21 +19,27 @@ core closed loop. Until a state and a terrain model are present nothing is publi
 throttled warning and a WARN diagnostic naming what is missing.
 
 Faults (README "Faults"): a failed or non-finite solve is never published; the node flies the last
-good plan while it lasts (core fallback.plan_input), then the safe command (core fallback.safe_command),
-and cold starts the next solve. No state for node.max_state_age_s: the safe command from the last state
-predicted forward with the commands sent since, ERROR diagnostic. Bad states and out-of-order,
+good plan while it lasts, then the safe command, and cold starts the next solve (the fallback state
+machine, core/guidance/fallback.py). No state for node.max_state_age_s: the safe command from the last
+state predicted forward with the commands sent since, ERROR diagnostic. Bad states and out-of-order,
 duplicate or future stamps are rejected and counted. A backward clock jump or a use_sim_time switch
 resets the tick state and the warm start. Solves go through `self.solve_fn` (tests replace it).
+
+What is decided without ROS lives in the core, shared with the replay check (bag/replay_check.py):
+core/guidance/tick.py (held state, stamp filtering, tick schedule, dead reckoning, counters, the
+fallback) and core/guidance/session.py (OCP, path plan, terrain model in force, in-flight parameter
+sets). This node declares the parameters, converts messages, runs the timers and publishes. Each tick's
+diagnostic carries `parameter_set`, the number of the in-flight parameter set in force (0: the start-up
+parameters; the n-th accepted set is the n-th /parameter_events entry of this node that changes one of
+its own parameters), so a replay applies a recorded set at the tick it took over.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from dataclasses import dataclass
-import dataclasses
-import threading
-import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -44,19 +50,12 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.guidance.fallback import (
-    choose_command,
-    clip_to_bounds,
-    predict_state,
-    safe_command,
-    state_problem,
-    usable_solution,
-)
-from ..core.vehicle.point_mass import thrusts
-from ..core.guidance.ocp import GuidanceOCP
+from ..core.guidance.fallback import NMPC, PLAN
+from ..core.guidance.session import GuidanceSession
+from ..core.guidance.tick import TickCounters, TickLoop
 from ..core.params import ConfigError, param
-from ..core.guidance.plan import path_plan
 from ..core.terrain.profile import TerrainModel
+from ..core.vehicle.point_mass import thrusts
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
 
@@ -70,9 +69,6 @@ DYNAMIC = frozenset(f"guidance.{n}" for n in (
     "floor_weight_l1", "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange",
     "plan_weight_altitude", "plan_weight_flight_path", "plan_weight_speed", "plan_scale_downrange_m",
     "plan_scale_altitude_m", "plan_scale_speed_mps", "plan_scale_flight_path_rad"))
-# Guidance parameters the path plan depends on (a change re-plans).
-PLAN_INPUTS = ("min_clearance_m", "weight_speed", "weight_altitude", "weight_u1", "weight_u2",
-               "floor_weight_l1", "floor_weight_l2", "speed_weight_l1", "speed_weight_l2")
 # Known but changed elsewhere: h_c is terrain_server's parameter and comes with the terrain model.
 FOREIGN_DYNAMIC = {"guidance.clearance_m": "h_c is set on terrain_server (its guidance.clearance_m) and "
                                            "reaches the guidance in /tfnmpc/terrain_model"}
@@ -130,38 +126,23 @@ class Guidance(Node):
     def __init__(self, *, context=None, parameters: dict | None = None, name: str = NAME, cli_args=None):
         super().__init__(name, context=context, parameter_overrides=overrides(parameters), cli_args=cli_args)
         declare_node_parameters(self, GuidanceNodeSettings, DYNAMIC | set(FOREIGN_DYNAMIC))
-        self.config, self.settings = load_node_config(self, GuidanceNodeSettings)
-        self.vehicle = self.config.vehicle
-        self.ocp = self._build_ocp(self.config.guidance)  # built at start and on weight changes
-        self._pending_ocp = None          # (GuidanceOCP, GuidanceParams) built by a set, swapped in at a tick
-        self.parameter_updates = 0
-        self._set_generation = 0
-        self.solve_fn = self._solve_ocp   # test hook: failure injection replaces this callable
+        config, self.settings = load_node_config(self, GuidanceNodeSettings)
+        self.vehicle = config.vehicle
+        logger = self.get_logger()
+        self.session = GuidanceSession(config, log=lambda level, text: getattr(logger, level)(text))
+        self.loop = TickLoop(config.vehicle, config.guidance.step_s, self.settings.max_state_age_s,
+                             self.settings.max_future_s)
+        self._pending_ocp = None          # (GuidanceOCP, GuidanceParams, set number) built by a set, swapped in at a tick
+        self._set_generation = self.parameter_set = 0  # in-flight sets accepted; the one in force
+        self.solve_fn = self.session.solve_ocp  # test hook: failure injection replaces this callable
         add_dynamic_callback(self, GuidanceNodeSettings, self._on_set)
-        self.floor_fn = None              # p_x -> required minimum altitude, for the safe command
-        self.dt_ns = cv.s_to_ns(self.config.guidance.step_s)
-        self.terrain: TerrainModel | None = None
-        self.floor = None  # core.floor.FloorProfile of the current terrain model
-        self.path_plan = None  # core.plan.PlanProfile over the current terrain model (guidance.plan_enabled)
-        self.clearance_m = self.config.guidance.clearance_m
-        self.state: np.ndarray | None = None
-        self.state_ns = -(1 << 62)
-        self.last_tick = -1          # index k of the last tick handled
-        self.warm = False
-        self.solves = self.deadline_misses = self.stale_solves = self.missed_ticks = 0
-        self.failures = self.plan_commands = self.safe_commands = self.stale_ticks = 0
-        self.bad_states = self.rejected_stamps = self.clock_resets = self.off_path_states = 0
         self.leg = None              # core.leg.Leg: the path in the map frame (map input)
         self._map_raw = None         # (r, v, stamp) of the newest map-frame state, for a re-projection
         self.leg_state = None        # core.leg.LegState of the state in use (map input)
-        self._new_path = False       # a different path since the last tick: the gap is not missed ticks
         self.commands_published = 0
         self.last_solution = None
-        self._plan = None            # (good solution, stamp of its state)
-        self._est = None             # (x, stamp, u): dead-reckoning base for the safe command
         self._clock_event: str | None = None
-        self._older = None           # newest state rejected as older than the held one
-        self.mode = "nmpc"
+        self.mode = NMPC
         n = self.settings.history_length
         self.commands: deque[tuple[int, np.ndarray]] = deque(maxlen=n)  # (stamp_ns, u), in-process use
         self.command_modes: deque[tuple[int, str]] = deque(maxlen=n)
@@ -180,7 +161,7 @@ class Guidance(Node):
             self.state_sub = self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state,
                                                       cv.STATE_SUB_QOS if best_effort else cv.STREAM_QOS)
         self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
-        self.create_timer(self.config.guidance.step_s, self._try_solve)
+        self.create_timer(config.guidance.step_s, self._try_solve)
         # A /clock step wakes the deferred-solve check between ticks (the work runs in the executor).
         self._wake = self.create_guard_condition(self._try_solve)
         self._jump = self.get_clock().create_jump_callback(
@@ -192,39 +173,10 @@ class Guidance(Node):
         self.get_logger().info(f"guidance ready: N = {self.ocp.N}, dt = {self.ocp.dt} s, "
                                f"up to {self.ocp.nc} terrain coefficients")
 
+    def _now(self) -> int:
+        return self.get_clock().now().nanoseconds
+
     # --- parameters ----------------------------------------------------------------------------
-    def _solve_ocp(self, x, terrain, clearance_m=None, floor=None, min_clearance_m=None):
-        return self.ocp.solve(x, terrain, clearance_m=clearance_m, floor=floor, min_clearance_m=min_clearance_m,
-                              plan=self.path_plan)
-
-    def _make_plan(self) -> None:
-        """The whole-path plan of the current terrain (core/guidance/plan.py), solved here in the executor:
-        a path change costs one plan solve (typically 0.2-2 s); ticks missed meanwhile are counted."""
-        self.path_plan = None
-        if not self.config.guidance.plan_enabled or self.terrain is None:
-            return
-        if self.config.guidance.floor_enabled and self.floor is None:
-            return
-        t0 = time.perf_counter()
-        try:
-            plan = path_plan(self.config, self.terrain, self.floor, self.clearance_m)
-        except Exception as exc:  # noqa: BLE001 - no plan: the guidance flies without the terminal cost
-            self.get_logger().error(f"path plan failed ({type(exc).__name__}: {exc}); flying without it")
-            return
-        if not plan.success:
-            self.get_logger().warning(f"path plan did not converge ({plan.status}); flying without it")
-        else:
-            self.get_logger().info(f"path plan: {plan.t[-1]:.1f} s over {plan.length_m:.0f} m "
-                                   f"in {time.perf_counter() - t0:.2f} s")
-        self.path_plan = plan
-
-    def _floor_fn(self, p_x):
-        """Required minimum altitude h_floor(p_x) + h_min of the current floor (for the safe command)."""
-        return self.floor.at(p_x) + self.config.guidance.min_clearance_m
-
-    def _build_ocp(self, guidance) -> GuidanceOCP:
-        return GuidanceOCP(self.vehicle, guidance, self.config.aero, self.config.truth.pitch_offset_rad)
-
     def _on_set(self, config, changed: dict) -> str | None:
         for name in changed:
             if name in FOREIGN_DYNAMIC:
@@ -234,24 +186,18 @@ class Guidance(Node):
         generation = self._set_generation
 
         def build():
-            ocp = self._build_ocp(guidance)
+            ocp = self.session.build(guidance)
             if generation == self._set_generation:  # a later set supersedes this one
-                self._pending_ocp = (ocp, guidance)
+                self._pending_ocp = (ocp, guidance, generation)
 
         threading.Thread(target=build, name="guidance_rebuild", daemon=True).start()
         self.get_logger().info(f"parameters {changed}: building the solver; it takes over at a tick")
         return None
 
     def _swap_ocp(self) -> None:
-        ocp, guidance = self._pending_ocp
+        ocp, guidance, self.parameter_set = self._pending_ocp
         self._pending_ocp = None
-        self.ocp = ocp
-        old = self.config.guidance
-        self.config = dataclasses.replace(self.config, guidance=guidance)
-        if any(getattr(old, n) != getattr(guidance, n) for n in PLAN_INPUTS):
-            self._make_plan()  # the plan keeps h_min + margin: a new h_min needs a new plan
-        self.warm = False
-        self.parameter_updates += 1
+        self.session.take_over(ocp, guidance)
         self.get_logger().info(f"new guidance parameters in force (update {self.parameter_updates}), cold start")
 
     # --- inputs ---------------------------------------------------------------------------------
@@ -263,35 +209,32 @@ class Guidance(Node):
         try:
             r, v, stamp = cv.odometry_to_map_state(msg)
         except ValueError as exc:  # not a rotation
-            self.bad_states += 1
-            self.get_logger().error(f"rejected map-frame state ({exc}); rejected so far: {self.bad_states}",
-                                    throttle_duration_sec=2.0)
+            self._bad_map_state(str(exc))
             return
         self._map_raw = (r, v, stamp)
         if self.leg is not None:
             self._project_map_state(r, v, stamp)
         elif self.terrain is not None:
-            self.bad_states += 1
-            self.get_logger().error("rejected map-frame state: the terrain model carries no map-frame path "
-                                    f"(node.state_input = map needs one); rejected so far: {self.bad_states}",
-                                    throttle_duration_sec=2.0)
+            self._bad_map_state("the terrain model carries no map-frame path (node.state_input = map needs one)")
+
+    def _bad_map_state(self, why: str) -> None:
+        self.loop.counters.bad_states += 1
+        self.get_logger().error(f"rejected map-frame state ({why}); rejected so far: {self.bad_states}",
+                                throttle_duration_sec=2.0)
 
     def _project_map_state(self, r, v, stamp, held: bool = False) -> None:
         try:
             ls = self.leg.project(r, v)
         except ValueError as exc:  # non-finite position or velocity
-            self.bad_states += 1
-            self.get_logger().error(f"rejected map-frame state ({exc}); rejected so far: {self.bad_states}",
-                                    throttle_duration_sec=2.0)
+            self._bad_map_state(str(exc))
             return
         if abs(ls.cross_track_m) > self.settings.max_cross_track_m:
             if held:  # the last measurement is not on the new path (the end of the previous leg): drop it,
                 # and the dead-reckoning base with it: until a state on the new path arrives the guidance
                 # waits (WARN, no command) instead of predicting along a path the vehicle has left
-                self.state, self.state_ns = None, -(1 << 62)
-                self._est = self._plan = None
+                self.loop.drop_state()
                 return
-            self.off_path_states += 1
+            self.loop.counters.off_path_states += 1
             self.get_logger().warning(
                 f"rejected map-frame state: {ls.cross_track_m:.1f} m across the path (node.max_cross_track_m = "
                 f"{self.settings.max_cross_track_m} m); rejected so far: {self.off_path_states}",
@@ -299,33 +242,20 @@ class Guidance(Node):
             return
         self.leg_state = ls
         if held:  # the same measurement on a new path: not a new stamp
-            self.state = ls.x
+            self.loop.state = ls.x
             return
         self._accept_state(ls.x, stamp)
 
     def _accept_state(self, x, stamp: int) -> None:
-        why = state_problem(x)
-        if why is not None:
-            self.bad_states += 1
-            self.get_logger().error(f"rejected state ({why}); rejected so far: {self.bad_states}",
+        rejected = self.loop.offer(x, stamp, self._now())
+        if rejected is None:
+            self._try_solve()
+        elif rejected.kind == "state":
+            self.get_logger().error(f"rejected state ({rejected.why}); rejected so far: {self.bad_states}",
                                     throttle_duration_sec=2.0)
-            return
-        now = self.get_clock().now().nanoseconds
-        held_stale = now - self.state_ns > cv.s_to_ns(self.settings.max_state_age_s)
-        if stamp > now + cv.s_to_ns(self.settings.max_future_s) + cv.STAMP_TOL_NS:
-            why = f"stamp {stamp * 1e-9:.3f} s is ahead of the clock ({now * 1e-9:.3f} s)"
-        elif stamp <= self.state_ns and not held_stale:
-            why = (f"stamp {stamp * 1e-9:.3f} s is a duplicate" if stamp == self.state_ns else
-                   f"stamp {stamp * 1e-9:.3f} s is older than the newest ({self.state_ns * 1e-9:.3f} s)")
-        if why is not None:
-            if stamp < self.state_ns:
-                self._older = (x, stamp)  # after a backward clock jump this is the first new state
-            self.rejected_stamps += 1
-            self.get_logger().warning(f"rejected state: {why}; rejected so far: {self.rejected_stamps}",
+        else:
+            self.get_logger().warning(f"rejected state: {rejected.why}; rejected so far: {self.rejected_stamps}",
                                       throttle_duration_sec=2.0)
-            return
-        self.state, self.state_ns = x, stamp
-        self._try_solve()
 
     def _on_model(self, msg: Float64MultiArray) -> None:
         try:
@@ -338,27 +268,18 @@ class Guidance(Node):
         except ValueError as exc:
             self.get_logger().error(f"ignoring invalid terrain model: {exc}")
             return
-        changed = (self.terrain is None or L != self.terrain.length_m or h_c != self.clearance_m
-                   or c.shape != self.terrain.coefficients.shape
-                   or not np.array_equal(c, self.terrain.coefficients)
-                   or (floor is None) != (self.floor is None)
-                   or (floor is not None and not np.array_equal(floor.values, self.floor.values)))
-        if changed and self.settings.reset_on_new_terrain:
-            self.ocp.reset()
-            self.warm = False
-            self._plan = None  # a plan over the old terrain must not outlive it
-        self.terrain, self.clearance_m, self.floor = model, h_c, floor
-        self._new_path = self._new_path or changed
+        reset = self.settings.reset_on_new_terrain
+        changed = self.session.set_terrain(model, h_c, floor, reset)
+        if changed and reset:
+            self.loop.fallback.forget()  # a plan over the old terrain must not outlive it
+        self.loop.new_path = self.loop.new_path or changed
         if leg is not None and (self.leg is None or not np.array_equal(leg.P, self.leg.P) or leg.kappa != self.leg.kappa):
             self.leg = leg
             if self._map_raw is not None and self.settings.state_input == "map":
                 r, v, stamp = self._map_raw  # the newest measurement, measured against the new path
-                self._project_map_state(r, v, stamp, held=stamp == self.state_ns)
+                self._project_map_state(r, v, stamp, held=stamp == self.loop.state_ns)
         elif leg is None:
             self.leg = None
-        self.floor_fn = self._floor_fn if floor is not None else None
-        if changed or self.path_plan is None:
-            self._make_plan()
         self.get_logger().info(f"terrain model: L = {L:.1f} m, h_c = {h_c} m, n = {c.size - 1}, "
                                + (f"floor of {floor.values.size} samples" if floor is not None else "no floor"))
         if h_c != self.config.guidance.clearance_m:
@@ -368,174 +289,101 @@ class Guidance(Node):
         self._try_solve()
 
     def _on_jump(self, jump) -> None:
-        change = getattr(jump, "clock_change", None)
-        if change is None and isinstance(jump, dict):
-            change = jump.get("clock_change")
-        delta = getattr(jump, "delta", None)
-        if delta is None and isinstance(jump, dict):
-            delta = jump.get("delta")
-        delta_ns = getattr(delta, "nanoseconds", delta) or 0
-        if change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
-            self._clock_event = f"clock source changed ({ClockChange(change).name})"
-        elif delta_ns < 0:
-            self._clock_event = f"clock jumped back by {-delta_ns * 1e-9:.3f} s"
+        self._clock_event = clock_event(jump) or self._clock_event
         self._wake.trigger()
 
     def _reset_time(self, why: str) -> None:
         """After a backward clock jump or a clock-source switch: forget ticks, state and warm start."""
-        self.clock_resets += 1
-        self.last_tick = -1
-        self.state, self.state_ns = None, -(1 << 62)
-        self._plan = self._est = None
-        self.ocp.reset()
-        self.warm = False
-        now = self.get_clock().now().nanoseconds
-        if self._older is not None:  # the restarted source's first state may precede the clock jump
-            x, stamp = self._older
-            if now - cv.s_to_ns(self.settings.max_state_age_s) <= stamp <= now + cv.s_to_ns(self.settings.max_future_s):
-                self.state, self.state_ns = x, stamp
-        self._older = None
+        self.loop.reset_time(self._now())
+        self.session.reset()
         self.get_logger().warning(f"{why}: tick state and warm start reset (resets: {self.clock_resets})")
         self._diag(cv.WARN, f"{why}; reset", {"clock_resets": self.clock_resets})
 
     # --- tick logic -----------------------------------------------------------------------------
     def missing(self) -> list[str]:
-        out = []
-        if self.state is None and self._est is None:
-            out.append(f"state ({self.state_sub.topic_name})")
-        if self.terrain is None:
+        out = [] if self.loop.has_state else [f"state ({self.state_sub.topic_name})"]
+        lacking = self.session.missing()
+        if lacking == ["terrain model"]:
             out.append(f"terrain model ({cv.TERRAIN_MODEL_TOPIC})")
-        elif self.config.guidance.floor_enabled and self.floor is None:
+        elif lacking:
             out.append(f"clearance floor (the {cv.TERRAIN_MODEL_TOPIC} message has none; guidance.floor_enabled)")
         return out
 
     def _try_solve(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = self._now()
         if self._clock_event is not None:
             why, self._clock_event = self._clock_event, None
             self._reset_time(why)
-        elif self.last_tick >= 0 and now < (self.last_tick - 1) * self.dt_ns:
-            self._reset_time(f"clock is {(self.last_tick * self.dt_ns - now) * 1e-9:.3f} s behind the last tick")
+        elif (behind := self.loop.clock_behind(now)) is not None:
+            self._reset_time(behind)
         if self.missing():
             return
-        k = (now + cv.STAMP_TOL_NS) // self.dt_ns
-        if k <= self.last_tick:
+        tick = self.loop.due(now)
+        if tick is None:
             return
-        tick_ns = k * self.dt_ns
-        if self.state is not None and self.state_ns >= tick_ns - cv.STAMP_TOL_NS:
-            stale = False
-        elif now >= tick_ns + self.dt_ns // 2:
-            stale = True
-        else:
-            return  # defer: the state of t_k is on its way
-        if self.last_tick >= 0 and k > self.last_tick + 1 and not self._new_path:
-            self.missed_ticks += k - self.last_tick - 1  # (the time between two paths, a turn, is not)
-        self.last_tick = k
-        self._new_path = False
-        age_s = (now - self.state_ns) * 1e-9 if self.state is not None else math.inf
-        if age_s > self.settings.max_state_age_s:
-            self.stale_ticks += 1
-            self._fly_safe(tick_ns, f"no fresh state (latest {age_s:.2f} s old > node.max_state_age_s = "
-                                    f"{self.settings.max_state_age_s} s)", {"state_age_s": age_s})
+        if tick.fresh:
+            self._solve(tick)
             return
-        self.stale_solves += stale
-        self._solve(age_s, stale)
+        why = (f"no fresh state (latest {tick.state_age_s:.2f} s old > node.max_state_age_s = "
+               f"{self.settings.max_state_age_s} s)")
+        d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.ocp.limits)
+        self._publish(d.u, tick.t_ns, d.mode)
+        self._report_safe(d, tick.t_ns, why, {"state_age_s": tick.state_age_s})
 
-    def _solve(self, age_s: float, stale: bool) -> None:
+    def _solve(self, tick) -> None:
         if self._pending_ocp is not None:
             self._swap_ocp()
-        warm = self.warm
-        stamp = self.state_ns
-        self._est = (self.state.copy(), stamp, None)
-        try:
-            sol = self.solve_fn(self.state, self.terrain, clearance_m=self.clearance_m, floor=self.floor,
-                                min_clearance_m=self.config.guidance.min_clearance_m)
-            why = usable_solution(sol, self.vehicle)
-        except Exception as exc:  # noqa: BLE001 - any solver exception is a failed solve
-            sol, why = None, f"solver raised {type(exc).__name__}: {exc}"
-        self.solves += 1
-        if sol is not None:
-            self.deadline_misses += sol.solve_time_s > self.ocp.dt
-        values = {"stamp_ns": stamp, "state_age_s": age_s, "start": "warm" if warm else "cold",
-                  "solves": self.solves}
-        if self.leg_state is not None:
-            values.update(cross_track_m=self.leg_state.cross_track_m, cross_speed_mps=self.leg_state.cross_speed_mps)
-        if sol is not None:
-            values.update(solve_time_ms=sol.solve_time_s * 1e3, status=sol.status, iterations=sol.iterations,
-                          cost=sol.cost, floor_slack_max_m=sol.floor_slack_max_m,
-                          speed_slack_max_mps=sol.speed_slack_max_mps)
-        plan, plan_ns = self._plan if self._plan is not None else (None, stamp)
-        u, mode = choose_command(sol, why, plan, (stamp - plan_ns) * 1e-9, self.state, self.vehicle,
-                                 self.ocp.dt, self.floor_fn)
-        if mode == "nmpc":
-            self.warm = True
-            self.last_solution = sol
-            self._plan = (sol, stamp)
-            self._publish(u, stamp, "nmpc")
-            if self._pred_buf is None or not np.array_equal(self._pred_t, sol.t):
-                self._pred_buf, self._pred_t = cv.PathBuffer(len(sol.t)), sol.t.copy()
-                self._pred_offsets = np.rint(sol.t * 1e9).astype(np.int64)  # times of X on the grid
-            self.pred_pub.publish(self._pred_buf.fill(sol.X[:, 0], sol.X[:, 1], stamp + self._pred_offsets))
-            level = cv.OK if not stale else cv.WARN
-            message = sol.status if not stale else f"{sol.status} (stale state, {age_s:.3f} s old)"
-            self._diag(level, message, self._counters(values))
+        s, loop = self.session, self.loop
+        warm, stamp = s.warm, loop.state_ns
+        result = loop.solve(lambda x: s.solve(x, self.solve_fn))
+        d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
+        s.after(d)
+        values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
+        self._publish(d.u, stamp, d.mode)
+        if d.mode == NMPC:
+            sol = self.last_solution = result.sol
+            self._publish_prediction(sol, stamp)
+            message = sol.status if not tick.stale else f"{sol.status} (stale state, {tick.state_age_s:.3f} s old)"
+            self._diag(cv.OK if not tick.stale else cv.WARN, message, self._counters(values))
             return
-        # Failed: never flown. Cold start next time; fly the last good plan, then the safe command.
-        self.failures += 1
-        self.ocp.reset()
-        self.warm = False
-        self.get_logger().error(f"solve failed ({why}); not flown (failures: {self.failures})",
+        # Failed: never flown (the fallback flies the last good plan, then the safe command; cold start next).
+        self.get_logger().error(f"solve failed ({d.reason}); not flown (failures: {self.failures})",
                                 throttle_duration_sec=2.0)
-        if mode == "plan":
-            self.plan_commands += 1
-            self._publish(u, stamp, "plan")
-            self._diag(cv.WARN, f"solve failed ({why}); flying the previous plan "
-                                f"({(stamp - plan_ns) * 1e-9:.2f} s old)", self._counters(values))
-            return
-        self._plan = None
-        self._fly_safe(stamp, f"solve failed ({why}); no plan left", values, x=self.state)
+        if d.mode == PLAN:
+            self._diag(cv.WARN, f"solve failed ({d.reason}); flying the previous plan ({d.plan_age_s:.2f} s old)",
+                       self._counters(values))
+        else:
+            self._report_safe(d, stamp, f"solve failed ({d.reason}); no plan left", values)
 
-    def _fly_safe(self, stamp: int, why: str, values: dict, x: np.ndarray | None = None) -> None:
-        """Publish the safe command. Without a fresh x, the last state is predicted forward."""
-        if x is None:
-            x0, t0, u_held = self._est if self._est is not None else (self.state, self.state_ns, None)
-            u_held = u_held if u_held is not None else (self.commands[-1][1] if self.commands else np.zeros(2))
-            x = predict_state(x0, u_held, max(stamp - t0, 0) * 1e-9, self.vehicle, self.ocp.dt)
-            if state_problem(x) is not None:  # prediction left the model's domain: restart from the data
-                x = x0
-        cmd = safe_command(x, self.vehicle, self.floor_fn)
-        self._est = (x, stamp, cmd.u)
-        self.safe_commands += 1
-        self._publish(cmd.u, stamp, "safe")
-        self.get_logger().error(f"{why}: safe command (hold V_bar, climb to {cmd.gamma_target_rad:.3f} rad)",
+    def _report_safe(self, d, stamp: int, why: str, values: dict) -> None:
+        self.get_logger().error(f"{why}: safe command (hold V_bar, climb to {d.safe.gamma_target_rad:.3f} rad)",
                                 throttle_duration_sec=2.0)
-        values = dict(values, stamp_ns=stamp, status="safe_command", gamma_target_rad=cmd.gamma_target_rad)
+        values = dict(values, stamp_ns=stamp, status="safe_command", gamma_target_rad=d.safe.gamma_target_rad)
         self._diag(cv.ERROR, f"SAFE COMMAND: {why}", self._counters(values))
 
     def _publish(self, u: np.ndarray, stamp: int, mode: str) -> None:
-        # Last line of defence: nothing non-finite or out of bounds leaves the node.
+        # Last line of defence: nothing non-finite leaves the node (the fallback made u exact for the vehicle).
         if not np.all(np.isfinite(u)):  # pragma: no cover - fallback commands are finite by construction
             raise RuntimeError(f"refusing to publish a non-finite command {u.tolist()}")
-        if self.ocp.limits is not None and self.state is not None:  # exact thrust limits at the state
-            u = np.asarray(self.ocp.limits.project(self.state, u), dtype=float)
-        else:
-            u = clip_to_bounds(u, self.vehicle)
         self.mode = mode
         self.commands_published += 1
         self.commands.append((stamp, u.copy()))
         self.command_modes.append((stamp, mode))
         self.cmd_pub.publish(cv.vector_to_wrench(u, stamp, cv.VELOCITY_FRAME))
-        thrust = (np.asarray(self.ocp.limits.thrusts(self.state, u), dtype=float).reshape(-1)
-                  if self.ocp.limits is not None and self.state is not None else thrusts(u, self.vehicle))
+        limits, x = self.ocp.limits, self.state
+        thrust = (np.asarray(limits.thrusts(x, u), dtype=float).reshape(-1)
+                  if limits is not None and x is not None else thrusts(u, self.vehicle))
         self.thrust_pub.publish(cv.vector_to_wrench(thrust, stamp))
 
+    def _publish_prediction(self, sol, stamp: int) -> None:
+        if self._pred_buf is None or not np.array_equal(self._pred_t, sol.t):
+            self._pred_buf, self._pred_t = cv.PathBuffer(len(sol.t)), sol.t.copy()
+            self._pred_offsets = np.rint(sol.t * 1e9).astype(np.int64)  # times of X on the grid
+        self.pred_pub.publish(self._pred_buf.fill(sol.X[:, 0], sol.X[:, 1], stamp + self._pred_offsets))
+
     def _counters(self, values: dict) -> dict:
-        return dict(values, mode=self.mode, deadline_misses=self.deadline_misses,
-                    stale_solves=self.stale_solves, missed_ticks=self.missed_ticks,
-                    solver_failures=self.failures, plan_commands=self.plan_commands,
-                    safe_commands=self.safe_commands, stale_ticks=self.stale_ticks,
-                    bad_states=self.bad_states, rejected_stamps=self.rejected_stamps,
-                    clock_resets=self.clock_resets, off_path_states=self.off_path_states)
+        return dict(values, mode=self.mode, **self.loop.counters.values(), parameter_set=self.parameter_set,
+                    node=self.get_fully_qualified_name())
 
     def _report_waiting(self) -> None:
         missing = self.missing()
@@ -546,8 +394,53 @@ class Guidance(Node):
         self._diag(cv.WARN, why, {"solves": self.solves})
 
     def _diag(self, level, message: str, values: dict) -> None:
-        self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values,
-                                            self.get_clock().now().nanoseconds))
+        self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values, self._now()))
+
+
+def clock_event(jump) -> str | None:
+    """What a clock jump calls for: a reset after a clock-source switch or a backward jump, else None."""
+    change = getattr(jump, "clock_change", None)
+    if change is None and isinstance(jump, dict):
+        change = jump.get("clock_change")
+    delta = getattr(jump, "delta", None)
+    if delta is None and isinstance(jump, dict):
+        delta = jump.get("delta")
+    delta_ns = getattr(delta, "nanoseconds", delta) or 0
+    if change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
+        return f"clock source changed ({ClockChange(change).name})"
+    if delta_ns < 0:
+        return f"clock jumped back by {-delta_ns * 1e-9:.3f} s"
+    return None
+
+
+def solve_values(sol, stamp: int, age_s: float, warm: bool, solves: int, leg_state=None) -> dict:
+    """The diagnostic values of one solve (sol None: the solver raised)."""
+    values = {"stamp_ns": stamp, "state_age_s": age_s, "start": "warm" if warm else "cold", "solves": solves}
+    if leg_state is not None:
+        values.update(cross_track_m=leg_state.cross_track_m, cross_speed_mps=leg_state.cross_speed_mps)
+    if sol is not None:
+        values.update(solve_time_ms=sol.solve_time_s * 1e3, status=sol.status, iterations=sol.iterations,
+                      cost=sol.cost, floor_slack_max_m=sol.floor_slack_max_m,
+                      speed_slack_max_mps=sol.speed_slack_max_mps)
+    return values
+
+
+def _forward(path: str, names) -> None:
+    """Read-only attributes of the node that show the state of its core parts (tests and tools read them)."""
+    def view(node, name):
+        obj = node
+        for part in path.split("."):
+            obj = getattr(obj, part)
+        return getattr(obj, name)
+
+    for name in names:
+        setattr(Guidance, name, property(lambda node, n=name: view(node, n)))
+
+
+_forward("loop", ("state",))
+_forward("loop.counters", TickCounters.NAMES)
+_forward("session", ("terrain", "clearance_m", "floor", "floor_fn", "path_plan", "ocp", "config",
+                     "parameter_updates", "warm"))
 
 
 def main(argv=None) -> int:

@@ -17,10 +17,32 @@ up to max_climb_rad; when even that does not clear it, u2 is at its upper bound.
 Previous plan (`plan_input`): the input of the last good solution at elapsed time e since that solution's
 state, following its time grid `t` (non-uniform grids allowed; uniform k dt when the solution has no `t`).
 The plan is usable while e < t[-1] and for at most N command periods.
+
+The state machine (`Fallback`): one object per guidance holds the last good solution and the time of
+its state; `Fallback.tick` is called once per command period and decides what is flown. The ROS-free
+closed loop (core/mission/closed_loop.py), the guidance node (nodes/guidance.py) and the replay check
+(bag/replay_check.py) all fly through it. Its input is the tick time t, the state x, and either the
+solve result (`Solved(sol, why)`, why = usable_solution(sol) or why the result must not be flown) or
+`NotSolved(why)` when no solve was made (no fresh state: x is then the held state predicted forward).
+
+  | this tick                 | last good plan at age e = t - t_good | flies            | mode | warm start | plan kept |
+  |---------------------------|--------------------------------------|------------------|------|------------|-----------|
+  | good solve (why is None)  | any                                  | clip(u0)         | nmpc | kept       | this solve, at t |
+  | failed solve              | plan_input(plan, e) is not None      | clip(U_k(e))     | plan | reset      | yes       |
+  | failed solve              | none, or used up                     | safe_command(x)  | safe | reset      | dropped   |
+  | no solve (stale state)    | any                                  | safe_command(x)  | safe | kept       | yes       |
+
+So from nmpc a failed solve leads to plan while the previous plan lasts (at most N periods), then to
+safe; any good solve returns to nmpc, and the solve after a failed one starts cold (the OCP's warm start
+is reset: `Decision.reset_warm_start`). `forget()` drops the plan (a new terrain model, a clock reset).
+The command flown is the mode's command made exact for the vehicle: projected onto the exact thrust
+limits at the state (`limits.project`, guidance.exact_constraints) when the OCP has them, else clipped
+into the input box (a no-op for all three modes, whose commands are already inside it).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -187,16 +209,88 @@ def predict_state(x, u, duration_s: float, vehicle: VehicleParams, step_s: float
 
 def choose_command(sol, why: str | None, plan, plan_age_s: float, x, vehicle: VehicleParams, dt: float,
                    floor_fn: FloorFn | None = None) -> tuple[np.ndarray, str]:
-    """The command to fly and its mode, given this tick's solve result.
+    """One `Fallback.tick` without the bookkeeping: the command to fly and its mode, given this tick's solve.
 
     sol, why: the solution and usable_solution(sol) (why is not None when it must not be flown);
     plan: the last good solution, computed plan_age_s ago (or None); x: the state of this tick.
     Returns (u, "nmpc") for a good solve, (u, "plan") while the previous plan lasts, else
     (u, "safe"). u is finite and inside the input bounds in every case.
     """
-    if why is None:
-        return clip_to_bounds(sol.u0, vehicle), "nmpc"
-    u = plan_input(plan, plan_age_s, dt) if plan is not None else None
-    if u is not None:
-        return clip_to_bounds(u, vehicle), "plan"
-    return safe_command(x, vehicle, floor_fn).u, "safe"
+    machine = Fallback(vehicle, dt)
+    machine.plan, machine.plan_t = plan, -plan_age_s
+    d = machine.tick(0.0, x, Solved(sol, why), floor_fn)
+    return d.u, d.mode
+
+
+NMPC, PLAN, SAFE = "nmpc", "plan", "safe"
+
+
+@dataclass(frozen=True)
+class Solved:
+    """A solve was made: its solution (None when the solver raised) and why it must not be flown (None: fly it)."""
+
+    sol: object
+    why: str | None
+
+
+@dataclass(frozen=True)
+class NotSolved:
+    """No solve this tick (no fresh state): why."""
+
+    why: str
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What `Fallback.tick` decided for one tick."""
+
+    u: np.ndarray                # (2,) the command flown (N), exact for the vehicle (see the module doc)
+    mode: str                    # NMPC, PLAN or SAFE
+    reset_warm_start: bool       # the OCP must forget its warm start (after a failed solve)
+    reason: str | None           # why not the NMPC (the failed solve's or the missing solve's why)
+    plan_age_s: float = 0.0      # age of the plan flown (PLAN mode)
+    safe: SafeCommand | None = None  # the safe command (SAFE mode)
+
+
+class Fallback:
+    """The fallback state machine of the module doc: the last good solution and the time of its state.
+
+    Times t are in any unit with a fixed zero; `time_scale` converts a difference of them to seconds
+    (1.0 for seconds, 1e-9 for integer nanoseconds: the difference is taken before the scaling).
+    """
+
+    def __init__(self, vehicle: VehicleParams, dt: float, time_scale: float = 1.0):
+        self.vehicle, self.dt, self.time_scale = vehicle, float(dt), time_scale
+        self.plan = None   # the last good solution, or None
+        self.plan_t = 0    # the time of its state
+
+    def forget(self) -> None:
+        """Drop the plan (it belongs to a terrain model or a clock that is gone)."""
+        self.plan = None
+
+    def tick(self, t, x, result: Solved | NotSolved, floor_fn: FloorFn | None = None, limits=None,
+             limit_state=None) -> Decision:
+        """The command of this tick (module doc table). `limits` (the OCP's exact thrust limits, or None)
+        projects the command at `limit_state` (default x)."""
+        if isinstance(result, NotSolved):
+            cmd = safe_command(x, self.vehicle, floor_fn)
+            return self._exact(Decision(cmd.u, SAFE, False, result.why, safe=cmd), x, limits, limit_state)
+        if result.why is None:
+            self.plan, self.plan_t = result.sol, t
+            return self._exact(Decision(clip_to_bounds(result.sol.u0, self.vehicle), NMPC, False, None), x,
+                               limits, limit_state)
+        age = (t - self.plan_t) * self.time_scale if self.plan is not None else 0.0
+        u = plan_input(self.plan, age, self.dt) if self.plan is not None else None
+        if u is not None:
+            d = Decision(clip_to_bounds(u, self.vehicle), PLAN, True, result.why, plan_age_s=age)
+            return self._exact(d, x, limits, limit_state)
+        self.plan = None
+        cmd = safe_command(x, self.vehicle, floor_fn)
+        return self._exact(Decision(cmd.u, SAFE, True, result.why, safe=cmd), x, limits, limit_state)
+
+    def _exact(self, d: Decision, x, limits, limit_state) -> Decision:
+        if limits is not None:
+            u = np.asarray(limits.project(x if limit_state is None else limit_state, d.u), dtype=float)
+        else:
+            u = clip_to_bounds(d.u, self.vehicle)
+        return dataclasses.replace(d, u=u)

@@ -18,7 +18,6 @@ from ..vehicle.simulator import Simulator, VehicleModel, make_model
 Controller = Callable[[float, np.ndarray], tuple]  # (t, x_g) -> (u, GuidanceSolution-like info)
 
 
-
 def run_closed_loop(config: Config, terrain, controller: Controller | None = None,
                     model: VehicleModel | None = None, x0=None, end_m: float | None = None,
                     floor=None) -> RunLog:
@@ -27,35 +26,28 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     `terrain` is a TerrainModel (length_m, coefficients, h_t) and `floor` the clearance floor
     (floor.FloorProfile; needed by the terrain-safe guidance). The default controller is a fresh
     GuidanceOCP built from `config`, with the path plan of `terrain` and the guidance node's fallback
-    (core/guidance/fallback.py): a failed solve is never flown.
+    state machine (core/guidance/fallback.py `Fallback`): a failed solve is never flown.
     """
     if controller is None:
         from ..guidance.ocp import GuidanceOCP
 
-        from ..guidance.fallback import choose_command, usable_solution
+        from ..guidance.fallback import Fallback, Solved, usable_solution
         from ..guidance.plan import path_plan
 
         ocp = GuidanceOCP(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
         plan = path_plan(config, terrain, floor) if config.guidance.plan_enabled else None
         h_min = config.guidance.min_clearance_m
         floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
-        last_good = [None, 0.0]  # the last good solution and its time, as the guidance node keeps them
+        fallback = Fallback(config.vehicle, config.guidance.step_s)  # the guidance node's state machine
 
         def controller(t, x_g):
-            # As the guidance node (nodes/guidance.py): a failed solve is never flown; the last good
-            # solution's plan is, while it lasts, then the safe command, and the next solve cold starts.
+            # As the guidance node: a failed solve is never flown; the last good solution's plan is, while
+            # it lasts, then the safe command, and the next solve cold starts.
             sol = ocp.solve(x_g, terrain, floor=floor, plan=plan)
-            u, mode = choose_command(sol, usable_solution(sol, config.vehicle), last_good[0], t - last_good[1],
-                                     x_g, config.vehicle, config.guidance.step_s, floor_fn)
-            if mode == "nmpc":
-                last_good[:] = [sol, t]
-            else:
+            d = fallback.tick(t, x_g, Solved(sol, usable_solution(sol, config.vehicle)), floor_fn, ocp.limits)
+            if d.reset_warm_start:
                 ocp.reset()
-                if mode == "safe":
-                    last_good[0] = None
-            if ocp.limits is not None:
-                u = np.asarray(ocp.limits.project(x_g, u), dtype=float)
-            return u, sol
+            return d.u, sol
 
     model = model or make_model(config)
     dt = config.guidance.step_s
