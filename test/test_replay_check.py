@@ -108,30 +108,43 @@ def test_cli_exit_codes(run, bag, tmp_path, capsys):
     assert "no such bag file" in capsys.readouterr().err
 
 
-def test_bag_recorded_from_the_nodes_replays_bit_identical(tmp_path):
-    """terrain_server + guidance + accelerated sim + recorder in one executor over a 300 m path."""
+WAYPOINTS = [-84.1585, 36.603, -84.16171974148, 36.602255578944]  # first 300 m of the default path
+
+
+def fly_nodes(tmp_path, name: str, on_guidance=None, on_clock=None):
+    """terrain_server + guidance + accelerated sim + recorder in one executor over a 300 m path.
+
+    on_guidance(guidance) runs before the flight (e.g. to wrap its solve_fn); on_clock(guidance, t_ns)
+    on every /clock step. Returns (bag, params file of the path, guidance node)."""
     import time
+
+    from rosgraph_msgs.msg import Clock
 
     from ros_helpers import add, ros_context
     from tfnmpc_ros.bag.recorder import Recorder, drain
+    from tfnmpc_ros.nodes import convert as cv
     from tfnmpc_ros.nodes.guidance import Guidance
     from tfnmpc_ros.nodes.sim import Sim
     from tfnmpc_ros.nodes.terrain_server import TerrainServer
 
-    waypoints = [-84.1585, 36.603, -84.16171974148, 36.602255578944]  # first 300 m of the default path
     params = tmp_path / "short.yaml"
     params.write_text("/**:\n  ros__parameters:\n    terrain:\n      waypoints: "
-                      f"[{', '.join(map(repr, waypoints))}]\n")
-    bag = tmp_path / "nodes.mcap"
+                      f"[{', '.join(map(repr, WAYPOINTS))}]\n")
+    bag = tmp_path / f"{name}.mcap"
     with ros_context() as (ctx, ex, nodes):
         recorder = add(ex, nodes, Recorder(context=ctx, output=str(bag)))
-        common = {"terrain.waypoints": waypoints}
+        common = {"terrain.waypoints": WAYPOINTS}
         add(ex, nodes, TerrainServer(context=ctx, parameters=common))
-        add(ex, nodes, Guidance(context=ctx, parameters={**common, "use_sim_time": True}))
+        guidance = add(ex, nodes, Guidance(context=ctx, parameters={**common, "use_sim_time": True}))
+        if on_guidance is not None:
+            on_guidance(guidance)
+        if on_clock is not None:
+            guidance.create_subscription(Clock, cv.CLOCK_TOPIC,
+                                         lambda msg: on_clock(guidance, cv.time_to_ns(msg.clock)), cv.CLOCK_QOS)
         sim = add(ex, nodes, Sim(context=ctx, parameters={**common, "use_sim_time": True,
                                                          "node.mode": "accelerated",
                                                          "node.start_subscribers": 2}))
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + 90.0
         while not sim.finished and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
         assert sim.finished and sim.reached_end
@@ -140,6 +153,66 @@ def test_bag_recorded_from_the_nodes_replays_bit_identical(tmp_path):
             ex.spin_once(timeout_sec=0.05)
         drain(ex, recorder)
         recorder.close()
+    return bag, params, guidance
+
+
+def test_bag_recorded_from_the_nodes_replays_bit_identical(tmp_path):
+    bag, params, _g = fly_nodes(tmp_path, "nodes")
     result = replay_check(bag, [params])
     assert result.num_commands > 100 and result.complete
     assert result.max_abs_diff_n <= TOL
+    assert result.replayed_modes == ["nmpc"] * result.num_commands
+
+
+def test_bag_with_solver_faults_replays_through_the_fallback(tmp_path):
+    """Solves 20-44 of the node fail (NaN, failed status): it flies the plan of solve 19 for 19 ticks, then
+    the safe command, and cold starts. The replay's own solver does not fail there: it follows the
+    recorded failures and must fly the same plan and safe commands, and the same cold-started solves."""
+    import dataclasses
+
+    from tfnmpc_ros.bag.report import load_run
+    from tfnmpc_ros.bag.replay_check import replay_run
+    from tfnmpc_ros.core.params import load_config
+
+    def inject(guidance):
+        real, calls = guidance.solve_fn, {"n": 0}
+
+        def failing(x, terrain, **kwargs):
+            sol = real(x, terrain, **kwargs)
+            calls["n"] += 1
+            if 20 < calls["n"] <= 45:
+                sol = dataclasses.replace(sol, u0=np.full(2, np.nan), success=False, status="Injected_Failure")
+            return sol
+        guidance.solve_fn = failing
+
+    bag, params, g = fly_nodes(tmp_path, "faults", on_guidance=inject)
+    assert g.failures == 25 and g.plan_commands == 19 and g.safe_commands == 6
+    result = replay_check(bag, [params])
+    assert result.complete and result.followed_failures == 25 and result.mode_mismatches == 0
+    assert result.replayed_modes[20:45] == ["plan"] * 19 + ["safe"] * 6
+    assert result.max_abs_diff_n <= TOL, result.summary()  # measured 0.0 N
+    assert result.passed(TOL)
+    # Without the recorded verdicts the replay flies its own (good) solves there: caught (measured 34 N).
+    run = load_run(bag)
+    own = replay_run(dataclasses.replace(run, modes=None), load_config([params]))
+    print(f"\nfaults: {result.summary()}\nown verdicts: max |du| = {own.max_abs_diff_n} N")
+    assert own.max_abs_diff_n > 1e3 * TOL and not own.passed(TOL)
+
+
+def test_bag_with_an_in_flight_weight_change_replays_with_it(tmp_path):
+    """guidance.weight_altitude = 3.0 set at 4 s of sim time: a new solver takes over at a later tick
+    (the tick's diagnostic says which); the replay applies the recorded set there. Ignoring it fails."""
+    from rclpy.parameter import Parameter
+
+    def on_clock(guidance, t_ns):
+        if t_ns >= 4_000_000_000 and guidance.config.guidance.weight_altitude != 3.0 and not guidance._set_generation:
+            assert guidance.set_parameters([Parameter("guidance.weight_altitude", value=3.0)])[0].successful
+
+    bag, params, g = fly_nodes(tmp_path, "weights", on_clock=on_clock)
+    assert g.parameter_updates == 1 and g.ocp.weights[1] == 3.0
+    result = replay_check(bag, [params])
+    assert result.complete and result.parameter_sets == 1
+    assert result.max_abs_diff_n <= TOL, result.summary()  # measured 0.0 N
+    ignored = replay_check(bag, [params], apply_parameter_sets=False)  # measured 7.7 N
+    print(f"\nweights: {result.summary()}\nset ignored: max |du| = {ignored.max_abs_diff_n} N")
+    assert ignored.max_abs_diff_n > 1e3 * TOL and not ignored.passed(TOL)

@@ -9,7 +9,7 @@ Parameters:
   output (str, "bags")       a path ending in .mcap (must not exist), or a folder in which
                              tfnmpc_<YYYYmmdd-HHMMSS>.mcap is created
   topics (str[], DEFAULT_TOPICS)  topics to record; all_topics (bool, false) records every topic
-                             of the graph except /rosout and /parameter_events
+                             of the graph except /rosout
   poll_period_s (0.25)       how often the graph is checked for new publishers
   flush_period_s (0.5)       oldest unflushed message age that closes a chunk (SIGKILL loses less)
   chunk_size (262144)        uncompressed chunk size limit in bytes
@@ -54,7 +54,8 @@ from .writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
 __all__ = ["DEFAULT_TOPICS", "Recorder", "drain", "import_message_type", "resolve_output",
            "main"]
 
-# Everything our package publishes, plus /diagnostics and /clock (topic names: nodes/convert.py).
+# Everything our package publishes, plus /diagnostics, /clock and /parameter_events (the in-flight
+# parameter sets a replay applies; topic names: nodes/convert.py).
 DEFAULT_TOPICS: dict[str, str] = {
     cv.STATE_TOPIC: "nav_msgs/msg/Odometry",
     cv.MAP_ODOMETRY_TOPIC: "nav_msgs/msg/Odometry",
@@ -68,8 +69,9 @@ DEFAULT_TOPICS: dict[str, str] = {
     cv.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
     cv.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
     cv.TRUTH_STATE_TOPIC: "sensor_msgs/msg/JointState",
+    cv.PARAMETER_EVENTS_TOPIC: "rcl_interfaces/msg/ParameterEvent",
 }
-_NEVER_RECORDED = ("/rosout", "/parameter_events")
+_NEVER_RECORDED = ("/rosout",)
 _BATCH = 200  # messages taken per callback at most, so other topics and timers get their turn
 
 

@@ -52,6 +52,7 @@ EXPECTED_TYPES = {
     "/tfnmpc/reference_path": "nav_msgs/msg/Path",
     "/tfnmpc/terrain_model": "std_msgs/msg/Float64MultiArray",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
 
 
@@ -84,6 +85,16 @@ class TerrainModelMsg:
                 and floor_key(self) == floor_key(other))
 
 
+@dataclass(frozen=True)
+class ParameterEventMsg:
+    """One /parameter_events message: the parameters a node changed in one accepted set."""
+
+    log_time_ns: int
+    stamp_ns: int
+    node: str          # fully qualified node name
+    changed: dict      # {name: value} of its changed_parameters
+
+
 @dataclass
 class RunData:
     """A recorded run at the guidance ticks. K = number of commands with a recorded state."""
@@ -109,6 +120,10 @@ class RunData:
     floor_slack_m: np.ndarray | None = None  # (K,) largest floor slack of each solve (NaN if not recorded)
     num_states: int = 0              # /tfnmpc/state messages in the bag
     survey_legs: int = 0             # a survey's leg count (the sim's node.legs), 0 for one path
+    modes: list | None = None        # (K,) the guidance's mode per command (nmpc / plan / safe; "" unknown)
+    parameter_sets: np.ndarray | None = None  # (K,) number of the in-flight parameter set in force, -1 unknown
+    guidance_node: str | None = None  # the guidance node's name from its diagnostics (None: not recorded)
+    parameter_events: list = field(default_factory=list)  # ParameterEventMsg in receive order
     warnings: list = field(default_factory=list)
 
     @property
@@ -141,8 +156,8 @@ class RunData:
         e = int(past[0])
         cut = {name: getattr(self, name)[:e] for name in
                ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
-        cut["solve_counts"] = None if self.solve_counts is None else self.solve_counts[:e]
-        cut["floor_slack_m"] = None if self.floor_slack_m is None else self.floor_slack_m[:e]
+        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets"):
+            cut[name] = None if getattr(self, name) is None else getattr(self, name)[:e]
         return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
                                    model_index=self.model_index[: e + 1], has_final_state=True, **cut)
 
@@ -245,6 +260,20 @@ def decode_terrain_models(bag_path, msgs: list) -> list[TerrainModelMsg]:
     return models
 
 
+def decode_parameter_events(msgs: list) -> list[ParameterEventMsg]:
+    """The changed parameters of each /parameter_events message (declarations and deletions left out)."""
+    from rclpy.parameter import parameter_value_to_python
+
+    from ..nodes import convert as cv
+
+    events = []
+    for log_ns, msg in msgs:
+        changed = {p.name: parameter_value_to_python(p.value) for p in msg.changed_parameters}
+        if changed:
+            events.append(ParameterEventMsg(int(log_ns), cv.time_to_ns(msg.stamp), msg.node, changed))
+    return events
+
+
 def models_in_force(models: list[TerrainModelMsg], log_times_ns) -> np.ndarray:
     """Index of the last model received at or before each time (the first model before any)."""
     received = np.array([m.log_time_ns for m in models], dtype=np.int64)
@@ -258,7 +287,7 @@ def load_run(bag_path) -> RunData:
 
     bag_path = Path(bag_path)
     topics = [cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.THRUST_TOPIC, cv.TERRAIN_MODEL_TOPIC,
-              cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC]
+              cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC]
     messages = read_messages(bag_path, topics)
     state_msgs = _require(bag_path, messages, cv.STATE_TOPIC, "vehicle states")
     command_msgs = _require(bag_path, messages, cv.COMMAND_TOPIC, "guidance commands")
@@ -278,13 +307,14 @@ def load_run(bag_path) -> RunData:
         v, stamp = cv.wrench_to_vector(msg)
         thrusts[stamp].append(v)
     diags: dict[int, deque] = defaultdict(deque)
-    reached_end = end_stamp = None
+    reached_end = end_stamp = guidance_node = None
     survey_legs = 0
     for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
         for status in arr.status:
             values = cv.diagnostic_values(status)
             if "guidance" in status.name and "stamp_ns" in values:
                 diags[_diag_int(values, "stamp_ns")].append(values)
+                guidance_node = values.get("node", guidance_node)
             elif status.name.endswith("sim") and values.get("finished") == "True":
                 reached_end = values.get("reached_end") == "True"
                 end_stamp = cv.time_to_ns(arr.header.stamp)
@@ -292,6 +322,7 @@ def load_run(bag_path) -> RunData:
                 survey_legs = _diag_int(values, "legs")
 
     stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
+    modes, sets = [], []
     missing = 0
     for log_ns, msg in command_msgs:
         u, stamp = cv.wrench_to_vector(msg)
@@ -311,6 +342,8 @@ def load_run(bag_path) -> RunData:
         stats.append(dv.get("status", ""))
         counts.append(_diag_int(dv, "solves"))
         slacks.append(_diag_float(dv, "floor_slack_max_m"))
+        modes.append(dv.get("mode", ""))
+        sets.append(_diag_int(dv, "parameter_set"))
     if not stamps:
         raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
                        f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
@@ -346,7 +379,9 @@ def load_run(bag_path) -> RunData:
                   model_index=model_index, reference_path=reference, reached_end=reached_end, end_stamp_ns=end_stamp,
                   has_final_state=has_final, commands_without_state=missing, num_states=len(state_msgs),
                   solve_counts=np.array(counts, dtype=int), floor_slack_m=np.array(slacks, dtype=float),
-                  warnings=notes, survey_legs=max(survey_legs, 0))
+                  warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
+                  parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
+                  parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
     return run

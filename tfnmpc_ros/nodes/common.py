@@ -38,6 +38,11 @@ _ROS_PREFIXES = ("qos_overrides.",)
 EXIT_CONFIG_ERROR = 2
 
 
+def is_ros_parameter(name: str) -> bool:
+    """A parameter rclpy declares by itself (not one of ours)."""
+    return name in _ROS_KEYS or name.startswith(_ROS_PREFIXES)
+
+
 def _plain(value: Any) -> Any:
     if isinstance(value, array.array):
         return list(value)

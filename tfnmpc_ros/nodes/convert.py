@@ -64,6 +64,9 @@ SET_PATH_TOPIC = "/tfnmpc/set_path"
 TRUTH_STATE_TOPIC = "/tfnmpc/truth_state"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
+# Every node's parameter changes (rclpy's ParameterEvent, one per accepted set): recorded so that a replay
+# applies the guidance's in-flight parameter sets.
+PARAMETER_EVENTS_TOPIC = "/parameter_events"
 
 STREAM_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
