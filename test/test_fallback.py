@@ -163,32 +163,69 @@ def test_clip_to_bounds():
     np.testing.assert_array_equal(clip_to_bounds([1e9, -1e9], V), [HI[0], LO[1]])
 
 
-def test_infeasible_start_recovers_through_the_safe_command():
-    """V_T below what one step can bring back to V_min made the paper's hard bound infeasible. With the
-    soft V_min (exact penalty on slack) the OCP stays feasible: the NMPC itself accelerates back above
-    V_min at full u1 and never leaves nmpc mode; no failure loop."""
+def fly_machine(ocp, x, ticks, fail=lambda x: False):
+    """Closed loop (prediction model, 0.1 s) through the fallback state machine; `fail(x)` makes the solve
+    at x a failed one (the solver's status). Returns the final state and [(x, Decision)] per tick."""
+    import dataclasses
+
     from synthetic import GENTLE
 
-    from tfnmpc_ros.core.guidance.fallback import choose_command
+    from tfnmpc_ros.core.guidance.fallback import Fallback, Solved
+
+    machine, log = Fallback(V, 0.1), []
+    for k in range(ticks):
+        sol = ocp.solve(x, GENTLE)
+        if fail(x):
+            sol = dataclasses.replace(sol, success=False, status="Infeasible_Problem_Detected")
+        d = machine.tick(k * 0.1, x, Solved(sol, usable_solution(sol, V)))
+        if d.reset_warm_start:
+            ocp.reset()
+        assert np.all(d.u >= LO - 1e-8) and np.all(d.u <= HI + 1e-8)
+        log.append((x, d))
+        x = np.asarray(f_d(x, d.u, V, 0.1)).reshape(-1)
+    return x, log
+
+
+def slow_start():
+    from synthetic import GENTLE
+
     from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
     from tfnmpc_ros.core.params import GuidanceParams
 
     ocp = GuidanceOCP(V, GuidanceParams().paper_design())
-    x = np.array([0.0, float(GENTLE.h_t(0.0)) + 30.0, 20.5, 0.0])
-    modes, plan, speeds = [], None, []
-    for _ in range(40):
-        sol = ocp.solve(x, GENTLE)
-        speeds.append(sol.speed_slack_max_mps)
-        why = usable_solution(sol, V)
-        u, mode = choose_command(sol, why, plan, 0.1, x, V, 0.1)
-        plan = sol if why is None else None
-        if why is not None:
-            ocp.reset()
-        modes.append(mode)
-        assert np.all(u >= LO - 1e-8) and np.all(u <= HI + 1e-8)
-        x = np.asarray(f_d(x, u, V, 0.1)).reshape(-1)
-    assert modes == ["nmpc"] * 40
+    return ocp, np.array([0.0, float(GENTLE.h_t(0.0)) + 30.0, 20.5, 0.0])  # V_T below V_min
+
+
+def test_infeasible_start_stays_feasible_with_the_soft_speed_bound():
+    """V_T below what one step can bring back to V_min made the paper's hard bound infeasible. With the
+    soft V_min (exact penalty on slack) the OCP stays feasible: the NMPC itself accelerates back above
+    V_min at full u1 and never leaves nmpc mode; no failure loop."""
+    ocp, x = slow_start()
+    speeds = []
+    real = ocp.solve
+    ocp.solve = lambda *a, **k: (lambda sol: speeds.append(sol.speed_slack_max_mps) or sol)(real(*a, **k))
+    x, log = fly_machine(ocp, x, 40)
+    assert [d.mode for _x, d in log] == ["nmpc"] * 40
     assert speeds[0] > 1.0 and speeds[-1] == pytest.approx(0.0, abs=1e-6)
+    assert x[2] >= V.min_speed_mps
+
+
+def test_infeasible_start_recovers_through_the_safe_command():
+    """With a solver that fails while V_T < V_min (what the paper's hard bound did from this start) the
+    first solves fail and there is no previous plan: the machine flies the safe command, which holds the
+    nose up and speeds up toward V_bar, resets the warm start after each failure, and hands back to the
+    NMPC at the first good solve, once V_T >= V_min."""
+    ocp, x = slow_start()
+    x, log = fly_machine(ocp, x, 40, fail=lambda x: x[2] < V.min_speed_mps)
+    modes = [d.mode for _x, d in log]
+    n = modes.index("nmpc")
+    assert n >= 1 and modes[:n] == ["safe"] * n and modes[n:] == ["nmpc"] * (40 - n)
+    for x_k, d in log[:n]:
+        assert x_k[2] < V.min_speed_mps and d.reset_warm_start and "Infeasible" in d.reason
+        assert d.u[0] > 0 and d.u[1] >= 0                 # speeds up toward V_bar, nose not lowered
+        np.testing.assert_array_equal(d.u, safe_command(x_k, V).u)
+    assert log[n][0][2] >= V.min_speed_mps and not log[n][1].reset_warm_start
+    print(f"\n{n} safe commands before the NMPC took over at V_T = {log[n][0][2]:.3f} m/s")
     assert x[2] >= V.min_speed_mps
 
 

@@ -71,6 +71,16 @@ def test_terrain_model_change_mid_bag(tmp_path):
     assert kept.terrain_resets == 0 and kept.max_abs_diff_n <= TOL
 
 
+def test_a_bag_without_a_floor_under_a_floor_design_is_an_input_error(run, tmp_path, capsys):
+    import dataclasses
+
+    floorless = dataclasses.replace(run, models=[(k, L, h_c, c, None) for k, L, h_c, c, _floor in run.models])
+    path = write_bag(tmp_path / "floorless.mcap", floorless)
+    assert main([str(path)]) == 2  # the default design has guidance.floor_enabled
+    err = capsys.readouterr().err
+    assert "no clearance floor" in err and "--params" in err and "Traceback" not in err
+
+
 def test_missing_state_fails_the_check(run, tmp_path):
     path = write_bag(tmp_path / "gap.mcap", run, drop_state_at=30)
     with pytest.warns(BagWarning, match="1 of 121 commands have no recorded state"):

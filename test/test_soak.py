@@ -21,6 +21,7 @@ from ros_helpers import add, ros_context, spin_until
 from tfnmpc_ros.bag.reader import bag_info, read_bag
 from tfnmpc_ros.bag.recorder import Recorder, drain
 from tfnmpc_ros.bag.report import load_run
+from tfnmpc_ros.core.guidance.fallback import plan_input, safe_command
 from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.nodes import convert as cv
@@ -32,24 +33,45 @@ _WP = Config().terrain.waypoint_array()
 LONG_WAYPOINTS = [float(v) for v in np.concatenate([_WP[0], _WP[0] + 3.0 * (_WP[1] - _WP[0])])]  # 8.1 km
 
 
-class FaultySolver:
-    """solve_fn wrapper: bursts of failures of a random kind, seeded."""
+KINDS = ("status", "nan", "bounds", "raise")
 
-    def __init__(self, real, rng, p_start=0.02, max_burst=30):
+
+class FaultySolver:
+    """solve_fn wrapper: bursts of failures of a random kind, seeded.
+
+    Kinds: "status" (a failed status, u0 inside the bounds: what clipping would make flyable), "nan", "bounds"
+    (u0 + [500, -500] N) and "raise" (the solver crashes after solving). For each failed solve it records
+    what must be flown instead, computed here from what it saw: the input of the last good solve's plan at
+    this tick (or None when used up) and the safe command at this state; and the failed result's u0 (for a
+    crash: the u0 it would have returned), which must not be flown."""
+
+    def __init__(self, real, rng, guidance, p_start=0.04, max_burst=30):
         self.real, self.rng, self.p, self.max_burst = real, rng, p_start, max_burst
-        self.left, self.kind = 0, None
-        self.failed = []   # (state, kind, u0 or None) of every failed solve
+        self.guidance = guidance
+        self.left, self.kind, self.bursts = 0, None, 0
+        self.kinds = list(rng.permutation(KINDS))  # every kind in turn (in a seeded order): all are exercised
+        self.good = None   # (solution, stamp) of the last solve passed through successful
+        self.failed = []   # one dict per failed solve
 
     def __call__(self, x, terrain, **kwargs):
+        g = self.guidance
         if self.left == 0 and self.rng.random() < self.p:
             self.left = int(self.rng.integers(1, self.max_burst + 1))
-            self.kind = self.rng.choice(["nan", "status", "bounds", "raise"])
+            self.kind = self.kinds[self.bursts % len(KINDS)]
+            self.bursts += 1
         sol = self.real(x, terrain, **kwargs)
+        stamp = g.loop.state_ns
         if self.left == 0:
+            if sol.success:
+                self.good = (sol, stamp)
             return sol
         self.left -= 1
+        plan_u = (plan_input(self.good[0], (stamp - self.good[1]) * 1e-9, g.ocp.dt)
+                  if self.good is not None else None)
+        record = dict(index=len(g.commands), stamp=stamp, kind=self.kind, u0=sol.u0.copy(), plan_u=plan_u,
+                      safe_u=safe_command(x, g.vehicle, g.floor_fn).u)
+        self.failed.append(record)
         if self.kind == "raise":
-            self.failed.append((x.copy(), "raise", None))
             raise RuntimeError("injected solver crash")
         if self.kind == "nan":
             sol = dataclasses.replace(sol, u0=np.full(2, np.nan), success=False, status="Invalid_Number_Detected")
@@ -57,7 +79,8 @@ class FaultySolver:
             sol = dataclasses.replace(sol, success=False, status="Maximum_Iterations_Exceeded")
         else:
             sol = dataclasses.replace(sol, u0=sol.u0 + np.array([500.0, -500.0]))
-        self.failed.append((x.copy(), self.kind, sol.u0.copy()))
+        if self.kind != "raise":
+            record["u0"] = sol.u0.copy()
         return sol
 
 
@@ -71,7 +94,8 @@ def soak(tmp_path, sim_s: float, seed: int, waypoints=None):
         server = add(ex, nodes, TerrainServer(context=ctx, parameters=common))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters={**common, **st,
                                                                     "node.history_length": 100_000}))
-        faulty = FaultySolver(guidance.solve_fn, rng)
+        # its own generator: the faults do not depend on how the callbacks interleave
+        faulty = FaultySolver(guidance.solve_fn, np.random.default_rng(seed + 1), guidance)
         guidance.solve_fn = faulty
         sim = add(ex, nodes, Sim(context=ctx, parameters={**common, **st, "node.mode": "accelerated",
                                                          "node.start_subscribers": 2, "sim.max_time_s": sim_s,
@@ -119,16 +143,26 @@ def check(r, sim_s):
     assert g.failures == len(r["faulty"].failed) > 0
     assert g.plan_commands > 0
     assert g.bad_states + g.rejected_stamps >= 1
-    # no command from a failed solve: the published command at a failed tick is never its u0
-    modes = dict(g.command_modes)
-    cmds = {stamp: u for stamp, u in g.commands}
+    # no command from a failed solve, of any of the four kinds: the command flown at a failed tick is the
+    # fallback's (the last good plan's input while it lasts, else the safe command), never the failed u0
+    modes = [m for _s, m in g.command_modes]
+    cmds = list(g.commands)
     lo, hi = input_bounds(Config().vehicle)
-    u_all = np.array(list(cmds.values()))
+    u_all = np.array([u for _s, u in cmds])
     assert np.all(np.isfinite(u_all)) and np.all(u_all >= lo - 1e-8) and np.all(u_all <= hi + 1e-8)
-    assert sum(m != "nmpc" for m in modes.values()) == g.failures + g.stale_ticks
-    for x, kind, u0 in r["faulty"].failed:
-        matches = [st for st, u in cmds.items() if modes[st] != "nmpc" and u0 is not None and np.array_equal(u, u0)]
-        assert not matches
+    assert sum(m != "nmpc" for m in modes) == g.failures + g.stale_ticks
+    assert g.ocp.limits is None  # the default design: the fallback's commands are clipped, not projected
+    kinds = {}
+    for rec in r["faulty"].failed:
+        stamp, u = cmds[rec["index"]]
+        mode = modes[rec["index"]]
+        assert stamp == rec["stamp"] and mode in ("plan", "safe"), (rec["kind"], mode)
+        expected = rec["plan_u"] if mode == "plan" else rec["safe_u"]
+        np.testing.assert_array_equal(u, np.clip(expected, lo, hi))
+        assert not np.array_equal(u, np.clip(rec["u0"], lo, hi)), rec["kind"]  # NaN u0: never equal either
+        kinds[rec["kind"]] = kinds.get(rec["kind"], 0) + 1
+    print(f"failed solves compared with the command flown, by kind: {kinds}")
+    assert set(kinds) == set(KINDS)
     # the bag: readable, complete (every message the recorder counted, every command the guidance sent)
     info = bag_info(r["bag"])
     assert info.indexed
