@@ -257,3 +257,48 @@ def test_core_closed_loop_never_flies_a_failed_solve(monkeypatch):
     expected = plan_input(sols[4], config.guidance.step_s, config.guidance.step_s)
     np.testing.assert_allclose(log.u[5], expected, atol=1e-12)
     assert not np.allclose(log.u[5], [50.0, -10.0])
+
+
+def test_fallback_machine_follows_its_table():
+    """The transitions of the module doc's table, one tick each (times in s)."""
+    from tfnmpc_ros.core.guidance.fallback import Fallback, NotSolved, Solved
+
+    U = np.column_stack([np.arange(20) * 0.5, -np.arange(20) * 0.25])  # a distinct input per step
+    good, failed = sol(U), Solved(None, "solver raised RuntimeError: injected")
+    x = np.array([0.0, 100.0, 25.0, 0.0])
+    machine = Fallback(V, 0.1)
+    d = machine.tick(1.0, x, Solved(good, None))
+    assert (d.mode, d.reset_warm_start, d.reason) == ("nmpc", False, None)
+    np.testing.assert_array_equal(d.u, U[0])
+    d = machine.tick(1.3, x, failed)                      # the plan of 1.0 s, 0.3 s on
+    assert (d.mode, d.reset_warm_start, d.reason) == ("plan", True, failed.why)
+    np.testing.assert_array_equal(d.u, U[3])
+    assert d.plan_age_s == pytest.approx(0.3)
+    d = machine.tick(1.4, x, NotSolved("no fresh state"))  # no solve: safe, warm start and plan kept
+    assert (d.mode, d.reset_warm_start, d.reason) == ("safe", False, "no fresh state")
+    np.testing.assert_array_equal(d.u, safe_command(x, V).u)
+    d = machine.tick(2.9, x, Solved(good, "solver status Infeasible"))  # still the plan: 19 periods on
+    assert d.mode == "plan" and np.array_equal(d.u, U[19])
+    d = machine.tick(3.0, x, failed)                      # used up after N = 20 periods: safe, plan dropped
+    assert (d.mode, d.reset_warm_start) == ("safe", True) and machine.plan is None
+    np.testing.assert_array_equal(d.u, d.safe.u)
+    d = machine.tick(3.1, x, Solved(good, None))          # any good solve: back to nmpc
+    assert d.mode == "nmpc" and machine.plan is good and machine.plan_t == 3.1
+    machine.forget()
+    assert machine.tick(3.2, x, failed).mode == "safe"    # no plan after a forget (new terrain, clock reset)
+
+
+def test_fallback_machine_projects_onto_exact_limits():
+    """With the OCP's exact thrust limits the command flown is limits.project(x, u) of the mode's command."""
+    from tfnmpc_ros.core.guidance.fallback import Fallback, Solved
+
+    class Halve:  # a stand-in projection: scales u by 1/2 and records the state it was given
+        def project(self, x, u):
+            self.x = np.array(x)
+            return np.asarray(u) * 0.5
+
+    x, held = np.array([0.0, 100.0, 25.0, 0.0]), np.array([1.0, 101.0, 24.0, 0.01])
+    limits = Halve()
+    d = Fallback(V, 0.1).tick(0.0, x, Solved(sol(np.ones((20, 2))), None), limits=limits, limit_state=held)
+    np.testing.assert_array_equal(d.u, [0.5, 0.5])
+    np.testing.assert_array_equal(limits.x, held)

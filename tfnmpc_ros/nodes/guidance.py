@@ -52,7 +52,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.guidance.fallback import NMPC, PLAN
 from ..core.guidance.session import GuidanceSession
-from ..core.guidance.tick import TickCounters, TickLoop
+from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.params import ConfigError, param
 from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.point_mass import thrusts
@@ -438,7 +438,7 @@ def _forward(path: str, names) -> None:
 
 
 _forward("loop", ("state",))
-_forward("loop.counters", TickCounters.NAMES)
+_forward("loop.counters", COUNTER_NAMES)
 _forward("session", ("terrain", "clearance_m", "floor", "floor_fn", "path_plan", "ocp", "config",
                      "parameter_updates", "warm"))
 

@@ -60,16 +60,13 @@ class TickCounters:
     clock_resets: int = 0
     off_path_states: int = 0     # map input: states too far across the path (counted by the node)
 
-    NAMES = ()  # filled below: the field names
-
     def values(self) -> dict:
-        """The diagnostic values (solver_failures is the diagnostics' name of failures)."""
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "solves"}
-        out["solver_failures"] = out.pop("failures")
-        return out
+        """The diagnostic values, in this order (solver_failures is the diagnostics' name of failures)."""
+        return {("solver_failures" if f.name == "failures" else f.name): getattr(self, f.name)
+                for f in fields(self) if f.name != "solves"}
 
 
-TickCounters.NAMES = tuple(f.name for f in fields(TickCounters))
+COUNTER_NAMES = tuple(f.name for f in fields(TickCounters))
 
 
 @dataclass(frozen=True)
