@@ -6,7 +6,7 @@ SRTM 3-arc-second DEM around the Jacksboro fault, Tennessee (public domain). Its
 `elevation` (int16 metres, row 0 north), `xmin`, `xmax` (west/east pixel edges, degrees), `ymin`,
 `ymax` (north/south pixel edges: in this file `ymin` is the TOP latitude) and `dx`, `dy` (degrees).
 
-Output: GeoTIFF, int16, EPSG:4326, pixel size 1/1200 deg (3 arc-seconds), nodata -32768, deflate
+Output: GeoTIFF, int16, EPSG:4326+5773 (WGS 84 lon/lat, EGM96 heights), pixel size 1/1200 deg (3 arc-seconds), nodata -32768, deflate
 compression with horizontal differencing. The elevation values are copied unchanged.
 
 Usage: python scripts/make_bundled_dem.py [--source NPZ] [--output TIF]
@@ -22,6 +22,9 @@ import numpy as np
 
 NODATA = -32768
 PIXEL_DEG = 1.0 / 1200.0  # 3 arc-seconds
+# WGS 84 lon/lat + EGM96 heights: SRTM heights are above the EGM96 geoid, and the compound CRS says
+# so in the file (core/terrain/datum.py reads it).
+CRS = "EPSG:4326+5773"
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -54,7 +57,7 @@ def convert(source: Path, output: Path) -> None:
     west = (round(west / PIXEL_DEG - 0.5) + 0.5) * PIXEL_DEG
     north = (round(north / PIXEL_DEG - 0.5) + 0.5) * PIXEL_DEG
     profile = dict(driver="GTiff", width=cols, height=rows, count=1, dtype="int16",
-                   crs="EPSG:4326", transform=Affine(PIXEL_DEG, 0.0, west, 0.0, -PIXEL_DEG, north),
+                   crs=CRS, transform=Affine(PIXEL_DEG, 0.0, west, 0.0, -PIXEL_DEG, north),
                    nodata=NODATA, compress="deflate", predictor=2, zlevel=9)
     output.parent.mkdir(parents=True, exist_ok=True)
     with rasterio.open(output, "w", **profile) as ds:

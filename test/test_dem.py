@@ -172,7 +172,7 @@ def test_matplotlib_sample_layout_matches_bundled_geotiff():
     cbook = pytest.importorskip("matplotlib.cbook")
     sample = Path(cbook.get_sample_data("jacksboro_fault_dem.npz", asfileobj=False))
     npz, tif = load_dem(sample), load_dem(BUNDLED)
-    assert npz.geographic and tif.geographic and tif.crs == "EPSG:4326"
+    assert npz.geographic and tif.geographic and tif.crs == "EPSG:9707"  # EPSG:4326+5773, EGM96 heights
     np.testing.assert_array_equal(npz.elevation, tif.elevation)
     for name in ("x0", "y0", "dx", "dy"):
         assert getattr(npz, name) == pytest.approx(getattr(tif, name), abs=1e-9), name
@@ -185,7 +185,7 @@ def test_bundled_geotiff_format():
     import rasterio
 
     with rasterio.open(BUNDLED) as ds:
-        assert ds.dtypes == ("int16",) and ds.nodata == -32768 and ds.crs.to_epsg() == 4326
+        assert ds.dtypes == ("int16",) and ds.nodata == -32768 and ds.crs.to_epsg() == 9707
         assert ds.compression is not None and ds.compression.value.lower() == "deflate"
         assert (ds.width, ds.height) == (403, 344)
     assert 50_000 < BUNDLED.stat().st_size < 400_000

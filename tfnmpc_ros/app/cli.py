@@ -1,6 +1,7 @@
 """`tfnmpc`: the guidance stack without ROS, plus the ROS mission launcher.
 
-  tfnmpc fit     DEM + path -> terrain profile JSON (L, coefficients, samples, residuals, fit quality)
+  tfnmpc fit     DEM + path -> terrain profile JSON (L, coefficients, samples, residuals, fit quality, the
+                 vertical datum of the model: `vertical_datum` and `datum`, core/terrain/datum.py)
   tfnmpc solve   one NMPC step for a state and a profile JSON -> JSON (u0, thrusts, prediction, status)
   tfnmpc run     closed loop over the path -> CSV + metrics (+ figures)
   tfnmpc optimum the whole flight as one NLP, terrain known in advance (the yardstick) -> as `run`
@@ -85,9 +86,14 @@ def _write_json(obj, out: str | None) -> None:
 
 
 def cmd_fit(args) -> int:
+    from ..core.terrain.profile import fit_terrain, load_terrain_dem
+
     cfg = _config(args)
-    fit = _fit(cfg)
+    tp = cfg.terrain
+    dem, plan = load_terrain_dem(tp, cfg.base_dir)
+    fit = fit_terrain(dem, tp.waypoint_array(), tp.num_samples, tp.order, tp.check_spacing_m)
     doc = fit.to_dict()
+    doc["datum"] = plan.as_dict()  # which vertical datum the model is in, and where the DEM's came from
     doc["clearance_m"] = cfg.guidance.clearance_m
     floor = _floor(cfg, fit)
     doc["floor"] = {"spacing_m": floor.spacing_m, "corridor_m": floor.corridor_m,

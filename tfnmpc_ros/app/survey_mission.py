@@ -174,9 +174,9 @@ def report_markdown(report: dict) -> str:
 
 def main(argv=None) -> int:
     from . import launcher
-    from ..core.terrain.dem import DemError, load_dem
+    from ..core.terrain.dem import DemError
     from ..core.mission.survey import SurveyError, lawnmower, load_survey
-    from ..core.terrain.profile import TerrainError, fit_terrain
+    from ..core.terrain.profile import TerrainError, fit_terrain, load_terrain_dem
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
     cfg_dir = (args.config_dir or config_dir()).resolve()
@@ -185,7 +185,7 @@ def main(argv=None) -> int:
         files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in launcher.PROCESSES
                                               if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
         config = load_config(files)
-        dem = load_dem(config.dem_path())
+        dem, _datum = load_terrain_dem(config.terrain, config.base_dir)  # in the vehicle's vertical datum
         plan = lawnmower(load_survey(survey_path, dem), dem)
         common, per_node = survey_parameters(plan, config)
         # the configuration the nodes run with (survey_parameters), for the report

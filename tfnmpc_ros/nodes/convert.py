@@ -18,7 +18,8 @@ Topics (published reliable; the guidance subscribes /tfnmpc/state best effort, s
   /tfnmpc/predicted_path  nav_msgs/Path               volatile depth 10   N+1 predicted states
   /tfnmpc/reference_path  nav_msgs/Path               transient_local 1   h_r = h_t + h_c along the path
   /tfnmpc/terrain_model   std_msgs/Float64MultiArray  transient_local 1   [L, h_c, c_0 .. c_n, ds, F_0 .. F_K-1,
-      x0, y0, h_0, E_0, N_0 .. ]: model, floor, map origin and the path in the map frame
+      x0, y0, h_0, E_0, N_0 .., datum]: model, floor, map origin, the path in the map frame and the
+      vertical datum of the heights (encode_terrain_model)
   /tfnmpc/floor_path      nav_msgs/Path               transient_local 1   h_floor (z) every ds along the path
   /tfnmpc/set_path        nav_msgs/Path               volatile depth 10   new waypoints (DEM coordinates)
   /tfnmpc/truth_state     sensor_msgs/JointState      volatile depth 10   sim, truth model only: stamp =
@@ -248,15 +249,22 @@ def waypoints_to_path(waypoints, frame_id: str = "dem") -> Path:
 _MODEL_LABELS = ["length_m", "clearance_m", "coefficients"]
 _FLOOR_LABELS = ["floor_spacing_m", "floor"]
 _LEG_LABELS = ["map_origin", "leg_en_m"]
-_LAYOUTS = (_MODEL_LABELS, _MODEL_LABELS + _FLOOR_LABELS, _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS)
+_DATUM_LABELS = ["vertical_datum"]
+# Every layout a terrain model message has had: older bags stay decodable.
+_LAYOUTS = (_MODEL_LABELS, _MODEL_LABELS + _FLOOR_LABELS, _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS,
+            _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS + _DATUM_LABELS)
 
 
 def encode_terrain_model(length_m: float, clearance_m: float, coefficients, floor=None,
-                         leg=None) -> Float64MultiArray:
+                         leg=None, vertical_datum: str | None = None) -> Float64MultiArray:
     """data = [L, h_c, c_0 .. c_n], then with a clearance floor (core.floor.FloorProfile)
     [ds, F_0 .. F_{K-1}], then with the path in the map frame (`leg` = (origin (x0, y0, h_0), vertices
-    (J, 2) east/north in metres)) [x0, y0, h_0, E_0, N_0 .. E_{J-1}, N_{J-1}]; labelled layout dims.
+    (J, 2) east/north in metres)) [x0, y0, h_0, E_0, N_0 .. E_{J-1}, N_{J-1}], then with the vertical
+    datum the model (and h_0) is in [code] (core/terrain/datum.py DATUM_CODES: 0 undeclared, 1 WGS 84
+    ellipsoid, 2 EGM96 geoid, 3 another datum, named on /diagnostics); labelled layout dims.
     Model, floor and path geometry travel in one message, so a subscriber always switches all at once."""
+    from ..core.terrain.datum import datum_code
+
     c = [float(v) for v in np.asarray(coefficients, dtype=float).reshape(-1)]
     groups = [("length_m", [float(length_m)]), ("clearance_m", [float(clearance_m)]), ("coefficients", c)]
     if floor is not None:
@@ -267,6 +275,10 @@ def encode_terrain_model(length_m: float, clearance_m: float, coefficients, floo
         origin, vertices = leg
         groups += [("map_origin", [float(v) for v in origin]),
                    ("leg_en_m", [float(v) for v in np.asarray(vertices, dtype=float).reshape(-1)])]
+    if vertical_datum is not None:
+        if leg is None:
+            raise ValueError("a terrain model with a vertical datum needs its floor and map-frame path too")
+        groups += [("vertical_datum", [float(datum_code(vertical_datum))])]
     msg = Float64MultiArray()
     total = sum(len(v) for _l, v in groups)
     for label, values in groups:
@@ -290,6 +302,8 @@ def _terrain_layout(msg: Float64MultiArray) -> dict[str, np.ndarray]:
     if len(sizes) > 5 and (sizes[5] != 3 or sizes[6] < 4 or sizes[6] % 2):
         raise ValueError(f"terrain model map_origin needs 3 values and leg_en_m an even count >= 4, "
                          f"got {sizes[5]} and {sizes[6]}")
+    if len(sizes) > 7 and sizes[7] != 1:
+        raise ValueError(f"terrain model vertical_datum needs 1 value, got {sizes[7]}")
     if not np.all(np.isfinite(data)) or data[0] <= 0:
         raise ValueError(f"terrain model must be finite with L > 0, got L = {data[0]}")
     out, i = {}, 0
@@ -313,6 +327,15 @@ def decode_terrain_floor(msg: Float64MultiArray):
     if "floor" not in d:
         return None
     return FloorProfile(spacing_m=float(d["floor_spacing_m"][0]), values=d["floor"], length_m=float(d["length_m"][0]))
+
+
+def decode_terrain_datum(msg: Float64MultiArray) -> str | None:
+    """The vertical datum of a terrain model message ('' undeclared, ellipsoid, egm96, other), None for a
+    message from before the datum was sent."""
+    from ..core.terrain.datum import datum_of_code
+
+    d = _terrain_layout(msg)
+    return datum_of_code(float(d["vertical_datum"][0])) if "vertical_datum" in d else None
 
 
 def decode_terrain_leg(msg: Float64MultiArray):

@@ -8,11 +8,16 @@ Publishes (reliable, transient_local, depth 1):
   /tfnmpc/reference_path  nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_r = h_t + h_c (m) at the
                           fit's dense check points (spacing <= terrain.check_spacing_m)
   /diagnostics            tfnmpc/terrain_server every node.diagnostics_period_s: rank, columns,
-                          dense RMS/max residual, L, n, M; ERROR after a rejected /tfnmpc/set_path
+                          dense RMS/max residual, L, n, M, the vertical datum of the model and where the
+                          DEM's came from; ERROR after a rejected /tfnmpc/set_path, WARN while the DEM's
+                          datum is undeclared
 Subscribes:
   /tfnmpc/set_path        nav_msgs/Path: poses' position.x/.y = waypoints in DEM coordinates
                           (lon, lat for the bundled DEM). Re-fit and re-publish; a bad path is logged
                           and the old model stays published.
+The DEM is converted into the vehicle's vertical datum (terrain.altitude_datum) before any fit
+(core/terrain/datum.py); a DEM whose datum is unknown is taken to be in it, with a WARN, or refused
+(exit 2) with terrain.require_datum; datums no grid converts are refused (exit 2) naming both.
 Parameters: all core sections (terrain.* drives the fit) plus node.diagnostics_period_s (float, 1.0 s)
 and node.map_origin ([x, y] in DEM coordinates, NaN = the DEM's centre): the origin of the map frame
 (ENU, REP 105) in which map-frame odometry is given; its altitude h_0 is the DEM elevation there.
@@ -32,6 +37,7 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
+from ..core.terrain.datum import dem_in_vehicle_datum, describe
 from ..core.terrain.dem import DemError, load_dem
 from ..core.terrain.floor import floor_for_fit
 from ..core.mission.leg import LegError, leg_in_map, map_origin
@@ -70,7 +76,13 @@ class TerrainServer(Node):
         tp = self.config.terrain
         dem_path = tp.resolved_dem_file()
         try:
-            self.dem = load_dem(dem_path)
+            self.dem, self.datum = dem_in_vehicle_datum(load_dem(dem_path), tp)
+        except (DemError, ConfigError) as exc:
+            raise ConfigError(f"node {name}: terrain.dem_file / terrain.vertical_datum / terrain.altitude_datum: "
+                              f"{exc}") from None
+        if self.datum.warning:
+            self.get_logger().warning(self.datum.warning)
+        try:
             self.origin = map_origin(self.dem, self.settings.map_origin)
         except (DemError, LegError) as exc:
             raise ConfigError(f"node {name}: terrain.dem_file / node.map_origin: {exc}") from None
@@ -93,7 +105,8 @@ class TerrainServer(Node):
         self.get_logger().info(
             f"terrain model ready: L = {m.length_m:.1f} m, n = {m.order}, M = {tp.num_samples}, "
             f"rank {self.fit.rank}/{self.fit.num_columns}, dense RMS {self.fit.rms_error_m:.3f} m "
-            f"(DEM {dem_path})")
+            f"(DEM {dem_path}; heights {describe(self.datum.model_datum)}"
+            + (f", converted from {describe(self.datum.dem_datum)})" if self.datum.convert else ")"))
 
     def _fit(self, points):
         tp = self.config.terrain
@@ -111,7 +124,8 @@ class TerrainServer(Node):
     def _publish_fit(self) -> None:
         fit, h_c = self.fit, self.config.guidance.clearance_m
         self.model_pub.publish(cv.encode_terrain_model(fit.model.length_m, h_c, fit.model.coefficients,
-                                                       self.floor, (self.origin, self.leg.P)))
+                                                       self.floor, (self.origin, self.leg.P),
+                                                       vertical_datum=self.datum.model_datum))
         stamp = self.get_clock().now().nanoseconds
         self.reference_pub.publish(cv.profile_to_path(fit.dense_p_x_m, fit.dense_model_m + h_c, stamp))
         self.floor_pub.publish(cv.profile_to_path(self.floor.p_x_m, self.floor.values, stamp))
@@ -142,9 +156,12 @@ class TerrainServer(Node):
                   "floor_samples": int(self.floor.values.size), "floor_spacing_m": self.floor.spacing_m,
                   "floor_above_dem_max_m": float(np.max(self.floor.at(fit.dense_p_x_m) - fit.dense_dem_m)),
                   "map_origin_x": self.origin[0], "map_origin_y": self.origin[1],
-                  "map_origin_altitude_m": self.origin[2]}
+                  "map_origin_altitude_m": self.origin[2],
+                  **{k: v for k, v in self.datum.as_dict().items() if k != "warning"}}
         if self.last_error:
             level, message = cv.ERROR, self.last_error
+        elif self.datum.warning:
+            level, message = cv.WARN, self.datum.warning
         elif fit.rank < fit.num_columns:
             level, message = cv.OK, f"fit rank {fit.rank} < {fit.num_columns} columns (minimum-norm fit)"
         else:

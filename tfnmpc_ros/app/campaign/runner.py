@@ -75,14 +75,16 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
 _DEMS: dict = {}
 
 
-def _dem(path: str):
-    """The DEM of a worker process, read once per process and file."""
-    from ...core.terrain.dem import load_dem
+def _dem(config):
+    """The DEM of a worker process in the vehicle's vertical datum, read once per process and file."""
+    from ...core.terrain.profile import load_terrain_dem
 
-    if path not in _DEMS:
+    tp = config.terrain
+    key = (str(config.dem_path()), tp.vertical_datum, tp.altitude_datum, tp.require_datum)
+    if key not in _DEMS:
         _DEMS.clear()
-        _DEMS[path] = load_dem(path)
-    return _DEMS[path]
+        _DEMS[key] = load_terrain_dem(tp, config.base_dir)[0]
+    return _DEMS[key]
 
 
 def _input_row(task: dict) -> dict:
@@ -109,7 +111,7 @@ def fly(task: dict) -> dict:
     t0 = time.perf_counter()
     try:
         tp = cfg.terrain
-        fit = fit_terrain(_dem(str(cfg.dem_path())), np.asarray(task["waypoints"], dtype=float), tp.num_samples,
+        fit = fit_terrain(_dem(cfg), np.asarray(task["waypoints"], dtype=float), tp.num_samples,
                           tp.order, tp.check_spacing_m)
         row.update(length_m=fit.model.length_m, relief_m=float(np.ptp(fit.dense_dem_m)), fit_rms_m=fit.rms_error_m)
         floor = floor_for_fit(fit, tp)
@@ -362,7 +364,7 @@ def _key(r: dict) -> tuple:
 def run_campaign(spec, out_dir: Path, jobs: int | None = None, scheduler: str | None = None,
                  quiet: bool = False, resume: bool = False, runs=None, plot: bool = True) -> tuple[list[dict], dict]:
     """Fly the campaign `spec` (campaign_spec.CampaignSpec) into out_dir; `runs`: only these run indices."""
-    dem = _dem(str(spec.config.dem_path()))
+    dem = _dem(spec.config)
     tasks = expand_runs(spec, spec_lines(spec, dem))
     if runs is not None:
         tasks = [t for t in tasks if t["run"] in set(runs)]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +12,23 @@ from .base import DEFAULT_DEM_FILE, ConfigError, _positive, config_dir, param
 
 # Default 2.7 km path over the bundled DEM (lon, lat pairs in EPSG:4326), see config/README.md.
 DEFAULT_WAYPOINTS = (-84.1585, 36.603, -84.18750668, 36.596293504)
+
+# Vertical datums by name (core/terrain/datum.py converts between them); EPSG:<code> names any other
+# vertical CRS (accepted, but no grid converts it: flying over it in another datum is an error).
+DATUM_NAMES = ("egm96", "ellipsoid")
+_EPSG = re.compile(r"^epsg:\d+$")
+
+
+def datum_setting(value: str, name: str, other: str = "") -> str:
+    """The canonical form of a datum setting ('' | egm96 | ellipsoid | EPSG:<code>); ConfigError naming
+    the setting, its value and `other` (the datum it is to be compared with) otherwise."""
+    text = value.strip().lower()
+    if text in ("", *DATUM_NAMES):
+        return text
+    if _EPSG.match(text):
+        return text.upper()
+    raise ConfigError(f"terrain.{name} = {value!r} is not a vertical datum (use egm96, ellipsoid, EPSG:<code> "
+                      f"of a vertical CRS, or empty){other}")
 
 
 @dataclass(frozen=True)
@@ -43,6 +61,22 @@ class TerrainParams:
         10.0,
         'half-width across the path over which each floor sample takes the DEM maximum (m)',
         lo=0.0, hi=100000.0)
+    # Vertical datums (core/terrain/datum.py): the DEM's heights are converted into the vehicle's
+    # altitude datum before the fit, h_ellipsoid = h_geoid + N (EGM96 geoid height N).
+    vertical_datum: str = param(
+        "",
+        "vertical datum of the DEM's heights, used when its file's CRS carries none: egm96 (EGM96 geoid, "
+        "'mean sea level', e.g. SRTM), ellipsoid (WGS 84 ellipsoidal heights) or EPSG:<code> of a vertical "
+        "CRS; empty = undeclared: taken to be the vehicle's datum, with a warning")
+    altitude_datum: str = param(
+        "",
+        "vertical datum of the vehicle's altitude (odometry z, state h): ellipsoid (GNSS heights) or egm96 "
+        "(an autopilot's MSL altitude); the terrain server converts the DEM into it before the fit; "
+        "empty = the DEM's datum (no conversion, as in simulation)")
+    require_datum: bool = param(
+        False,
+        "refuse to start (before flight) when the DEM's vertical datum is neither in its file nor declared "
+        "in terrain.vertical_datum")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "waypoints", tuple(float(v) for v in self.waypoints))
@@ -61,6 +95,12 @@ class TerrainParams:
             raise ConfigError(f"terrain.floor_corridor_m must be finite and >= 0, got {self.floor_corridor_m!r}")
         if not self.dem_file:
             raise ConfigError("terrain.dem_file must not be empty")
+        for name, other in (("vertical_datum", "altitude_datum"), ("altitude_datum", "vertical_datum")):
+            value = getattr(self, name)
+            if not isinstance(value, str):
+                raise ConfigError(f"terrain.{name} must be a string, got {value!r}")
+            mine = datum_setting(value, name, f"; terrain.{other} is {getattr(self, other)!r}")
+            object.__setattr__(self, name, mine)
 
     def waypoint_array(self):
         import numpy as np

@@ -158,6 +158,8 @@ class Dem:
     for lon/lat degrees.
 
     Geotransform: pixel centre (x0, y0) of elevation[0, 0], signed steps (dx, dy) in CRS units.
+    `vertical_datum` is the datum of the elevations once core/terrain/datum.py has resolved it ('' before,
+    or when undeclared).
     """
 
     elevation: np.ndarray
@@ -168,6 +170,7 @@ class Dem:
     crs: str | None
     geographic: bool
     source: str
+    vertical_datum: str = ""
 
     def __post_init__(self) -> None:
         z = np.array(self.elevation, dtype=np.float64)

@@ -37,7 +37,7 @@ from .dem import Dem, DemError, LocalFrame, load_dem
 from .series import cosine_series
 
 __all__ = ["TerrainError", "HorizontalPath", "TerrainModel", "TerrainFit", "fit_terrain",
-           "fit_from_params", "dem_elevation_along", "design_matrix"]
+           "fit_from_params", "load_terrain_dem", "dem_elevation_along", "design_matrix"]
 
 LOGGER = logging.getLogger("tfnmpc_ros.terrain")
 
@@ -229,6 +229,7 @@ class TerrainFit:
         return {
             "dem_file": self.dem.source,
             "crs": self.dem.crs,
+            "vertical_datum": self.dem.vertical_datum or "undeclared",
             "waypoints": [[float(x), float(y)] for x, y in self.path.waypoints],
             "length_m": self.model.length_m,
             "num_samples": int(self.sample_p_x_m.size),
@@ -320,9 +321,21 @@ def fit_terrain(dem: Dem, waypoints, num_samples: int, order: int,
                       max_error_m=worst)
 
 
+def load_terrain_dem(params, base_dir: Path | None = None):
+    """(DEM of `params` in the vehicle's vertical datum, its datum.DatumPlan); the undeclared-datum
+    warning is logged. DatumError / ConfigError before any fit when the datums cannot be reconciled."""
+    from .datum import dem_in_vehicle_datum
+
+    dem, plan = dem_in_vehicle_datum(load_dem(params.resolved_dem_file(base_dir)), params)
+    if plan.warning:
+        LOGGER.warning("%s", plan.warning)
+    return dem, plan
+
+
 def fit_from_params(params, base_dir: Path | None = None) -> TerrainFit:
-    """`fit_terrain` with a `TerrainParams`; the DEM file is `params.resolved_dem_file(base_dir)`."""
-    dem = load_dem(params.resolved_dem_file(base_dir))
+    """`fit_terrain` with a `TerrainParams` on its DEM (`params.resolved_dem_file(base_dir)`) converted
+    into the vehicle's vertical datum (`load_terrain_dem`)."""
+    dem, _plan = load_terrain_dem(params, base_dir)
     return fit_terrain(dem, params.waypoint_array(), params.num_samples, params.order,
                        params.check_spacing_m)
 
