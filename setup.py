@@ -11,7 +11,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.tif")
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.tif") + glob("config/*.npz")
+                                                     + glob("config/*.geojson") + glob("config/*.kml")
                                                      + glob("config/*.md"))),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py"))),
     ],
