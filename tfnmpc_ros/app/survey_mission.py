@@ -1,7 +1,13 @@
 """`tfnmpc survey`: fly a survey's lawnmower legs through the ROS nodes, then report per leg and in total.
 
-  tfnmpc survey [--survey config/survey_field.yaml] [--mode accelerated|realtime] [--params-file F]...
+  tfnmpc survey [--survey config/survey_field.yaml | AREA.geojson|.kml|.gpkg [--layer L] [--feature F]]
+                [--plan-only] [--mode accelerated|realtime] [--params-file F]...
                 [--out out/survey] [--bag-dir bags] [--no-record] [--timeout S] [--domain-id D]
+
+--survey takes a survey YAML or an area file directly (GeoJSON, KML, GeoPackage; core/mission/area_file.py):
+the area is then surveyed with the documented defaults of core/mission/survey.py (`survey_for_area`: lines
+along its long axis, 100 m apart) and h_c, h_min and speed from the params files. --plan-only writes the
+planned legs and turns (survey_plan.{geojson,kml,gpx}) and stops before any node starts.
 
 The legs come from core/mission/survey.py (`lawnmower`). The processes are those of `tfnmpc mission`
 (app/launcher.py: recorder, terrain_server, guidance, sim), started with the survey's settings:
@@ -19,7 +25,9 @@ It prints a line per leg started, progress every 25 % of a leg, and the leg's me
 Output in --out: survey_report.json (per-leg and total metrics, turns), survey_report.md (the same as
 tables), survey_ticks.csv (one row per guidance tick: leg, t_s, p_x_m, h_m, V_T_mps, gamma_rad,
 h_r_m, h_dem_m, clearance_error_m, east_m, north_m, u1_n, u2_n, solve_time_ms), survey_map.png
-(core/mission/survey_metrics.py has the definitions), and the bag under --bag-dir. Exit code 0 when every leg
+(core/mission/survey_metrics.py has the definitions), survey_flight.{geojson,kml,gpx} (the planned legs,
+the flown track with its clearance error, the turns; lon/lat WGS 84, core/mission/gis_export.py),
+survey_plan.{geojson,kml,gpx} (the plan alone), and the bag under --bag-dir. Exit code 0 when every leg
 was flown to its end and no leg or turn went below h_min (core/survey_metrics.survey_failure), 1
 otherwise, 2 for a bad survey or configuration, 130 when interrupted.
 """
@@ -46,7 +54,12 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 def parse_args(argv):
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
-    p.add_argument("--survey", type=Path, default=None, help=f"survey YAML (default config/{DEFAULT_SURVEY})")
+    p.add_argument("--survey", type=Path, default=None,
+                   help=f"survey YAML, or an area file (.geojson, .kml, .gpkg) (default config/{DEFAULT_SURVEY})")
+    p.add_argument("--layer", default=None, help="layer of the area file holding the polygon (name or index)")
+    p.add_argument("--feature", default=None, help="the polygon's feature in the area file (name or index)")
+    p.add_argument("--plan-only", action="store_true",
+                   help="write the planned legs and turns (survey_plan.geojson/.kml/.gpx) and stop")
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
@@ -85,6 +98,45 @@ def make_driver(plan, fits, config):
     return functools.partial(SurveyDriver, plan, fits, config)
 
 
+def _index_or_name(value):
+    return int(value) if isinstance(value, str) and value.lstrip("-").isdigit() else value
+
+
+def load_plan(survey_path: Path, dem, config, layer=None, feature=None):
+    """The lawnmower plan of a survey YAML or of an area file (core/mission/survey.survey_for_area)."""
+    from ..core.mission.area_file import AREA_SUFFIXES
+    from ..core.mission.survey import lawnmower, load_survey, survey_for_area
+
+    if survey_path.suffix.lower() in AREA_SUFFIXES:
+        survey = survey_for_area(survey_path, dem, config, _index_or_name(layer), _index_or_name(feature))
+    else:
+        if layer is not None or feature is not None:
+            raise ConfigError(f"{survey_path}: --layer / --feature choose a polygon of an area file; in a survey "
+                              "YAML write layer: / feature: next to area_file:")
+        survey = load_survey(survey_path, dem)
+    return lawnmower(survey, dem)
+
+
+def planned_turns(plan) -> list:
+    """The turn arcs between consecutive legs (DEM coordinates)."""
+    from ..core.mission.survey_metrics import turn_arc
+
+    out = []
+    for leg, nxt in zip(plan.legs, plan.legs[1:]):
+        d = np.diff(np.asarray(leg.vertices_m, dtype=float), axis=0)[-1]
+        gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d), spacing_m=10.0)
+        out.append(np.column_stack([gx[:, 0], gy[:, 0]]))
+    return out
+
+
+def flight_geometry(plan, dem, track=(), datum: str = ""):
+    from ..core.mission.gis_export import FlightGeometry
+
+    return FlightGeometry(legs=[leg.waypoints for leg in plan.legs],
+                          surveyed_from_m=[leg.surveyed_from_m for leg in plan.legs], track=list(track),
+                          turns=planned_turns(plan), vertical_datum=datum, name=str(plan.survey.source))
+
+
 def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, str]:
     """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason)."""
     from ..core.guidance.ocp import reference_altitude
@@ -95,12 +147,13 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, 
         turn_arc,
         turn_clearance,
     )
+    from ..core.mission.gis_export import TrackPiece, write_flight_files
     from ..core.terrain.profile import dem_elevation_along
     from ..plots.figures import fig_survey_map
 
     out_dir.mkdir(parents=True, exist_ok=True)
     s, h_c = plan.survey, plan.survey.clearance_m
-    legs, turns, map_legs, turn_paths, rows = [], [], [], [], []
+    legs, turns, map_legs, turn_paths, rows, pieces = [], [], [], [], [], []
     for k, (leg, fit, track) in enumerate(zip(plan.legs, fits, tracks)):
         if track is None:
             break
@@ -111,6 +164,7 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, 
         h_dem = dem_elevation_along(fit, p_x)
         err = track.x[:, 1] - h_dem - h_c
         map_legs.append((pts, err, str(k + 1)))
+        pieces.append(TrackPiece(leg=k, points=pts, clearance_error_m=err, altitude_m=track.x[:, 1]))
         en = np.column_stack(plan.frame.forward(pts[:, 0], pts[:, 1]))
         h_r = reference_altitude(p_x, fit.model.length_m, h_c, fit.model.coefficients)
         for i in range(len(p_x)):
@@ -141,6 +195,7 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, 
         w.writerow(["leg", "t_s", "p_x_m", "h_m", "V_T_mps", "gamma_rad", "h_r_m", "h_dem_m", "clearance_error_m",
                     "east_m", "north_m", "u1_n", "u2_n", "solve_time_ms"])
         w.writerows(rows)
+    write_flight_files(out_dir, "survey_flight", flight_geometry(plan, dem, pieces, dem.vertical_datum), dem)
     fig_survey_map(out_dir / "survey_map.png", dem, plan.frame, s.area, map_legs, turn_paths,
                    title=f"Survey: {len(legs)} legs, h_c = {h_c:g} m; within +-1 m of h_c "
                          f"{totals['within_1m_dem_share']:.0%}, +-2 m {totals['within_2m_dem_share']:.0%}")
@@ -175,7 +230,9 @@ def report_markdown(report: dict) -> str:
 def main(argv=None) -> int:
     from . import launcher
     from ..core.terrain.dem import DemError
-    from ..core.mission.survey import SurveyError, lawnmower, load_survey
+    from ..core.mission.area_file import GisError
+    from ..core.mission.gis_export import write_flight_files
+    from ..core.mission.survey import SurveyError
     from ..core.terrain.profile import TerrainError, fit_terrain, load_terrain_dem
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
@@ -186,14 +243,20 @@ def main(argv=None) -> int:
                                               if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
         config = load_config(files)
         dem, _datum = load_terrain_dem(config.terrain, config.base_dir)  # in the vehicle's vertical datum
-        plan = lawnmower(load_survey(survey_path, dem), dem)
+        plan = load_plan(survey_path, dem, config, args.layer, args.feature)
+        written = write_flight_files(args.out, "survey_plan", flight_geometry(plan, dem, (), dem.vertical_datum), dem)
+        print(f"[survey] {len(plan.legs)} legs planned over {survey_path} (line heading "
+              f"{plan.survey.line_heading_deg:.1f} deg, spacing {plan.survey.line_spacing_m:g} m); plan in "
+              f"{', '.join(str(w) for w in written)}", flush=True)
+        if args.plan_only:
+            return 0
         common, per_node = survey_parameters(plan, config)
         # the configuration the nodes run with (survey_parameters), for the report
         config = config.replace(guidance=dataclasses.replace(
             config.guidance, clearance_m=plan.survey.clearance_m, min_clearance_m=plan.survey.min_clearance_m))
         tp = config.terrain
         fits = [fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m) for leg in plan.legs]
-    except (ConfigError, DemError, SurveyError, TerrainError) as exc:
+    except (ConfigError, DemError, SurveyError, TerrainError, GisError) as exc:
         print(f"tfnmpc survey: error: {exc}", file=sys.stderr)
         return 2
     bag, recorder = None, []

@@ -8,8 +8,9 @@ after the last command when it was recorded. Messages are decoded with rclpy's o
 deserializer and the nodes' conversions (`nodes/convert.py`), so the numbers are exactly those the
 nodes saw.
 
-`report(bag, out_dir, params_files)` writes fig2_terrain.png / fig3_tracking.png / fig4_inputs.png
-and metrics.json into out_dir, prints the metrics table and returns the metrics dict, computed by the
+`report(bag, out_dir, params_files)` writes fig2_terrain.png / fig3_tracking.png / fig4_inputs.png,
+metrics.json and flight.{geojson,kml,gpx} (the path and the flown track coloured by clearance error,
+lon/lat WGS 84; core/mission/gis_export.py) into out_dir, prints the metrics table and returns the metrics dict, computed by the
 one definition `core.metrics.compute_metrics` over `RunData.flown()` (the ticks up to the first state
 at or past the end of the path, as the core closed loop counts them):
   h_r    reference_altitude() with the /tfnmpc/terrain_model in force at each tick (the last model
@@ -438,6 +439,7 @@ def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: b
     written = []
     if figures:
         written = _figures(out_dir, run, fit, config, h_dem)
+    gis = flight_files(out_dir, run, fit, h_dem) if fit is not None else []
     if not quiet:
         model = run.terrain
         print(f"bag {run.path}: {len(run.u)} guidance ticks, {run.num_states} states, "
@@ -447,8 +449,28 @@ def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: b
         print(format_metrics(metrics))
         for p in written:
             print(f"figure: {p}")
+        for p in gis:
+            print(f"map file: {p}")
         print(f"wrote {out_dir / 'metrics.json'}")
     return metrics
+
+
+def flight_files(out_dir: Path, run: RunData, fit, h_dem) -> list[Path]:
+    """flight.{geojson,kml,gpx}: the path as the planned leg and the flown track with its clearance error
+    (core/mission/gis_export.py); none when the DEM has no CRS to give lon/lat in (a warning)."""
+    from ..core.mission.area_file import GisError
+    from ..core.mission.gis_export import FlightGeometry, TrackPiece, write_flight_files
+
+    pts = fit.path.point_at(np.clip(run.x[:, 0], 0.0, fit.model.length_m))
+    err = run.x[:, 1] - h_dem - run.terrain.clearance_m
+    geom = FlightGeometry(legs=[fit.path.waypoints], surveyed_from_m=[0.0],
+                          track=[TrackPiece(leg=0, points=pts, clearance_error_m=err, altitude_m=run.x[:, 1])],
+                          vertical_datum=fit.dem.vertical_datum, name=str(run.path.name))
+    try:
+        return write_flight_files(out_dir, "flight", geom, fit.dem)
+    except GisError as exc:
+        warnings.warn(f"{run.path}: no GeoJSON/KML/GPX: {exc}", BagWarning, stacklevel=2)
+        return []
 
 
 def _figures(out_dir: Path, run: RunData, fit, config, h_dem) -> list[Path]:

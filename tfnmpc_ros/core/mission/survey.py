@@ -12,13 +12,22 @@ dem.LocalFrame):
 
 A survey YAML document (`load_survey`) has one mapping `survey:` with
   area:             {polygon: [[x, y], ...]} or {rectangle: {center: [x, y], width_m, length_m}}
-                    (a rectangle's length lies along the line heading)
+                    (a rectangle's length lies along the line heading), or instead
+  area_file:        a GeoJSON, KML or GeoPackage file holding the polygon, in any CRS it declares
+                    (core/mission/area_file.py; relative to the YAML's folder), with optional
+                    layer: and feature: (name or 0-based index) to pick one of several polygons
   coordinates:      dem (the DEM's CRS, default) or lonlat; lonlat needs a geographic DEM
   line_heading_deg, line_spacing_m, clearance_m, min_clearance_m, speed_mps
   turn:             climb_and_hold (the only transition: climb to the next leg's entry height, hold)
   lead_in_m:        straight run before each leg's first surveyed metre (default 100), so the
                     guidance is settled when the sensor's stretch begins
 Every error names the file and the field.
+
+An area file alone (`survey_for_area`, `tfnmpc survey --survey field.kml`) is surveyed with the
+documented defaults: lines along the area's long axis (the long side of its minimum rotated
+rectangle: the fewest turns), DEFAULT_LINE_SPACING_M apart, lead-in 100 m, and h_c, h_min and the
+speed from the configuration (guidance.clearance_m, guidance.min_clearance_m,
+vehicle.nominal_speed_mps).
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ from ..terrain.dem import Dem, LocalFrame
 
 TURNS = ("climb_and_hold",)
 MAX_LEGS = 500
+DEFAULT_LINE_SPACING_M = 100.0
 
 
 class SurveyError(ValueError):
@@ -214,11 +224,18 @@ def load_survey(path, dem: Dem) -> Survey:
         raise SurveyError(f"{path}: needs a mapping 'survey:' at the top")
     s = dict(doc["survey"])
     src = f"{path}: survey"
-    known = {"area", "coordinates", "line_heading_deg", "line_spacing_m", "clearance_m", "min_clearance_m",
-             "speed_mps", "turn", "lead_in_m"}
+    known = {"area", "area_file", "layer", "feature", "coordinates", "line_heading_deg", "line_spacing_m",
+             "clearance_m", "min_clearance_m", "speed_mps", "turn", "lead_in_m"}
     unknown = sorted(set(s) - known)
     if unknown:
         raise SurveyError(f"{src}: unknown field(s) {unknown} (known: {sorted(known)})")
+    if "area_file" in s:
+        if "area" in s or "coordinates" in s:
+            raise SurveyError(f"{src}: give either area (with coordinates) or area_file, not both")
+        s["area"] = _area_from_file(path, s.pop("area_file"), s.pop("layer", None), s.pop("feature", None), dem, src)
+        s["coordinates"] = "dem"
+    elif "layer" in s or "feature" in s:
+        raise SurveyError(f"{src}: layer and feature choose a polygon of an area_file; there is none")
     for name in ("area", "line_heading_deg", "line_spacing_m"):
         if name not in s:
             raise SurveyError(f"{src}: field '{name}' is missing")
@@ -236,6 +253,8 @@ def load_survey(path, dem: Dem) -> Survey:
                 numbers[name] = float(s.pop(name))
             except (TypeError, ValueError):
                 raise SurveyError(f"{src}.{name} must be a number, got {doc['survey'][name]!r}") from None
+    if isinstance(area, np.ndarray):  # from area_file
+        return Survey(area=area, source=src, **numbers, **s)
     if not isinstance(area, dict) or len(area) != 1 or next(iter(area)) not in ("polygon", "rectangle"):
         raise SurveyError(f"{src}.area must be {{polygon: [[x, y], ...]}} or {{rectangle: {{center, width_m, "
                           f"length_m}}}}, got {area!r}")
@@ -253,3 +272,44 @@ def load_survey(path, dem: Dem) -> Survey:
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise SurveyError(f"{src}.area is malformed: {exc!r}") from None
     return Survey(area=vertices, source=src, **numbers, **s)
+
+
+def _area_from_file(survey_path: Path, name, layer, feature, dem: Dem, src: str) -> np.ndarray:
+    from .area_file import AreaFileError, read_area
+
+    if not isinstance(name, str) or not name:
+        raise SurveyError(f"{src}.area_file must be a file name, got {name!r}")
+    file = Path(name).expanduser()
+    file = file if file.is_absolute() else survey_path.resolve().parent / file
+    try:
+        return read_area(file, dem, layer=layer, feature=feature)
+    except AreaFileError as exc:
+        raise SurveyError(f"{src}.area_file: {exc}") from None
+
+
+def long_axis_heading_deg(area: np.ndarray, frame: LocalFrame) -> float:
+    """Heading (degrees from north, in [0, 180)) of the long side of the area's minimum rotated rectangle:
+    lines along it need the fewest legs and turns."""
+    import shapely
+
+    e, n = frame.forward(area[:, 0], area[:, 1])
+    box = np.asarray(shapely.minimum_rotated_rectangle(shapely.Polygon(np.column_stack([e, n]))).exterior.coords)
+    sides = np.diff(box[:3], axis=0)
+    d = sides[int(np.argmax(np.hypot(sides[:, 0], sides[:, 1])))]
+    return float(math.degrees(math.atan2(d[0], d[1])) % 180.0)
+
+
+def survey_for_area(path, dem: Dem, config, layer=None, feature=None) -> Survey:
+    """A Survey of the polygon in an area file (GeoJSON, KML, GeoPackage) with the documented defaults
+    (module docstring) and h_c, h_min and speed from `config` (core.params.Config)."""
+    from .area_file import AreaFileError, read_area
+
+    try:
+        area = read_area(path, dem, layer=layer, feature=feature)
+    except AreaFileError as exc:
+        raise SurveyError(str(exc)) from None
+    cx, cy = area.mean(axis=0)
+    heading = long_axis_heading_deg(area, dem.local_frame(cx, cy))
+    return Survey(area=area, line_heading_deg=heading, line_spacing_m=DEFAULT_LINE_SPACING_M,
+                  clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
+                  speed_mps=config.vehicle.nominal_speed_mps, source=f"{path}: survey")
