@@ -26,6 +26,7 @@ from tfnmpc_ros.core.vehicle.point_mass import thrusts
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.guidance.plan import path_plan
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
+from tfnmpc_ros.core.terrain.profile import dem_elevation_along
 from tfnmpc_ros.core.params import load_config
 from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
@@ -203,6 +204,19 @@ def test_report_metrics_equal_core_metrics_and_figures(run, bag, tmp_path, capsy
     assert json.loads((tmp_path / "out" / "metrics.json").read_text())["steps"] == len(run.log.u)
     out = capsys.readouterr().out
     assert "|h - h_r| RMS" in out and "min clearance above DEM" in out
+    # the path and the flown track for a GIS (test_gis.py reads each format back): GeoJSON here, its
+    # clearance error being the run's h - h_dem - h_c
+    feats = json.loads((tmp_path / "out" / "flight.geojson").read_text())["features"]
+    (leg,) = [f for f in feats if f["properties"]["kind"] == "leg"]
+    np.testing.assert_allclose(leg["geometry"]["coordinates"], run.fit.path.waypoints, atol=1e-8)
+    errors = [f["properties"]["clearance_error_m"] for f in feats if f["properties"]["kind"] == "track"]
+    h_dem = dem_elevation_along(run.fit, run.log.x[:, 0])
+    err = run.log.x[:, 1] - h_dem - run.config.guidance.clearance_m
+    assert min(errors) >= err.min() - 1e-3 and max(errors) <= err.max() + 1e-3
+    # pieces of at least SEGMENT_M = 10 m along the flown stretch, at most one tick (2.5 m at 25 m/s) longer
+    flown_m = run.log.x[-1, 0] - run.log.x[0, 0]
+    assert flown_m / 12.5 - 1 <= len(errors) <= flown_m / 10.0 + 1
+    assert (tmp_path / "out" / "flight.kml").stat().st_size > 0 and (tmp_path / "out" / "flight.gpx").exists()
 
 
 def test_report_warns_when_params_rebuild_another_terrain(bag, tmp_path):

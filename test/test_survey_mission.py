@@ -52,8 +52,14 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     for turn in report["turns"]:
         assert turn["gap_m"] == pytest.approx((80.0 ** 2 + 50.0 ** 2) ** 0.5, rel=0.01)  # spacing and lead-in
         assert turn["clearance_m"] >= 10.0
-    for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png"):
+    for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png", "survey_flight.kml", "survey_flight.gpx",
+                 "survey_plan.geojson"):
         assert (tmp_path / "out" / "survey" / name).stat().st_size > 0
+    # the flight for a GIS: 6 planned legs, 5 turns, the flown track of every leg with its clearance error
+    feats = json.loads((tmp_path / "out" / "survey" / "survey_flight.geojson").read_text())["features"]
+    kinds = [f["properties"]["kind"] for f in feats]
+    assert kinds.count("leg") == 6 and kinds.count("turn") == 5
+    assert {f["properties"]["leg"] for f in feats if f["properties"]["kind"] == "track"} == set(range(1, 7))
     # The guidance flew from the map-frame odometry: it is in the bag, and every solve's diagnostic has
     # the adapter's cross-track distance (0: the sim flies on the path).
     from diagnostic_msgs.msg import DiagnosticArray
