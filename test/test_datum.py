@@ -157,6 +157,16 @@ def test_mismatches_name_both_datums(tmp_path):
         resolve(load_dem(plain), terrain(plain, vertical_datum="EPSG:4326"))
 
 
+def test_ellipsoidal_dem_flown_in_geoid_heights(tmp_path):
+    """A DEM in WGS 84 ellipsoidal heights (3-D CRS EPSG:4979) for a vehicle flying EGM96 heights: H = h - N."""
+    dem_file = write_dem(tmp_path / "ell.tif", "EPSG:4979")
+    plan = resolve(load_dem(dem_file), terrain(dem_file, altitude_datum="egm96"))
+    assert (plan.dem_datum, plan.model_datum, plan.convert) == ("ellipsoid", "egm96", True)
+    dem = load_terrain_dem(terrain(dem_file, altitude_datum="egm96"))[0]
+    assert dem.elevation[60, 60] - load_dem(dem_file).elevation[60, 60] == pytest.approx(-N0, abs=0.15)
+    assert not resolve(load_dem(dem_file), terrain(dem_file, altitude_datum="ellipsoid")).convert
+
+
 def test_bundled_dem_says_egm96():
     plan = resolve(load_dem(TerrainParams().resolved_dem_file()), TerrainParams())
     assert (plan.dem_datum, plan.dem_datum_from, plan.convert, plan.warning) == ("egm96", "file CRS", False, "")

@@ -78,7 +78,8 @@ def _vertical_of(crs):
         return crs.name, crs.to_epsg()
     if crs.is_geographic and len(crs.axis_info) == 3:  # 3-D geographic: ellipsoidal heights
         datum = crs.datum.name if crs.datum else crs.name
-        return f"{datum} ellipsoidal height", (4979 if "WGS" in datum and "84" in datum else crs.to_epsg())
+        wgs84 = crs.ellipsoid is not None and crs.ellipsoid.name == "WGS 84" and ("1984" in datum or "WGS" in datum)
+        return f"{datum} ellipsoidal height", (4979 if wgs84 else crs.to_epsg())
     return None
 
 
