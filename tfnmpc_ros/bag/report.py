@@ -282,6 +282,49 @@ def models_in_force(models: list[TerrainModelMsg], log_times_ns) -> np.ndarray:
     return np.maximum(idx, 0)
 
 
+def _per_stamp(messages, cv):
+    """Per-stamp queues of thrusts and guidance diagnostics (they pair with the commands in order: stale
+    solves repeat a stamp), and what the sim and guidance statuses say of the run."""
+    thrusts: dict[int, deque] = defaultdict(deque)
+    for _log_ns, msg in messages[cv.THRUST_TOPIC]:
+        v, stamp = cv.wrench_to_vector(msg)
+        thrusts[stamp].append(v)
+    diags: dict[int, deque] = defaultdict(deque)
+    reached_end = end_stamp = guidance_node = None
+    survey_legs = 0
+    for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
+        for status in arr.status:
+            values = cv.diagnostic_values(status)
+            if "guidance" in status.name and "stamp_ns" in values:
+                diags[_diag_int(values, "stamp_ns")].append(values)
+                guidance_node = values.get("node", guidance_node)
+            elif status.name.endswith("sim") and values.get("finished") == "True":
+                reached_end = values.get("reached_end") == "True"
+                end_stamp = cv.time_to_ns(arr.header.stamp)
+            if status.name.endswith("sim") and "legs" in values:
+                survey_legs = _diag_int(values, "legs")
+
+    return thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs)
+
+
+def _with_final_state(states, stamps_a, xs, model_index, cv):
+    """The tick states plus the final state one guidance interval (as seen in the bag) after the last
+    command, when the bag has it: (xs, their stamps, model index per state, whether it was found)."""
+    dt_ns = int(np.median(np.diff(stamps_a))) if len(stamps_a) > 1 else None
+    has_final = False
+    if dt_ns and dt_ns > 0:
+        final_stamp = min((s for s in states if abs(s - (stamps_a[-1] + dt_ns)) <= cv.STAMP_TOL_NS),
+                          default=None, key=lambda s: abs(s - (stamps_a[-1] + dt_ns)))
+        if final_stamp is not None:
+            xs.append(states[final_stamp])
+            stamps_x = np.append(stamps_a, final_stamp)
+            model_index = np.append(model_index, model_index[-1])
+            has_final = True
+    if not has_final:
+        stamps_x = stamps_a
+    return xs, stamps_x, model_index, has_final
+
+
 def load_run(bag_path) -> RunData:
     """Decode a bag into RunData (see the module doc). Raises BagError."""
     from ..nodes import convert as cv
@@ -302,26 +345,7 @@ def load_run(bag_path) -> RunData:
         x, stamp = cv.odometry_to_state(msg)
         states[stamp] = x
 
-    # Per-stamp queues pair thrusts / diagnostics with commands in order (stale solves repeat a stamp).
-    thrusts: dict[int, deque] = defaultdict(deque)
-    for _log_ns, msg in messages[cv.THRUST_TOPIC]:
-        v, stamp = cv.wrench_to_vector(msg)
-        thrusts[stamp].append(v)
-    diags: dict[int, deque] = defaultdict(deque)
-    reached_end = end_stamp = guidance_node = None
-    survey_legs = 0
-    for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
-        for status in arr.status:
-            values = cv.diagnostic_values(status)
-            if "guidance" in status.name and "stamp_ns" in values:
-                diags[_diag_int(values, "stamp_ns")].append(values)
-                guidance_node = values.get("node", guidance_node)
-            elif status.name.endswith("sim") and values.get("finished") == "True":
-                reached_end = values.get("reached_end") == "True"
-                end_stamp = cv.time_to_ns(arr.header.stamp)
-            if status.name.endswith("sim") and "legs" in values:
-                survey_legs = _diag_int(values, "legs")
-
+    thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs) = _per_stamp(messages, cv)
     stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
     modes, sets = [], []
     missing = 0
@@ -355,19 +379,7 @@ def load_run(bag_path) -> RunData:
     stamps_a = np.array(stamps, dtype=np.int64)
     logs_a = np.array(logs, dtype=np.int64)
     model_index = models_in_force(models, logs_a)
-    # Final state: one guidance interval after the last command (the interval seen in the bag).
-    dt_ns = int(np.median(np.diff(stamps_a))) if len(stamps_a) > 1 else None
-    has_final = False
-    if dt_ns and dt_ns > 0:
-        final_stamp = min((s for s in states if abs(s - (stamps_a[-1] + dt_ns)) <= cv.STAMP_TOL_NS),
-                          default=None, key=lambda s: abs(s - (stamps_a[-1] + dt_ns)))
-        if final_stamp is not None:
-            xs.append(states[final_stamp])
-            stamps_x = np.append(stamps_a, final_stamp)
-            model_index = np.append(model_index, model_index[-1])
-            has_final = True
-    if not has_final:
-        stamps_x = stamps_a
+    xs, stamps_x, model_index, has_final = _with_final_state(states, stamps_a, xs, model_index, cv)
 
     reference = None
     if messages[cv.REFERENCE_PATH_TOPIC]:
