@@ -1,6 +1,7 @@
 """Campaign benchmark: the paper design against the terrain-safe design over >= 200 runs
-(config/campaign_bench.yaml: 50 random 800 m paths x 2 wind/noise seeds x 2 settings on the truth model
-in wind with the exact thrust constraints), and a check that the same seed gives the same table.
+(config/campaign_bench.yaml: 50 random 800 m paths on each of three DEMs x 2 wind/noise seeds x 2 settings
+on the truth model in wind with the exact thrust constraints), and a check that the same seed gives the
+same table.
 
   python bench/bench_campaign.py [--campaign config/campaign_bench.yaml] [--jobs J | --scheduler ADDR]
                                  [--out out/bench_campaign] [--resume] [--check-repeat K] [--compare OLD.parquet]
@@ -8,11 +9,12 @@ in wind with the exact thrust constraints), and a check that the same seed gives
 Flies the campaign into OUT/campaign/ (campaign.parquet, campaign.csv, campaign_summary.png), prints a
 markdown table per setting (median RMS and max |h - h_r|, worst minimum clearance, paths and runs below
 h_min - 0.5 m and below the terrain, solver failures, solve time: median of the per-run medians,
-median and worst of the per-run p99) and writes it with the summary values, the campaign's wall time
-and the machine to OUT/bench_campaign.{md,json}.
+median and worst of the per-run p99), with several DEMs also one table per DEM, and writes them with
+the summary values, the campaign's wall time and the machine to OUT/bench_campaign.{md,json}.
 --check-repeat K (default 8; 0: off) flies runs 0..K-1 again into OUT/repeat/ and checks that their
 deterministic table (everything but the timing columns) equals those rows of the full campaign, bit
-for bit; --compare checks the whole deterministic table against an earlier campaign.parquet.
+for bit; --compare checks the whole deterministic table against an earlier campaign.parquet (on the
+columns both have: a table from before the dem column compares on the others).
 --yardstick also flies the whole-path optimum (same parameters and limits, terrain known, no wind)
 once per path into OUT/yardstick/ and adds the column "paths below h_min - 0.5 m that the optimum keeps"
 (flyable paths: on the others no guidance with these limits can keep h_min).
@@ -33,11 +35,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tfnmpc_ros.app.campaign.runner import CLEARANCE_TOLERANCE_M, deterministic_table, run_campaign  # noqa: E402
+from tfnmpc_ros.app.campaign.runner import (  # noqa: E402
+    CLEARANCE_TOLERANCE_M,
+    deterministic_table,
+    run_campaign,
+    summarise_by_dem,
+)
 from tfnmpc_ros.app.campaign.spec import Setting, load_campaign  # noqa: E402
 
 
-def markdown(summary: dict, runs: int, wall_s: float, where: str, flyable: set | None = None) -> str:
+def markdown(summary: dict, runs: int, wall_s: float | None, where: str, flyable: set | None = None) -> str:
+    """The markdown table of `summary`; wall_s None: a part of the campaign (no wall time of its own)."""
     tol = CLEARANCE_TOLERANCE_M
     extra = f" of them flyable ({len(flyable)} flyable paths) |" if flyable is not None else ""
     lines = [f"| setting | runs | median RMS \\|h−h_r\\| (m) | median max \\|h−h_r\\| (m) | "
@@ -53,11 +61,23 @@ def markdown(summary: dict, runs: int, wall_s: float, where: str, flyable: set |
                      f"({v['runs_with_failures']}) | {v['solve_median_ms']:.2f} / {v['solve_p99_median_ms']:.2f} | "
                      f"{v['solve_p99_worst_ms']:.1f} |")
     lines.append("")
-    lines.append(f"{runs} runs in {wall_s / 60:.1f} min ({where}). Solve times: median over the runs of each "
+    took = f"in {wall_s / 60:.1f} min ({where})" if wall_s is not None else "of the campaign"
+    lines.append(f"{runs} runs {took}. Solve times: median over the runs of each "
                  "run's median / p99 per tick; worst p99: the largest per-run p99."
                  + (" Flyable: the whole-path optimum keeps h_min − 0.5 m on the path (in still air)."
                     if flyable is not None else ""))
     return "\n".join(lines)
+
+
+def add_counts(summary: dict, rows: list[dict], flyable: set | None) -> None:
+    """Add the runs with solver failures and, with the yardstick, the flyable paths below h_min - tol."""
+    for name, v in summary.items():
+        mine = [r for r in rows if r["setting"] == name and not r["error"]]
+        v["runs_with_failures"] = sum(1 for r in mine if (r["solver_failures"] or 0) > 0)
+        if flyable is not None:
+            v["paths_below_flyable"] = len({r["path"] for r in mine
+                                            if r["min_clearance_m"] < r["h_min_m"] - CLEARANCE_TOLERANCE_M} & flyable)
+            v["flyable_paths"] = len(flyable)
 
 
 def main() -> int:
@@ -76,9 +96,6 @@ def main() -> int:
     t0 = time.perf_counter()
     rows, summary = run_campaign(spec, out / "campaign", args.jobs, args.scheduler, resume=args.resume)
     wall = time.perf_counter() - t0
-    for name, v in summary.items():
-        v["runs_with_failures"] = sum(1 for r in rows if r["setting"] == name and not r["error"]
-                                      and (r["solver_failures"] or 0) > 0)
     flyable, yard_wall = None, None
     if args.yardstick:
         # the optimum ignores the wind and noise seeds: one run per path is the whole yardstick
@@ -90,15 +107,22 @@ def main() -> int:
         yard_wall = time.perf_counter() - t1
         flyable = {r["path"] for r in opt_rows if not r["error"]
                    and r["min_clearance_m"] >= r["h_min_m"] - CLEARANCE_TOLERANCE_M}
-        for name, v in summary.items():
-            v["paths_below_flyable"] = len({r["path"] for r in rows if r["setting"] == name and not r["error"]
-                                            and r["min_clearance_m"] < r["h_min_m"] - CLEARANCE_TOLERANCE_M} & flyable)
-            v["flyable_paths"] = len(flyable)
         print(f"yardstick: the whole-path optimum keeps h_min - {CLEARANCE_TOLERANCE_M} m on {len(flyable)} of "
               f"{len(opt_rows)} paths ({yard_wall / 60:.1f} min)")
     jobs = args.jobs or os.cpu_count()
     where = f"--scheduler {args.scheduler}" if args.scheduler else f"{jobs} local workers on {os.cpu_count()} cores"
+    add_counts(summary, rows, flyable)
     table = markdown(summary, len(rows), wall, where, flyable)
+    by_dem = {}
+    if len({r["dem"] for r in rows}) > 1:
+        _, by_dem = summarise_by_dem(rows, spec.config.guidance.min_clearance_m)
+        for dem, dem_summary in by_dem.items():
+            dem_rows = [r for r in rows if r["dem"] == dem]
+            dem_flyable = None if flyable is None else flyable & {r["path"] for r in dem_rows}
+            add_counts(dem_summary, dem_rows, dem_flyable)
+            worker_min = sum(r["wall_s"] or 0.0 for r in dem_rows) / 60
+            table += (f"\n\nDEM `{dem}` ({worker_min:.1f} min of worker time):\n\n"
+                      + markdown(dem_summary, len(dem_rows), None, where, dem_flyable))
     print(table)
     ok = not any(r["error"] for r in rows)
     checks = {}
@@ -112,7 +136,9 @@ def main() -> int:
         print(f"repeat of runs 0..{k - 1} from the same seed: deterministic table {'identical' if same else 'DIFFERS'}")
         ok &= same
     if args.compare:
-        same = deterministic_table(args.compare).equals(full)
+        old = deterministic_table(args.compare)
+        common = [c for c in full.column_names if c in old.column_names]
+        same = old.select(common).equals(full.select(common))
         checks["compare"] = {"with": args.compare, "identical": same}
         print(f"against {args.compare}: deterministic table {'identical' if same else 'DIFFERS'}")
         ok &= same
@@ -123,7 +149,7 @@ def main() -> int:
             "yardstick_wall_s": yard_wall, "where": where,
             "cpu_count": os.cpu_count(), "load_average_at_end": load, "python": platform.python_version(),
             "machine": platform.machine(), "errors": sum(1 for r in rows if r["error"]), "checks": checks}
-    doc = json.loads(json.dumps({"meta": meta, "summary": summary}),
+    doc = json.loads(json.dumps({"meta": meta, "summary": summary, "by_dem": by_dem}),
                      parse_constant=lambda c: None)  # NaN (no solve times: the optimum) -> null
     (out / "bench_campaign.json").write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out / 'bench_campaign.md'} and {out / 'bench_campaign.json'}")

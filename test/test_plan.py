@@ -155,3 +155,25 @@ def test_a_replan_reuses_the_built_nlp_and_gives_the_fresh_answer():
     fresh = path_plan(config, ROUGH, floor, 40.0)
     np.testing.assert_array_equal(again.x, fresh.x)
     assert again.x[0, 1] == pytest.approx(ROUGH.h_t(0.0) + 40.0)
+
+
+def test_a_plan_that_turns_back_is_no_plan_and_does_not_raise(monkeypatch):
+    """On terrain steeper than the vehicle can follow, the coarse optimum can end with V_T < 0 between
+    its nodes (seen on config/patagonia_exploradores_dem.tif): the closed loop then flies without a
+    plan, as the guidance node does, instead of the run failing."""
+    from types import SimpleNamespace
+
+    import tfnmpc_ros.core.guidance.optimum as optimum
+
+    t = np.arange(6.0)
+    p_x = np.array([0.0, 25.0, 50.0, 48.0, 49.0, 75.0])  # back 2 m after t = 2 s
+    x = np.column_stack([p_x, np.full(6, 330.0), np.array([25.0, 25.0, 25.0, -2.0, 5.0, 25.0]), np.zeros(6)])
+    log = SimpleNamespace(t=t, x=x, success=np.ones(6, bool), status=["Solve_Succeeded"])
+    monkeypatch.setattr(optimum, "whole_path_optimum", lambda *a, **k: (log, 0.0))
+    plan = path_plan(planned_config(), GENTLE, None)
+    assert not plan.success and "downrange decreases" in plan.status
+    np.testing.assert_array_equal(plan.x[:, 0], [0.0, 25.0, 50.0, 75.0])  # the forward part
+    # a step of round-off size is dropped, as before, and the plan stands
+    x[:, 0], x[:, 2] = [0.0, 25.0, 50.0, 50.0 + 1e-12, 75.0, 100.0], 25.0
+    plan = path_plan(planned_config(), GENTLE, None)
+    assert plan.success and plan.x[:, 0].tolist() == [0.0, 25.0, 50.0, 75.0, 100.0]

@@ -6,8 +6,9 @@ the local cores or on a Dask cluster, into one table (Parquet + CSV), a summary 
   tfnmpc campaign [--params FILE]... [--paths K] [--seed S] [--length-m 2700.0] [--margin-m 100.0]
                   [--designs paper terrain_safe optimum] [--jobs J | --scheduler ADDR] [--out DIR] [--resume]
 
-The campaign file (schema: app/campaign/spec.py) names the master seed, base params files, the paths
-(random, grid, survey legs or explicit polylines), the wind/noise seeds per path and the named settings.
+The campaign file (schema: app/campaign/spec.py) names the master seed, base params files, the DEMs
+(campaign.dems, optional), the paths (random, grid, survey legs or explicit polylines), the wind/noise
+seeds per path and the named settings.
 Without --campaign the flags give the built-in campaign of earlier versions: K random straight paths of
 --length-m from seed S, one run per path and design with the params' own truth.seed. Designs:
   paper         the given parameters with the paper's grid and no floor (as config/paper.yaml)
@@ -27,9 +28,10 @@ the test campaign, runs took 2-2.5x as long with it (same results); leave it out
 Output in DIR: campaign.csv (a line per run, appended as runs finish, then rewritten in run order),
 campaign.parquet (written at the end, one row per run in run order, the spec in its metadata;
 columns: app/campaign/table.py), campaign_summary.png (per setting: RMS and max |h - h_r|, minimum
-clearance with h_min, solve time median and p99) and a printed summary per setting. An interrupted
-campaign keeps its CSV lines; `--resume` keeps the finished runs whose inputs (config hash, path) are
-unchanged and flies the rest. `deterministic_table(DIR/campaign.parquet)` is the table without its
+clearance with h_min, solve time median and p99) and a printed summary per setting (with several
+DEMs also one per DEM and setting, `summarise_by_dem`). An interrupted campaign keeps its CSV lines;
+`--resume` keeps the finished runs whose inputs (config hash, path) are unchanged and flies the rest
+(a campaign.csv of another column layout, e.g. from before the dem column, is flown again). `deterministic_table(DIR/campaign.parquet)` is the table without its
 timing columns: the same for the same campaign file, whatever --jobs or --scheduler.
 
 Reproducibility: a run's result depends only on its inputs (paths and truth seeds derive from the
@@ -56,7 +58,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .spec import DESIGNS, expand_runs, flag_spec, load_campaign, random_paths, spec_lines  # noqa: F401
+from .spec import (  # noqa: F401
+    DESIGNS,
+    expand_groups,
+    expand_runs,
+    flag_spec,
+    load_campaign,
+    path_groups,
+    random_paths,
+    spec_lines,
+)
 from .table import (
     COLUMNS,
     METRIC_COLUMNS,
@@ -74,16 +85,21 @@ CLEARANCE_TOLERANCE_M = 0.5
 # same, so both use the same BLAS kernels, and J workers on J cores do not oversubscribe them.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 _DEMS: dict = {}
+_DEMS_KEPT = 4  # DEMs a process keeps read (a campaign over campaign.dems alternates between a few)
 
 
-def _dem(config):
-    """The DEM of a worker process in the vehicle's vertical datum, read once per process and file."""
+def _dem(config, path: str | None = None):
+    """The DEM of a worker process in the vehicle's vertical datum (the terrain settings of `config`;
+    `path` instead of its terrain.dem_file), read once per process and file (the last _DEMS_KEPT files)."""
+    import dataclasses
+
     from ...core.terrain.profile import load_terrain_dem
 
-    tp = config.terrain
-    key = (str(config.dem_path()), tp.vertical_datum, tp.altitude_datum, tp.require_datum)
+    tp = config.terrain if path is None else dataclasses.replace(config.terrain, dem_file=str(path))
+    key = (str(tp.resolved_dem_file(config.base_dir)), tp.vertical_datum, tp.altitude_datum, tp.require_datum)
     if key not in _DEMS:
-        _DEMS.clear()
+        while len(_DEMS) >= _DEMS_KEPT:
+            _DEMS.pop(next(iter(_DEMS)))
         _DEMS[key] = load_terrain_dem(tp, config.base_dir)[0]
     return _DEMS[key]
 
@@ -91,7 +107,7 @@ def _dem(config):
 def _input_row(task: dict) -> dict:
     cfg, wp = task["config"], np.asarray(task["waypoints"], dtype=float)
     return {"run": task["run"], "path": task["path"], "replicate": task["replicate"], "seed": task["seed"],
-            "setting": task["setting"], "design": task["design"], "overrides": task["overrides"],
+            "setting": task["setting"], "design": task["design"], "dem": task["dem"], "overrides": task["overrides"],
             "config_sha": task["config_sha"], "model": cfg.sim.model,
             "input_constraints": cfg.guidance.input_constraints, "h_c_m": cfg.guidance.clearance_m,
             "h_min_m": cfg.guidance.min_clearance_m, "waypoints": wp.tolist(), "x0": wp[0, 0], "y0": wp[0, 1],
@@ -288,6 +304,16 @@ def summarise(rows: list[dict], h_min: float) -> tuple[str, dict]:
     return "\n".join(lines), out
 
 
+def summarise_by_dem(rows: list[dict], h_min: float) -> tuple[str, dict]:
+    """`summarise` for the runs of each DEM (table column dem), in run order: (text, {dem: summary})."""
+    dems = list(dict.fromkeys(r.get("dem") or "" for r in sorted(rows, key=lambda r: r.get("run", 0))))
+    texts, out = [], {}
+    for dem in dems:
+        text, out[dem] = summarise([r for r in rows if (r.get("dem") or "") == dem], h_min)
+        texts.append(f"DEM {dem}:\n{text}")
+    return "\n".join(texts), out
+
+
 def plot_summary(rows: list[dict], out: Path, title: str = "") -> Path:
     """campaign_summary.png: per setting, the distributions of RMS and max |h - h_r|, the minimum
     clearance (h_min of each setting dashed, the terrain at 0) and the per-run median and p99 solve times."""
@@ -357,8 +383,7 @@ def run_campaign(spec, out_dir: Path, jobs: int | None = None, scheduler: str | 
     `quiet` prints nothing; `progress` (default: not quiet) shows the progress alone."""
     from ..progress import Progress
 
-    dem = _dem(spec.config)
-    tasks = expand_runs(spec, spec_lines(spec, dem))
+    tasks = expand_groups(spec, path_groups(spec, lambda path: _dem(spec.config, path)))
     if runs is not None:
         tasks = [t for t in tasks if t["run"] in set(runs)]
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -404,6 +429,8 @@ def run_campaign(spec, out_dir: Path, jobs: int | None = None, scheduler: str | 
                      f"{Path(spec.source).name}: {len(rows)} runs ({len(spec.settings)} settings)")
     if not quiet:
         print(text)
+        if len({r.get("dem") for r in rows}) > 1:
+            print("\nper DEM:\n" + summarise_by_dem(rows, spec.config.guidance.min_clearance_m)[0])
         print(f"wrote {csv_path}, {out_dir / 'campaign.parquet'}" + (f", {out_dir / 'campaign_summary.png'}"
                                                                        if plot else ""))
     return rows, summary

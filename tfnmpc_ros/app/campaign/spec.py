@@ -6,7 +6,10 @@ A campaign file has one mapping `campaign:` (every error names the file and the 
     seed: 1                # master seed (int >= 0): the paths and every run's truth.seed derive from it
     params: [truth_model.yaml, truth_windy.yaml]  # optional params files (ROS form), relative to the
                            # folder of this campaign file; `tfnmpc campaign --params` files come after them
-    paths:                 # exactly one of
+    dems: [jacksboro_fault_dem.tif, other_dem.tif]   # optional: fly the paths on each of
+                           # these DEMs (relative to this folder) instead of the params' terrain.dem_file;
+                           # an entry may be {file: F.tif, paths: {...}}: that DEM's own paths
+    paths:                 # exactly one of (optional when every entry of dems has its own paths)
       random: {count: 50, length_m: 2700.0, margin_m: 100.0}
       grid: {rows: 3, cols: 3, heading_deg: 0.0, length_m: 1500.0, margin_m: 100.0}
       survey: survey_field.yaml          # the lawnmower legs of a survey file (core/mission/survey.py)
@@ -28,7 +31,21 @@ the cells' centres of the box where a path of that heading and length fits insid
 one path per leg (lead-in included), and the survey's clearance_m, min_clearance_m and speed_mps become
 guidance.clearance_m, guidance.min_clearance_m, vehicle.nominal_speed_mps and sim.initial_speed_mps of
 the base parameters, as `tfnmpc survey` flies it (settings may override them). waypoints: as given.
-The DEM is the one of the params (terrain.dem_file).
+Without dems the DEM is the one of the params (terrain.dem_file).
+
+DEMs (campaign.dems). Each DEM gets its own path group: the paths of its entry, else campaign.paths,
+drawn on that DEM (random: from the seed of the DEM below; grid: on its extent). Polylines lie on
+one DEM, so waypoints are allowed only as a DEM's own paths ({file, paths}); survey not at all (it
+sets h_c, h_min and the speed of the whole campaign). Runs are numbered DEM by DEM in list order;
+`path` counts on across the DEMs and the table's `dem` column names the DEM as written in the file
+(without dems: the params' terrain.dem_file). A run flies terrain.dem_file = that name, resolved
+against this folder. A DEM is keyed by its contents, key = the first 31 bits of the file's sha256
+(the same file twice is an error): its random paths come from numpy.random.SeedSequence(seed,
+spawn_key=(key,)) and the truth.seed of replicate j on its path i from SeedSequence(seed,
+spawn_key=(key, i, j)): adding, removing or reordering DEMs changes no path or seed of the others
+(only the run and path numbers), and renaming a file changes none of its own. The params' own DEM
+(same contents as terrain.dem_file), when listed, keeps the paths, seeds and parameters it has in a
+campaign without dems: listed first, its runs are those of that campaign, whatever DEMs follow.
 
 Seeds. With a count n, the truth.seed of replicate j on path i is drawn from
 numpy.random.SeedSequence(seed, spawn_key=(i, j)): a function of the master seed and the run's
@@ -40,7 +57,7 @@ sim.model: longitudinal and wind or noise; the whole-path optimum (design optimu
 Settings. design paper is the base parameters with `guidance.paper_design()` (config/paper.yaml),
 terrain_safe the base parameters, optimum the whole-path optimum (core/guidance/optimum.py) on them; then the
 overrides, dotted `section.field: value` with the type rules of params files (a float is written 15.0).
-truth.seed, terrain.waypoints and terrain.dem_file cannot be overridden: the seeds and the paths set them.
+truth.seed, terrain.waypoints and terrain.dem_file cannot be overridden: the seeds, paths and DEMs set them.
 """
 
 from __future__ import annotations
@@ -61,7 +78,7 @@ from ...core.params import SECTIONS, Config, ConfigError, load_config, read_yaml
 DESIGNS = ("paper", "terrain_safe", "optimum")
 PATH_KINDS = ("random", "grid", "survey", "waypoints")
 # Set per run by the campaign itself; a setting overriding them would be silently overwritten.
-RESERVED = {"truth.seed": "seeds", "terrain.waypoints": "paths", "terrain.dem_file": "params"}
+RESERVED = {"truth.seed": "seeds", "terrain.waypoints": "paths", "terrain.dem_file": "dems (or the params)"}
 _NAME = re.compile(r"^[A-Za-z0-9_.+-]+$")
 _MAX_SEED = 2**31 - 1  # truth.seed's range (ROS int parameter)
 
@@ -77,16 +94,37 @@ class Setting:
 
 
 @dataclass(frozen=True)
+class DemEntry:
+    """One DEM of campaign.dems (module docstring, DEMs)."""
+    name: str                      # as written in the campaign file: the table's dem column
+    file: str                      # the file it names
+    key: int | None                # seed key: the first 31 bits of the file's sha256; None: the params' DEM
+    paths_kind: str                # its paths: its own, else campaign.paths
+    paths_args: dict
+    where: str                     # where its paths are set, for messages ("campaign.dems[1].paths")
+
+
+@dataclass(frozen=True)
+class PathGroup:
+    """The paths a campaign flies on one DEM."""
+    dem: str                       # the table's dem column
+    key: int | None                # seed key; None: the one DEM of the params (no campaign.dems)
+    lines: tuple                   # (K_i, 2) arrays in DEM coordinates
+
+
+@dataclass(frozen=True)
 class CampaignSpec:
     source: str                    # file name, or "command line" for the flag form
     seed: int
     config: Config                 # the base parameters
-    paths_kind: str
+    paths_kind: str | None         # None: every DEM has its own paths
     paths_args: dict
     seeds: int | tuple             # count, or the explicit truth.seed values
     settings: tuple
     require_clearance: tuple
     params_files: tuple = ()
+    dems: tuple = ()               # DemEntry of campaign.dems; empty: the params' DEM
+    folder: str | None = None      # the campaign file's folder (campaign.dems names resolve there)
 
     @property
     def replicates(self) -> int:
@@ -94,18 +132,37 @@ class CampaignSpec:
 
     def describe(self) -> dict:
         """Plain summary of the spec (stored in the Parquet metadata)."""
-        return {"source": self.source, "seed": self.seed, "params": [str(p) for p in self.params_files],
-                "paths": {self.paths_kind: self.paths_args},
-                "seeds": self.seeds if isinstance(self.seeds, int) else list(self.seeds),
-                "settings": [{"name": s.name, "design": s.design, "overrides": dict(s.overrides)}
-                             for s in self.settings],
-                "require_clearance": list(self.require_clearance)}
+        d = {"source": self.source, "seed": self.seed, "params": [str(p) for p in self.params_files],
+             "paths": {self.paths_kind: self.paths_args} if self.paths_kind else {},
+             "seeds": self.seeds if isinstance(self.seeds, int) else list(self.seeds),
+             "settings": [{"name": s.name, "design": s.design, "overrides": dict(s.overrides)}
+                          for s in self.settings],
+             "require_clearance": list(self.require_clearance)}
+        if self.dems:
+            d["dems"] = [{"file": e.name, "key": e.key, "paths": {e.paths_kind: e.paths_args}} for e in self.dems]
+        return d
 
 
-def run_seed(master: int, path: int, replicate: int) -> int:
-    """truth.seed of (path, replicate): a pure function of the master seed (module docstring)."""
-    state = np.random.SeedSequence(master, spawn_key=(path, replicate)).generate_state(1, np.uint32)[0]
+def run_seed(master: int, path: int, replicate: int, dem_key: int | None = None) -> int:
+    """truth.seed of (path, replicate) on the DEM of `dem_key` (None: the params' DEM): a pure
+    function of the master seed (module docstring)."""
+    key = (path, replicate) if dem_key is None else (dem_key, path, replicate)
+    state = np.random.SeedSequence(master, spawn_key=key).generate_state(1, np.uint32)[0]
     return int(state) >> 1  # 31 bits: truth.seed's range
+
+
+def dem_paths_seed(master: int, dem_key: int) -> int:
+    """Seed of the random paths drawn on the DEM of `dem_key` (module docstring, DEMs)."""
+    return int(np.random.SeedSequence(master, spawn_key=(dem_key,)).generate_state(1, np.uint32)[0])
+
+
+def dem_key(path) -> int:
+    """Seed key of a DEM file: the first 31 bits of its sha256 (its contents, not its name)."""
+    return int.from_bytes(_sha256(path)[:4], "big") >> 1
+
+
+def _sha256(path) -> bytes:
+    return hashlib.sha256(Path(path).read_bytes()).digest()
 
 
 def config_digest(config: Config) -> str:
@@ -172,8 +229,8 @@ def load_campaign(path, extra_params=()) -> CampaignSpec:
         raise ConfigError(f"{src}: needs exactly one top-level mapping 'campaign:', got "
                           f"{sorted(doc) if isinstance(doc, dict) else type(doc).__name__}")
     c = r.mapping(doc["campaign"], "campaign",
-                  {"seed", "params", "paths", "seeds", "settings", "require_clearance"},
-                  required=("seed", "paths", "settings"))
+                  {"seed", "params", "dems", "paths", "seeds", "settings", "require_clearance"},
+                  required=("seed", "settings"))
     base = path.resolve().parent
     seed = r.integer(c["seed"], "campaign.seed", 0)
     params = c.get("params", [])
@@ -185,12 +242,11 @@ def load_campaign(path, extra_params=()) -> CampaignSpec:
     files += [Path(p) for p in extra_params]
     config = load_config(files)
 
-    paths = r.mapping(c["paths"], "campaign.paths", set(PATH_KINDS))
-    if len(paths) != 1:
-        r.fail("campaign.paths", f"needs exactly one of {', '.join(PATH_KINDS)}, got {sorted(paths) or 'none'}")
-    kind, args = next(iter(paths.items()))
-    args = _path_args(r, kind, args, base)
-    if kind == "survey":
+    kind, args = _paths(r, c["paths"], "campaign.paths", base) if "paths" in c else (None, {})
+    dems = _dems(r, c["dems"], base, kind, args, config) if "dems" in c else ()
+    if kind is None and not dems:
+        r.fail("campaign.paths", "missing")
+    if kind == "survey" and not dems:
         config = _survey_config(config, args["file"], f"{src}: campaign.paths.survey")
 
     seeds = c.get("seeds", 1)
@@ -225,7 +281,8 @@ def load_campaign(path, extra_params=()) -> CampaignSpec:
                 r.fail("campaign.require_clearance", f"{n!r} is not a setting (settings: {', '.join(names)})")
         req = tuple(req)
     return CampaignSpec(source=src, seed=seed, config=config, paths_kind=kind, paths_args=args, seeds=seeds,
-                        settings=tuple(settings), require_clearance=req, params_files=tuple(files))
+                        settings=tuple(settings), require_clearance=req, params_files=tuple(files), dems=dems,
+                        folder=str(base))
 
 
 def flag_spec(config: Config, paths: int, seed: int, length_m: float, margin_m: float, designs,
@@ -240,8 +297,60 @@ def flag_spec(config: Config, paths: int, seed: int, length_m: float, margin_m: 
                         params_files=tuple(params_files))
 
 
-def _path_args(r: _Reader, kind: str, args, base: Path) -> dict:
-    where = f"campaign.paths.{kind}"
+def _paths(r: _Reader, value, where: str, base: Path) -> tuple[str, dict]:
+    """(kind, arguments) of a paths mapping at `where` (campaign.paths or a DEM's own)."""
+    paths = r.mapping(value, where, set(PATH_KINDS))
+    if len(paths) != 1:
+        r.fail(where, f"needs exactly one of {', '.join(PATH_KINDS)}, got {sorted(paths) or 'none'}")
+    kind, args = next(iter(paths.items()))
+    return kind, _path_args(r, kind, args, base, f"{where}.{kind}")
+
+
+def _dems(r: _Reader, value, base: Path, kind: str | None, args: dict, config: Config) -> tuple:
+    """The DemEntry of campaign.dems (module docstring, DEMs); each DEM is read once here, so a bad
+    file is an input error before anything is flown."""
+    from ...core.terrain.dem import DemError, load_dem
+
+    own = config.dem_path()
+    own_digest = _sha256(own) if own.is_file() else None
+
+    if not isinstance(value, list) or not value:
+        r.fail("campaign.dems", f"must be a non-empty list of DEM files (or {{file, paths}} mappings), got {value!r}")
+    entries, seen = [], {}
+    for i, item in enumerate(value):
+        where = f"campaign.dems[{i}]"
+        mapping = isinstance(item, dict)
+        if mapping:
+            item = r.mapping(item, where, {"file", "paths"}, required=("file",))
+        name, file_where = (item["file"], f"{where}.file") if mapping else (item, where)
+        path = r.file(name, file_where, base)
+        if mapping and "paths" in item:
+            d_kind, d_args = _paths(r, item["paths"], f"{where}.paths", base)
+            paths_where = f"{where}.paths"
+        elif kind is None:
+            r.fail(f"{where}.paths", "missing (campaign.paths is not given)")
+        elif kind == "waypoints":
+            r.fail("campaign.paths.waypoints", f"polylines lie on one DEM; with campaign.dems give them as a DEM's "
+                                               f"own paths ({where}: {{file: {name}, paths: {{waypoints: ...}}}})")
+        else:
+            d_kind, d_args, paths_where = kind, args, "campaign.paths"
+        if d_kind == "survey":
+            r.fail(f"{paths_where}.survey", "cannot be flown with campaign.dems (a survey sets h_c, h_min and the "
+                                            "speed of the whole campaign): give it a campaign of its own")
+        try:
+            load_dem(path)
+        except DemError as exc:
+            r.fail(file_where, f"{name!r} is not a readable DEM: {exc}")
+        digest = _sha256(path)
+        if digest in seen:
+            r.fail(file_where, f"{name!r} has the same contents as {seen[digest]} (a DEM may be listed once)")
+        seen[digest] = where
+        entries.append(DemEntry(name=str(name), file=str(path), key=None if digest == own_digest else dem_key(path),
+                                paths_kind=d_kind, paths_args=d_args, where=paths_where))
+    return tuple(entries)
+
+
+def _path_args(r: _Reader, kind: str, args, base: Path, where: str) -> dict:
     if kind == "random":
         a = r.mapping(args, where, {"count", "length_m", "margin_m"}, required=("count", "length_m"))
         return {"count": r.integer(a["count"], f"{where}.count", 1),
@@ -337,13 +446,29 @@ def apply_setting(config: Config, setting: Setting, where: str = "overrides") ->
 
 
 def spec_lines(spec: CampaignSpec, dem) -> list[np.ndarray]:
-    """The campaign's paths, (K_i, 2) arrays in DEM coordinates."""
-    a, src = spec.paths_args, spec.source
-    if spec.paths_kind == "random":
-        return random_paths(dem, a["count"], spec.seed, a["length_m"], a["margin_m"])
-    if spec.paths_kind == "grid":
-        return grid_paths(dem, a["rows"], a["cols"], a["heading_deg"], a["length_m"], a["margin_m"], src)
-    if spec.paths_kind == "survey":
+    """The campaign's paths on the params' DEM `dem` (no campaign.dems), (K_i, 2) arrays in DEM coordinates."""
+    return _lines(spec.paths_kind, spec.paths_args, dem, spec.seed, "campaign.paths", spec.source)
+
+
+def path_groups(spec: CampaignSpec, load) -> list[PathGroup]:
+    """The paths of every DEM of the campaign, in run order; `load(file)` gives the Dem of a file."""
+    if not spec.dems:
+        dem = load(str(spec.config.dem_path()))
+        return [PathGroup(spec.config.terrain.dem_file, None, tuple(spec_lines(spec, dem)))]
+    return [PathGroup(e.name, e.key, tuple(_lines(e.paths_kind, e.paths_args, load(e.file),
+                                                  spec.seed if e.key is None else dem_paths_seed(spec.seed, e.key),
+                                                  e.where, spec.source)))
+            for e in spec.dems]
+
+
+def _lines(kind: str, a: dict, dem, seed: int, where: str, src: str) -> list[np.ndarray]:
+    """The paths of one paths mapping (set at `where` of the file `src`) on `dem`."""
+    if kind == "random":
+        return random_paths(dem, a["count"], seed, a["length_m"], a["margin_m"])
+    if kind == "grid":
+        return grid_paths(dem, a["rows"], a["cols"], a["heading_deg"], a["length_m"], a["margin_m"], src,
+                          f"{where}.grid")
+    if kind == "survey":
         from ...core.mission.survey import lawnmower, load_survey
 
         plan = lawnmower(load_survey(a["file"], dem), dem)
@@ -353,7 +478,7 @@ def spec_lines(spec: CampaignSpec, dem) -> list[np.ndarray]:
     for i, line in enumerate(lines):
         out = np.flatnonzero((line[:, 0] < xmin) | (line[:, 0] > xmax) | (line[:, 1] < ymin) | (line[:, 1] > ymax))
         if out.size:
-            raise ConfigError(f"{src}: campaign.paths.waypoints[{i}]: point {int(out[0])} {line[out[0]].tolist()} "
+            raise ConfigError(f"{src}: {where}.waypoints[{i}]: point {int(out[0])} {line[out[0]].tolist()} "
                               f"is outside the DEM {dem.source} ({dem._describe_extent()})")
     return lines
 
@@ -382,7 +507,7 @@ def random_paths(dem, count: int, seed: int, length_m: float, margin_m: float) -
 
 
 def grid_paths(dem, rows: int, cols: int, heading_deg: float, length_m: float, margin_m: float,
-               source: str = "grid") -> list[np.ndarray]:
+               source: str = "grid", where: str = "campaign.paths.grid") -> list[np.ndarray]:
     """rows x cols straight paths of one heading whose centres sit on a regular grid (module docstring)."""
     xmin, xmax, ymin, ymax = dem.extent
     frame = dem.local_frame()
@@ -393,7 +518,7 @@ def grid_paths(dem, rows: int, cols: int, heading_deg: float, length_m: float, m
     lo_x, hi_x = xmin + margin_m / sx + hx, xmax - margin_m / sx - hx
     lo_y, hi_y = ymin + margin_m / sy + hy, ymax - margin_m / sy - hy
     if lo_x > hi_x or lo_y > hi_y:
-        raise ConfigError(f"{source}: campaign.paths.grid: a {length_m} m path at {heading_deg} deg with a "
+        raise ConfigError(f"{source}: {where}: a {length_m} m path at {heading_deg} deg with a "
                           f"{margin_m} m margin does not fit on the DEM {dem.source}")
     paths = []
     for i in range(rows):
@@ -406,25 +531,36 @@ def grid_paths(dem, rows: int, cols: int, heading_deg: float, length_m: float, m
                                  np.array([-d * math.cos(psi), d * math.cos(psi)]))
             line = np.column_stack([x, y])
             if np.any((line[:, 0] < xmin) | (line[:, 0] > xmax) | (line[:, 1] < ymin) | (line[:, 1] > ymax)):
-                raise ConfigError(f"{source}: campaign.paths.grid: path at row {i}, col {j} leaves the DEM "
+                raise ConfigError(f"{source}: {where}: path at row {i}, col {j} leaves the DEM "
                                   f"{dem.source}; use a larger margin_m")
             paths.append(line)
     return paths
 
 
 def expand_runs(spec: CampaignSpec, lines: list[np.ndarray]) -> list[dict]:
-    """Every run of the campaign as plain data (the argument of campaign.fly), in run order."""
+    """Every run of a campaign without campaign.dems over `lines` (spec_lines), in run order."""
+    return expand_groups(spec, [PathGroup(spec.config.terrain.dem_file, None, tuple(lines))])
+
+
+def expand_groups(spec: CampaignSpec, groups: list[PathGroup]) -> list[dict]:
+    """Every run of the campaign (path_groups) as plain data (the argument of campaign.fly), in run order."""
     configs = {s.name: apply_setting(spec.config, s) for s in spec.settings}
     tasks = []
     n_rep, n_set = spec.replicates, len(spec.settings)
-    for i, line in enumerate(lines):
-        for j in range(n_rep):
-            seed = run_seed(spec.seed, i, j) if isinstance(spec.seeds, int) else spec.seeds[j]
-            for k, s in enumerate(spec.settings):
-                cfg = configs[s.name]
-                cfg = cfg.replace(truth=dataclasses.replace(cfg.truth, seed=seed))
-                tasks.append({"run": (i * n_rep + j) * n_set + k, "path": i, "replicate": j, "seed": seed,
-                              "setting": s.name, "design": s.design, "overrides": s.overrides_text(),
-                              "waypoints": np.asarray(line, dtype=float), "config": cfg,
-                              "config_sha": config_digest(cfg)})
+    path = 0
+    for g in groups:
+        group_configs = configs if g.key is None else {  # this DEM, named as in the campaign's folder
+            name: c.replace(terrain=dataclasses.replace(c.terrain, dem_file=g.dem), base_dir=Path(spec.folder))
+            for name, c in configs.items()}
+        for i, line in enumerate(g.lines):
+            for j in range(n_rep):
+                seed = run_seed(spec.seed, i, j, g.key) if isinstance(spec.seeds, int) else spec.seeds[j]
+                for k, s in enumerate(spec.settings):
+                    cfg = group_configs[s.name]
+                    cfg = cfg.replace(truth=dataclasses.replace(cfg.truth, seed=seed))
+                    tasks.append({"run": (path * n_rep + j) * n_set + k, "path": path, "replicate": j, "seed": seed,
+                                  "setting": s.name, "design": s.design, "dem": g.dem,
+                                  "overrides": s.overrides_text(), "waypoints": np.asarray(line, dtype=float),
+                                  "config": cfg, "config_sha": config_digest(cfg)})
+            path += 1
     return tasks

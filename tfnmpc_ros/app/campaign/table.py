@@ -2,7 +2,8 @@
 Parquet written at the end (pyarrow).
 
 Columns (in this order):
-  inputs    run, path, replicate, seed (the run's truth.seed), setting, design, overrides (JSON),
+  inputs    run, path, replicate, seed (the run's truth.seed), setting, design, dem (the DEM as named in
+            campaign.dems, else the params' terrain.dem_file), overrides (JSON),
             config_sha (hash of every parameter the run flew, campaign_spec.config_digest), model
             (sim.model), input_constraints, h_c_m, h_min_m, waypoints, x0, y0, x1, y1 (first and last
             waypoint), vertices, length_m, relief_m (DEM max - min along the path), fit_rms_m (fit
@@ -28,8 +29,8 @@ import pyarrow as pa
 
 INPUT_TYPES = {
     "run": pa.int64(), "path": pa.int64(), "replicate": pa.int64(), "seed": pa.int64(), "setting": pa.string(),
-    "design": pa.string(), "overrides": pa.string(), "config_sha": pa.string(), "model": pa.string(),
-    "input_constraints": pa.string(), "h_c_m": pa.float64(), "h_min_m": pa.float64(),
+    "design": pa.string(), "dem": pa.string(), "overrides": pa.string(), "config_sha": pa.string(),
+    "model": pa.string(), "input_constraints": pa.string(), "h_c_m": pa.float64(), "h_min_m": pa.float64(),
     "waypoints": pa.list_(pa.list_(pa.float64(), 2)), "x0": pa.float64(), "y0": pa.float64(), "x1": pa.float64(),
     "y1": pa.float64(), "vertices": pa.int64(), "length_m": pa.float64(), "relief_m": pa.float64(),
     "fit_rms_m": pa.float64(),
@@ -94,7 +95,7 @@ def clean(row: dict, nan_to_none: bool = False) -> dict:
             v = None
         if v is not None and TYPES[name] == pa.float64() and not isinstance(v, bool):
             v = float(v)
-        if name == "error" and v is None:
+        if name in ("error", "dem") and v is None:  # always text: a row from before the dem column has ""
             v = ""
         out[name] = v
     return out

@@ -81,6 +81,14 @@ def path_plan(config: Config, terrain, floor=None, clearance_m: float | None = N
     x0 = np.array([0.0, float(terrain.h_t(0.0)) + h_c, config.vehicle.nominal_speed_mps, 0.0])
     log, _ = whole_path_optimum(config, terrain, floor if g.floor_enabled else None, x0=x0,
                                 step_s=g.plan_step_s, tol=1e-6, max_iterations=g.plan_max_iterations)
-    keep = np.concatenate([[True], np.diff(log.x[:, 0]) > 1e-9])  # V_T > 0; guard against round-off
-    return PlanProfile(t=log.t[keep], x=log.x[keep], length_m=float(terrain.length_m),
-                       success=bool(log.success.all()), status=log.status[0] if log.status else "")
+    p_x = log.x[:, 0]
+    keep = np.concatenate([[True], np.diff(p_x) > 1e-9])  # V_T > 0; guard against round-off
+    success, status = bool(log.success.all()), log.status[0] if log.status else ""
+    if np.any(np.diff(p_x[keep]) <= 0):
+        # The coarse optimum turned back (V_T < 0 between its nodes: terrain steeper than the vehicle
+        # can follow). No plan then, as after a failed solve: the guidance flies without it (the
+        # guidance node does the same when planning raises); the forward part is kept for the record.
+        keep = np.concatenate([[True], p_x[1:] > np.maximum.accumulate(p_x)[:-1]])
+        success, status = False, f"the plan's downrange decreases ({status})"
+    return PlanProfile(t=log.t[keep], x=log.x[keep], length_m=float(terrain.length_m), success=success,
+                       status=status)

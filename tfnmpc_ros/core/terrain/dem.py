@@ -107,12 +107,14 @@ class LocalFrame:
     bundled Jacksboro DEM (+-0.143 deg about its centre) it is 1.9e-3. East-west lines at the
     reference latitude are exact (the parallel's arc length).
 
-    Projected (`geographic=False`): the identity (coordinates are already metres).
+    Projected (`geographic=False`): coordinates are metres already, so the frame is the translation
+    east = x - x_ref, north = y - y_ref about the reference point, held in lon0_deg, lat0_deg (the
+    identity with the default reference (0, 0)).
     """
 
     geographic: bool
-    lon0_deg: float = 0.0
-    lat0_deg: float = 0.0
+    lon0_deg: float = 0.0  # reference x: longitude (deg) if geographic, else easting (CRS metres)
+    lat0_deg: float = 0.0  # reference y: latitude (deg) if geographic, else northing (CRS metres)
 
     def __post_init__(self) -> None:
         if self.geographic:
@@ -123,6 +125,8 @@ class LocalFrame:
             east_m_per_deg = math.radians(1.0) * r_n * math.cos(math.radians(self.lat0_deg))
             north_m_per_deg = math.radians(1.0) * r_m
         else:
+            if not (math.isfinite(self.lon0_deg) and math.isfinite(self.lat0_deg)):
+                raise DemError(f"local frame reference ({self.lon0_deg}, {self.lat0_deg}) is not finite")
             east_m_per_deg = north_m_per_deg = 1.0
         object.__setattr__(self, "_east_scale", east_m_per_deg)
         object.__setattr__(self, "_north_scale", north_m_per_deg)
@@ -137,7 +141,7 @@ class LocalFrame:
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         if not self.geographic:
-            return x.copy(), y.copy()
+            return x - self.lon0_deg, y - self.lat0_deg
         return (x - self.lon0_deg) * self._east_scale, (y - self.lat0_deg) * self._north_scale
 
     def inverse(self, east_m, north_m) -> tuple[np.ndarray, np.ndarray]:
@@ -145,7 +149,7 @@ class LocalFrame:
         east_m = np.asarray(east_m, dtype=float)
         north_m = np.asarray(north_m, dtype=float)
         if not self.geographic:
-            return east_m.copy(), north_m.copy()
+            return self.lon0_deg + east_m, self.lat0_deg + north_m
         return self.lon0_deg + east_m / self._east_scale, self.lat0_deg + north_m / self._north_scale
 
 
@@ -206,13 +210,11 @@ class Dem:
         return min(xs), max(xs), min(ys), max(ys)
 
     def local_frame(self, ref_x: float | None = None, ref_y: float | None = None) -> LocalFrame:
-        """Metric frame about (ref_x, ref_y) (default: the DEM centre); identity if projected."""
-        if not self.geographic:
-            return LocalFrame(geographic=False)
+        """Metric frame about (ref_x, ref_y) (default: the DEM centre); a translation if projected."""
         xmin, xmax, ymin, ymax = self.extent
         ref_x = 0.5 * (xmin + xmax) if ref_x is None else float(ref_x)
         ref_y = 0.5 * (ymin + ymax) if ref_y is None else float(ref_y)
-        return LocalFrame(geographic=True, lon0_deg=ref_x, lat0_deg=ref_y)
+        return LocalFrame(geographic=self.geographic, lon0_deg=ref_x, lat0_deg=ref_y)
 
     def _describe_extent(self) -> str:
         xmin, xmax, ymin, ymax = self.extent
