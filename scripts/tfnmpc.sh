@@ -2,7 +2,7 @@
 # One entry point that sets everything up itself (venv + pinned PyPI packages) and then runs:
 #   scripts/tfnmpc.sh mission [options]   the paper's mission: ROS 2 nodes as processes, bag, metrics, figures
 #   scripts/tfnmpc.sh run [options]       the same closed loop without ROS (pure core)
-#   scripts/tfnmpc.sh test [pytest args]  the whole test suite
+#   scripts/tfnmpc.sh test [pytest args]  the whole test suite (or only the test files / ids given)
 #   scripts/tfnmpc.sh tfnmpc ...          any `tfnmpc` subcommand (fit, solve, run, mission, ...)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -36,7 +36,10 @@ py="$venv/bin/python"
 cmd="${1:-mission}"
 [ $# -gt 0 ] && shift
 case "$cmd" in
-  test)    exec "$py" -m pytest -p no:cacheprovider -q test "$@" ;;
+  test)    # the whole suite, or only the test files / node ids given (test/test_x.py, test/test_x.py::name)
+           where=test
+           for a in "$@"; do [[ "$a" != -* && -e "${a%%::*}" ]] && where= && break; done
+           exec "$py" -m pytest -p no:cacheprovider -q $where "$@" ;;
   run)     exec "$py" -m tfnmpc_ros.app.cli run "$@" ;;
   mission) exec "$py" -m tfnmpc_ros.app.cli mission "$@" ;;
   tfnmpc)  exec "$py" -m tfnmpc_ros.app.cli "$@" ;;

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ros_helpers import DOMAIN_ID
@@ -48,10 +49,32 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     for leg in report["legs"]:
         assert leg["reached_end"] and leg["surveyed_length_m"] == pytest.approx(300.0, abs=0.5)
         assert leg["min_clearance_m"] >= 10.0 and leg["solver_failures"] == 0
-        assert 0.0 <= leg["within_1m_dem_share"] <= leg["within_2m_dem_share"] <= 1.0
+    # What the survey achieves over the true DEM. Measured (two runs, identical: the accelerated mission
+    # is lockstep): within +-1 m of h_c 100 % on every leg but leg 3 (98.45 %, its worst error 1.04 m),
+    # within +-2 m 100 % on every leg, surveyed RMS 0.05-0.21 m (0.129 m overall). One 0.1 s tick
+    # interval is 2.5 m of a 300 m leg (0.8 %): the share tolerance is two intervals.
+    within_1m = [1.0, 1.0, 0.9845, 1.0, 1.0, 1.0]
+    for leg, want in zip(report["legs"], within_1m):
+        assert leg["within_1m_dem_share"] == pytest.approx(want, abs=0.017), (leg["leg"], leg["within_1m_dem_share"])
+        assert leg["within_2m_dem_share"] == 1.0, (leg["leg"], leg["within_2m_dem_share"])
+        assert leg["surveyed_clearance_error_max_m"] < 2.0 and leg["surveyed_clearance_error_rms_m"] < 0.5
+    assert report["totals"]["within_1m_dem_share"] == pytest.approx(0.9974, abs=0.005)
+    assert report["totals"]["surveyed_clearance_error_rms_m"] < 0.3
+    # The same shares recomputed from survey_ticks.csv: each tick interval weighs its overlap with the
+    # surveyed stretch [lead-in, L], inside a band when |h - h_dem - h_c| is inside at both ends.
+    ticks = np.genfromtxt(tmp_path / "out" / "survey" / "survey_ticks.csv", delimiter=",", names=True)
+    for leg in report["legs"]:
+        rows = ticks[ticks["leg"] == leg["leg"]]
+        p_x, err = rows["p_x_m"], rows["h_m"] - rows["h_dem_m"] - 30.0
+        np.testing.assert_allclose(err, rows["clearance_error_m"], atol=1e-9)
+        w = np.maximum(np.clip(p_x[1:], 50.0, leg["length_m"]) - np.clip(p_x[:-1], 50.0, leg["length_m"]), 0.0)
+        for band in (1, 2):
+            inside = (np.abs(err[:-1]) <= band) & (np.abs(err[1:]) <= band)
+            assert leg[f"within_{band}m_dem_share"] == pytest.approx(np.sum(w * inside) / np.sum(w), abs=1e-9)
     for turn in report["turns"]:
         assert turn["gap_m"] == pytest.approx((80.0 ** 2 + 50.0 ** 2) ** 0.5, rel=0.01)  # spacing and lead-in
-        assert turn["clearance_m"] >= 10.0
+        # flown level at the next leg's start altitude: measured 29.28-29.84 m above the highest DEM
+        assert turn["clearance_m"] >= 10.0 and turn["clearance_m"] == pytest.approx(30.0, abs=1.5)
     for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png"):
         assert (tmp_path / "out" / "survey" / name).stat().st_size > 0
     # The guidance flew from the map-frame odometry: it is in the bag, and every solve's diagnostic has
@@ -74,7 +97,9 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
                 assert abs(float(v["cross_track_m"])) < 1e-6
                 cross += 1
     steps = sum(leg["steps"] for leg in report["legs"])
-    assert odometry >= 5 * steps and cross >= steps  # 50 Hz odometry, a diagnostic per solve
+    # 50 Hz odometry (5 per 0.1 s tick) and a diagnostic per solve, plus at most one of each per leg at its
+    # ends: measured 4246 odometry = 5 * 848 steps + 6 and 854 solves = 848 + 6.
+    assert 5 * steps <= odometry <= 5 * steps + 6 * 5 and steps <= cross <= steps + 6, (odometry, cross, steps)
     # A fresh guidance reproduces the survey's commands from its bag, legs and cold starts included;
     # the one-path report refuses the bag instead of mixing the legs.
     from tfnmpc_ros.bag.replay_check import replay_check, replay_tolerance_n

@@ -89,9 +89,11 @@ def test_trim_holds_level_flight_60s():
         x = sim.advance(x, np.zeros(2), 0.1)
         worst_v = max(worst_v, abs(x[0] - 25.0))
         worst_h = max(worst_h, abs(x[5] - 300.0))
-    assert worst_v < 0.1 and worst_h < 0.5
-    assert x[4] == pytest.approx(1500.0, abs=0.5)
-    assert abs(x[3] - m.theta_hold) < 1e-6
+    # Measured: 0.0 exactly for all three (the calibrated trim has |x'| <= 1e-9, test above, which could
+    # move V by at most 6e-8 m/s and h by 2e-6 m in 60 s).
+    assert worst_v < 1e-7 and worst_h < 5e-6
+    assert x[4] == pytest.approx(1500.0, abs=5e-6)
+    assert abs(x[3] - m.theta_hold) < 1e-9
 
 
 def test_pitch_hold_rejects_an_attitude_upset():
@@ -103,8 +105,8 @@ def test_pitch_hold_rejects_an_attitude_upset():
     for _ in range(30):
         x = sim.advance(x, np.zeros(2), 0.1)
         errs.append(abs(x[3] - m.theta_hold))
-    assert errs[-1] < math.radians(0.02)
-    assert max(errs[10:]) < math.radians(0.3)   # settled within ~1 s
+    assert errs[-1] < math.radians(0.01)        # measured 0.0029 deg after 3 s
+    assert max(errs[10:]) < math.radians(0.3)   # settled within ~1 s: measured 0.141 deg from t = 1 s
 
 
 def test_allocation_inverts_eq14_15_and_saturates():
@@ -265,7 +267,7 @@ def test_attitude_hold_through_default_mission(paper_mission_on_truth):
     cfg, m, log, commanded = paper_mission_on_truth
     assert log.reached_end
     theta_dev = np.abs(log.extra[:, 0] - m.theta_hold)
-    assert theta_dev.max() < math.radians(0.5)
+    assert theta_dev.max() < math.radians(0.03), math.degrees(theta_dev.max())  # measured 0.0084 deg
     # The rotors never leave their limits (the allocation saturates) ...
     v = cfg.vehicle
     T_R, T_F = log.extra[:, 3], log.extra[:, 4]
@@ -276,7 +278,13 @@ def test_attitude_hold_through_default_mission(paper_mission_on_truth):
     assert (log.u >= lo - 1e-8).all() and (log.u <= hi + 1e-8).all()
     excess = np.maximum.reduce([commanded[:, 0] - v.rear_thrust_max_n, v.rear_thrust_min_n - commanded[:, 0],
                                 commanded[:, 1] - v.front_thrust_max_n, v.front_thrust_min_n - commanded[:, 1]])
-    assert excess.max() > 1.0
+    assert excess.max() > 15.0, excess.max()  # measured 33.7 N above a limit
+    # So a rotor sits on a limit for most of the mission. Measured 0.834 of the 1127 ticks (940), in 5
+    # stretches; the tolerance lets each of the 10 stretch ends move by 3 ticks (0.027).
+    from tfnmpc_ros.app.cli import truth_metrics
+
+    saturated = truth_metrics(log, cfg)["thrust_saturated_fraction"]
+    assert saturated == pytest.approx(0.834, abs=0.027), saturated
 
 
 def test_run_csv_and_metrics_carry_the_truth_states(tmp_path):
@@ -291,7 +299,12 @@ def test_run_csv_and_metrics_carry_the_truth_states(tmp_path):
     assert rows[0].split(",") == CSV_COLUMNS + TRUTH_COLUMNS and len(rows) == n + 1
     assert float(rows[1].split(",")[len(CSV_COLUMNS)]) == pytest.approx(LongitudinalModel(cfg).theta_hold)
     m = truth_metrics(log, cfg)
-    assert 0.0 <= m["theta_deviation_max_deg"] < 0.5 and 0.0 <= m["thrust_saturated_fraction"] <= 1.0
+    # Near trim in still air: measured 2.2e-5 deg off theta_hold, and no rotor on a limit (the closest
+    # stays 8.7 N inside), so the saturated share is exactly 0.
+    assert m["theta_deviation_max_deg"] < 1e-4, m["theta_deviation_max_deg"]
+    assert m["thrust_saturated_fraction"] == 0.0, m["thrust_saturated_fraction"]
+    theta_hold = LongitudinalModel(cfg).theta_hold
+    assert m["theta_deviation_max_deg"] == pytest.approx(np.degrees(np.abs(log.extra[:, 0] - theta_hold).max()))
 
 
 def test_steady_flight_path_range_at_constant_attitude():
@@ -338,9 +351,10 @@ def test_alpha_feedforward_tightens_the_pitch_hold():
         cfg = cfg.replace(sim=dataclasses.replace(cfg.sim, initial_altitude_offset_m=-15.0))  # climb
         log = _short_flight(cfg, seconds=15.0)
         devs[ff] = np.abs(log.extra[:, 0] - LongitudinalModel(cfg).theta_hold).max()
-        assert np.ptp(log.x[:, 3]) > math.radians(0.5)   # the flight path really changed
-    assert devs[True] < math.radians(0.5) and devs[False] < math.radians(0.5)
-    assert devs[True] < 0.5 * devs[False]
+        assert np.ptp(log.x[:, 3]) > math.radians(1.0)   # the flight path really changed: measured 1.9 deg
+    # Measured: 0.0158 deg with the feedforward, 0.131 deg without (ratio 0.12).
+    assert devs[True] < math.radians(0.05) and devs[False] < math.radians(0.4), {k: math.degrees(d) for k, d in devs.items()}
+    assert devs[True] < 0.25 * devs[False]
 
 
 def test_wind_gradient_terms_keep_newton_in_the_inertial_frame():
