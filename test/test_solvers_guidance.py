@@ -65,8 +65,10 @@ def test_success_statuses_of_all_back_ends():
 
 @pytest.mark.parametrize("path", ["default", "ridge"])
 def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
-    """The whole path, with the plan and the node's fallback (core/mission/closed_loop.py): the converged SQP within
-    2 % of IPOPT's RMS |h - h_r|, RTI within 10 %; every solve succeeds and the end is reached."""
+    """The whole path, with the plan and the node's fallback (core/mission/closed_loop.py): the converged SQP flies
+    IPOPT's RMS |h - h_r| to 1e-7 relative, RTI to 8e-4; every solve succeeds and the end is reached.
+    Measured: IPOPT 0.0469 m (default) and 3.080 m (ridge); |SQP - IPOPT| 2.3e-8 / 1.3e-9 relative, |RTI - IPOPT|
+    6.1e-6 / 1.8e-4; RTI's non-RTI ticks (safe starts) 1 of 1088 / 2 of 1129."""
     cfg, fit, floor = paths[path]
     runs = {}
     for name in ("ipopt", "sqp", "rti"):
@@ -76,20 +78,22 @@ def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
         assert all(solved(s) for s in log.status), name
         runs[name] = (log, rms_error(log, fit, cfg))
     rms_ref = runs["ipopt"][1]
-    assert abs(runs["sqp"][1] - rms_ref) <= 0.02 * rms_ref, (runs["sqp"][1], rms_ref)
-    assert abs(runs["rti"][1] - rms_ref) <= 0.10 * rms_ref, (runs["rti"][1], rms_ref)
+    assert rms_ref == pytest.approx({"default": 0.0469, "ridge": 3.080}[path], rel=0.01), rms_ref
+    assert abs(runs["sqp"][1] - rms_ref) <= 1e-7 * rms_ref, (runs["sqp"][1], rms_ref)
+    assert abs(runs["rti"][1] - rms_ref) <= 8e-4 * rms_ref, (runs["rti"][1], rms_ref)
     # RTI really runs one iteration per tick: safe starts only at the start (and after a failed step)
     rti_status = runs["rti"][0].status
     assert rti_status[0].startswith("safe_start:")
-    assert sum(s == "rti" for s in rti_status) >= 0.95 * len(rti_status)
+    others = [k for k, s in enumerate(rti_status) if s != "rti"]
+    assert len(others) <= 5, others
 
 
 def test_converged_u0_matches_ipopt_on_20_random_states(paths):
     """20 states scattered about the ridge path (the harder one). The converged SQP, warm started from
     its solution at a different state 1 s earlier (so it iterates, from a guess 25 m and a few m/s
-    away), gives IPOPT's cold u_0 within 1e-4 N. IPOPT's tolerance is 1e-10 and sqp's KKT tolerance
-    1e-6 in cost units; 1e-4 N is the issue's bound. A cold start of sqp (and of RTI's safe start)
-    is IPOPT itself (solvers.py, `ipopt_cold_start`)."""
+    away), gives IPOPT's cold u_0 within 1e-6 N (measured: 3.4e-7 N at worst, 3 to 39 SQP iterations).
+    IPOPT's tolerance is 1e-10 and sqp's KKT tolerance 1e-6 in cost units. A cold start of sqp (and of
+    RTI's safe start) is IPOPT itself (solvers.py, `ipopt_cold_start`)."""
     cfg, fit, floor = paths["ridge"]
     plan = path_plan(cfg, fit.model, floor)
     ipopt = GuidanceOCP(cfg.vehicle, with_solver(cfg, "ipopt").guidance)
@@ -111,7 +115,7 @@ def test_converged_u0_matches_ipopt_on_20_random_states(paths):
         assert sol.success and not sol.status.startswith("cold_ipopt"), (i, sol.status)
         iterations.append(sol.iterations)
         worst = max(worst, float(np.abs(sol.u0 - ref.u0).max()))
-    assert worst < 1e-4, worst
+    assert worst < 1e-6, worst
     assert max(iterations) >= 2, iterations  # the SQP really iterated
 
 
@@ -143,9 +147,12 @@ def test_rti_terrain_change_mid_flight_stays_within_bounds(paths):
         clearance.append(x[1] - float(floor.at(x[0])))
         err.append(x[1] - (float(terrain.h_t(x[0])) + cfg.guidance.clearance_m))
     assert statuses[0].startswith("safe_start:") and statuses[30].startswith("safe_start:")
-    assert sum(s == "rti" for s in statuses) >= 0.9 * len(statuses), statuses
+    # Measured: RTI on every other tick (198 of 200), lowest clearance 25.6 m above the floor, RMS error
+    # against the new model 1.92 m over ticks 60-199 (2 s after the change on).
+    others = [k for k, s in enumerate(statuses) if s != "rti"]
+    assert len(others) <= 4, others
     assert min(clearance) > cfg.guidance.min_clearance_m - 0.5, min(clearance)
-    assert np.sqrt(np.mean(np.square(err[60:]))) < 10.0, err
+    assert np.sqrt(np.mean(np.square(err[60:]))) < 4.0, err
 
 
 def test_a_weight_change_reuses_the_compiled_code_and_takes_effect(paths):
@@ -167,8 +174,9 @@ def test_a_weight_change_reuses_the_compiled_code_and_takes_effect(paths):
         sols.append(ocp.solve(x0, fit.model, floor=floor))
         assert sols[-1].success and not sols[-1].status.startswith("cold_ipopt"), sols[-1].status
     assert ref.success
-    assert np.abs(sols[0].u0 - sols[1].u0).max() > 1e-2, (sols[0].u0, sols[1].u0)  # the weights matter
-    np.testing.assert_allclose(sols[1].u0, ref.u0, atol=1e-4, rtol=0)
+    assert np.abs(sols[0].u0 - sols[1].u0).max() > 1.0, (sols[0].u0, sols[1].u0)  # the weights matter: 8.9 N
+    # measured 7e-11 N here; 1e-6 N as for the 20 random states above (3.4e-7 N at worst there)
+    np.testing.assert_allclose(sols[1].u0, ref.u0, atol=1e-6, rtol=0)
 
 
 def test_solvers_built_in_parallel_threads_are_sound(paths):
