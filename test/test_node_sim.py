@@ -130,12 +130,18 @@ def test_realtime_command_timeout_flies_the_safe_command_and_recovers():
                                  lambda m: diags.extend(s for s in m.status if s.name == "tfnmpc/sim"), 10)
         model_pub = test.create_publisher(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, cv.LATCHED_QOS)
         model_pub.publish(cv.encode_terrain_model(L, h_c, c))
+        # The state each timeout check sees (the safe command is of that state; the sim then advances it).
+        checked, check = [], sim._check_command_timeout
+        sim._check_command_timeout = lambda: (checked.append(np.array(sim.x)), check())
         assert spin_until(ex, lambda: sim.started and sim.commands > 10, 20)
         assert not sim.on_safe
         answer["on"] = False                                  # the guidance goes quiet
         assert spin_until(ex, lambda: sim.on_safe and sim.command_timeouts > 20, 10)
-        x = sim.sim.model.guidance_state(sim.x)
-        np.testing.assert_allclose(sim.u, safe_command(x, Config().vehicle).u, rtol=0, atol=2.0)
+        x = sim.sim.model.guidance_state(checked[-1])
+        np.testing.assert_allclose(sim.u, safe_command(x, Config().vehicle).u, rtol=0, atol=1e-12)
+        # ... recomputed every period, not a command of a state long gone: one 20 ms step later it is
+        # measured 0.33 N off (u2 = 16.3 N decays as e^-t on the path-angle hold: 16.3 N x 0.02).
+        assert np.abs(sim.u - safe_command(sim.sim.model.guidance_state(sim.x), Config().vehicle).u).max() < 1.0
         assert sim.u[1] >= 0                                  # never pushes toward the terrain
         assert any(d.level == cv.ERROR and "SAFE COMMAND" in d.message for d in diags)
         answer["on"] = True                                   # commands are back

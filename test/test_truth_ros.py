@@ -48,7 +48,7 @@ def test_truth_model_mission_records_extra_states(tmp_path):
     assert all(list(v) == list(EXTRA_NAMES) for v in truth.values())
     theta_hold = LongitudinalModel(Config.from_flat({"sim.model": "longitudinal"})).theta_hold
     theta = np.array([v["theta"] for v in truth.values()])
-    assert np.abs(theta - theta_hold).max() < np.radians(0.5)
+    assert np.abs(theta - theta_hold).max() < np.radians(0.015)   # measured 0.0042 deg
     assert all(0.0 <= v["T_F"] <= 45.0 and 0.0 <= v["T_R"] <= 75.0 for v in truth.values())
     # Commands were flown: the guidance's commands reached the sim (not a trim-only run).
-    assert sim.commands >= 25
+    assert sim.commands >= 29   # a command per 0.1 s tick of the 3 s: measured 31
