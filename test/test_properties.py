@@ -1,30 +1,40 @@
 """Property-based tests (hypothesis) of the fit and the guidance.
 
-Normal suite: a few hundred cases. Slow tier (TFNMPC_SLOW=1, README "Tests"): >= 10 000 cases each.
-Properties: only the documented errors (TerrainError / DemError for the fit) are raised, and the
-command the guidance flies (core fallback.choose_command, what the node publishes) is finite and
-inside the input bounds (+-1e-8) whatever the solver did.
+Normal suite: a few hundred cases. Slow tier (TFNMPC_SLOW=1, README "Test tiers", run by .ci/run):
+10 000 cases each. Properties: only the documented errors (TerrainError / DemError for the fit) are
+raised; the command the guidance flies (core fallback.choose_command, what the node publishes) is, whatever
+the solver did, the one its mode calls for (the solve, the previous plan or the safe command) and the mode
+the right one; the clip into the input bounds is the nearest point of the box; the safe command is its
+documented law clipped into its range and never pushes down below the climb angle.
 """
 
 import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, settings, target
 from hypothesis import strategies as st
 
 from tfnmpc_ros.core.terrain.dem import Dem, DemError
-from tfnmpc_ros.core.guidance.fallback import choose_command, safe_command, usable_solution
-from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+from tfnmpc_ros.core.guidance.fallback import (
+    SafeCommandSettings,
+    choose_command,
+    clip_to_bounds,
+    safe_command,
+    usable_solution,
+)
+from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
 from tfnmpc_ros.core.terrain.profile import TerrainError, TerrainModel, fit_terrain
 from synthetic import floor_of
 
 SLOW = os.environ.get("TFNMPC_SLOW", "") not in ("", "0")
-FIT_CASES = 10_000 if SLOW else 150
-GUIDANCE_CASES = 10_000 if SLOW else 60
-SAFE_CASES = 10_000 if SLOW else 500
+# TFNMPC_PROPERTY_CASES=K sets every property's case count (e.g. to time a case); the tiers are below.
+_CASES = os.environ.get("TFNMPC_PROPERTY_CASES", "")
+FIT_CASES = int(_CASES or (10_000 if SLOW else 150))
+GUIDANCE_CASES = int(_CASES or (10_000 if SLOW else 60))
+SAFE_CASES = int(_CASES or (10_000 if SLOW else 500))
 COMMON = dict(deadline=None, derandomize=not SLOW, suppress_health_check=[HealthCheck.too_slow])
 pytestmark = pytest.mark.timeout(3600 if SLOW else 300)
 
@@ -93,8 +103,13 @@ FAULTS = ["none", "nan", "failed_status", "out_of_bounds", "exception"]
        V=st.floats(5.0, 60.0, **finite), gamma=st.floats(-1.4, 1.4, **finite),
        h_c=st.floats(1.0, 200.0, **finite), fault=st.sampled_from(FAULTS),
        age=st.floats(0.0, 3.0, **finite), warm=st.booleans())
-def test_guidance_command_is_finite_and_bounded_whatever_the_solver_did(
+def test_guidance_flies_the_solve_the_plan_or_the_safe_command_whatever_the_solver_did(
         w, c, base, L, p_x, dh, V, gamma, h_c, fault, age, warm):
+    """choose_command clips what it returns, so "inside the bounds" alone cannot fail. What is checked:
+    the mode is the one the fault calls for, and the command is its source (this solve's u_0, the plan's
+    input at its age, or the core safe command) up to round-off: the clip never moves it by more than
+    1e-8 N, so a solve or plan outside the bounds cannot hide behind it. A converged solve also flies
+    the u_0 its own prediction was made with: X_1 = f_d(X_0, u_0) to the solver's tolerance."""
     import dataclasses
 
     ocp = ocp_for(w)
@@ -106,6 +121,14 @@ def test_guidance_command_is_finite_and_bounded_whatever_the_solver_did(
     x = np.array([p_x, h, V, gamma])
     # The series is the true terrain here; its floor is the terrain sampled every 5 m.
     sol = ocp.solve(x, terrain, clearance_m=h_c, floor=floor_of(terrain))  # the state is valid: no GuidanceError
+    lo, hi = input_bounds(ocp.vehicle)
+    if sol.success:
+        # The shooting defect of the first interval, relative to the state's size: measured 2.3e-13 at
+        # worst over 300 random states. target() steers hypothesis towards larger defects.
+        defect = float(np.max(np.abs(f_d(sol.X[0], sol.u0, ocp.vehicle, sol.t[1] - sol.t[0]) - sol.X[1])
+                              / (1.0 + np.abs(sol.X[1]))))
+        target(defect, label="relative shooting defect of X_1")
+        assert defect <= 1e-9, (defect, sol.status)
     plan = sol if sol.success else None
     if fault == "nan":
         sol = dataclasses.replace(sol, u0=np.full(2, np.nan))
@@ -115,12 +138,17 @@ def test_guidance_command_is_finite_and_bounded_whatever_the_solver_did(
         sol = dataclasses.replace(sol, u0=sol.u0 + np.array([1e3, -1e3]))
     why = "solver raised RuntimeError" if fault == "exception" else usable_solution(sol, ocp.vehicle)
     u, mode = choose_command(sol, why, plan, age, x, ocp.vehicle, ocp.dt)
-    lo, hi = input_bounds(ocp.vehicle)
-    assert np.all(np.isfinite(u)) and np.all(u >= lo - 1e-8) and np.all(u <= hi + 1e-8)
-    if fault != "none":
-        assert mode in ("plan", "safe")
-    if mode == "nmpc":
-        assert sol.success
+    # The expected mode and source, from the documented rules (fallback.py): a good solve; else the
+    # plan while age < min(t_N, N dt), zero-order hold on its grid; else the safe command.
+    if fault == "none" and sol.success:
+        want, source = "nmpc", sol.u0
+    elif plan is not None and age < min(plan.t[-1], len(plan.U) * ocp.dt) - 1e-9:
+        want, source = "plan", plan.U[int(np.sum(plan.t[1:-1] <= age + 1e-9))]
+    else:
+        want, source = "safe", safe_command(x, ocp.vehicle).u
+    assert mode == want, (mode, want, fault, sol.status, age)
+    assert np.all(np.isfinite(u)) and np.all(u >= lo) and np.all(u <= hi)
+    assert np.all(np.abs(u - source) <= 1e-8), (mode, u, source)
 
 
 @st.composite
@@ -137,6 +165,16 @@ def vehicles(draw):
 
 
 @settings(max_examples=SAFE_CASES, **COMMON)
+@given(v=vehicles(), u=st.lists(st.floats(-1e4, 1e4, **finite), min_size=2, max_size=2))
+def test_clip_to_bounds_is_the_nearest_point_of_the_input_box(v, u):
+    lo, hi = input_bounds(v)
+    got = clip_to_bounds(u, v)
+    for i in range(2):
+        want = lo[i] if u[i] < lo[i] else hi[i] if u[i] > hi[i] else u[i]
+        assert got[i] == want, (i, u, lo, hi, got)
+
+
+@settings(max_examples=SAFE_CASES, **COMMON)
 @given(v=vehicles(), p_x=st.floats(-1e4, 1e5, **finite), h=st.floats(-500.0, 5000.0, **finite),
        V=st.floats(0.5, 100.0, **finite), gamma=st.floats(-1.5, 1.5, **finite),
        floor=st.one_of(st.none(), st.tuples(st.floats(-500.0, 5000.0, **finite), st.floats(-0.5, 0.5, **finite))))
@@ -144,6 +182,17 @@ def test_safe_command_is_bounded_and_never_pushes_down_below_the_climb_angle(v, 
     fn = None if floor is None else (lambda p, a=floor[0], s=floor[1]: a + s * (np.asarray(p) - p_x))
     cmd = safe_command([p_x, h, V, gamma], v, fn)
     lo, hi = input_bounds(v)
-    assert np.all(np.isfinite(cmd.u)) and np.all(cmd.u >= lo) and np.all(cmd.u <= hi)
+    s = SafeCommandSettings()
+    assert s.climb_rad <= cmd.gamma_target_rad <= s.max_climb_rad
+    if floor is None:
+        assert cmd.floor_clear and cmd.gamma_target_rad == s.climb_rad
+    # The documented law (fallback.py), then the clip: each input is the law's value where that is inside
+    # its range, else the end of the range on the law's side; below gamma_c the range of u2 starts at 0.
+    law = [v.mass_kg * (v.nominal_speed_mps - V) / s.speed_tau_s,
+           v.mass_kg * V * (cmd.gamma_target_rad - gamma) / s.gamma_tau_s if cmd.floor_clear else hi[1]]
+    u2_lo = lo[1] if gamma > cmd.gamma_target_rad else max(lo[1], 0.0)
+    for i, (a, b) in enumerate([(lo[0], hi[0]), (u2_lo, hi[1])]):
+        want = min(max(law[i], a), b)  # with hi[1] < 0 the range of u2 is empty below gamma_c: hi[1] wins
+        assert cmd.u[i] == pytest.approx(want, rel=1e-12, abs=1e-12), (i, cmd.u, law, a, b)
     if gamma < cmd.gamma_target_rad:  # below the climb angle the nose only goes up (as far as u2 can)
         assert cmd.u[1] >= min(0.0, hi[1])
