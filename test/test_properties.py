@@ -25,6 +25,7 @@ from tfnmpc_ros.core.guidance.fallback import (
 )
 from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
+from tfnmpc_ros.core.guidance.solvers import SolverOptions
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
 from tfnmpc_ros.core.terrain.profile import TerrainError, TerrainModel, fit_terrain
 from synthetic import floor_of
@@ -123,12 +124,13 @@ def test_guidance_flies_the_solve_the_plan_or_the_safe_command_whatever_the_solv
     sol = ocp.solve(x, terrain, clearance_m=h_c, floor=floor_of(terrain))  # the state is valid: no GuidanceError
     lo, hi = input_bounds(ocp.vehicle)
     if sol.success:
-        # The shooting defect of the first interval, relative to the state's size: measured 2.3e-13 at
-        # worst over 300 random states. target() steers hypothesis towards larger defects.
-        defect = float(np.max(np.abs(f_d(sol.X[0], sol.u0, ocp.vehicle, sol.t[1] - sol.t[0]) - sol.X[1])
-                              / (1.0 + np.abs(sol.X[1]))))
-        target(defect, label="relative shooting defect of X_1")
-        assert defect <= 1e-9, (defect, sol.status)
+        # The shooting defect of the first interval is a constraint of the NLP: it holds to the SQP's
+        # primal tolerance tol_pr (1e-6; IPOPT's cold starts are tighter). Measured: 7e-9 at worst in a
+        # targeted 10 000-case run (target() steers hypothesis towards larger defects), 4e-12 in 300
+        # uniformly drawn states.
+        defect = float(np.max(np.abs(f_d(sol.X[0], sol.u0, ocp.vehicle, sol.t[1] - sol.t[0]) - sol.X[1])))
+        target(defect, label="shooting defect of X_1")
+        assert defect <= SolverOptions().sqp_tolerance, (defect, sol.status)
     plan = sol if sol.success else None
     if fault == "nan":
         sol = dataclasses.replace(sol, u0=np.full(2, np.nan))
