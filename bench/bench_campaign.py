@@ -4,6 +4,7 @@ in wind with the exact thrust constraints), and a check that the same seed gives
 
   python bench/bench_campaign.py [--campaign config/campaign_bench.yaml] [--jobs J | --scheduler ADDR]
                                  [--out out/bench_campaign] [--resume] [--check-repeat K] [--compare OLD.parquet]
+                                 [--yardstick] [--paths K] [--markdown docs/campaigns.md]
 
 Flies the campaign into OUT/campaign/ (campaign.parquet, campaign.csv, campaign_summary.png), prints a
 markdown table per setting (median RMS and max |h - h_r|, worst minimum clearance, paths and runs below
@@ -16,6 +17,9 @@ for bit; --compare checks the whole deterministic table against an earlier campa
 --yardstick also flies the whole-path optimum (same parameters and limits, terrain known, no wind)
 once per path into OUT/yardstick/ and adds the column "paths below h_min - 0.5 m that the optimum keeps"
 (flyable paths: on the others no guidance with these limits can keep h_min).
+--paths K flies only the first K of the campaign's random paths (the same lines: the generator draws
+them in order), a quicker size of the same benchmark. --markdown FILE replaces the block
+bench_campaign of FILE with the table.
 Exit code 0 when the checks agree (and every run finished), 1 otherwise.
 """
 
@@ -35,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from tfnmpc_ros.app.campaign.runner import CLEARANCE_TOLERANCE_M, deterministic_table, run_campaign  # noqa: E402
 from tfnmpc_ros.app.campaign.spec import Setting, load_campaign  # noqa: E402
+from doc_table import write_markdown  # noqa: E402
 
 
 def markdown(summary: dict, runs: int, wall_s: float, where: str, flyable: set | None = None) -> str:
@@ -52,6 +57,13 @@ def markdown(summary: dict, runs: int, wall_s: float, where: str, flyable: set |
                      f"{cell} {v['paths_below_terrain']} ({v['runs_below_terrain']}) | {v['solver_failures']} "
                      f"({v['runs_with_failures']}) | {v['solve_median_ms']:.2f} / {v['solve_p99_median_ms']:.2f} | "
                      f"{v['solve_p99_worst_ms']:.1f} |")
+    names = list(summary)
+    if len(names) > 1 and summary[names[0]]["solve_median_ms"] == summary[names[0]]["solve_median_ms"]:
+        base = summary[names[0]]
+        lines.append("")
+        lines.append(f"Solve time against `{names[0]}` in this run: " + "; ".join(
+            f"`{n}` median {summary[n]['solve_median_ms'] / base['solve_median_ms']:.2f}×, p99 "
+            f"{summary[n]['solve_p99_median_ms'] / base['solve_p99_median_ms']:.2f}×" for n in names[1:]) + ".")
     lines.append("")
     lines.append(f"{runs} runs in {wall_s / 60:.1f} min ({where}). Solve times: median over the runs of each "
                  "run's median / p99 per tick; worst p99: the largest per-run p99."
@@ -70,9 +82,15 @@ def main() -> int:
     ap.add_argument("--check-repeat", type=int, default=8, metavar="K", help="fly runs 0..K-1 again and compare")
     ap.add_argument("--compare", metavar="PARQUET", help="compare with an earlier campaign.parquet")
     ap.add_argument("--yardstick", action="store_true", help="fly the whole-path optimum once per path too")
+    ap.add_argument("--paths", type=int, metavar="K", help="only the first K random paths (a quicker size)")
+    ap.add_argument("--markdown", metavar="FILE", help="write the table into FILE's bench_campaign block")
     args = ap.parse_args()
     out = Path(args.out)
     spec = load_campaign(args.campaign)
+    if args.paths is not None:
+        if spec.paths_kind != "random" or not 1 <= args.paths <= spec.paths_args["count"]:
+            ap.error(f"--paths needs a campaign of random paths and 1 <= K <= their count ({spec.source})")
+        spec = dataclasses.replace(spec, paths_args={**spec.paths_args, "count": args.paths})
     t0 = time.perf_counter()
     rows, summary = run_campaign(spec, out / "campaign", args.jobs, args.scheduler, resume=args.resume)
     wall = time.perf_counter() - t0
@@ -127,6 +145,8 @@ def main() -> int:
                      parse_constant=lambda c: None)  # NaN (no solve times: the optimum) -> null
     (out / "bench_campaign.json").write_text(json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out / 'bench_campaign.md'} and {out / 'bench_campaign.json'}")
+    if args.markdown:
+        write_markdown(args.markdown, {"bench_campaign": table})
     return 0 if ok else 1
 
 

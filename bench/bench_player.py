@@ -1,11 +1,12 @@
 """Player timing: how closely replayed messages keep the bag's intervals, and the /clock rate.
 
-    python bench/bench_player.py [--count 200] [--rate 1.0] [--clock-hz 200]
+    python bench/bench_player.py [--count 200] [--rate 1.0] [--clock-hz 200] [--markdown docs/performance.md]
 
 The sharp timing numbers live here (test_bag_player.py only checks margins that hold on a loaded
 2-core machine). Writes a bag of commands at irregular intervals (10-80 ms), plays it with the
 player, and prints the interval error median / max (ms) and the achieved /clock rate as a fraction of
 the requested one. Baseline in the same run: the same schedule published by a plain sleep loop.
+--markdown FILE replaces the block bench_player of FILE with the table.
 """
 
 import argparse
@@ -27,6 +28,7 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from doc_table import write_markdown  # noqa: E402
 from tfnmpc_ros.bag import qos  # noqa: E402
 from tfnmpc_ros.bag.player import BagPlayer  # noqa: E402
 from tfnmpc_ros.bag.writer import BagWriter  # noqa: E402
@@ -45,6 +47,7 @@ def main():
     ap.add_argument("--count", type=int, default=200)
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--clock-hz", type=float, default=200.0)
+    ap.add_argument("--markdown", metavar="FILE", help="write the table into FILE's bench_player block")
     args = ap.parse_args()
     path = Path(tempfile.mkdtemp()) / "bench_play.mcap"
     gaps = [GAPS_MS[i % len(GAPS_MS)] * 1_000_000 for i in range(args.count)]
@@ -87,13 +90,26 @@ def main():
     wall = time.monotonic() - t_play
     time.sleep(0.5)
     ex.shutdown()
-    for name, rx in (("baseline sleep loop", base), ("player", got)):
+    lines = ["| publisher | received | interval error median (ms) | max (ms) | median ÷ baseline's |",
+             "|---|---|---|---|---|"]
+    base_median = None
+    for name, rx in (("plain sleep loop (baseline)", base), ("player", got)):
         e = errors_ms(rx, gaps, args.rate)
+        base_median = base_median or median(e)
         print(f"{name}: {len(rx)}/{args.count} received, interval error median {median(e):.3f} ms, "
-              f"max {max(e):.3f} ms")
+              f"max {max(e):.3f} ms, median ratio to the baseline {median(e) / base_median:.2f}")
+        lines.append(f"| {name} | {len(rx)}/{args.count} | {median(e):.3f} | {max(e):.3f} | "
+                     f"{median(e) / base_median:.2f} |")
+    lines += ["", f"Bag of {args.count} messages at 10–80 ms intervals played at rate {args.rate}."]
     if args.clock_hz:
         print(f"/clock: {len(clocks) / wall:.1f} Hz of the requested {args.clock_hz} Hz "
               f"({len(clocks) / wall / args.clock_hz:.2f})")
+        lines[-1] += (f" /clock while playing: {len(clocks) / wall:.1f} Hz of the requested {args.clock_hz:.0f} Hz "
+                      f"({len(clocks) / wall / args.clock_hz:.2f}).")
+    table = "\n".join(lines)
+    print(table)
+    if args.markdown:
+        write_markdown(args.markdown, {"bench_player": table})
     rclpy.shutdown(context=ctx)
 
 

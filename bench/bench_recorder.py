@@ -1,11 +1,13 @@
-"""Recorder throughput: how many raw messages per second one recorder process keeps up with.
+"""Recorder throughput: how many raw messages per second one recorder keeps up with.
 
-    python bench/bench_recorder.py [--count 20000] [--type clock|odometry|path]
+    python bench/bench_recorder.py [--count 20000] [--types clock,odometry,path] [--markdown docs/performance.md]
 
-Publishes a burst as fast as possible (publisher depth = burst, so nothing is dropped on the sending
-side) first to a plain counting raw subscription (the baseline, same run), then to the recorder, and
-reports both rates and their ratio. Our nominal load is ~1.1 kHz (1 kHz /clock in accelerated runs +
-50 Hz state + 10 Hz topics).
+For each message type, publishes a burst as fast as possible (publisher depth = burst, so nothing is
+dropped on the sending side) first to a plain counting raw subscription (the baseline, same run),
+then to the recorder, and reports both rates and their ratio. The mission's own load is about 140
+messages per second of flight (50 Hz state and /clock, 10 Hz command, thrust, predicted path and the
+guidance diagnostics: the default mission records about 15 400 messages in 108.8 s of flight).
+--markdown FILE replaces the block bench_recorder of FILE with the table.
 """
 
 import argparse
@@ -25,7 +27,10 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 
+from doc_table import write_markdown  # noqa: E402
 from tfnmpc_ros.bag.recorder import Recorder  # noqa: E402
+
+NOMINAL_HZ = 140.0  # the mission's messages per second of flight (docstring)
 
 
 def make(kind, i):
@@ -59,49 +64,67 @@ def burst(pub, msgs, received) -> tuple[float, float]:
     return t_pub, time.perf_counter() - t0
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--count", type=int, default=20000)
-    ap.add_argument("--type", choices=("clock", "odometry", "path"), default="clock")
-    args = ap.parse_args()
-    out = Path(tempfile.mkdtemp()) / "bench.mcap"
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    pub_node = rclpy.create_node("bench_pub", context=ctx)
-    msgs = [make(args.type, i) for i in range(args.count)]
+def bench_type(ctx, kind: str, count: int) -> dict:
+    out = Path(tempfile.mkdtemp()) / f"bench_{kind}.mcap"
+    pub_node = rclpy.create_node(f"bench_pub_{kind}", context=ctx)
+    msgs = [make(kind, i) for i in range(count)]
     cls = type(msgs[0])
-    qos = QoSProfile(depth=args.count)
+    qos = QoSProfile(depth=count)
 
     # Baseline, same run: a plain rclpy raw subscription, one callback per message, that only counts.
-    base_node = rclpy.create_node("bench_baseline", context=ctx)
+    base_node = rclpy.create_node(f"bench_baseline_{kind}", context=ctx)
     got = [0]
-    base_node.create_subscription(cls, "/bench_base", lambda _b: got.__setitem__(0, got[0] + 1), qos,
+    base_node.create_subscription(cls, f"/bench_base_{kind}", lambda _b: got.__setitem__(0, got[0] + 1), qos,
                                   raw=True)
-    base_pub = pub_node.create_publisher(cls, "/bench_base", qos)
-    rec = Recorder(context=ctx, output=str(out), topics=["/bench"],
-                   parameter_overrides=[Parameter("queue_depth", value=args.count)])
-    pub = pub_node.create_publisher(cls, "/bench", qos)
+    base_pub = pub_node.create_publisher(cls, f"/bench_base_{kind}", qos)
+    rec = Recorder(context=ctx, output=str(out), topics=[f"/bench_{kind}"],
+                   parameter_overrides=[Parameter("queue_depth", value=count)])
+    pub = pub_node.create_publisher(cls, f"/bench_{kind}", qos)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(base_node)
     ex.add_node(rec)
     thread = threading.Thread(target=ex.spin, daemon=True)
     thread.start()
     _, t_base = burst(base_pub, msgs, lambda: got[0])
-    t_pub, t_rec = burst(pub, msgs, lambda: rec.counts().get("/bench", 0))
-    n = rec.counts()["/bench"]
+    t_pub, t_rec = burst(pub, msgs, lambda: rec.counts().get(f"/bench_{kind}", 0))
+    n = rec.counts()[f"/bench_{kind}"]
     ex.shutdown()
     thread.join()
     rec.close()
-    print(f"{args.type}: baseline (plain raw subscription, counting only): {got[0]} in {t_base:.2f} s -> "
-          f"{got[0] / t_base:.0f} msg/s")
-    print(f"{args.type}: recorder: published {args.count} in {t_pub:.2f} s; recorded {n} after "
-          f"{t_rec:.2f} s -> {n / t_rec:.0f} msg/s; file {out.stat().st_size / 1e6:.2f} MB")
-    print(f"ratio recorder/baseline throughput: {(n / t_rec) / (got[0] / t_base):.2f}; "
-          f"headroom over the nominal ~1.1 kHz load: {n / t_rec / 1100:.0f}x")
+    r = {"type": kind, "count": count, "baseline_received": got[0], "baseline_rate": got[0] / t_base,
+         "recorded": n, "recorder_rate": n / t_rec, "publish_s": t_pub, "file_mb": out.stat().st_size / 1e6}
+    print(f"{kind}: baseline (plain raw subscription, counting only): {got[0]} in {t_base:.2f} s -> "
+          f"{r['baseline_rate']:.0f} msg/s")
+    print(f"{kind}: recorder: published {count} in {t_pub:.2f} s; recorded {n} after {t_rec:.2f} s -> "
+          f"{r['recorder_rate']:.0f} msg/s; file {r['file_mb']:.2f} MB")
+    print(f"{kind}: ratio recorder/baseline throughput: {r['recorder_rate'] / r['baseline_rate']:.2f}; "
+          f"headroom over the mission's ~{NOMINAL_HZ:.0f} msg/s: {r['recorder_rate'] / NOMINAL_HZ:.0f}x")
     rec.destroy_node()
     base_node.destroy_node()
     pub_node.destroy_node()
+    return r
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--count", type=int, default=20000)
+    ap.add_argument("--types", default="clock,odometry,path", help="message types (clock, odometry, path)")
+    ap.add_argument("--markdown", metavar="FILE", help="write the table into FILE's bench_recorder block")
+    args = ap.parse_args()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    results = [bench_type(ctx, kind, args.count) for kind in args.types.split(",") if kind]
     rclpy.shutdown(context=ctx)
+    lines = ["| message type | burst | baseline msg/s (counting subscription) | recorder msg/s | recorded | "
+             "recorder ÷ baseline | × the mission's load |", "|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['type']} | {r['count']} | {r['baseline_rate']:.0f} | {r['recorder_rate']:.0f} | "
+                     f"{r['recorded']} | {r['recorder_rate'] / r['baseline_rate']:.2f} | "
+                     f"{r['recorder_rate'] / NOMINAL_HZ:.0f} |")
+    table = "\n".join(lines)
+    print(table)
+    if args.markdown:
+        write_markdown(args.markdown, {"bench_recorder": table})
 
 
 if __name__ == "__main__":

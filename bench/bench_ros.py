@@ -1,4 +1,4 @@
-"""The guidance through ROS (issue 9): state->command latency, command period jitter, the accelerated
+"""The guidance through ROS: state->command latency, command period jitter, the accelerated
 mission's speed, guidance node RSS. Runs `tfnmpc mission` as users do (terrain_server, guidance, sim
 as processes, no recorder) with an observer node in this process.
 
@@ -13,7 +13,9 @@ as processes, no recorder) with an observer node in this process.
 
 Guidance RSS: VmHWM / VmRSS of the guidance process, read from /proc while it runs.
 
-    python bench/bench_ros.py [--modes realtime,accelerated] [--realtime-m 800]
+    python bench/bench_ros.py [--modes realtime,accelerated] [--realtime-m 800] [--markdown docs/performance.md]
+
+--markdown FILE replaces the block bench_ros of FILE with this run's table.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT)]
 
+from doc_table import write_markdown  # noqa: E402
 from tfnmpc_ros.core.params import DEFAULT_WAYPOINTS  # noqa: E402
 
 DOMAIN_ID = int(os.environ.get("TFNMPC_BENCH_DOMAIN", "87"))
@@ -150,12 +153,33 @@ def realtime_stats(res: dict, dt_ns: int) -> dict:
             "sim_tick_jitter_ms": {"median": pct(base, 50), "p99": pct(base, 99)}}
 
 
+def markdown(report: dict, realtime_m: float) -> str:
+    lines = ["| measure | value | baseline (same run) |", "|---|---|---|"]
+    rt = report.get("realtime")
+    if rt:
+        lat, jit, base = rt["latency_ms"], rt["jitter_ms"], rt["sim_tick_jitter_ms"]
+        lines += [f"| state→command latency, real time ({realtime_m:.0f} m, {rt['commands']} commands) | median "
+                  f"{lat['median']:.2f} ms, p99 {lat['p99']:.2f} ms, max {lat['max']:.0f} ms | – |",
+                  f"| command period jitter \\|Δt − 100 ms\\| | median {jit['median']:.2f} ms, p99 {jit['p99']:.2f} ms"
+                  f" | the states the commands answer: median {base['median']:.2f} ms, p99 {base['p99']:.2f} ms "
+                  f"(p99 ratio {jit['p99'] / base['p99']:.2f}) |",
+                  f"| guidance RSS, real time | peak {rt['guidance_rss'].get('VmHWM_kB', 0) / 1024:.0f} MiB | – |"]
+    acc = report.get("accelerated")
+    if acc:
+        lines += [f"| accelerated mission, whole default path | {acc['sim_s']:.1f} s of flight in {acc['flight_wall_s']:.1f}"
+                  f" s of wall time; the whole command {acc['command_wall_s']:.1f} s with start-up | "
+                  f"{acc['speedup']:.1f}× real time |",
+                  f"| guidance RSS, accelerated | peak {acc['guidance_rss'].get('VmHWM_kB', 0) / 1024:.0f} MiB | – |"]
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--modes", default="realtime,accelerated")
     ap.add_argument("--realtime-m", type=float, default=800.0, help="length of the real-time path (m)")
     ap.add_argument("--params-file", action="append", default=[], help="extra params file for every node")
     ap.add_argument("--json", default=str(ROOT / "out" / "bench_ros.json"))
+    ap.add_argument("--markdown", metavar="FILE", help="write the table into FILE's bench_ros block")
     args = ap.parse_args()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_LOG_DIR=tempfile.mkdtemp(prefix="bench_ros_log_"))
@@ -195,6 +219,8 @@ def main() -> int:
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=1))
     print(f"\nJSON: {args.json}")
+    if args.markdown:
+        write_markdown(args.markdown, {"bench_ros": markdown(report, args.realtime_m)})
     return 0
 
 

@@ -1,9 +1,9 @@
-"""Solver back-ends of the guidance (issue 9): IPOPT (the baseline) vs converged SQP vs RTI, one run.
+"""Solver back-ends of the guidance: IPOPT (the baseline) vs converged SQP vs RTI, one run.
 
 Every solver flies its own closed loop of the whole path with its own GuidanceOCP (core/guidance/ocp.py: warm
 start from the shifted previous solution and its multipliers, path plan, floor), the loops
 interleaved tick by tick (tick k of every solver before tick k+1 of any), so the machine's load hits
-all of them alike and the ratios are meaningful on a busy machine. Plant: the point mass (core/mission/closed_loop.py
+all of them alike and the ratios are meaningful on a busy machine. Plant: the point mass (core/vehicle/simulator.py
 Simulator), the solver's u_0 held over the tick.
 
 Designs: paper (GuidanceParams.paper_design(): uniform 2 s grid, no floor, no plan) and safe (the
@@ -12,13 +12,15 @@ defaults: non-uniform 15.8 s grid, floor, path plan). Paths: default, paper_scen
 
 Output: a table per design and path (per-solve median / p95 / p99 / max in ms, iterations median /
 max, failures, solver time of the flight, RMS |h - h_r|, max |u - u_ipopt|, ratios IPOPT / solver
-at p99 and median), the in-process closed loop of `tfnmpc run` (core/sim.run_closed_loop, plan and
+at p99 and median), the in-process closed loop of `tfnmpc run` (core/mission/closed_loop.run_closed_loop, plan and
 fallback included) per solver, the step time against N = 10, 20, 40, 80 (safe design on a uniform
 0.1 s grid), the build times, and JSON (--json, default out/bench_solvers.json).
 
     python bench/bench_solvers.py [--designs paper,safe] [--paths default,paper_scenario,ridge]
-                                  [--sweep 10,20,40,80] [--no-run]
-    python bench/bench_solvers.py --markdown out/bench_solvers.json [...]     README tables
+                                  [--sweep 10,20,40,80] [--no-run] [--markdown docs/performance.md]
+
+--markdown FILE replaces the blocks bench_solvers, bench_solvers_run and bench_solvers_sweep of FILE
+with this run's tables.
 """
 
 from __future__ import annotations
@@ -37,13 +39,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT)]
 
+from doc_table import write_markdown  # noqa: E402
 from tfnmpc_ros.core.guidance import solvers as S  # noqa: E402
 from tfnmpc_ros.core.terrain.floor import floor_for_fit  # noqa: E402
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP  # noqa: E402
 from tfnmpc_ros.core.params import load_config  # noqa: E402
 from tfnmpc_ros.core.guidance.plan import path_plan  # noqa: E402
-from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
-from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator  # noqa: E402
+from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state  # noqa: E402
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402
 from tfnmpc_ros.core.terrain.profile import fit_from_params  # noqa: E402
 
@@ -119,37 +122,42 @@ def print_table(title, rows):
               f"{r['rms_h_err_m']:7.3f} {r.get('max_du_vs_ipopt_n', 0.0):8.1e} {ratio_p99:6.1f} {ratio_med:6.1f}")
 
 
-def markdown(reports: list[dict]) -> str:
-    """README tables (per-solve rows, in-process run, N sweep) from one or more JSON reports."""
-    out = ["| design, path | solver | median | p95 | p99 | max | iterations med/max | solver s (flight) | "
-           "RMS m | p99 ratio | median ratio |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for rep in reports:
-        for key, rows in rep["closed_loop"].items():
-            for i, (name, r) in enumerate(rows.items()):
-                base = rows.get("ipopt", r)
-                out.append(f"| {key.replace('/', ', ') if i == 0 else ''} | {name} | {r['median_ms']:.2f} | "
-                           f"{r['p95_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} | {r['iter_median']:.0f} / "
-                           f"{r['iter_max']} | {r['solver_time_s']:.2f} | {r['rms_h_err_m']:.3f} | "
-                           f"{base['p99_ms'] / r['p99_ms']:.1f} | {base['median_ms'] / r['median_ms']:.1f} |")
-    for rep in reports:
-        if rep.get("run"):
-            out += ["", "| `run_closed_loop`, default path | wall s | solver s |", "|---|---|---|"]
-            out += [f"| {n} | {r['wall_s']:.2f} | {r['solver_time_s']:.2f} |" for n, r in rep["run"].items()]
-        if rep.get("sweep"):
-            names = [n for n in next(iter(rep["sweep"].values())) if n != "build_s"]
-            out += ["", "| N | " + " | ".join(f"{n} median / p99" for n in names) + " | first build s (sqp) |",
-                    "|---|" + "---|" * (len(names) + 1)]
-            for N, rows in rep["sweep"].items():
-                out.append(f"| {N} | " + " | ".join(f"{rows[n]['median_ms']:.2f} / {rows[n]['p99_ms']:.2f}"
-                                                   for n in names) + f" | {rows['build_s'].get('sqp', 0):.0f} |")
-    return "\n".join(out) + "\n"
+def markdown(rep: dict) -> dict[str, str]:
+    """The docs' tables of one report: per-solve rows, the in-process run, the N sweep."""
+    out = ["| design, path | solver | median | p95 | p99 | max | iterations med/max | failures | solver s (flight) | "
+           "RMS m | max \\|Δu\\| vs IPOPT (N) | p99 ratio | median ratio |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key, rows in rep["closed_loop"].items():
+        for i, (name, r) in enumerate(rows.items()):
+            base = rows.get("ipopt", r)
+            du = f"{r['max_du_vs_ipopt_n']:.1e}" if "max_du_vs_ipopt_n" in r else "–"
+            out.append(f"| {key.replace('/', ', ') if i == 0 else ''} | {name} | {r['median_ms']:.2f} | "
+                       f"{r['p95_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} | {r['iter_median']:.0f} / "
+                       f"{r['iter_max']} | {r['failures']} | {r['solver_time_s']:.2f} | {r['rms_h_err_m']:.3f} | {du} | "
+                       f"{base['p99_ms'] / r['p99_ms']:.1f} | {base['median_ms'] / r['median_ms']:.1f} |")
+    tables = {"bench_solvers": "\n".join(out)}
+    if rep.get("run"):
+        base = rep["run"].get("ipopt")
+        run = ["| solver | wall s | solver s | failed solves | wall ÷ IPOPT's |", "|---|---|---|---|---|"]
+        run += [f"| {n} | {r['wall_s']:.2f} | {r['solver_time_s']:.2f} | {r['failures']} | "
+                f"{r['wall_s'] / base['wall_s']:.2f} |" if base else
+                f"| {n} | {r['wall_s']:.2f} | {r['solver_time_s']:.2f} | {r['failures']} | – |"
+                for n, r in rep["run"].items()]
+        tables["bench_solvers_run"] = "\n".join(run)
+    if rep.get("sweep"):
+        names = [n for n in next(iter(rep["sweep"].values())) if n != "build_s"]
+        sweep = ["| N | " + " | ".join(f"{n} median / p99 (ms)" for n in names) + " | build s ("
+                 + ", ".join(names) + ") |", "|---|" + "---|" * (len(names) + 1)]
+        for N, rows in rep["sweep"].items():
+            sweep.append(f"| {N} | " + " | ".join(f"{rows[n]['median_ms']:.2f} / {rows[n]['p99_ms']:.2f}"
+                                                 for n in names)
+                         + " | " + ", ".join(f"{rows['build_s'][n]:.1f}" for n in names) + " |")
+        tables["bench_solvers_sweep"] = "\n".join(sweep)
+    return tables
 
 
 def main() -> int:
-    if len(sys.argv) > 1 and sys.argv[1] == "--markdown":  # tables from saved reports
-        print(markdown([json.loads(Path(f).read_text()) for f in sys.argv[2:]]), end="")
-        return 0
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=0, help="ticks per closed loop (default: whole path)")
     ap.add_argument("--paths", default="default,paper_scenario,ridge")
     ap.add_argument("--designs", default="paper,safe")
@@ -158,6 +166,7 @@ def main() -> int:
     ap.add_argument("--sweep-steps", type=int, default=150)
     ap.add_argument("--no-run", action="store_true", help="skip the in-process `tfnmpc run` loops")
     ap.add_argument("--json", default=str(ROOT / "out" / "bench_solvers.json"))
+    ap.add_argument("--markdown", metavar="FILE", help="write the tables into FILE's bench_solvers* blocks")
     args = ap.parse_args()
     names = [n for n in args.solvers.split(",") if n]
     report = {"machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg(),
@@ -185,7 +194,7 @@ def main() -> int:
             report["closed_loop"][f"{design}/{pname}"] = rows
     if not args.no_run and "default" in data:
         cfg, fit, floor = data["default"]
-        print("\nin-process closed loop of the 2.7 km default path (core/sim.run_closed_loop: plan, fallback; "
+        print("\nin-process closed loop of the 2.7 km default path (core/mission/closed_loop.run_closed_loop: plan, fallback; "
               "the solver built before the clock starts)")
         for n in names:
             c = design_config(cfg, "safe", n)
@@ -216,6 +225,8 @@ def main() -> int:
     Path(args.json).write_text(json.dumps(report, indent=1))
     print(f"\nJSON: {args.json}; load average start {report['machine']['load_avg_start']}, end "
           f"{report['machine']['load_avg_end']}")
+    if args.markdown:
+        write_markdown(args.markdown, markdown(report))
     return 0
 
 
