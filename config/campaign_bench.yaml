@@ -1,8 +1,8 @@
 # bench/bench_campaign.py: the paper design against the terrain-safe design, 50 random 800 m paths x
 # 2 wind/noise seeds x 2 settings = 200 runs on the longitudinal truth model in wind (5 m/s headwind,
-# light Dryden turbulence, state noise) with the exact thrust constraints (README "Exact input
-# constraints": with the paper's u-box the truth model is asked for thrust it does not have).
-#   python bench/bench_campaign.py                       # about 15 min on 2 cores
+# light Dryden turbulence, state noise) with the exact thrust constraints (docs/truth-model.md: with
+# the paper's u-box the truth model is asked for thrust it does not have). Table: docs/campaigns.md.
+#   .venv/bin/python bench/bench_campaign.py --yardstick --markdown docs/campaigns.md
 #   bash scripts/tfnmpc.sh tfnmpc campaign --campaign config/campaign_bench.yaml --out out/campaign_bench
 campaign:
   seed: 1

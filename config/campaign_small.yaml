@@ -1,4 +1,4 @@
-# A small example campaign (tfnmpc_ros/campaign_spec.py has the schema): 4 random 1 km paths over the
+# A small example campaign (tfnmpc_ros/app/campaign/spec.py has the schema): 4 random 1 km paths over the
 # bundled DEM x 1 seed x 3 settings on the point-mass model, under a minute on 2 cores:
 #   bash scripts/tfnmpc.sh tfnmpc campaign --campaign config/campaign_small.yaml --out out/campaign_small
 # Add `--params config/truth_windy.yaml` (and `seeds: 3` below) to fly the truth model in wind.

@@ -1,4 +1,4 @@
-# guidance node settings. Solver settings are guidance.* (paper Table 2 defaults in core/params.py).
+# guidance node settings. Solver settings are guidance.* (paper Table 2 defaults in tfnmpc_ros/core/params/).
 guidance:
   ros__parameters:
     node:

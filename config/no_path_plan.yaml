@@ -1,4 +1,4 @@
-# The terrain-safe design without the path plan's terminal cost (README "Path plan"), for comparison:
+# The terrain-safe design without the path plan's terminal cost (docs/terrain-safety.md), for comparison:
 #   bash scripts/tfnmpc.sh run --params config/no_path_plan.yaml
 /**:
   ros__parameters:

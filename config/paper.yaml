@@ -2,7 +2,7 @@
 # no clearance floor, no path plan, solved by IPOPT (the reference solver). Use it as an extra params file to reproduce the paper:
 #   bash scripts/tfnmpc.sh run --params config/paper.yaml
 #   bash scripts/tfnmpc.sh mission --params-file config/paper.yaml
-# The defaults (core/params.py) are the terrain-safe design instead; see README "Terrain safety".
+# The defaults (tfnmpc_ros/core/params/) are the terrain-safe design instead; see docs/terrain-safety.md.
 /**:
   ros__parameters:
     guidance:

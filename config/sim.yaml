@@ -1,5 +1,5 @@
 # sim node settings. mode: realtime (wall clock) or accelerated (publishes /clock, lockstep with the
-# guidance; run every node with use_sim_time:=true). Integrator settings are sim.* (core/params.py).
+# guidance; run every node with use_sim_time:=true). Integrator settings are sim.* (tfnmpc_ros/core/params/).
 sim:
   ros__parameters:
     node:

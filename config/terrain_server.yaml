@@ -1,4 +1,4 @@
-# terrain_server node settings. Terrain fit settings are terrain.* (defaults in core/params.py), e.g.
+# terrain_server node settings. Terrain fit settings are terrain.* (defaults in tfnmpc_ros/core/params/), e.g.
 #   terrain:
 #     waypoints: [-84.2550, 36.5640, -84.2250, 36.5640]   # lon, lat pairs, floats
 terrain_server:

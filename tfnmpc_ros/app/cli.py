@@ -327,7 +327,7 @@ PASS_THROUGH = {
     "campaign": ("tfnmpc_ros.app.campaign.runner", "paths x seeds x settings from a campaign YAML (or random paths x "
                  "designs), local or on Dask: Parquet, CSV, summary, plots"),
     "truth-table": ("tfnmpc_ros.app.truth_table", "both designs x (paper, exact) constraints x (point mass, truth, "
-                    "truth in wind) on the default and ridge paths, in parallel: README table + figures"),
+                    "truth in wind) on the default and ridge paths, in parallel: the results table (docs/truth-model.md) + figures"),
     "report": ("tfnmpc_ros.bag.report", "figures and metrics from a bag"),
     "replay-check": ("tfnmpc_ros.bag.replay_check", "re-run a bag's states through a fresh guidance"),
     "play": ("tfnmpc_ros.bag.player", "republish a bag on live topics with its timing"),

@@ -41,7 +41,7 @@ PROCESSES = [
 SIGINT_WAIT_S = 5.0
 SIGTERM_WAIT_S = 3.0
 # The guidance subscribes after building its solver: on the first use of a problem shape that includes
-# compiling its C code (10-25 s on 2 cores, README "Solver back-ends"), later runs load it in ms.
+# compiling its C code (tens of seconds, docs/design-and-equations.md "Solver back-ends"), later runs load it in ms.
 MATCH_TIMEOUT_S = 60.0
 
 

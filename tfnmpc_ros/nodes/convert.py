@@ -4,13 +4,15 @@ Frames: `tfnmpc_path` is the path frame (x = downrange p_x along the horizontal 
 z = altitude h; metres, REP 103, z up). `base_link` is the vehicle; it holds attitude (the point-mass
 model has none), so base_link is aligned with tfnmpc_path and velocities are the same in both.
 
-Topics (published reliable; the guidance subscribes /tfnmpc/state best effort, see STATE_SUB_QOS):
+Topics (reliable unless marked best effort; the guidance subscribes /tfnmpc/state best effort, see
+STATE_SUB_QOS, which matches reliable and best-effort publishers alike):
   /tfnmpc/state           nav_msgs/Odometry           volatile depth 10   sim -> guidance
-  /tfnmpc/odometry        nav_msgs/Odometry           sensor data (best effort, depth 5): the vehicle in
-      the map frame (REP 105, ENU about terrain_server's node.map_origin); guidance node.state_input = map
       pose.position.x = p_x, .z = h (m); orientation identity;
       twist.linear.x = V_T cos(gamma), .z = V_T sin(gamma) (m/s); stamp = sim time of the state
       (truth model: V_T and gamma are air-relative, so in wind this is the air-relative velocity)
+  /tfnmpc/odometry        nav_msgs/Odometry           best effort (sensor data), volatile depth 5: the
+      vehicle in the map frame (REP 105, ENU about terrain_server's node.map_origin); guidance
+      node.state_input = map
   /tfnmpc/command         geometry_msgs/WrenchStamped volatile depth 10   guidance -> sim
       frame tfnmpc_velocity: force.x = u1 along the velocity, .z = u2 normal to it (N); stamp = stamp of
       the state it was computed from

@@ -18,7 +18,7 @@ it as stale. So in accelerated mode every command comes from the state at exactl
 core closed loop. Until a state and a terrain model are present nothing is published except a
 throttled warning and a WARN diagnostic naming what is missing.
 
-Faults (README "Faults"): a failed or non-finite solve is never published; the node flies the last
+Faults (docs/faults.md): a failed or non-finite solve is never published; the node flies the last
 good plan while it lasts (core fallback.plan_input), then the safe command (core fallback.safe_command),
 and cold starts the next solve. No state for node.max_state_age_s: the safe command from the last state
 predicted forward with the commands sent since, ERROR diagnostic. Bad states and out-of-order,

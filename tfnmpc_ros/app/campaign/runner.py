@@ -428,7 +428,7 @@ def main(argv=None) -> int:
     from ...core.terrain.profile import TerrainError
 
     ap = argparse.ArgumentParser(prog="tfnmpc campaign", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--campaign", metavar="FILE.yaml", help="campaign file (schema: tfnmpc_ros/campaign_spec.py)")
+    ap.add_argument("--campaign", metavar="FILE.yaml", help="campaign file (schema: tfnmpc_ros/app/campaign/spec.py)")
     ap.add_argument("--params", action="append", default=[], metavar="FILE",
                     help="params files (repeatable; after the campaign file's own)")
     ap.add_argument("--paths", type=int, help="without --campaign: number of random paths K (default 100)")

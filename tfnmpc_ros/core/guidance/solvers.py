@@ -1,4 +1,4 @@
-"""NLP solver back-ends for the guidance OCP: one call, three solvers (issue 9).
+"""NLP solver back-ends for the guidance OCP: one call, three solvers.
 
 The OCP module builds a generic NLP once,
 

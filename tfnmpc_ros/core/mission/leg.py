@@ -1,4 +1,4 @@
-"""A vehicle state in a local ENU map frame (REP 105) projected onto a survey leg (issue 11).
+"""A vehicle state in a local ENU map frame (REP 105) projected onto a survey leg.
 
 The guidance is longitudinal: it needs [p_x, h, V_T, gamma] along the path it flies. An autopilot
 reports position and velocity in a local map frame instead (nav_msgs/Odometry, x east, y north, z up,

@@ -1,4 +1,4 @@
-"""Survey of an area: its description, validation, and the lawnmower legs over it (issue 11).
+"""Survey of an area: its description, validation, and the lawnmower legs over it.
 
 Math names (all horizontal, metres, in the local ENU frame of the DEM about the area's centre,
 dem.LocalFrame):

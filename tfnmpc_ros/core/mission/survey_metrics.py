@@ -1,4 +1,4 @@
-"""Metrics of a flown survey (issue 11): per leg, over the surveyed stretches, and of the turns.
+"""Metrics of a flown survey: per leg, over the surveyed stretches, and of the turns.
 
 Inputs are plain arrays at the guidance ticks (as core/mission/metrics.py), one `LegTrack` per leg, so a
 survey flown through the ROS nodes and one flown in process are measured alike.

@@ -131,7 +131,7 @@ class GuidanceParams:
         63,
         'cosine-coefficient slots of the NLP minus one (fits up to this order n)',
         lo=0, hi=1000)
-    # core/guidance/solvers.py. sqp's C code is compiled on first use and cached (README "Solver back-ends").
+    # core/guidance/solvers.py. sqp's C code is compiled on first use and cached (docs/design-and-equations.md).
     solver: str = param("sqp", 'NLP solver: sqp (converged SQP on compiled C code), rti (one SQP '
                         'iteration per tick, converged safe start) or ipopt (the reference)')
     tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0)
@@ -173,7 +173,7 @@ class GuidanceParams:
         if self.solver not in self.SOLVERS:
             raise ConfigError(f"guidance.solver must be one of {self.SOLVERS}, got {self.solver!r}")
         if self.input_constraints == "exact" and self.solver != "ipopt":
-            # measured: sqpmethod + qrqp do not converge on the nonlinear thrust rows (README)
+            # measured: sqpmethod + qrqp do not converge on the nonlinear thrust rows (docs/truth-model.md)
             raise ConfigError(f"guidance.input_constraints = exact needs guidance.solver = ipopt, got "
                               f"{self.solver!r} (config/exact_constraints.yaml sets both)")
         if self.input_constraints not in self.INPUT_CONSTRAINTS:

@@ -65,7 +65,7 @@ class AeroParams:
     thrust line through the CG, an assumption): with these derivatives the elevator's own lift
     (C_Lde / C_mde = 0.72 c) would cancel l_F / (0.72 c) of every change of T_F, 80 % at l_F = 0.25 m.
     Derivatives: the Aerosonde small UAV of Beard & McLain, "Small Unmanned Aircraft" (2012), App. E;
-    geometry scaled from it to m = 18.7 kg at the same wing loading (see README "Truth model"). The
+    geometry scaled from it to m = 18.7 kg at the same wing loading (see docs/truth-model.md). The
     trim angle of attack, trim elevator and C_D0 follow from Table 1 (D_bar, L_bar at V_bar).
     """
 

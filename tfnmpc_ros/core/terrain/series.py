@@ -18,7 +18,7 @@ def cosine_series(p_hat, c, cos=np.cos):
     x = cos(pi p_hat), summed by Clenshaw's recurrence b_k = c_k + 2 x b_{k+1} - b_{k+2},
     h_t = c_0 + x b_1 - b_2, which is backward stable for |x| <= 1. In a CasADi graph this is one cos
     and about 3n multiply-adds per evaluation (derivatives: one sin) instead of n + 1 cosines: the
-    NLP functions and their derivatives are several times cheaper and compile much faster (issue 9).
+    NLP functions and their derivatives are several times cheaper and compile much faster.
     Agrees with the direct sum to round-off (a few ulp of sum |c_k|; test_terrain.py).
     """
     # eq (10)

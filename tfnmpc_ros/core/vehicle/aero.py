@@ -240,7 +240,7 @@ def steady_flight_path_range(af: Airframe, V_T: float, theta_hold: float | None 
     limits allow at airspeed V_T with the attitude held; None if there is none within +-span rad.
 
     With theta held, alpha = theta_hold - gamma, so the lift falls as gamma rises: this interval is
-    the flight-path authority a constant attitude leaves (README "Truth model").
+    the flight-path authority a constant attitude leaves (docs/truth-model.md).
     """
     from scipy.optimize import brentq
 
