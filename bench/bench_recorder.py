@@ -31,6 +31,7 @@ from doc_table import write_markdown  # noqa: E402
 from tfnmpc_ros.bag.recorder import Recorder  # noqa: E402
 
 NOMINAL_HZ = 140.0  # the mission's messages per second of flight (docstring)
+WARM_UP = 10        # messages sent and received before the timed burst
 
 
 def make(kind, i):
@@ -51,17 +52,29 @@ def make(kind, i):
     return m
 
 
-def burst(pub, msgs, received) -> tuple[float, float]:
-    """Publish `msgs` back to back; (publish time, time until `received()` has them all)."""
+def burst(pub, msgs, received) -> tuple[float, float, int]:
+    """Publish `msgs` back to back; (publish time, time until `received()` has them all, how many arrived).
+
+    A few warm-up messages go first and must all arrive before the clock starts: the publisher seeing
+    a subscription does not mean the subscriber has matched the publisher yet, and messages sent in
+    between reach it only through slow reliable repair, which would measure discovery, not throughput.
+    """
     while pub.get_subscription_count() == 0:
         time.sleep(0.01)
+    warm, n0 = msgs[:WARM_UP], received()
+    t0 = time.perf_counter()
+    for m in warm:
+        pub.publish(m)
+    while received() < n0 + len(warm) and time.perf_counter() - t0 < 60:
+        time.sleep(0.005)
+    n1 = received()
     t0 = time.perf_counter()
     for m in msgs:
         pub.publish(m)
     t_pub = time.perf_counter() - t0
-    while received() < len(msgs) and time.perf_counter() - t0 < 120:
+    while received() - n1 < len(msgs) and time.perf_counter() - t0 < 120:
         time.sleep(0.005)
-    return t_pub, time.perf_counter() - t0
+    return t_pub, time.perf_counter() - t0, received() - n1
 
 
 def bench_type(ctx, kind: str, count: int) -> dict:
@@ -85,15 +98,14 @@ def bench_type(ctx, kind: str, count: int) -> dict:
     ex.add_node(rec)
     thread = threading.Thread(target=ex.spin, daemon=True)
     thread.start()
-    _, t_base = burst(base_pub, msgs, lambda: got[0])
-    t_pub, t_rec = burst(pub, msgs, lambda: rec.counts().get(f"/bench_{kind}", 0))
-    n = rec.counts()[f"/bench_{kind}"]
+    _, t_base, n_base = burst(base_pub, msgs, lambda: got[0])
+    t_pub, t_rec, n = burst(pub, msgs, lambda: rec.counts().get(f"/bench_{kind}", 0))
     ex.shutdown()
     thread.join()
     rec.close()
-    r = {"type": kind, "count": count, "baseline_received": got[0], "baseline_rate": got[0] / t_base,
+    r = {"type": kind, "count": count, "baseline_received": n_base, "baseline_rate": n_base / t_base,
          "recorded": n, "recorder_rate": n / t_rec, "publish_s": t_pub, "file_mb": out.stat().st_size / 1e6}
-    print(f"{kind}: baseline (plain raw subscription, counting only): {got[0]} in {t_base:.2f} s -> "
+    print(f"{kind}: baseline (plain raw subscription, counting only): {n_base} in {t_base:.2f} s -> "
           f"{r['baseline_rate']:.0f} msg/s")
     print(f"{kind}: recorder: published {count} in {t_pub:.2f} s; recorded {n} after {t_rec:.2f} s -> "
           f"{r['recorder_rate']:.0f} msg/s; file {r['file_mb']:.2f} MB")
@@ -115,7 +127,7 @@ def main():
     rclpy.init(context=ctx)
     results = [bench_type(ctx, kind, args.count) for kind in args.types.split(",") if kind]
     rclpy.shutdown(context=ctx)
-    lines = ["| message type | burst | baseline msg/s (counting subscription) | recorder msg/s | recorded | "
+    lines = ["| message type | burst | baseline msg/s (counting subscription) | recorder msg/s | recorded (of the burst) | "
              "recorder ÷ baseline | × the mission's load |", "|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['type']} | {r['count']} | {r['baseline_rate']:.0f} | {r['recorder_rate']:.0f} | "
