@@ -1,4 +1,4 @@
-"""core/mission/leg.py: a map-frame (ENU) state projected onto a survey leg (issue 11)."""
+"""core/mission/leg.py: a map-frame (ENU) state projected onto a survey leg."""
 
 import math
 

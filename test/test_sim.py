@@ -79,7 +79,7 @@ def test_closed_loop_on_steep_dem_path_holds_every_bound():
     m = metrics_for_run(log, fit, cfg)
     assert m["reached_end"] and m["solver_failures"] == 0
     assert m["steps_below_h_min"] == 0 and m["floor_slack_max_m"] <= 1e-6
-    # The terrain-safe design's targets on this path (issue 7): within 6 % of the whole-path optimum
+    # The terrain-safe design's targets on this path: within 6 % of the whole-path optimum
     # (RMS 3.02 m, max 11.0 m) and never closer than h_min - 0.5 m to the true DEM.
     assert m["altitude_error_rms_m"] <= 3.2 and m["altitude_error_max_m"] <= 11.5
     assert m["min_clearance_m"] >= cfg.guidance.min_clearance_m - 0.5

@@ -1,4 +1,4 @@
-"""Solver back-ends of core/guidance/solvers.py (issue 9) on the stand-in terrain-safe NLP and today's OCP NLP.
+"""Solver back-ends of core/guidance/solvers.py on the stand-in terrain-safe NLP and today's OCP NLP.
 
 Not timed. Problems use few terrain slots so the C code compiles in about a second; the cache
 directory is per test session (tmp), so the user's cache is never touched.

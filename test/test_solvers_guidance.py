@@ -1,4 +1,4 @@
-"""The solver back-ends (issue 9) inside the guidance as it flies: the default terrain-safe OCP (floor,
+"""The solver back-ends inside the guidance as it flies: the default terrain-safe OCP (floor,
 path plan, 64 terrain slots) on the default path and config/ridge_path.yaml. Not timed.
 
 The compiled library of the default OCP is built once per cache directory (about 10-30 s on a

@@ -1,4 +1,4 @@
-"""core/mission/survey.py: survey description, validation errors and lawnmower legs (issue 11)."""
+"""core/mission/survey.py: survey description, validation errors and lawnmower legs."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""core/mission/survey_metrics.py: surveyed-stretch shares, turn clearance, failure reasons (issue 11)."""
+"""core/mission/survey_metrics.py: surveyed-stretch shares, turn clearance, failure reasons."""
 
 import math
 

@@ -1,5 +1,5 @@
 """`tfnmpc survey` end to end: 6 legs over the bundled DEM through the ROS nodes as separate processes,
-accelerated, the guidance on map-frame odometry through the adapter (issue 11)."""
+accelerated, the guidance on map-frame odometry through the adapter."""
 
 import json
 import os

@@ -1,5 +1,5 @@
 """Map-frame odometry through the adapter (guidance node.state_input = map) and survey legs in the sim
-(node.map_odometry, node.legs), in one executor (issue 11)."""
+(node.map_odometry, node.legs), in one executor."""
 
 import math
 
