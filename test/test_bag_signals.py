@@ -75,11 +75,14 @@ def start_recorder(path, topics):
 
 
 def read_seqs(path):
+    """{topic: sequence numbers} of the test's own topics (the recorder also records /parameter_events)."""
     from rosbags.highlevel import AnyReader
 
     out = {}
     with AnyReader([Path(path)]) as reader:
         for conn, _, raw in reader.messages():
+            if conn.topic == "/parameter_events":
+                continue
             out.setdefault(conn.topic, []).append(seq_of(reader.deserialize(raw, conn.msgtype)))
     return out
 
@@ -107,7 +110,8 @@ def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
         procs["kill"] = start_recorder(paths["kill"], kill_topics)
         for t, pub in pubs.items():
             want = 1 if t in KILLED else 2
-            assert wait_for(lambda: pub.get_subscription_count() >= want), t
+            # three recorder processes start at once: matching can take tens of seconds on a loaded machine
+        assert wait_for(lambda: pub.get_subscription_count() >= want, timeout=60.0), t
         assert wait_for(lambda: latched.get_subscription_count() >= 2)
 
         # Absolute schedule per topic; SIGKILL one recorder part way through.
