@@ -125,9 +125,9 @@ def test_guidance_flies_the_solve_the_plan_or_the_safe_command_whatever_the_solv
     lo, hi = input_bounds(ocp.vehicle)
     if sol.success:
         # The shooting defect of the first interval is a constraint of the NLP: it holds to the SQP's
-        # primal tolerance tol_pr (1e-6; IPOPT's cold starts are tighter). Measured: 7e-9 at worst in a
-        # targeted 10 000-case run (target() steers hypothesis towards larger defects), 4e-12 in 300
-        # uniformly drawn states.
+        # primal tolerance tol_pr (1e-6; IPOPT's cold starts are tighter). Measured in targeted 10 000-case
+        # runs (target() steers hypothesis towards larger defects): 7e-12 m at worst in one, up to 5e-8 in
+        # another (warm starts depend on the order of the cases); 4e-12 in 300 uniformly drawn states.
         defect = float(np.max(np.abs(f_d(sol.X[0], sol.u0, ocp.vehicle, sol.t[1] - sol.t[0]) - sol.X[1])))
         target(defect, label="shooting defect of X_1")
         assert defect <= SolverOptions().sqp_tolerance, (defect, sol.status)
