@@ -281,7 +281,7 @@ def test_attitude_hold_through_default_mission(paper_mission_on_truth):
     assert excess.max() > 15.0, excess.max()  # measured 33.7 N above a limit
     # So a rotor sits on a limit for most of the mission. Measured 0.834 of the 1127 ticks (940), in 5
     # stretches; the tolerance lets each of the 10 stretch ends move by 3 ticks (0.027).
-    from tfnmpc_ros.app.cli import truth_metrics
+    from tfnmpc_ros.core.mission.metrics import truth_metrics
 
     saturated = truth_metrics(log, cfg)["thrust_saturated_fraction"]
     assert saturated == pytest.approx(0.834, abs=0.027), saturated
