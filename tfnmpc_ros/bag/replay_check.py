@@ -14,7 +14,13 @@ machine of core/guidance/fallback.py, tick by tick as the node ran them:
     replay flies the fallback's previous plan or safe command and cold starts the next solve, as the node
     did. A failure the replayed solver does not reproduce (an injected fault, a solver time limit on a
     slower machine) is followed and counted (`followed_failures`); a replayed solve that fails where the
-    node's did not shows as a mode difference (`mode_mismatches`) and fails the check;
+    node's did not shows as a mode difference (`mode_mismatches`) and fails the check. A solve the node
+    cut off at its tick budget (mode shifted) is followed as a budget cut (the shifted previous solution,
+    warm start kept); the replay solves without a time limit, so the warm start after it is the replay's
+    converged solve, not the node's cut iterate, and the next commands agree only to the solver
+    tolerance;
+  - a tick the node solved before its background path plan was ready (diagnostic plan_in_force = 0) is
+    solved without the plan here too;
   - in-flight parameter sets of the guidance (its /parameter_events, recorded by default) take over at the
     tick its diagnostics name (`parameter_set`, the number of the set in force) with a new OCP and, when
     the plan depends on them, a new plan. A set in force that the bag lacks makes the replay incomplete
@@ -94,7 +100,7 @@ class ReplayResult:
                          f"{self.recorded_u[k].tolist()}, replayed {self.replayed_u[k].tolist()}")
             first = int(np.argmax(self.abs_diffs_n > 0))
             lines.append(f"  first difference at command {first} (stamp {self.stamps_ns[first] * 1e-9:.3f} s)")
-        fallback = {m: self.replayed_modes.count(m) for m in ("plan", "safe") if m in self.replayed_modes}
+        fallback = {m: self.replayed_modes.count(m) for m in ("plan", "shifted", "safe") if m in self.replayed_modes}
         if fallback:
             lines.append("  fallback commands: " + ", ".join(f"{n} {m}" for m, n in fallback.items()))
         if self.followed_failures:
@@ -231,13 +237,18 @@ class _Replay:
         self.session.take_over(self.session.build(guidance), guidance)
         self.in_force = number
 
-    def tick(self, x, stamp: int, recorded_mode: str):
-        """One solve tick: the node's solve, its verdict (a recorded failure is followed), the fallback."""
+    def tick(self, x, stamp: int, recorded_mode: str, plan_in_force: int = -1):
+        """One solve tick: the node's solve, its verdict (a recorded failure or budget cut is followed),
+        the fallback. plan_in_force 0: the node solved this tick without its path plan."""
         s, loop = self.session, self.loop
         loop.state, loop.state_ns = np.asarray(x, dtype=float), int(stamp)
-        result = loop.solve(s.solve)
+        result = loop.solve(lambda x_: s.solve(x_, use_plan=plan_in_force != 0))
         if result.why is not None:
             self.failures += 1
+        elif recorded_mode == "shifted":
+            self.followed += 1
+            result = dataclasses.replace(result, why="the node's solve was cut off by its tick budget here "
+                                                     "(recorded)", budget_cut=True)
         elif recorded_mode in ("plan", "safe"):
             self.followed += 1
             result = dataclasses.replace(result, why="the node's solve failed here (recorded)")
@@ -254,12 +265,13 @@ def replay_run(run, config, reset_on_new_terrain: bool = True, apply_parameter_s
     K = len(run.u)
     modes_rec = run.modes if run.modes is not None else [""] * K
     sets_rec = run.parameter_sets if run.parameter_sets is not None else np.full(K, -1)
+    planned_rec = run.plan_in_force if run.plan_in_force is not None else np.full(K, -1)
     replayed = np.empty((K, 2))
     modes = []
     for k in range(K):
         replay.terrain(run.terrain_models[run.model_index[k]])
         replay.parameters(int(sets_rec[k]))
-        d = replay.tick(run.x[k], run.stamps_ns[k], modes_rec[k])
+        d = replay.tick(run.x[k], run.stamps_ns[k], modes_rec[k], int(planned_rec[k]))
         replayed[k] = d.u
         modes.append(d.mode)
     diffs = _abs_diff(replayed, run.u)

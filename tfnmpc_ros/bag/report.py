@@ -120,7 +120,8 @@ class RunData:
     floor_slack_m: np.ndarray | None = None  # (K,) largest floor slack of each solve (NaN if not recorded)
     num_states: int = 0              # /tfnmpc/state messages in the bag
     survey_legs: int = 0             # a survey's leg count (the sim's node.legs), 0 for one path
-    modes: list | None = None        # (K,) the guidance's mode per command (nmpc / plan / safe; "" unknown)
+    modes: list | None = None        # (K,) the guidance's mode per command (nmpc / plan / shifted / safe; "" unknown)
+    plan_in_force: np.ndarray | None = None  # (K,) 1/0: the tick's solve used the path plan, -1 unknown
     parameter_sets: np.ndarray | None = None  # (K,) number of the in-flight parameter set in force, -1 unknown
     guidance_node: str | None = None  # the guidance node's name from its diagnostics (None: not recorded)
     parameter_events: list = field(default_factory=list)  # ParameterEventMsg in receive order
@@ -156,7 +157,7 @@ class RunData:
         e = int(past[0])
         cut = {name: getattr(self, name)[:e] for name in
                ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
-        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets"):
+        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force"):
             cut[name] = None if getattr(self, name) is None else getattr(self, name)[:e]
         return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
                                    model_index=self.model_index[: e + 1], has_final_state=True, **cut)
@@ -322,7 +323,7 @@ def load_run(bag_path) -> RunData:
                 survey_legs = _diag_int(values, "legs")
 
     stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
-    modes, sets = [], []
+    modes, sets, planned = [], [], []
     missing = 0
     for log_ns, msg in command_msgs:
         u, stamp = cv.wrench_to_vector(msg)
@@ -344,6 +345,7 @@ def load_run(bag_path) -> RunData:
         slacks.append(_diag_float(dv, "floor_slack_max_m"))
         modes.append(dv.get("mode", ""))
         sets.append(_diag_int(dv, "parameter_set"))
+        planned.append(_diag_int(dv, "plan_in_force"))
     if not stamps:
         raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
                        f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
@@ -381,6 +383,7 @@ def load_run(bag_path) -> RunData:
                   solve_counts=np.array(counts, dtype=int), floor_slack_m=np.array(slacks, dtype=float),
                   warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
                   parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
+                  plan_in_force=np.array(planned, dtype=int),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
@@ -421,15 +424,15 @@ def check_terrain(run: RunData, fit, config) -> list[str]:
 
 def run_metrics(run: RunData, config, h_dem) -> dict:
     """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
-    from ..core.mission.metrics import compute_metrics, constrained_inputs
+    from ..core.mission.metrics import compute_metrics, constrained_inputs, status_counts
 
     u, u_lo, u_hi = constrained_inputs(config, run.x, run.u)
     m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], u, reference_along(run), h_dem,
                         run.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
                         clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
-                        else np.nan_to_num(run.floor_slack_m))
-    m["solver_failures"] = int(np.sum(~run.success))
+                        else np.nan_to_num(run.floor_slack_m), modes=run.modes)
+    m.update(status_counts(run.success, run.status))
     m["reached_end"] = bool(run.reached_end) if run.reached_end is not None else \
         bool(run.x[-1, 0] >= run.terrain_models[run.model_index[-1]].length_m)
     m["flight_time_s"] = float(run.t_s[-1])

@@ -16,7 +16,16 @@ Lockstep determinism: if the latest state is older than t_k the solve is deferre
 stamped >= t_k arrives; once the clock passes t_k + dt/2 it solves with the latest state and counts
 it as stale. So in accelerated mode every command comes from the state at exactly t_k, as in the
 core closed loop. Until a state and a terrain model are present nothing is published except a
-throttled warning and a WARN diagnostic naming what is missing.
+throttled warning and a WARN diagnostic naming what is missing. The tick timer is re-armed after
+every call for the next instant the tick loop can decide something (core/guidance/tick.py
+`next_wake`: the next tick, the end of the wait for a state, the instant the held state grows older
+than node.max_state_age_s), so the decisions depend on the clock alone, never on the phase of a timer.
+
+Bounded ticks (node.enforce_budget; by default on the wall clock, not on sim time, where the lockstep
+sim waits for each command and a run stays reproducible): each solve stops at guidance.tick_budget_s
+(a cut solve flies the previous solution shifted in time, mode "shifted", WARN; then the safe
+command), and the path plan of a new path is solved in the background: until it is ready the guidance
+flies without it (the terminal cost off; `plan_in_force` in the diagnostics).
 
 Faults (README "Faults"): a failed or non-finite solve is never published; the node flies the last
 good plan while it lasts, then the safe command, and cold starts the next solve (the fallback state
@@ -50,7 +59,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.guidance.fallback import NMPC, PLAN
+from ..core.guidance.fallback import NMPC, PLAN, SHIFTED
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import TickCounters, TickLoop
 from ..core.params import ConfigError, param
@@ -62,6 +71,7 @@ from .common import add_dynamic_callback, declare_node_parameters, load_node_con
 NAME = "guidance"
 DIAG_NAME = "tfnmpc/guidance"
 RELIABILITIES = ("best_effort", "reliable")
+BUDGET_MODES = ("auto", "always", "never")
 STATE_INPUTS = ("path", "map")
 # Applied in flight (a new solver is built in the background and swapped in at a tick).
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
@@ -98,6 +108,11 @@ class GuidanceNodeSettings:
         'map input: a state farther than this (m) across the path is rejected (not on this path, e.g. '
         'turning to the next leg)', 0.0, 100000.0)
     reset_on_new_terrain: bool = param(True, "cold start the solver after a different terrain model")
+    enforce_budget: str = param(
+        'auto',
+        'bounded ticks: each solve stops at guidance.tick_budget_s (wall time) and a new path plan is solved '
+        'in the background: auto = on the wall clock only (on sim time the lockstep sim waits for each '
+        'command, so a run stays reproducible), always, never')
     diagnostics_period_s: float = param(1.0, "period of the waiting diagnostic (wall s)", 0.01, 3600.0)
     history_length: int = param(
         6000,
@@ -116,6 +131,8 @@ class GuidanceNodeSettings:
                               f"got {self.state_reliability!r}")
         if self.history_length < 1:
             raise ConfigError(f"node.history_length must be >= 1, got {self.history_length}")
+        if self.enforce_budget not in BUDGET_MODES:
+            raise ConfigError(f"node.enforce_budget must be one of {BUDGET_MODES}, got {self.enforce_budget!r}")
         if self.state_input not in STATE_INPUTS:
             raise ConfigError(f"node.state_input must be one of {STATE_INPUTS}, got {self.state_input!r}")
         if not (math.isfinite(self.max_cross_track_m) and self.max_cross_track_m > 0):
@@ -161,7 +178,8 @@ class Guidance(Node):
             self.state_sub = self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state,
                                                       cv.STATE_SUB_QOS if best_effort else cv.STREAM_QOS)
         self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
-        self.create_timer(config.guidance.step_s, self._try_solve)
+        # Re-armed after every call for the next decision (tick loop next_wake); the first at one period.
+        self.tick_timer = self.create_timer(config.guidance.step_s, self._try_solve)
         # A /clock step wakes the deferred-solve check between ticks (the work runs in the executor).
         self._wake = self.create_guard_condition(self._try_solve)
         self._jump = self.get_clock().create_jump_callback(
@@ -175,6 +193,18 @@ class Guidance(Node):
 
     def _now(self) -> int:
         return self.get_clock().now().nanoseconds
+
+    def bounded(self) -> bool:
+        """Whether ticks are bounded now (node.enforce_budget; auto: on the wall clock)."""
+        mode = self.settings.enforce_budget
+        return mode == "always" or (mode == "auto" and not self.get_clock().ros_time_is_active)
+
+    def _arm(self) -> None:
+        """The tick timer fires next at the tick loop's next decision (never later than one period)."""
+        now = self._now()
+        wait = min(max(self.loop.next_wake(now) - now, 100_000), self.loop.dt_ns)
+        self.tick_timer.timer_period_ns = wait
+        self.tick_timer.reset()
 
     # --- parameters ----------------------------------------------------------------------------
     def _on_set(self, config, changed: dict) -> str | None:
@@ -197,6 +227,7 @@ class Guidance(Node):
     def _swap_ocp(self) -> None:
         ocp, guidance, self.parameter_set = self._pending_ocp
         self._pending_ocp = None
+        self.session.background_plan = self.bounded()
         self.session.take_over(ocp, guidance)
         self.get_logger().info(f"new guidance parameters in force (update {self.parameter_updates}), cold start")
 
@@ -269,6 +300,7 @@ class Guidance(Node):
             self.get_logger().error(f"ignoring invalid terrain model: {exc}")
             return
         reset = self.settings.reset_on_new_terrain
+        self.session.background_plan = self.bounded()
         changed = self.session.set_terrain(model, h_c, floor, reset)
         if changed and reset:
             self.loop.fallback.forget()  # a plan over the old terrain must not outlive it
@@ -310,6 +342,12 @@ class Guidance(Node):
         return out
 
     def _try_solve(self) -> None:
+        try:
+            self._decide()
+        finally:
+            self._arm()
+
+    def _decide(self) -> None:
         now = self._now()
         if self._clock_event is not None:
             why, self._clock_event = self._clock_event, None
@@ -334,17 +372,30 @@ class Guidance(Node):
         if self._pending_ocp is not None:
             self._swap_ocp()
         s, loop = self.session, self.loop
+        s.poll()  # a path plan finished in the background comes into force at a tick
+        budget = self.config.guidance.tick_budget_s if self.bounded() else None
         warm, stamp = s.warm, loop.state_ns
-        result = loop.solve(lambda x: s.solve(x, self.solve_fn))
+        result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget))
         d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
         s.after(d)
         values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
+        values.update(plan_in_force=int(s.plan_in_force), tick_budget_ms=budget * 1e3 if budget else 0.0)
         self._publish(d.u, stamp, d.mode)
         if d.mode == NMPC:
             sol = self.last_solution = result.sol
             self._publish_prediction(sol, stamp)
             message = sol.status if not tick.stale else f"{sol.status} (stale state, {tick.state_age_s:.3f} s old)"
             self._diag(cv.OK if not tick.stale else cv.WARN, message, self._counters(values))
+            return
+        if d.budget_cut:
+            # Not a failure: the solve ran out of time; its iterate is the next solve's warm start.
+            cut = f"solve cut off at the tick budget ({budget * 1e3:.0f} ms, {result.sol.iterations} iterations)"
+            self.get_logger().warning(f"{cut}; budget cuts: {self.budget_cuts}", throttle_duration_sec=2.0)
+            if d.mode == SHIFTED:
+                self._diag(cv.WARN, f"{cut}; flying the previous solution shifted in time "
+                                    f"({d.plan_age_s:.2f} s old)", self._counters(values))
+            else:
+                self._report_safe(d, stamp, f"{cut}; no previous solution left", values)
             return
         # Failed: never flown (the fallback flies the last good plan, then the safe command; cold start next).
         self.get_logger().error(f"solve failed ({d.reason}); not flown (failures: {self.failures})",
@@ -439,8 +490,8 @@ def _forward(path: str, names) -> None:
 
 _forward("loop", ("state",))
 _forward("loop.counters", TickCounters.NAMES)
-_forward("session", ("terrain", "clearance_m", "floor", "floor_fn", "path_plan", "ocp", "config",
-                     "parameter_updates", "warm"))
+_forward("session", ("terrain", "clearance_m", "floor", "floor_fn", "path_plan", "plan_pending", "plan_in_force",
+                     "ocp", "config", "parameter_updates", "warm"))
 
 
 def main(argv=None) -> int:

@@ -22,22 +22,32 @@ The state machine (`Fallback`): one object per guidance holds the last good solu
 its state; `Fallback.tick` is called once per command period and decides what is flown. The ROS-free
 closed loop (core/mission/closed_loop.py), the guidance node (nodes/guidance.py) and the replay check
 (bag/replay_check.py) all fly through it. Its input is the tick time t, the state x, and either the
-solve result (`Solved(sol, why)`, why = usable_solution(sol) or why the result must not be flown) or
-`NotSolved(why)` when no solve was made (no fresh state: x is then the held state predicted forward).
+solve result (`Solved(sol, why, budget_cut)`, why = usable_solution(sol) or why the result must not be
+flown, budget_cut when the solver was stopped at the tick budget, guidance.tick_budget_s:
+solvers.budget_exceeded of its status) or `NotSolved(why)` when no solve was made (no fresh state: x
+is then the held state predicted forward).
 
-  | this tick                 | last good plan at age e = t - t_good | flies            | mode | warm start | plan kept |
-  |---------------------------|--------------------------------------|------------------|------|------------|-----------|
-  | good solve (why is None)  | any                                  | clip(u0)         | nmpc | kept       | this solve, at t |
-  | failed solve              | plan_input(plan, e) is not None      | clip(U_k(e))     | plan | reset      | yes       |
-  | failed solve              | none, or used up                     | safe_command(x)  | safe | reset      | dropped   |
-  | no solve (stale state)    | any                                  | safe_command(x)  | safe | kept       | yes       |
+  | this tick                 | last good plan at age e = t - t_good | flies            | mode    | warm start | plan kept |
+  |---------------------------|--------------------------------------|------------------|---------|------------|-----------|
+  | good solve (why is None)  | any                                  | clip(u0)         | nmpc    | kept       | this solve, at t |
+  | solve cut by the budget   | plan_input(plan, e) is not None      | clip(U_k(e))     | shifted | kept       | yes       |
+  | solve cut by the budget   | none, or used up                     | safe_command(x)  | safe    | kept       | dropped   |
+  | failed solve              | plan_input(plan, e) is not None      | clip(U_k(e))     | plan    | reset      | yes       |
+  | failed solve              | none, or used up                     | safe_command(x)  | safe    | reset      | dropped   |
+  | no solve (stale state)    | any                                  | safe_command(x)  | safe    | kept       | yes       |
 
 So from nmpc a failed solve leads to plan while the previous plan lasts (at most N periods), then to
 safe; any good solve returns to nmpc, and the solve after a failed one starts cold (the OCP's warm start
-is reset: `Decision.reset_warm_start`). `forget()` drops the plan (a new terrain model, a clock reset).
+is reset: `Decision.reset_warm_start`). A solve cut off by the budget did not fail, it ran out of time:
+"shifted" flies the same command as "plan" (the last good solution shifted in time to this tick), but
+it is its own mode so that a guidance short of compute is told apart from a failing one (counted
+apart, WARN on /diagnostics), and the warm start is kept: the cut solve's iterate and multipliers are
+the next solve's start, so a problem that needs more than one budget (a cold start on steep terrain)
+converges over a few ticks instead of starting cold again each tick. `forget()` drops the plan (a new
+terrain model, a clock reset).
 The command flown is the mode's command made exact for the vehicle: projected onto the exact thrust
 limits at the state (`limits.project`, guidance.exact_constraints) when the OCP has them, else clipped
-into the input box (a no-op for all three modes, whose commands are already inside it).
+into the input box (a no-op for all four modes, whose commands are already inside it).
 """
 
 from __future__ import annotations
@@ -214,7 +224,8 @@ def choose_command(sol, why: str | None, plan, plan_age_s: float, x, vehicle: Ve
     sol, why: the solution and usable_solution(sol) (why is not None when it must not be flown);
     plan: the last good solution, computed plan_age_s ago (or None); x: the state of this tick.
     Returns (u, "nmpc") for a good solve, (u, "plan") while the previous plan lasts, else
-    (u, "safe"). u is finite and inside the input bounds in every case.
+    (u, "safe") (a failed solve: `why` is not None; no budget cut). u is finite and inside the input
+    bounds in every case.
     """
     machine = Fallback(vehicle, dt)
     machine.plan, machine.plan_t = plan, -plan_age_s
@@ -222,15 +233,25 @@ def choose_command(sol, why: str | None, plan, plan_age_s: float, x, vehicle: Ve
     return d.u, d.mode
 
 
-NMPC, PLAN, SAFE = "nmpc", "plan", "safe"
+NMPC, PLAN, SHIFTED, SAFE = "nmpc", "plan", "shifted", "safe"
+MODES = (NMPC, PLAN, SHIFTED, SAFE)
 
 
 @dataclass(frozen=True)
 class Solved:
-    """A solve was made: its solution (None when the solver raised) and why it must not be flown (None: fly it)."""
+    """A solve was made: its solution (None when the solver raised), why it must not be flown (None: fly
+    it) and whether it was cut off by the tick budget (then why is not None either)."""
 
     sol: object
     why: str | None
+    budget_cut: bool = False
+
+    @classmethod
+    def of(cls, sol, vehicle: VehicleParams) -> "Solved":
+        """The verdict on `sol`: usable_solution, and a budget cut when its status says so."""
+        from .solvers import budget_exceeded
+
+        return cls(sol, usable_solution(sol, vehicle), budget_exceeded(getattr(sol, "status", "")))
 
 
 @dataclass(frozen=True)
@@ -245,10 +266,11 @@ class Decision:
     """What `Fallback.tick` decided for one tick."""
 
     u: np.ndarray                # (2,) the command flown (N), exact for the vehicle (see the module doc)
-    mode: str                    # NMPC, PLAN or SAFE
+    mode: str                    # NMPC, PLAN, SHIFTED or SAFE
     reset_warm_start: bool       # the OCP must forget its warm start (after a failed solve)
     reason: str | None           # why not the NMPC (the failed solve's or the missing solve's why)
-    plan_age_s: float = 0.0      # age of the plan flown (PLAN mode)
+    plan_age_s: float = 0.0      # age of the plan flown (PLAN and SHIFTED modes)
+    budget_cut: bool = False     # this tick's solve was cut off by the tick budget
     safe: SafeCommand | None = None  # the safe command (SAFE mode)
 
 
@@ -279,14 +301,17 @@ class Fallback:
             self.plan, self.plan_t = result.sol, t
             return self._exact(Decision(clip_to_bounds(result.sol.u0, self.vehicle), NMPC, False, None), x,
                                limits, limit_state)
+        cut = bool(result.budget_cut)
         age = (t - self.plan_t) * self.time_scale if self.plan is not None else 0.0
         u = plan_input(self.plan, age, self.dt) if self.plan is not None else None
         if u is not None:
-            d = Decision(clip_to_bounds(u, self.vehicle), PLAN, True, result.why, plan_age_s=age)
+            d = Decision(clip_to_bounds(u, self.vehicle), SHIFTED if cut else PLAN, not cut, result.why,
+                         plan_age_s=age, budget_cut=cut)
             return self._exact(d, x, limits, limit_state)
         self.plan = None
         cmd = safe_command(x, self.vehicle, floor_fn)
-        return self._exact(Decision(cmd.u, SAFE, True, result.why, safe=cmd), x, limits, limit_state)
+        return self._exact(Decision(cmd.u, SAFE, not cut, result.why, safe=cmd, budget_cut=cut), x, limits,
+                           limit_state)
 
     def _exact(self, d: Decision, x, limits, limit_state) -> Decision:
         if limits is not None:

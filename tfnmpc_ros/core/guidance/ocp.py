@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass
 
 import casadi as ca
@@ -50,7 +51,7 @@ from ..vehicle.exact_limits import limits_for
 from ..vehicle.point_mass import NU, NX, f_d, input_bounds
 from ..params import AeroParams, GuidanceParams, VehicleParams
 from ..terrain.series import cosine_series
-from .solvers import BufferedFunction, make_solver, options_from_guidance
+from .solvers import BufferedFunction, budget_exceeded, make_solver, options_from_guidance
 
 
 class GuidanceError(ValueError):
@@ -385,14 +386,19 @@ class GuidanceOCP:
         return tr.join(U, X, v, s)
 
     def solve(self, x0, terrain, clearance_m: float | None = None, floor=None,
-              min_clearance_m: float | None = None, plan=None) -> GuidanceSolution:
+              min_clearance_m: float | None = None, plan=None, budget_s: float | None = None) -> GuidanceSolution:
         """Solve eq (34) from state x0 over `terrain` (any object with length_m and coefficients).
 
         `floor` is the clearance floor (floor.FloorProfile) of the path; required when the guidance
         was built with guidance.floor_enabled, ignored otherwise. `plan` (plan.PlanProfile) is the
         target of the terminal cost when guidance.plan_enabled; without one (or if its solve failed)
-        that cost is off.
+        that cost is off. `budget_s` (wall s from this call, e.g. guidance.tick_budget_s; None: no
+        time limit) stops the solver at that deadline (solvers.py "Tick budget"): the solution then
+        has a status ending in solvers.BUDGET_EXCEEDED and success False, and its iterate and
+        multipliers stay the warm start of the next solve (the next tick continues from where this
+        one stopped).
         """
+        deadline = None if budget_s is None else time.perf_counter() + budget_s
         h_c = self.guidance.clearance_m if clearance_m is None else clearance_m
         p = self.parameters(x0, float(terrain.length_m), h_c, terrain.coefficients, floor, min_clearance_m,
                             plan)
@@ -401,11 +407,12 @@ class GuidanceOCP:
         guess = self._initial_guess(x0, p)
         # The previous multipliers, unshifted (a one-stage shift puts them at the wrong scale at the
         # fine/coarse junction of the grid; solvers.py), warm start IPOPT and the SQP active set.
-        res = self._backend.solve(guess, p, self._lam_prev[0], self._lam_prev[1])
+        res = self._backend.solve(guess, p, self._lam_prev[0], self._lam_prev[1], deadline)
         w, cost, status, success, iterations, solve_time_s = (
             np.array(res.x, dtype=float), res.f, res.status, res.success, res.iterations, res.time_s)
         lam = (res.lam_x, res.lam_g)
-        self._lam_prev = ((lam[0].copy(), lam[1].copy()) if success and all(np.isfinite(v).all() for v in lam)
+        keep = success or budget_exceeded(status)  # a cut solve's multipliers carry on next tick
+        self._lam_prev = ((lam[0].copy(), lam[1].copy()) if keep and all(np.isfinite(v).all() for v in lam)
                           else (None, None))
         # IPOPT keeps iterates inside bounds up to round-off; make it exact for consumers.
         w = np.clip(w, tr.lbw, tr.ubw)

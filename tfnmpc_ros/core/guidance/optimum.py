@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from .solvers import IpoptSolver, SolverOptions
 
 _BUILT: dict = {}  # (problem key) -> (Transcription, nlpsol): a re-plan of the same path builds nothing
 _BUILT_MAX = 4
+# One solve at a time on a built solver: its buffers are shared (a plan in a guidance's background
+# thread and another in the foreground would overwrite each other's).
+_SOLVE_LOCK = threading.Lock()
 
 
 def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_iterations: int):
@@ -83,8 +87,10 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     X = np.column_stack([p_x, h, np.full(K, config.vehicle.nominal_speed_mps),
                          np.gradient(h, p_x)])
     w0 = tr.join(np.zeros((K, NU)), X, np.zeros(K), np.zeros(K))
-    res = solver.solve(w0, p)
-    U, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
+    with _SOLVE_LOCK:
+        res = solver.solve(w0, p)
+        U, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
+        res = dataclasses.replace(res, x=None, lam_x=None, lam_g=None)
     X_all = np.vstack([x0, Xs])
     reached = np.flatnonzero(X_all[:, 0] >= L)
     end = int(reached[0]) if reached.size else K

@@ -6,14 +6,25 @@ The guidance node (nodes/guidance.py) and the replay check (bag/replay_check.py)
     `reset_on_change` (the node's node.reset_on_new_terrain) and re-plans the path;
   - parameters set in flight take over at a tick (`take_over`) with a new OCP, so a cold start, and
     with a new path plan when they change what the plan depends on (PLAN_INPUTS);
-  - `solve` solves from a state with the terrain model's h_c and floor, the guidance's h_min, the plan;
+  - `solve` solves from a state with the terrain model's h_c and floor, the guidance's h_min, the plan,
+    within a wall-time budget when one is given (guidance.tick_budget_s: ocp.solve's budget_s);
   - `warm` says whether the next solve starts from the previous one (after the fallback's verdict,
     `after`: a failed solve resets the warm start, a flown one keeps it).
+
+Path plan in the background (`background_plan`, the node on the wall clock): the whole-path plan
+(0.2-2 s, more on a loaded machine) is solved on a worker thread, so no tick waits for it. Until it is
+ready the guidance flies without it (the terminal cost off, as without a plan: `plan_in_force` false);
+`poll`, at each tick, puts a finished plan in force. A newer plan request (another terrain model, a
+parameter set) supersedes one still running: its result is dropped. CasADi construction in the worker
+holds ocp.BUILD_LOCK like every other; the plan's solve evaluates built Functions only and releases the
+GIL, so the ticks go on meanwhile. Without `background_plan` the plan is solved where it is asked for
+(the closed loop, the replay check, the node on sim time, where lockstep makes the run reproducible).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 from typing import Callable
 
@@ -35,9 +46,13 @@ def _quiet(_level: str, _text: str) -> None:
 
 
 class GuidanceSession:
-    def __init__(self, config: Config, log: Log | None = None):
+    def __init__(self, config: Config, log: Log | None = None, background_plan: bool = False):
         self.config = config
         self.log = log or _quiet
+        self.background_plan = background_plan
+        self._plan_request = 0            # number of the latest plan asked for
+        self._plan_done = None            # (request, plan or None, log level, text) from the worker
+        self.plan_pending = False         # a background plan is being solved
         self.ocp = self.build(config.guidance)
         self.terrain = None              # core.terrain.profile.TerrainModel in force
         self.clearance_m = config.guidance.clearance_m  # h_c: comes with the terrain model
@@ -90,22 +105,56 @@ class GuidanceSession:
 
     def make_plan(self) -> None:
         """The whole-path plan of the current terrain (core/guidance/plan.py): one plan solve (typically
-        0.2-2 s); without a plan (a failed plan solve) the guidance flies without the terminal cost."""
+        0.2-2 s), here or in the background (module doc); without a plan (a failed plan solve) the
+        guidance flies without the terminal cost."""
         self.path_plan = None
+        self._plan_request += 1
+        self.plan_pending = False
         if not self.config.guidance.plan_enabled or self.missing():
             return
+        args = (self.config, self.terrain, self.floor, self.clearance_m)
+        if not self.background_plan:
+            self._put_in_force(self._solve_plan(*args))
+            return
+        request = self._plan_request
+        self.plan_pending = True
+
+        def work():
+            self._plan_done = (request, *self._solve_plan(*args))
+
+        threading.Thread(target=work, name="guidance_plan", daemon=True).start()
+
+    @staticmethod
+    def _solve_plan(config, terrain, floor, clearance_m) -> tuple:
+        """(plan or None, log level, text) of one plan solve."""
         t0 = time.perf_counter()
         try:
-            plan = path_plan(self.config, self.terrain, self.floor, self.clearance_m)
+            plan = path_plan(config, terrain, floor, clearance_m)
         except Exception as exc:  # noqa: BLE001 - no plan: the guidance flies without the terminal cost
-            self.log("error", f"path plan failed ({type(exc).__name__}: {exc}); flying without it")
-            return
+            return None, "error", f"path plan failed ({type(exc).__name__}: {exc}); flying without it"
         if not plan.success:
-            self.log("warning", f"path plan did not converge ({plan.status}); flying without it")
-        else:
-            self.log("info", f"path plan: {plan.t[-1]:.1f} s over {plan.length_m:.0f} m "
-                             f"in {time.perf_counter() - t0:.2f} s")
+            return plan, "warning", f"path plan did not converge ({plan.status}); flying without it"
+        return plan, "info", (f"path plan: {plan.t[-1]:.1f} s over {plan.length_m:.0f} m "
+                              f"in {time.perf_counter() - t0:.2f} s")
+
+    def _put_in_force(self, done: tuple) -> None:
+        plan, level, text = done
         self.path_plan = plan
+        self.log(level, text)
+
+    def poll(self) -> bool:
+        """Put a finished background plan in force (at a tick); True if one came into force now."""
+        done, self._plan_done = self._plan_done, None
+        if done is None or done[0] != self._plan_request:
+            return False  # nothing new, or superseded by a later request
+        self.plan_pending = False
+        self._put_in_force(done[1:])
+        return True
+
+    @property
+    def plan_in_force(self) -> bool:
+        """Whether the solve uses a path plan now (a converged one; the OCP ignores one that did not)."""
+        return self.path_plan is not None and self.path_plan.success
 
     def required_altitude(self, p_x):
         """h_floor(p_x) + h_min of the floor in force: the floor function of the safe command."""
@@ -115,14 +164,19 @@ class GuidanceSession:
     def floor_fn(self):
         return self.required_altitude if self.floor is not None else None
 
-    def solve_ocp(self, x, terrain, **kwargs):
+    def solve_ocp(self, x, terrain, use_plan: bool = True, **kwargs):
         """ocp.solve with the plan in force (the solver call the node's solve_fn hook wraps)."""
-        return self.ocp.solve(x, terrain, plan=self.path_plan, **kwargs)
+        return self.ocp.solve(x, terrain, plan=self.path_plan if use_plan else None, **kwargs)
 
-    def solve(self, x, solve_fn=None):
-        """Solve from x with the terrain model in force (h_c and floor from it, h_min of the guidance)."""
+    def solve(self, x, solve_fn=None, budget_s: float | None = None, use_plan: bool = True):
+        """Solve from x with the terrain model in force (h_c and floor from it, h_min of the guidance),
+        within `budget_s` wall seconds when given; `use_plan` False solves without the path plan (the
+        replay of a tick the node flew before its plan was ready)."""
+        kwargs = {} if use_plan else {"use_plan": False}
+        if budget_s is not None:
+            kwargs["budget_s"] = budget_s
         return (solve_fn or self.solve_ocp)(x, self.terrain, clearance_m=self.clearance_m, floor=self.floor,
-                                             min_clearance_m=self.config.guidance.min_clearance_m)
+                                             min_clearance_m=self.config.guidance.min_clearance_m, **kwargs)
 
     def reset(self) -> None:
         """Forget the warm start."""

@@ -8,7 +8,7 @@ as a dict {"x": w, "p": p, "f": f, "g": g} of CasADi SX expressions (call nodes 
 `interpolant` are fine) plus the bound arrays, and hands it to `make_solver(name, ...)`. Every
 back-end answers the same call
 
-    res = solver.solve(x0, p, lam_x0=None, lam_g0=None)      -> SolveResult
+    res = solver.solve(x0, p, lam_x0=None, lam_g0=None, deadline=None)      -> SolveResult
     res.x, res.f, res.lam_x, res.lam_g, res.status, res.success, res.iterations, res.time_s
 
 Back-ends (`guidance.solver`):
@@ -27,6 +27,20 @@ Back-ends (`guidance.solver`):
            first call after construction or `reset()` (cold start, new terrain) runs the converged
            "sqp" solve (the same chain, same iteration limit) instead, and so does a call whose
            single iteration failed (same guess, same call): a failed step is never returned.
+
+Tick budget. `solve(..., deadline=t)` (t in time.perf_counter() seconds; None: no time limit) stops
+every stage at the deadline: each nlpsol (IPOPT and sqpmethod alike) carries an `iteration_callback`
+that asks it to stop when the next iteration, predicted to last as long as the last one, would end past
+the deadline (IPOPT's own max_wall_time is fixed when the solver is built, so it could not follow a
+deadline that moves with each call; the callback makes the same check at the same point, once per
+iteration). A rescue stage (Gauss-Newton retry, IPOPT rescue, the converged solve after a failed RTI
+step, the SQP chain after a failed cold IPOPT) starts only with at least one predicted iteration and
+`min_stage_s` of the budget left. A solve stopped or skipped for time returns status ending in
+BUDGET_EXCEEDED, not a success; its iterate and multipliers are the solver's when it stopped (a
+warm start for the next tick). The iteration limits (max_iterations, exact_max_iterations and
+exact_qp_max_iterations) still bound each stage; a single QP is not interrupted, so a solve can end
+past the deadline by up to one QP solve. Without a deadline the callback returns at once and changes
+nothing (same iterates, same result).
 
 Use in the OCP (built once; per tick only numbers):
 
@@ -69,6 +83,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import os
 import shlex
 import subprocess
@@ -88,11 +103,22 @@ SOLVER_NAMES = ("ipopt", "sqp", "rti")
 # sqpmethod's, and an accepted RTI step. A back-end prefixes what it did before the final solve
 # ("gn_retry:", "safe_start:", "rti_failed:...;safe_start:"), so the last part decides (`solved`).
 SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_Point_Found", "rti"})
+# The last part of the status of a solve stopped (or a rescue stage skipped) at its deadline.
+BUDGET_EXCEEDED = "budget_exceeded"
 
 
 def solved(status: str) -> bool:
     """Whether a SolveResult.status (as logged and recorded) is a successful solve."""
-    return str(status).rsplit(":", 1)[-1] in SUCCESS_STATUSES
+    return _last(status) in SUCCESS_STATUSES
+
+
+def budget_exceeded(status: str) -> bool:
+    """Whether a SolveResult.status is that of a solve cut off by its deadline (tick budget)."""
+    return _last(status) == BUDGET_EXCEEDED
+
+
+def _last(status: str) -> str:
+    return str(status).replace(";", ":").rsplit(":", 1)[-1]
 
 
 @dataclass(frozen=True)
@@ -118,6 +144,7 @@ class SolverOptions:
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
     ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
+    min_stage_s: float = 0.002          # with a deadline: a rescue stage needs this much time left (s)
 
 
 @dataclass
@@ -213,6 +240,56 @@ class BufferedFunction:
         return self.res
 
 
+class IterationDeadline(ca.Callback):
+    """The `iteration_callback` of one nlpsol: 1 (stop) when the next iteration would end past `deadline`.
+
+    Called once before the first iteration and after each one with the iterate (x, f, g, lam_x, lam_g,
+    lam_p), which it ignores. `iteration_s` is the duration of the last iteration, carried over from
+    the previous call of the same solver until this call has timed its own."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "lam_p": np_}
+        self.deadline: float | None = None
+        self.iteration_s = 0.0
+        self.stopped = False
+        self._t_prev: float | None = None
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        n = self._sizes.get(ca.nlpsol_out(i))
+        return ca.Sparsity.dense(n) if n is not None else ca.Sparsity(0, 0)
+
+    def arm(self, deadline: float | None) -> None:
+        self.deadline, self.stopped, self._t_prev = deadline, False, None
+
+    def left_s(self) -> float:
+        """Time left to the deadline (inf without one)."""
+        return math.inf if self.deadline is None else self.deadline - time.perf_counter()
+
+    def eval(self, arg):
+        if self.deadline is None:
+            return [0]
+        now = time.perf_counter()
+        if self._t_prev is not None:
+            self.iteration_s = now - self._t_prev
+        self._t_prev = now
+        self.stopped = now + self.iteration_s > self.deadline
+        return [1 if self.stopped else 0]
+
+
 class NlpSolver:
     """Common part: problem sizes, bounds, preallocated buffers around one casadi nlpsol Function."""
 
@@ -238,8 +315,13 @@ class NlpSolver:
             raise ValueError(f"bound vector has {a.size} entries, expected {n}")
         return a
 
-    def _bind(self, fun: ca.Function):
-        """Preallocated arguments/results of an nlpsol Function, bound with Function.buffer()."""
+    def _deadline(self, name: str) -> IterationDeadline:
+        """A deadline callback for the nlpsol `name` (kept alive with the solver: CasADi holds a pointer)."""
+        return IterationDeadline(f"{name}_deadline", self.nx, self.ng, self.np)
+
+    def _bind(self, fun: ca.Function, clock: IterationDeadline | None = None):
+        """Preallocated arguments/results of an nlpsol Function, bound with Function.buffer(); with its
+        deadline callback `clock` (None: the solve has no time limit)."""
         buf, call = fun.buffer()
         args = {n: np.zeros(fun.nnz_in(n)) for n in fun.name_in()}
         res = {n: np.zeros(fun.nnz_out(n)) for n in fun.name_out()}
@@ -249,7 +331,16 @@ class NlpSolver:
             buf.set_res(i, memoryview(res[n]))
         args["lbx"][:], args["ubx"][:] = self.lbx, self.ubx
         args["lbg"][:], args["ubg"][:] = self.lbg, self.ubg
-        return buf, call, args, res
+        return buf, call, args, res, clock
+
+    def _time_left(self, bound, deadline: float | None) -> bool:
+        """Whether a stage run on `bound` may start before `deadline`: one predicted iteration and
+        options.min_stage_s left."""
+        if deadline is None:
+            return True
+        clock = bound[4]
+        need = self.options.min_stage_s + (clock.iteration_s if clock is not None else 0.0)
+        return deadline - time.perf_counter() >= need
 
     @staticmethod
     def _load(args, x0, p, lam_x0, lam_g0):
@@ -267,22 +358,35 @@ class NlpSolver:
     def reset(self) -> None:
         """Forget solver state (RTI: the next solve is a safe start)."""
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:  # pragma: no cover - abstract
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:  # pragma: no cover
         raise NotImplementedError
 
-    def _run(self, bound, x0, p, lam_x0, lam_g0) -> SolveResult:
-        buf, call, args, res = bound
+    def _run(self, bound, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
+        buf, call, args, res, clock = bound
         self._load(args, x0, p, lam_x0, lam_g0)
+        if clock is not None:
+            clock.arm(deadline)
         t0 = time.perf_counter()
         call()
         stats = buf.stats()
         dt = time.perf_counter() - t0
+        status = str(stats.get("return_status", "unknown"))
+        if clock is not None:
+            if clock.stopped:
+                status = BUDGET_EXCEEDED
+            clock.arm(None)
         ok = bool(stats.get("success", False)) and bool(np.isfinite(res["x"]).all())
         # Iterates are inside the bounds up to the QP/IPOPT round-off; make it exact for consumers.
         np.clip(res["x"], self.lbx, self.ubx, out=res["x"])
-        return SolveResult(res["x"], float(res["f"][0]), res["lam_x"], res["lam_g"],
-                           str(stats.get("return_status", "unknown")), ok,
+        return SolveResult(res["x"], float(res["f"][0]), res["lam_x"], res["lam_g"], status, ok,
                            int(stats.get("iter_count", -1)), dt)
+
+    def _skipped(self, last: SolveResult) -> SolveResult:
+        """`last` (a failed stage) as the result of a solve whose next stage had no time left."""
+        if not budget_exceeded(last.status):
+            last.status = f"{last.status};{BUDGET_EXCEEDED}"
+        last.success = False
+        return last
 
 
 class IpoptSolver(NlpSolver):
@@ -296,21 +400,29 @@ class IpoptSolver(NlpSolver):
         ipopt = {"print_level": 0, "sb": "yes", "tol": o.tolerance, "max_iter": o.max_iterations,
                  # Bounds are honoured exactly (no relaxation), as the caller relies on u in U.
                  "bound_relax_factor": 0.0, "mu_strategy": "adaptive"}
-        self._cold = self._bind(ca.nlpsol("tfnmpc_ipopt", "ipopt", self.nlp,
-                                          {"print_time": False, "ipopt": ipopt}))
+        self._cold = self._ipopt("tfnmpc_ipopt", ipopt)
         self._warm = None
         if o.ipopt_warm_start:
             warm = {**ipopt, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
                     "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
                     "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
-            self._warm = self._bind(ca.nlpsol("tfnmpc_ipopt_warm", "ipopt", self.nlp,
-                                              {"print_time": False, "ipopt": warm}))
+            self._warm = self._ipopt("tfnmpc_ipopt_warm", warm)
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:
-        if self._warm is not None and lam_x0 is not None and lam_g0 is not None:
-            return self._run(self._warm, x0, p, lam_x0, lam_g0)
+    def _ipopt(self, name: str, ipopt: dict):
+        clock = self._deadline(name)
+        return self._bind(ca.nlpsol(name, "ipopt", self.nlp, {"print_time": False, "ipopt": ipopt,
+                                                              "iteration_callback": clock}), clock)
+
+    def bound_for(self, lam_x0, lam_g0):
+        """The nlpsol a call with these multipliers runs (the warm one when both are given)."""
+        return self._warm if self._warm is not None and lam_x0 is not None and lam_g0 is not None else self._cold
+
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
+        bound = self.bound_for(lam_x0, lam_g0)
+        if bound is self._warm:
+            return self._run(bound, x0, p, lam_x0, lam_g0, deadline)
         # Without warm_start_init_point IPOPT ignores multipliers; do not pretend to pass them.
-        return self._run(self._cold, x0, p, None, None)
+        return self._run(bound, x0, p, None, None, deadline)
 
 
 class SqpSolver(NlpSolver):
@@ -379,7 +491,8 @@ class SqpSolver(NlpSolver):
             extra = {"max_iter": min(max_iter, o.exact_max_iterations),
                      "qpsol_options": {**self._common["qpsol_options"],
                                        "max_iter": o.exact_qp_max_iterations}}
-        return self._bind(self._nlpsol(f"{name}_{kind}", kind, **extra))
+        clock = self._deadline(f"{name}_{kind}")
+        return self._bind(self._nlpsol(f"{name}_{kind}", kind, iteration_callback=clock, **extra), clock)
 
     def _nlpsol(self, name, hessian, **extra) -> ca.Function:
         return ca.nlpsol(name, "sqpmethod", self._mx_nlp,
@@ -403,39 +516,46 @@ class SqpSolver(NlpSolver):
                                               ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
         return out
 
-    def _solve_full(self, x0, p, lam_x0, lam_g0) -> SolveResult:
+    def _solve_full(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
         if lam_x0 is None and self.options.ipopt_cold_start and self._ipopt is not None:
-            res = self._ipopt.solve(x0, p)
+            res = self._ipopt.solve(x0, p, deadline=deadline)
             res.status = "cold_ipopt:" + res.status
             if res.success:
                 return res
+            if budget_exceeded(res.status) or not self._time_left(self._full[0], deadline):
+                return self._skipped(res)
             spent, tried = res.time_s, res.iterations
-            res = self._sqp_chain(x0, p, lam_x0, lam_g0)
+            res = self._sqp_chain(x0, p, lam_x0, lam_g0, deadline)
             res.time_s += spent
             res.iterations += tried
             return res
-        return self._sqp_chain(x0, p, lam_x0, lam_g0)
+        return self._sqp_chain(x0, p, lam_x0, lam_g0, deadline)
 
-    def _sqp_chain(self, x0, p, lam_x0, lam_g0) -> SolveResult:
-        res = self._run(self._full[0], x0, p, lam_x0, lam_g0)
-        if not res.success and len(self._full) > 1:
+    def _sqp_chain(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
+        res = self._run(self._full[0], x0, p, lam_x0, lam_g0, deadline)
+        if not res.success and len(self._full) > 1 and not budget_exceeded(res.status):
+            if not self._time_left(self._full[1], deadline):
+                return self._skipped(res)
             self.fallbacks += 1
             first = res
-            res = self._run(self._full[1], x0, p, lam_x0, lam_g0)
+            res = self._run(self._full[1], x0, p, lam_x0, lam_g0, deadline)
             res.iterations += first.iterations
             res.time_s += first.time_s
             res.status = "gn_retry:" + res.status
-        if not res.success and self.options.ipopt_rescue and self._ipopt is not None:
+        if not res.success and self.options.ipopt_rescue and self._ipopt is not None \
+                and not budget_exceeded(res.status):
+            if not self._time_left(self._ipopt.bound_for(lam_x0, lam_g0), deadline):
+                return self._skipped(res)
             self.rescues += 1
             failed = res
-            res = self._ipopt.solve(x0, p, lam_x0, lam_g0)
+            res = self._ipopt.solve(x0, p, lam_x0, lam_g0, deadline)
             res.iterations += failed.iterations
             res.time_s += failed.time_s
             res.status = f"{failed.status};ipopt_rescue:{res.status}"
         return res
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:
-        return self._solve_full(x0, p, lam_x0, lam_g0)
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
+        return self._solve_full(x0, p, lam_x0, lam_g0, deadline)
 
 
 class RtiSolver(SqpSolver):
@@ -463,6 +583,11 @@ class RtiSolver(SqpSolver):
     def reset(self) -> None:
         self._need_start = True
 
+    def _run_result_of_step(self, spent: float) -> SolveResult:
+        """The failed step's iterate as a (failed) result: the budget left no time for a safe start."""
+        res = self._step[3]
+        return SolveResult(res["x"], float(res["f"][0]), res["lam_x"], res["lam_g"], "", False, 1, spent)
+
     def _infeasibility(self) -> float:
         g = self._step[3]["g"]
         np.subtract(self.lbg, g, out=self._viol)
@@ -471,7 +596,7 @@ class RtiSolver(SqpSolver):
         np.subtract(g, self.ubg, out=self._viol)
         return max(worst, float(self._viol.max(initial=0.0)))
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
         if not self._need_start:
             t0 = time.perf_counter()
             try:
@@ -489,12 +614,18 @@ class RtiSolver(SqpSolver):
             except RuntimeError as exc:
                 failed = "qp_failed" if "conic" in str(exc) else "error"
             spent = time.perf_counter() - t0
-            # A failed step is never returned: this tick becomes a safe start from the same guess.
-            res = self._solve_full(x0, p, lam_x0, lam_g0)
+            # A failed step is never returned: this tick becomes a safe start from the same guess,
+            # when the budget leaves time for it.
+            if deadline is not None and deadline - time.perf_counter() < self.options.min_stage_s:
+                res = self._run_result_of_step(spent)
+                res.status = f"rti_failed:{failed};{BUDGET_EXCEEDED}"
+                self._need_start = True  # the next call is a safe start
+                return res
+            res = self._solve_full(x0, p, lam_x0, lam_g0, deadline)
             res.time_s += spent
             res.status = f"rti_failed:{failed};safe_start:{res.status}"
         else:
-            res = self._solve_full(x0, p, lam_x0, lam_g0)
+            res = self._solve_full(x0, p, lam_x0, lam_g0, deadline)
             res.status = "safe_start:" + res.status
         self.safe_starts += 1
         self._need_start = not res.success

@@ -18,6 +18,13 @@ state (a stale solve). Ticks skipped between two handled ones are missed ticks, 
 change (`new_path`: the time of a turn between two legs). A clock more than one tick behind the last
 handled tick (`clock_behind`) or a clock event calls for `reset_time`.
 
+Time alone decides: the wait for the state of t_k ends at t_k + dt/2 or as soon as the held state is
+older than max_state_age, whichever comes first, and a tick whose held state is already too old is
+handled at once (no state is on its way). `next_wake(now)` is the next instant at which `due` can
+answer otherwise than now (the next tick, the end of the wait, the instant the held state grows too
+old); a caller that wakes then, and when a state arrives, never misses a decision, whatever the phase
+of its timer.
+
 State age: at a tick whose held state is older than max_state_age nothing is solved (`fresh` false):
 the safe command is flown (fallback.NotSolved) from the held state predicted forward to t_k
 (`held_state`: prediction model, fallback.predict_state) with the commands flown since: the safe
@@ -33,7 +40,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..params import VehicleParams
-from .fallback import SAFE, Decision, Fallback, NotSolved, Solved, predict_state, state_problem, usable_solution
+from .fallback import PLAN, SAFE, SHIFTED, Decision, Fallback, NotSolved, Solved, predict_state, state_problem
 
 STAMP_TOL_NS = 1000
 NO_STAMP = -(1 << 62)
@@ -52,7 +59,9 @@ class TickCounters:
     stale_solves: int = 0        # solved from a state older than the tick
     missed_ticks: int = 0
     failures: int = 0            # failed solves (never flown)
+    budget_cuts: int = 0         # solves cut off by the tick budget (never flown)
     plan_commands: int = 0
+    shifted_commands: int = 0    # the previous solution shifted in time, after a budget cut
     safe_commands: int = 0
     stale_ticks: int = 0         # ticks without a fresh state
     bad_states: int = 0          # states rejected as unusable (the node adds map-frame ones)
@@ -154,16 +163,24 @@ class TickLoop:
         self.older = None
 
     # --- ticks --------------------------------------------------------------------------------
+    def _pending(self, now: int):
+        """(k, t_k) of the tick the clock is in, or None when it was handled already."""
+        k = (now + STAMP_TOL_NS) // self.dt_ns
+        return None if k <= self.last_tick else (k, k * self.dt_ns)
+
+    def _too_old(self, now: int) -> bool:
+        return self.state is None or now - self.state_ns > self.max_age_ns
+
     def due(self, now: int) -> Tick | None:
         """The tick to handle now, or None (handled already, or waiting for its state)."""
-        k = (now + STAMP_TOL_NS) // self.dt_ns
-        if k <= self.last_tick:
+        pending = self._pending(now)
+        if pending is None:
             return None
-        tick_ns = k * self.dt_ns
+        k, tick_ns = pending
         if self.state is not None and self.state_ns >= tick_ns - STAMP_TOL_NS:
             stale = False
-        elif now >= tick_ns + self.dt_ns // 2:
-            stale = True
+        elif now >= tick_ns + self.dt_ns // 2 or self._too_old(now):
+            stale = True  # the wait is over, or no state is on its way (module doc)
         else:
             return None  # defer: the state of t_k is on its way
         if self.last_tick >= 0 and k > self.last_tick + 1 and not self.new_path:
@@ -178,19 +195,31 @@ class TickLoop:
             self.counters.stale_ticks += 1
         return Tick(k, tick_ns, stale, age_s, fresh)
 
+    def next_wake(self, now: int) -> int:
+        """The next clock time (ns, > now) at which `due` may decide something new (module doc)."""
+        pending = self._pending(now)
+        next_tick = ((now + STAMP_TOL_NS) // self.dt_ns + 1) * self.dt_ns
+        if pending is None:
+            return next_tick
+        _k, tick_ns = pending
+        wake = tick_ns + self.dt_ns // 2
+        if self.state is not None:
+            wake = min(wake, self.state_ns + self.max_age_ns + 1)
+        return max(wake, now + 1)
+
     def solve(self, solve) -> Solved:
         """Solve from the held state (`solve`: x -> solution; an exception is a failed solve)."""
         x = self.state
         self.est = (x.copy(), self.state_ns, None)
         try:
             sol = solve(x)
-            why = usable_solution(sol, self.vehicle)
+            result = Solved.of(sol, self.vehicle)
         except Exception as exc:  # noqa: BLE001 - any solver exception is a failed solve
-            sol, why = None, f"solver raised {type(exc).__name__}: {exc}"
+            sol, result = None, Solved(None, f"solver raised {type(exc).__name__}: {exc}")
         self.counters.solves += 1
         if sol is not None:
             self.counters.deadline_misses += sol.solve_time_s > self.dt_s
-        return Solved(sol, why)
+        return result
 
     def fly(self, t_ns: int, x, result: Solved | NotSolved, floor_fn=None, limits=None,
             limit_state=None) -> Decision:
@@ -198,7 +227,9 @@ class TickLoop:
         d = self.fallback.tick(t_ns, x, result, floor_fn, limits, limit_state)
         c = self.counters
         c.failures += d.reset_warm_start
-        c.plan_commands += d.mode == "plan"
+        c.budget_cuts += d.budget_cut
+        c.plan_commands += d.mode == PLAN
+        c.shifted_commands += d.mode == SHIFTED
         c.safe_commands += d.mode == SAFE
         if d.mode == SAFE:
             self.est = (x, t_ns, d.safe.u)

@@ -27,6 +27,7 @@ class RunLog:
     status: list = field(default_factory=list)
     reached_end: bool = False
     extra: np.ndarray | None = None   # (K+1, n) model.extra_state per tick, if the model has one
+    modes: list = field(default_factory=list)  # (K,) fallback mode flown (nmpc/plan/shifted/safe; "" unknown)
 
 
 

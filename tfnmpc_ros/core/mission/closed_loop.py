@@ -15,39 +15,53 @@ from ..params import Config
 from ..vehicle.simulator import Simulator, VehicleModel, make_model
 
 
-Controller = Callable[[float, np.ndarray], tuple]  # (t, x_g) -> (u, GuidanceSolution-like info)
+# (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, mode) with the fallback mode flown
+Controller = Callable[[float, np.ndarray], tuple]
+
+
+def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool = False,
+                        solve=None) -> Controller:
+    """The guidance node's controller without ROS: a fresh GuidanceOCP built from `config`, the path plan
+    of `terrain` and the fallback state machine (core/guidance/fallback.py `Fallback`): a failed solve is
+    never flown; the last good solution's plan is, while it lasts, then the safe command, and the next
+    solve cold starts. `tick_budget` stops each solve at guidance.tick_budget_s of wall time as the
+    node does on the wall clock (then a run depends on the machine's speed; off, it is reproducible).
+    `solve` (default ocp.solve) is the solver call, with ocp.solve's signature (tests wrap it)."""
+    from ..guidance.fallback import Fallback, Solved
+    from ..guidance.ocp import GuidanceOCP
+    from ..guidance.plan import path_plan
+
+    ocp = GuidanceOCP(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
+    solve = solve or ocp.solve
+    plan = path_plan(config, terrain, floor) if config.guidance.plan_enabled else None
+    h_min = config.guidance.min_clearance_m
+    floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
+    fallback = Fallback(config.vehicle, config.guidance.step_s)  # the guidance node's state machine
+    budget = {"budget_s": config.guidance.tick_budget_s} if tick_budget else {}
+
+    def controller(t, x_g):
+        sol = solve(x_g, terrain, floor=floor, plan=plan, **budget)
+        d = fallback.tick(t, x_g, Solved.of(sol, config.vehicle), floor_fn, ocp.limits)
+        if d.reset_warm_start:
+            ocp.reset()
+        return d.u, sol, d.mode
+
+    controller.ocp = ocp
+    return controller
 
 
 def run_closed_loop(config: Config, terrain, controller: Controller | None = None,
                     model: VehicleModel | None = None, x0=None, end_m: float | None = None,
-                    floor=None) -> RunLog:
+                    floor=None, tick_budget: bool = False) -> RunLog:
     """Fly from x0 (default: paper's initial state) until p_x reaches the end of the path.
 
     `terrain` is a TerrainModel (length_m, coefficients, h_t) and `floor` the clearance floor
-    (floor.FloorProfile; needed by the terrain-safe guidance). The default controller is a fresh
-    GuidanceOCP built from `config`, with the path plan of `terrain` and the guidance node's fallback
-    state machine (core/guidance/fallback.py `Fallback`): a failed solve is never flown.
+    (floor.FloorProfile; needed by the terrain-safe guidance). The default controller is
+    `guidance_controller(config, terrain, floor, tick_budget)`. RunLog.modes holds the fallback mode
+    of each tick when the controller reports it.
     """
     if controller is None:
-        from ..guidance.ocp import GuidanceOCP
-
-        from ..guidance.fallback import Fallback, Solved, usable_solution
-        from ..guidance.plan import path_plan
-
-        ocp = GuidanceOCP(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
-        plan = path_plan(config, terrain, floor) if config.guidance.plan_enabled else None
-        h_min = config.guidance.min_clearance_m
-        floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
-        fallback = Fallback(config.vehicle, config.guidance.step_s)  # the guidance node's state machine
-
-        def controller(t, x_g):
-            # As the guidance node: a failed solve is never flown; the last good solution's plan is, while
-            # it lasts, then the safe command, and the next solve cold starts.
-            sol = ocp.solve(x_g, terrain, floor=floor, plan=plan)
-            d = fallback.tick(t, x_g, Solved(sol, usable_solution(sol, config.vehicle)), floor_fn, ocp.limits)
-            if d.reset_warm_start:
-                ocp.reset()
-            return d.u, sol
+        controller = guidance_controller(config, terrain, floor, tick_budget)
 
     model = model or make_model(config)
     dt = config.guidance.step_s
@@ -60,11 +74,13 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     extras = [] if extra_of is None else [extra_of(x)]
     max_steps = int(math.ceil(config.sim.max_time_s / dt))
     ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
-    slacks = []
+    slacks, modes = [], []
     for k in range(max_steps):
         if xs[-1][0] >= end_m:
             break
-        u, info = controller(k * dt, measure(x))
+        out = controller(k * dt, measure(x))
+        u, info = out[0], out[1]
+        modes.append(out[2] if len(out) > 2 else "")
         x = sim.advance(x, u, dt)
         if extra_of is not None:
             extras.append(extra_of(x))
@@ -79,4 +95,4 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     return RunLog(t=np.array(ts), x=np.array(xs), u=np.array(us).reshape(-1, 2),
                   solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
                   floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
-                  extra=np.array(extras) if extra_of is not None else None)
+                  extra=np.array(extras) if extra_of is not None else None, modes=modes)

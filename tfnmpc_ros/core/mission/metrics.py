@@ -21,15 +21,38 @@ def _pct(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if values.size else float("nan")
 
 
+# The guidance's fallback modes (core/guidance/fallback.py MODES), counted as ticks_<mode>.
+MODES = ("nmpc", "plan", "shifted", "safe")
+
+
+def mode_counts(modes) -> dict:
+    """{ticks_nmpc, ticks_plan, ticks_shifted, ticks_safe}: ticks flown in each fallback mode; {} when
+    no tick's mode is known ("" or None)."""
+    known = [m for m in (modes or ()) if m]
+    if not known:
+        return {}
+    return {f"ticks_{m}": int(sum(1 for k in known if k == m)) for m in MODES}
+
+
+def status_counts(success, status) -> dict:
+    """{solver_failures, budget_cuts}: solves that did not succeed (`success` false), apart those cut off
+    by the tick budget (their `status`, core/guidance/solvers.py budget_exceeded)."""
+    from ..guidance.solvers import budget_exceeded
+
+    cuts = int(sum(1 for s in status if budget_exceeded(s)))
+    return {"solver_failures": int(np.sum(~np.asarray(success, dtype=bool))) - cuts, "budget_cuts": cuts}
+
+
 def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
                     clearance_m: float | None = None, min_clearance_m: float | None = None,
-                    floor_slack_m=None) -> dict:
+                    floor_slack_m=None, modes=None) -> dict:
     """Metrics of a run.
 
     p_x, h, V_T, h_r, h_dem: (K+1,) at the ticks (h_r the reference, h_dem the true DEM elevation
     under the vehicle); u: (K, 2) commands; solve_time_s: (K,) (NaN where unknown); min_clearance_m:
     h_min, the clearance above the true DEM below which a tick counts as unsafe; floor_slack_m: (K,)
-    largest floor slack of each solve, if known.
+    largest floor slack of each solve, if known; modes: (K,) the fallback mode of each tick, if known
+    (`mode_counts`).
     """
     p_x, h, V_T, h_r, h_dem = (np.asarray(a, dtype=float).reshape(-1) for a in (p_x, h, V_T, h_r, h_dem))
     u = np.asarray(u, dtype=float).reshape(-1, 2)
@@ -75,6 +98,7 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
     if floor_slack_m is not None:
         slack = np.asarray(floor_slack_m, dtype=float)
         metrics["floor_slack_max_m"] = float(np.max(slack, initial=0.0))
+    metrics.update(mode_counts(modes))
     return metrics
 
 
@@ -120,8 +144,8 @@ def metrics_for_run(log, fit, config) -> dict:
     m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, dem_elevation_along(fit, p_x),
                         log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
                         clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
-                        floor_slack_m=getattr(log, "floor_slack_m", None))
-    m["solver_failures"] = int(np.sum(~np.asarray(log.success, dtype=bool)))
+                        floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None))
+    m.update(status_counts(log.success, log.status))
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
     return m
@@ -184,6 +208,11 @@ _LABELS = [
     ("max_speed_violation_mps", "max V_T-bound violation", "m/s", "{:.2e}"),
     ("bound_violated", "any bound violated", "", "{}"),
     ("solver_failures", "solver failures", "", "{}"),
+    ("budget_cuts", "solves cut by the tick budget", "", "{}"),
+    ("ticks_nmpc", "ticks flown: NMPC", "", "{}"),
+    ("ticks_plan", "ticks flown: previous plan", "", "{}"),
+    ("ticks_shifted", "ticks flown: shifted solution", "", "{}"),
+    ("ticks_safe", "ticks flown: safe command", "", "{}"),
     ("solve_time_median_ms", "solve time median", "ms", "{:.2f}"),
     ("solve_time_p99_ms", "solve time p99", "ms", "{:.2f}"),
     ("reached_end", "reached end of path", "", "{}"),

@@ -136,6 +136,14 @@ class GuidanceParams:
                         'iteration per tick, converged safe start) or ipopt (the reference)')
     tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0)
     max_iterations: int = param(200, 'iteration limit of IPOPT (max_iter) and of the SQP', lo=1, hi=100000)
+    # Well under the 0.1 s command period: the rest of the period carries the message hops, the
+    # executor's other callbacks and one QP solve past the deadline (solvers.py "Tick budget").
+    tick_budget_s: float = param(
+        0.06,
+        'wall-time budget of one tick\'s solve (s), 0 < budget < step_s: a solve still running at the '
+        'budget is cut off and the previous solution, shifted in time, is flown (mode shifted). Enforced by '
+        'the guidance node on the wall clock (node.enforce_budget); offline runs are unbounded',
+        lo=0.0, hi=10.0)
 
     # Input constraints: "paper" = the box bounds on u of eq (26)-(27); "exact" = the rotor thrusts
     # T_R, T_F themselves within Table 1's limits through eq (14)-(15) at each predicted state, with
@@ -157,6 +165,9 @@ class GuidanceParams:
         if not 1 <= self.fine_steps <= self.horizon_steps:
             raise ConfigError(f"guidance.fine_steps must be in [1, guidance.horizon_steps = "
                               f"{self.horizon_steps}], got {self.fine_steps}")
+        if not (math.isfinite(self.tick_budget_s) and 0 < self.tick_budget_s < self.step_s):
+            raise ConfigError(f"guidance.tick_budget_s must be > 0 and < guidance.step_s ({self.step_s} s), "
+                              f"got {self.tick_budget_s!r}")
         if self.coarse_step_s < self.step_s:
             raise ConfigError(f"guidance.coarse_step_s ({self.coarse_step_s}) must be >= guidance.step_s "
                               f"({self.step_s})")
