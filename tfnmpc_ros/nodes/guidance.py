@@ -24,8 +24,10 @@ than node.max_state_age_s), so the decisions depend on the clock alone, never on
 Bounded ticks (node.enforce_budget; by default on the wall clock, not on sim time, where the lockstep
 sim waits for each command and a run stays reproducible): each solve stops at guidance.tick_budget_s
 (a cut solve flies the previous solution shifted in time, mode "shifted", WARN; then the safe
-command), and the path plan of a new path is solved in the background: until it is ready the guidance
-flies without it (the terminal cost off; `plan_in_force` in the diagnostics).
+command); a cold start (the first solve, or after a failure or a new terrain model) is solved in a
+worker thread while the ticks fly as after a cut; and the path plan of a new path is solved in a
+worker process: until it is ready the guidance flies without it (the terminal cost off;
+`plan_in_force` in the diagnostics).
 
 Faults (README "Faults"): a failed or non-finite solve is never published; the node flies the last
 good plan while it lasts, then the safe command, and cold starts the next solve (the fallback state
@@ -59,7 +61,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.guidance.fallback import NMPC, PLAN, SHIFTED
+from ..core.guidance.fallback import NMPC, PLAN, SHIFTED, Solved
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import TickCounters, TickLoop
 from ..core.params import ConfigError, param
@@ -193,6 +195,10 @@ class Guidance(Node):
 
     def _now(self) -> int:
         return self.get_clock().now().nanoseconds
+
+    def destroy_node(self):
+        self.session.close()  # a background path plan stops and its thread ends
+        return super().destroy_node()
 
     def bounded(self) -> bool:
         """Whether ticks are bounded now (node.enforce_budget; auto: on the wall clock)."""
@@ -373,13 +379,18 @@ class Guidance(Node):
             self._swap_ocp()
         s, loop = self.session, self.loop
         s.poll()  # a path plan finished in the background comes into force at a tick
-        budget = self.config.guidance.tick_budget_s if self.bounded() else None
+        budget = self._budget_s(tick)
         warm, stamp = s.warm, loop.state_ns
+        if budget is not None and not warm and (cold := s.cold_start(loop.state, self.solve_fn)) != "ready":
+            self._fly_cold_start(cold, stamp, tick)
+            return
         result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget))
         d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
         s.after(d)
         values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
-        values.update(plan_in_force=int(s.plan_in_force), tick_budget_ms=budget * 1e3 if budget else 0.0)
+        values["plan_in_force"] = int(s.plan_in_force)
+        if budget is not None:
+            values["tick_budget_ms"] = budget * 1e3
         self._publish(d.u, stamp, d.mode)
         if d.mode == NMPC:
             sol = self.last_solution = result.sol
@@ -389,7 +400,7 @@ class Guidance(Node):
             return
         if d.budget_cut:
             # Not a failure: the solve ran out of time; its iterate is the next solve's warm start.
-            cut = f"solve cut off at the tick budget ({budget * 1e3:.0f} ms, {result.sol.iterations} iterations)"
+            cut = f"solve cut off at the tick budget ({budget * 1e3:.0f} ms left, {result.sol.iterations} iterations)"
             self.get_logger().warning(f"{cut}; budget cuts: {self.budget_cuts}", throttle_duration_sec=2.0)
             if d.mode == SHIFTED:
                 self._diag(cv.WARN, f"{cut}; flying the previous solution shifted in time "
@@ -405,6 +416,35 @@ class Guidance(Node):
                        self._counters(values))
         else:
             self._report_safe(d, stamp, f"solve failed ({d.reason}); no plan left", values)
+
+    def _fly_cold_start(self, cold: str, stamp: int, tick) -> None:
+        """A tick while the cold start solves in the background: no solve here; like a budget cut, the
+        previous solution shifted in time while it lasts, else the safe command."""
+        why = f"cold start solving in the background ({cold})"
+        d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.ocp.limits)
+        values = solve_values(None, stamp, tick.state_age_s, False, self.solves, self.leg_state)
+        values.update(plan_in_force=int(self.session.plan_in_force), status="cold_start_" + cold)
+        self._publish(d.u, stamp, d.mode)
+        if d.mode == SHIFTED:
+            self._diag(cv.WARN, f"{why}; flying the previous solution shifted in time ({d.plan_age_s:.2f} s old)",
+                       self._counters(values))
+        else:
+            self._report_safe(d, stamp, why, values)
+
+    def _budget_s(self, tick) -> float | None:
+        """The wall time this tick's solve may take (None: unbounded). On the wall clock the budget runs
+        from when the tick's work became due (its state arrived, stamped >= t_k; for a stale solve the
+        end of the wait, t_k + dt/2), so a tick the executor reaches late gets what is left and the
+        ticks catch up instead of all running late (a tick reached with nothing left is not solved: a
+        budget cut); on sim time (node.enforce_budget = always) from now."""
+        if not self.bounded():
+            return None
+        budget = self.config.guidance.tick_budget_s
+        if self.get_clock().ros_time_is_active:
+            return budget
+        due_ns = tick.t_ns + self.loop.dt_ns // 2 if tick.stale else max(tick.t_ns, self.loop.state_ns)
+        late_s = max(self._now() - due_ns, 0) * 1e-9
+        return max(budget - late_s, 0.0)  # nothing left: the solver does not start (a cut)
 
     def _report_safe(self, d, stamp: int, why: str, values: dict) -> None:
         self.get_logger().error(f"{why}: safe command (hold V_bar, climb to {d.safe.gamma_target_rad:.3f} rad)",

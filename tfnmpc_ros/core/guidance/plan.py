@@ -84,3 +84,96 @@ def path_plan(config: Config, terrain, floor=None, clearance_m: float | None = N
     keep = np.concatenate([[True], np.diff(log.x[:, 0]) > 1e-9])  # V_T > 0; guard against round-off
     return PlanProfile(t=log.t[keep], x=log.x[keep], length_m=float(terrain.length_m),
                        success=bool(log.success.all()), status=log.status[0] if log.status else "")
+
+
+def solve_plan(config: Config, terrain, floor=None, clearance_m: float | None = None) -> tuple:
+    """(plan or None, log level, text) of one `path_plan`: None when the solve raised (the guidance then
+    flies without the terminal cost), the text what the guidance logs."""
+    import time
+
+    t0 = time.perf_counter()
+    try:
+        plan = path_plan(config, terrain, floor, clearance_m)
+    except Exception as exc:  # noqa: BLE001 - no plan: the guidance flies without the terminal cost
+        return None, "error", f"path plan failed ({type(exc).__name__}: {exc}); flying without it"
+    if not plan.success:
+        return plan, "warning", f"path plan did not converge ({plan.status}); flying without it"
+    return plan, "info", (f"path plan: {plan.t[-1]:.1f} s over {plan.length_m:.0f} m "
+                          f"in {time.perf_counter() - t0:.2f} s")
+
+
+def _serve(conn) -> None:
+    """The plan worker's loop: solve the newest request waiting, send (request, solve_plan result).
+    At a lower scheduling priority: on a busy machine the ticks of the guidance come first."""
+    import os
+
+    try:
+        os.nice(PLAN_WORKER_NICE)
+    except OSError:
+        pass
+    while True:
+        msg = conn.recv()
+        while msg is not None and conn.poll():  # requests superseded while the last one was solved
+            msg = conn.recv()
+        if msg is None:
+            return
+        request, args = msg
+        conn.send((request, solve_plan(*args)))
+
+
+PLAN_WORKER_NICE = 10
+
+
+class PlanWorker:
+    """Path plans solved in a child process (spawned on the first request, kept for the next ones, so a
+    re-plan of the same problem shape builds nothing).
+
+    Why a process: building the plan's NLP is Python code on CasADi's symbolic graph that holds the
+    GIL for tens of ms at a time, for seconds; in a thread of the guidance node it starved the tick
+    callbacks (measured on the ridge path under load: state ages at the solve growing to 0.3 s, ticks
+    missed, where the same ticks with the plan in another process answered within 0.08 s). The
+    process runs at nice +PLAN_WORKER_NICE, takes the arguments and returns the PlanProfile by
+    pickling (a few kB).
+    `submit(request, args)`; `poll()` -> the newest (request, result) received, or None; `close()`
+    ends the process at once (a plan being solved is dropped)."""
+
+    def __init__(self):
+        self._proc = None
+        self._conn = None
+
+    def submit(self, request: int, args: tuple) -> None:
+        if self._proc is None or not self._proc.is_alive():
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("spawn")  # no fork of a process with ROS / DDS threads
+            self._conn, child = ctx.Pipe()
+            self._proc = ctx.Process(target=_serve, args=(child,), name="guidance_plan", daemon=True)
+            self._proc.start()
+            child.close()
+        self._conn.send((request, args))
+
+    def poll(self):
+        out = None
+        try:
+            while self._conn is not None and self._conn.poll():
+                out = self._conn.recv()
+        except (EOFError, OSError):  # the worker died: the next request starts another
+            self._proc = self._conn = None
+        return out
+
+    @property
+    def busy(self) -> bool:
+        return self._proc is not None and self._proc.is_alive()
+
+    def close(self) -> None:
+        if self._proc is not None:
+            try:
+                self._conn.send(None)
+            except (OSError, ValueError):
+                pass
+            self._proc.join(0.5)
+            if self._proc.is_alive():
+                self._proc.kill()  # a plan still being solved: not worth waiting for
+                self._proc.join(5.0)
+            self._conn.close()
+        self._proc = self._conn = None

@@ -12,27 +12,27 @@ The guidance node (nodes/guidance.py) and the replay check (bag/replay_check.py)
     `after`: a failed solve resets the warm start, a flown one keeps it).
 
 Path plan in the background (`background_plan`, the node on the wall clock): the whole-path plan
-(0.2-2 s, more on a loaded machine) is solved on a worker thread, so no tick waits for it. Until it is
-ready the guidance flies without it (the terminal cost off, as without a plan: `plan_in_force` false);
-`poll`, at each tick, puts a finished plan in force. A newer plan request (another terrain model, a
-parameter set) supersedes one still running: its result is dropped. CasADi construction in the worker
-holds ocp.BUILD_LOCK like every other; the plan's solve evaluates built Functions only and releases the
-GIL, so the ticks go on meanwhile. Without `background_plan` the plan is solved where it is asked for
-(the closed loop, the replay check, the node on sim time, where lockstep makes the run reproducible).
+(0.2-2 s, more on a loaded machine) is solved in a worker process (plan.PlanWorker: a thread would
+share the GIL with the ticks while it builds its NLP), so no tick waits for it. Until it is ready the
+guidance flies without it (the terminal cost off, as without a plan: `plan_in_force` false); `poll`, at
+each tick, puts a finished plan in force. A newer plan request (another terrain model, a parameter
+set) supersedes one not finished yet: its result is dropped. In the worker, CasADi construction holds
+ocp.BUILD_LOCK as everywhere. `close` ends the worker. Without `background_plan` the plan is solved
+where it is asked for (the closed loop, the replay check, the node on sim time, where lockstep makes
+the run reproducible).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import threading
-import time
 from typing import Callable
 
 import numpy as np
 
 from ..params import Config, GuidanceParams
 from .ocp import GuidanceOCP
-from .plan import path_plan
+from .plan import PlanWorker, solve_plan
 
 # Guidance parameters the path plan depends on (a change re-plans).
 PLAN_INPUTS = ("min_clearance_m", "weight_speed", "weight_altitude", "weight_u1", "weight_u2",
@@ -51,8 +51,9 @@ class GuidanceSession:
         self.log = log or _quiet
         self.background_plan = background_plan
         self._plan_request = 0            # number of the latest plan asked for
-        self._plan_done = None            # (request, plan or None, log level, text) from the worker
-        self.plan_pending = False         # a background plan is being solved
+        self._worker = None               # plan.PlanWorker (background plans)
+        self._waiting = False             # the latest plan is being solved in the background
+        self._done = None                 # its result (plan.solve_plan), received, not yet in force
         self.ocp = self.build(config.guidance)
         self.terrain = None              # core.terrain.profile.TerrainModel in force
         self.clearance_m = config.guidance.clearance_m  # h_c: comes with the terrain model
@@ -60,6 +61,8 @@ class GuidanceSession:
         self.path_plan = None            # core.guidance.plan.PlanProfile (guidance.plan_enabled)
         self.warm = False
         self.parameter_updates = 0
+        self._cold = None                 # (thread, generation, result box) of a cold start in the background
+        self._generation = 0              # bumped when the OCP's warm start is dropped or the OCP replaced
 
     def build(self, guidance: GuidanceParams) -> GuidanceOCP:
         """A new OCP for `guidance` (the vehicle and aerodynamics stay)."""
@@ -74,6 +77,7 @@ class GuidanceSession:
         if any(getattr(old, n) != getattr(guidance, n) for n in PLAN_INPUTS):
             self.make_plan()  # the plan keeps h_min + margin: a new h_min needs a new plan
         self.warm = False
+        self._generation += 1
         self.parameter_updates += 1
 
     def differs(self, terrain, clearance_m: float, floor) -> bool:
@@ -109,47 +113,59 @@ class GuidanceSession:
         guidance flies without the terminal cost."""
         self.path_plan = None
         self._plan_request += 1
-        self.plan_pending = False
+        self._waiting, self._done = False, None
         if not self.config.guidance.plan_enabled or self.missing():
             return
         args = (self.config, self.terrain, self.floor, self.clearance_m)
         if not self.background_plan:
-            self._put_in_force(self._solve_plan(*args))
+            self._put_in_force(solve_plan(*args))
             return
-        request = self._plan_request
-        self.plan_pending = True
+        if self._worker is None:
+            self._worker = PlanWorker()
+        self._worker.submit(self._plan_request, args)
+        self._waiting = True
 
-        def work():
-            self._plan_done = (request, *self._solve_plan(*args))
-
-        threading.Thread(target=work, name="guidance_plan", daemon=True).start()
-
-    @staticmethod
-    def _solve_plan(config, terrain, floor, clearance_m) -> tuple:
-        """(plan or None, log level, text) of one plan solve."""
-        t0 = time.perf_counter()
-        try:
-            plan = path_plan(config, terrain, floor, clearance_m)
-        except Exception as exc:  # noqa: BLE001 - no plan: the guidance flies without the terminal cost
-            return None, "error", f"path plan failed ({type(exc).__name__}: {exc}); flying without it"
-        if not plan.success:
-            return plan, "warning", f"path plan did not converge ({plan.status}); flying without it"
-        return plan, "info", (f"path plan: {plan.t[-1]:.1f} s over {plan.length_m:.0f} m "
-                              f"in {time.perf_counter() - t0:.2f} s")
+    def close(self) -> None:
+        """End the background plan worker (a plan being solved is dropped) and wait for a cold start in
+        the background (an interpreter that exits under a thread inside CasADi aborts)."""
+        if self._cold is not None:
+            self._cold[0].join()
+            self._cold = None
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+        self._waiting, self._done = False, None
 
     def _put_in_force(self, done: tuple) -> None:
         plan, level, text = done
         self.path_plan = plan
         self.log(level, text)
 
+    def _finished(self):
+        """The worker's result for the latest request, once it came (kept until `poll` takes it)."""
+        if self._worker is not None and self._waiting:
+            done = self._worker.poll()
+            if done is not None and done[0] == self._plan_request:  # else superseded by a later request
+                self._done = done[1]
+        return self._done
+
     def poll(self) -> bool:
         """Put a finished background plan in force (at a tick); True if one came into force now."""
-        done, self._plan_done = self._plan_done, None
-        if done is None or done[0] != self._plan_request:
-            return False  # nothing new, or superseded by a later request
-        self.plan_pending = False
-        self._put_in_force(done[1:])
+        done = self._finished()
+        if done is None:
+            return False
+        self._waiting, self._done = False, None
+        self._put_in_force(done)
         return True
+
+    @property
+    def plan_pending(self) -> bool:
+        """Whether the plan asked for last is still being solved in the background."""
+        if self._finished() is not None:
+            return False
+        if self._waiting and not self._worker.busy:
+            self._waiting = False  # the worker died: no plan (the guidance flies without it)
+        return self._waiting
 
     @property
     def plan_in_force(self) -> bool:
@@ -182,10 +198,49 @@ class GuidanceSession:
         """Forget the warm start."""
         self.ocp.reset()
         self.warm = False
+        self._generation += 1
+
+    def cold_start(self, x, solve_fn=None) -> str:
+        """Bounded ticks, cold OCP: the cold start (15-30 IPOPT iterations, 0.03-0.3 s; more than a tick's
+        budget on steep terrain or a busy machine) solved in a worker thread, unbounded, while the ticks
+        go on without a solve (IPOPT works outside the GIL). Call it at each tick until it answers
+        "ready": "started" (a solve from x began), "running", "ready" (solved: the OCP is warm; solve
+        this tick as usual) or "failed" (the next call starts another from its state). A cold start
+        that outlives its OCP's warm start (reset, new terrain, parameters taken over) is dropped."""
+        if self._cold is None:
+            box: dict = {}
+
+            def work():
+                try:
+                    box["sol"] = self.solve(x, solve_fn)
+                except Exception as exc:  # noqa: BLE001 - a failed cold start is retried
+                    box["error"] = exc
+
+            thread = threading.Thread(target=work, name="guidance_cold_start")  # close() joins it
+            self._cold = (thread, self._generation, box)
+            thread.start()
+            return "started"
+        thread, generation, box = self._cold
+        if thread.is_alive():
+            return "running"
+        self._cold = None
+        if generation != self._generation:
+            self.ocp.reset()  # solved for a warm start that is gone: drop what it left
+            return "failed"
+        sol = box.get("sol")
+        if sol is None or not getattr(sol, "success", False):
+            self.reset()
+            return "failed"
+        self.warm = True
+        return "ready"
+
+    @property
+    def cold_start_running(self) -> bool:
+        return self._cold is not None and self._cold[0].is_alive()
 
     def after(self, decision) -> None:
         """The fallback's verdict of this tick (core/guidance/fallback.Decision) on the warm start."""
         if decision.reset_warm_start:
             self.reset()
-        elif decision.mode == "nmpc":
-            self.warm = True
+        elif decision.mode == "nmpc" or decision.budget_cut:
+            self.warm = True  # a cut solve's iterate is the next solve's start

@@ -30,12 +30,13 @@ Back-ends (`guidance.solver`):
 
 Tick budget. `solve(..., deadline=t)` (t in time.perf_counter() seconds; None: no time limit) stops
 every stage at the deadline: each nlpsol (IPOPT and sqpmethod alike) carries an `iteration_callback`
-that asks it to stop when the next iteration, predicted to last as long as the last one, would end past
-the deadline (IPOPT's own max_wall_time is fixed when the solver is built, so it could not follow a
-deadline that moves with each call; the callback makes the same check at the same point, once per
-iteration). A rescue stage (Gauss-Newton retry, IPOPT rescue, the converged solve after a failed RTI
-step, the SQP chain after a failed cold IPOPT) starts only with at least one predicted iteration and
-`min_stage_s` of the budget left. A solve stopped or skipped for time returns status ending in
+that asks it to stop when the next iteration, predicted to last as long as the last one of the same
+call, would end past the deadline (IPOPT's own max_wall_time is fixed when the solver is built, so it
+could not follow a deadline that moves with each call; the callback makes the same check at the same
+point, once per iteration). A stage that would start with less than `min_stage_s` left is not started (its result
+is the guess, unsolved). A rescue stage (Gauss-Newton retry, IPOPT rescue, the converged solve after
+a failed RTI step, the SQP chain after a failed cold IPOPT) starts only with `min_stage_s` of the
+budget left. A solve stopped or skipped for time returns status ending in
 BUDGET_EXCEEDED, not a success; its iterate and multipliers are the solver's when it stopped (a
 warm start for the next tick). The iteration limits (max_iterations, exact_max_iterations and
 exact_qp_max_iterations) still bound each stage; a single QP is not interrupted, so a solve can end
@@ -99,6 +100,8 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 SOLVER_NAMES = ("ipopt", "sqp", "rti")
+# |multiplier| below this after an IPOPT solve is an inactive constraint's (SqpSolver._budget_start).
+IPOPT_INACTIVE_MULTIPLIER = 1e-8
 # Return statuses of a successful solve: IPOPT's that CasADi reports as success (stats()["success"]),
 # sqpmethod's, and an accepted RTI step. A back-end prefixes what it did before the final solve
 # ("gn_retry:", "safe_start:", "rti_failed:...;safe_start:"), so the last part decides (`solved`).
@@ -244,14 +247,15 @@ class IterationDeadline(ca.Callback):
     """The `iteration_callback` of one nlpsol: 1 (stop) when the next iteration would end past `deadline`.
 
     Called once before the first iteration and after each one with the iterate (x, f, g, lam_x, lam_g,
-    lam_p), which it ignores. `iteration_s` is the duration of the last iteration, carried over from
-    the previous call of the same solver until this call has timed its own."""
+    lam_p), which it ignores. The next iteration is predicted to last as long as the last one of this
+    call; before the first one of a call there is no prediction (a carried-over estimate could stop
+    every call at once), so the first iteration runs whenever the deadline has not passed yet."""
 
     def __init__(self, name: str, nx: int, ng: int, np_: int):
         ca.Callback.__init__(self)
         self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "lam_p": np_}
         self.deadline: float | None = None
-        self.iteration_s = 0.0
+        self.iteration_s = 0.0   # the last iteration of this call (s)
         self.stopped = False
         self._t_prev: float | None = None
         self.construct(name, {})
@@ -273,7 +277,9 @@ class IterationDeadline(ca.Callback):
         return ca.Sparsity.dense(n) if n is not None else ca.Sparsity(0, 0)
 
     def arm(self, deadline: float | None) -> None:
+        """Watch `deadline` (perf_counter s; None: no time limit)."""
         self.deadline, self.stopped, self._t_prev = deadline, False, None
+        self.iteration_s = 0.0
 
     def left_s(self) -> float:
         """Time left to the deadline (inf without one)."""
@@ -334,13 +340,9 @@ class NlpSolver:
         return buf, call, args, res, clock
 
     def _time_left(self, bound, deadline: float | None) -> bool:
-        """Whether a stage run on `bound` may start before `deadline`: one predicted iteration and
-        options.min_stage_s left."""
-        if deadline is None:
-            return True
-        clock = bound[4]
-        need = self.options.min_stage_s + (clock.iteration_s if clock is not None else 0.0)
-        return deadline - time.perf_counter() >= need
+        """Whether a stage run on `bound` may start before `deadline`: options.min_stage_s left (the
+        stage itself stops once its next iteration would not fit)."""
+        return deadline is None or deadline - time.perf_counter() >= self.options.min_stage_s
 
     @staticmethod
     def _load(args, x0, p, lam_x0, lam_g0):
@@ -364,6 +366,11 @@ class NlpSolver:
     def _run(self, bound, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
         buf, call, args, res, clock = bound
         self._load(args, x0, p, lam_x0, lam_g0)
+        if deadline is not None and deadline - time.perf_counter() < self.options.min_stage_s:
+            # No time even to start (the solver's set-up alone takes ms): the guess, unsolved.
+            np.clip(args["x0"], self.lbx, self.ubx, out=res["x"])
+            res["lam_x"][:], res["lam_g"][:] = args["lam_x0"], args["lam_g0"]
+            return SolveResult(res["x"], math.nan, res["lam_x"], res["lam_g"], BUDGET_EXCEEDED, False, 0, 0.0)
         if clock is not None:
             clock.arm(deadline)
         t0 = time.perf_counter()
@@ -483,6 +490,22 @@ class SqpSolver(NlpSolver):
         # (140-210 ms on the default OCP, over the 100 ms tick), IPOPT 15-30 ms.
         self._ipopt = (IpoptSolver(nlp, lbx, ubx, lbg, ubg, self.options)
                        if self.options.ipopt_rescue or self.options.ipopt_cold_start else None)
+        self._after_ipopt = False      # the last result came from IPOPT (its multipliers are interior)
+        self._ipopt_unfinished = False  # the last cold IPOPT solve was cut by its deadline
+
+    def reset(self) -> None:
+        self._after_ipopt = self._ipopt_unfinished = False
+
+    def _budget_start(self, lam_x0, lam_g0):
+        """With a deadline: the multipliers the SQP chain starts from. IPOPT's are interior: those of
+        inactive constraints are tiny but not zero (below 1e-9 at tol 1e-10), and qrqp takes every
+        nonzero one as active, so its first QP removes them one by one (measured on the ridge path's
+        first ticks: 110-250 ms for the first SQP solve after IPOPT, 2-5 ms with them zeroed). Only
+        under a deadline, so unbounded runs keep their exact iterates."""
+        if not self._after_ipopt or lam_x0 is None or lam_g0 is None:
+            return lam_x0, lam_g0
+        tiny = IPOPT_INACTIVE_MULTIPLIER
+        return (np.where(np.abs(lam_x0) < tiny, 0.0, lam_x0), np.where(np.abs(lam_g0) < tiny, 0.0, lam_g0))
 
     def _full_solver(self, name, kind, max_iter):
         o = self.options
@@ -517,9 +540,18 @@ class SqpSolver(NlpSolver):
         return out
 
     def _solve_full(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
-        if lam_x0 is None and self.options.ipopt_cold_start and self._ipopt is not None:
-            res = self._ipopt.solve(x0, p, deadline=deadline)
+        res = self._solve_stages(x0, p, lam_x0, lam_g0, deadline)
+        last = str(res.status).replace(";", ":").split(":")
+        self._after_ipopt = res.success and ("cold_ipopt" in last or "ipopt_rescue" in last)
+        return res
+
+    def _solve_stages(self, x0, p, lam_x0, lam_g0, deadline) -> SolveResult:
+        # A cold start cut by its deadline goes on in IPOPT, from where it stopped, on the next call.
+        cold = lam_x0 is None or (deadline is not None and self._ipopt_unfinished)
+        if cold and self.options.ipopt_cold_start and self._ipopt is not None:
+            res = self._ipopt.solve(x0, p, lam_x0, lam_g0, deadline)
             res.status = "cold_ipopt:" + res.status
+            self._ipopt_unfinished = budget_exceeded(res.status)
             if res.success:
                 return res
             if budget_exceeded(res.status) or not self._time_left(self._full[0], deadline):
@@ -529,6 +561,8 @@ class SqpSolver(NlpSolver):
             res.time_s += spent
             res.iterations += tried
             return res
+        if deadline is not None:
+            lam_x0, lam_g0 = self._budget_start(lam_x0, lam_g0)
         return self._sqp_chain(x0, p, lam_x0, lam_g0, deadline)
 
     def _sqp_chain(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
@@ -581,6 +615,7 @@ class RtiSolver(SqpSolver):
         self.safe_starts = 0
 
     def reset(self) -> None:
+        super().reset()
         self._need_start = True
 
     def _run_result_of_step(self, spent: float) -> SolveResult:
@@ -599,6 +634,8 @@ class RtiSolver(SqpSolver):
     def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
         if not self._need_start:
             t0 = time.perf_counter()
+            if deadline is not None:
+                lam_x0, lam_g0 = self._budget_start(lam_x0, lam_g0)
             try:
                 res = self._run(self._step, x0, p, lam_x0, lam_g0)
                 failed = res.status
@@ -610,6 +647,7 @@ class RtiSolver(SqpSolver):
                         bool(np.isfinite(res.x).all()) and \
                         self._infeasibility() <= self.options.rti_max_infeasibility:
                     res.success, res.status = True, "rti"
+                    self._after_ipopt = False
                     return res
             except RuntimeError as exc:
                 failed = "qp_failed" if "conic" in str(exc) else "error"

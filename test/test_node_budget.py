@@ -1,0 +1,232 @@
+"""guidance node, bounded ticks: the stale-state decision on the wall clock at every timer phase, a solve
+cut off at the budget flies the shifted previous solution, and a steep path answered within the budget.
+
+Real-time tests run the node on the system clock in this process (SingleThreadedExecutor, fresh
+Context) with a publisher sending states at 50 Hz; times are the node's own (diagnostic header stamps)
+or wall arrival times (time.time_ns, the node's clock without use_sim_time).
+"""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
+from test_node_faults import CONFIG, HI, LO, Rig, assert_bounded
+from tfnmpc_ros.core.guidance.fallback import plan_input
+from tfnmpc_ros.core.params import load_config
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
+from tfnmpc_ros.core.terrain.profile import fit_from_params
+from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.vehicle.point_mass import f_d
+from tfnmpc_ros.nodes import convert as cv
+from tfnmpc_ros.nodes.guidance import Guidance
+
+pytestmark = pytest.mark.timeout(180)
+DT_NS = 100_000_000
+BUDGET_S = CONFIG.guidance.tick_budget_s
+
+
+@pytest.fixture(scope="module")
+def fit():
+    return fit_from_params(CONFIG.terrain)
+
+
+class RealTime:
+    """The guidance on the system clock, a terrain model, and a 50 Hz state publisher run from the test
+    thread between executor spins. States follow the commands (prediction model) when `follow`."""
+
+    def __init__(self, ctx, ex, nodes, config, fit, **params):
+        self.ex = ex
+        self.g = add(ex, nodes, Guidance(context=ctx, parameters=params))
+        self.node = add(ex, nodes, Node("budget_driver", context=ctx))
+        self.cmds, self.diags = [], []   # (arrival ns, msg), (arrival ns, header stamp ns, status)
+        cmd_sub = self.node.create_subscription(
+            WrenchStamped, cv.COMMAND_TOPIC, lambda m: self.cmds.append((time.time_ns(), m)), cv.STREAM_QOS)
+        self.node.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, self._diag, 100)
+        model_pub = self.node.create_publisher(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, cv.LATCHED_QOS)
+        self.state_pub = self.node.create_publisher(Odometry, cv.STATE_TOPIC, cv.STREAM_QOS)
+        model_pub.publish(cv.encode_terrain_model(fit.model.length_m, config.guidance.clearance_m,
+                                                  fit.model.coefficients, floor_for_fit(fit, config.terrain)))
+        wait_for_subscribers(ex, self.state_pub)
+        wait_for_publishers(ex, cmd_sub)
+        assert spin_until(ex, lambda: self.g.terrain is not None, 20)
+        self.x = initial_guidance_state(config, fit.model)
+        self.vehicle = config.vehicle
+        self.last_stamp = None
+        self.sent = []   # stamps of the states sent
+
+    def _diag(self, msg):
+        now, stamp = time.time_ns(), cv.time_to_ns(msg.header.stamp)
+        self.diags.extend((now, stamp, s) for s in msg.status if s.name == "tfnmpc/guidance")
+
+    def fly(self, duration_s: float, follow: bool = False) -> None:
+        """States at 50 Hz (wall clock) for duration_s, stamped when sent, from a thread of their own (as
+        from another process: a solve in the executor does not hold them up); the executor spins here."""
+        done = threading.Event()
+        thread = threading.Thread(target=self._send, args=(follow, done), daemon=True)
+        thread.start()
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.002)
+        done.set()
+        thread.join()
+
+    def _send(self, follow: bool, done: threading.Event) -> None:
+        next_send, u, t_prev = time.monotonic(), np.zeros(2), None
+        while not done.is_set():
+            stamp = time.time_ns()
+            if follow:
+                if self.cmds:
+                    u, _ = cv.wrench_to_vector(self.cmds[-1][1])
+                if t_prev is not None:
+                    self.x = np.asarray(f_d(self.x, u, self.vehicle, (stamp - t_prev) * 1e-9)).reshape(-1)
+                t_prev = stamp
+            self.state_pub.publish(cv.state_to_odometry(self.x, stamp))
+            self.sent.append(stamp)
+            self.last_stamp = stamp
+            next_send += 0.02
+            done.wait(max(0.0, next_send - time.monotonic()))
+
+    def mode_of(self, stamp: int) -> str | None:
+        return next((m for s, m in reversed(self.g.command_modes) if s == stamp), None)
+
+    def tick_diags(self):
+        """(header stamp ns: the node's clock when it published, values) of the tick diagnostics (those
+        of a command: with stamp_ns)."""
+        out = []
+        for _arr, stamp, s in self.diags:
+            v = cv.diagnostic_values(s)
+            if "stamp_ns" in v:
+                out.append((stamp, v))
+        return out
+
+
+def test_stale_state_safe_command_within_0_45_s_at_every_timer_phase(fit):
+    """Good states at 50 Hz, then none. The tick timer is restarted at each of 10 phases of the tick
+    (what a node started at that instant would have), and the last state lands at another phase: every
+    time the safe command and its ERROR diagnostic arrive within 0.45 s of the last state (the age limit
+    is 0.3 s; measured 0.30-0.36 s here). A timer-driven wait for the state until t_k + dt/2 stays
+    silent at the phases in the first half of the tick."""
+    with ros_context() as (ctx, ex, nodes):
+        rt = RealTime(ctx, ex, nodes, CONFIG, fit)
+        # the path plan solves in the background at start-up; let it finish so it takes no CPU here
+        assert spin_until(ex, lambda: not rt.g.plan_pending, 60)
+        delays = []
+        for phase in range(10):
+            target = phase * DT_NS // 10
+            while (time.time_ns() - target) % DT_NS > 2_000_000:  # wait for this phase of the tick grid
+                ex.spin_once(timeout_sec=0.0005)
+            rt.g.tick_timer.reset()
+            rt.fly(0.4 + 0.013 * phase)
+            t_last = rt.last_stamp
+            n_cmd, n_diag = len(rt.cmds), len(rt.diags)
+
+            def stale_safe(m):  # the safe command of a tick without a fresh state: stamped at the tick
+                stamp = cv.time_to_ns(m.header.stamp)
+                return stamp > t_last and rt.mode_of(stamp) == "safe"
+
+            def safe_seen():
+                cmd = any(stale_safe(m) for _t, m in rt.cmds[n_cmd:])
+                err = any(s.level == cv.ERROR and "no fresh state" in s.message for _t, _h, s in rt.diags[n_diag:])
+                return cmd and err
+            assert spin_until(ex, safe_seen, 3.0, step_s=0.001), f"phase {phase}: no safe command in 3 s"
+            t_cmd = next(t for t, m in rt.cmds[n_cmd:] if stale_safe(m))
+            t_err = next(t for t, _h, s in rt.diags[n_diag:] if s.level == cv.ERROR and "no fresh state" in s.message)
+            delays.append(((t_cmd - t_last) * 1e-9, (t_err - t_last) * 1e-9))
+        print("safe command / ERROR diagnostic after the last state (s):",
+              [(round(a, 3), round(b, 3)) for a, b in delays])
+        assert all(0.3 < a <= 0.45 and 0.3 < b <= 0.45 for a, b in delays), delays
+
+
+def test_solve_cut_off_flies_the_shifted_solution_and_recovers(fit):
+    """Lockstep sim time with the budget enforced (node.enforce_budget = always). The cold start is solved
+    in the background, unbounded, while the first ticks fly the safe command. Then two solves get a
+    budget of 1 us (cut inside the solver), the others none, so the run does not depend on the machine:
+    those ticks fly the last good solution shifted in time, WARN, counted; the next tick is a good
+    solve again, warm started from the cut's iterate."""
+    with ros_context() as (ctx, ex, nodes):
+        rig = Rig(ctx, ex, nodes, fit, **{"node.enforce_budget": "always"})
+        real, budgets, solutions, cut_next = rig.g.solve_fn, [], [], [0]
+
+        def fn(x, terrain, budget_s=None, **kwargs):
+            budgets.append(budget_s)
+            cut = cut_next[0] > 0
+            cut_next[0] -= cut
+            solutions.append(real(x, terrain, budget_s=1e-6 if cut else None, **kwargs))
+            return solutions[-1]
+        rig.g.solve_fn = fn
+        rig.run(0, 200_000_000)
+        assert rig.modes()[0] == "safe" and budgets[0] is None  # the cold start: in the background, unbounded
+        assert any("cold start solving in the background" in d.message for d in rig.diags if d.level == cv.ERROR)
+        assert spin_until(ex, lambda: not rig.g.session.cold_start_running, 60)
+        rig.run(200_000_000, 600_000_000)
+        start = len(rig.modes())
+        assert rig.modes()[-3:] == ["nmpc"] * 3
+        cuts_before, good = rig.g.budget_cuts, solutions[-1]
+        cut_next[0] = 2
+        rig.run(600_000_000, 1_200_000_000)
+        modes = rig.modes()[start:]
+        assert modes[:2] == ["shifted"] * 2 and modes[2:] == ["nmpc"] * (len(modes) - 2), modes
+        assert all(b == BUDGET_S for b in budgets[1:])  # the node hands its budget to every tick's solve
+        u = rig.u()
+        assert_bounded(u)
+        np.testing.assert_allclose(u[start:start + 2], [np.clip(plan_input(good, k * 0.1, 0.1), LO, HI)
+                                                        for k in (1, 2)], rtol=0, atol=1e-12)
+        assert rig.g.budget_cuts == cuts_before + 2 and rig.g.shifted_commands == 2 and rig.g.failures == 0
+        warns = [d for d in rig.diags if d.level == cv.WARN and "cut off at the tick budget" in d.message]
+        assert len(warns) == 2 and all("shifted in time" in d.message for d in warns)
+        values = [cv.diagnostic_values(d) for d in rig.diags if "stamp_ns" in cv.diagnostic_values(d)]
+        assert [v["mode"] for v in values] == rig.modes()
+        assert values[start + 1]["shifted_commands"] == "2"
+        assert values[start + 2]["start"] == "warm" and values[start + 2]["mode"] == "nmpc"  # the cut's iterate
+
+
+def cpu_share(duration_s: float = 0.3) -> float:
+    """The share of one core this process gets, from a busy loop of duration_s (1.0 on an idle machine)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    while time.perf_counter() - t0 < duration_s:
+        pass
+    return (time.process_time() - c0) / (time.perf_counter() - t0)
+
+
+# A real-time claim needs the CPU it is made for: below this share of a core (other processes on a
+# machine with few cores) the cold start alone outlasts the ticks and the test says so instead of failing.
+MIN_CPU_SHARE = 0.5
+
+
+def test_steep_path_every_tick_answered_within_the_budget():
+    """The first 6 s of the ridge path (terrain falling at 22 %) in real time, states following the
+    commands, from a cold start with the plan solving in the background: every tick is answered, each
+    tick diagnostic leaves the node within 0.2 s of its state's stamp (its own clock), half of them
+    within the budget. Measured on a loaded 2-core machine: up to 0.155 s while the cold start is
+    spread over the first ~1.2 s (safe commands), 0.01-0.03 s after; without the budget
+    (node.enforce_budget = never) the cold start and the first warm solve take 0.25-0.4 s each. The
+    first command comes before the plan is ready (it flies without the terminal cost)."""
+    config = load_config(["config/ridge_path.yaml"])
+    fit = fit_from_params(config.terrain, config.base_dir)
+    with ros_context() as (ctx, ex, nodes):
+        rt = RealTime(ctx, ex, nodes, config, fit)
+        share = cpu_share()
+        if share < MIN_CPU_SHARE:
+            pytest.skip(f"this process gets {share:.2f} of a core (< {MIN_CPU_SHARE}): the machine is too loaded "
+                        "for a real-time measurement")
+        rt.fly(6.0, follow=True)
+        ticks = rt.tick_diags()
+        response = np.array([(stamp - int(v["stamp_ns"])) * 1e-9 for stamp, v in ticks])
+        modes = [v["mode"] for _s, v in ticks]
+        print(f"response s: median {np.median(response):.4f} p99 {np.percentile(response, 99):.4f} "
+              f"max {response.max():.4f}; modes {({m: modes.count(m) for m in set(modes)})}; "
+              f"budget cuts {rt.g.budget_cuts}, missed ticks {rt.g.missed_ticks}, stale ticks {rt.g.stale_ticks}")
+        assert len(ticks) >= 50 and rt.g.missed_ticks == 0 and rt.g.stale_ticks == 0  # every tick, from a fresh state
+        assert response.max() <= 0.2 and np.median(response) <= BUDGET_S, response
+        assert ticks[0][1]["plan_in_force"] == "0"   # flown without the plan while it solves
+        assert modes.count("nmpc") >= 0.7 * len(modes)
+        assert_bounded(np.array([cv.wrench_to_vector(m)[0] for _t, m in rt.cmds]))
+
