@@ -6,6 +6,7 @@ Context) with a publisher sending states at 50 Hz; times are the node's own (dia
 or wall arrival times (time.time_ns, the node's clock without use_sim_time).
 """
 
+import dataclasses
 import threading
 import time
 
@@ -146,46 +147,60 @@ def test_stale_state_safe_command_within_0_45_s_at_every_timer_phase(fit):
 
 
 def test_solve_cut_off_flies_the_shifted_solution_and_recovers(fit):
-    """Lockstep sim time with the budget enforced (node.enforce_budget = always). The cold start is solved
-    in the background, unbounded, while the first ticks fly the safe command. Then two solves get a
-    budget of 1 us (cut inside the solver), the others none, so the run does not depend on the machine:
-    those ticks fly the last good solution shifted in time, WARN, counted; the next tick is a good
-    solve again, warm started from the cut's iterate."""
+    """Lockstep sim time with the budget enforced (node.enforce_budget = always). The terrain model starts
+    the cold start from the path's entry in the background, so tick 0 solves warm. Chosen solves get a
+    budget of 1 us (cut inside the solver), the others none, so the run does not depend on the machine.
+    Two cuts: those ticks fly the last good solution shifted in time, WARN, counted; the next tick is a
+    good solve again, warm started from the cut's iterate. Then a failed solve (cold start next) whose
+    cold start is cut too: it goes on in the background, unbounded, while the ticks fly the previous
+    plan; then NMPC again."""
     with ros_context() as (ctx, ex, nodes):
         rig = Rig(ctx, ex, nodes, fit, **{"node.enforce_budget": "always"})
-        real, budgets, solutions, cut_next = rig.g.solve_fn, [], [], [0]
+        assert spin_until(ex, lambda: not rig.g.session.cold_start_running, 60)  # the entry's cold start
+        real, budgets, solutions, cut_next, fail_next = rig.g.solve_fn, [], [], [0], [0]
 
         def fn(x, terrain, budget_s=None, **kwargs):
             budgets.append(budget_s)
             cut = cut_next[0] > 0
             cut_next[0] -= cut
-            solutions.append(real(x, terrain, budget_s=1e-6 if cut else None, **kwargs))
-            return solutions[-1]
+            sol = real(x, terrain, budget_s=1e-6 if cut else None, **kwargs)
+            if fail_next[0] > 0:
+                fail_next[0] -= 1
+                sol = dataclasses.replace(sol, success=False, status="Injected_Failure")
+            solutions.append(sol)
+            return sol
         rig.g.solve_fn = fn
-        rig.run(0, 200_000_000)
-        assert rig.modes()[0] == "safe" and budgets[0] is None  # the cold start: in the background, unbounded
-        assert any("cold start solving in the background" in d.message for d in rig.diags if d.level == cv.ERROR)
-        assert spin_until(ex, lambda: not rig.g.session.cold_start_running, 60)
-        rig.run(200_000_000, 600_000_000)
-        start = len(rig.modes())
-        assert rig.modes()[-3:] == ["nmpc"] * 3
-        cuts_before, good = rig.g.budget_cuts, solutions[-1]
-        cut_next[0] = 2
-        rig.run(600_000_000, 1_200_000_000)
-        modes = rig.modes()[start:]
-        assert modes[:2] == ["shifted"] * 2 and modes[2:] == ["nmpc"] * (len(modes) - 2), modes
-        assert all(b == BUDGET_S for b in budgets[1:])  # the node hands its budget to every tick's solve
+        rig.run(0, 400_000_000)
+        assert rig.modes() == ["nmpc"] * 4 and rig.g.budget_cuts == 0
+        assert all(b == BUDGET_S for b in budgets)  # the node hands its budget to every tick's solve
+        good, cut_next[0] = solutions[-1], 2
+        rig.run(400_000_000, 800_000_000)
+        modes = rig.modes()
+        assert modes[4:6] == ["shifted"] * 2 and modes[6:] == ["nmpc"] * 2, modes
         u = rig.u()
-        assert_bounded(u)
-        np.testing.assert_allclose(u[start:start + 2], [np.clip(plan_input(good, k * 0.1, 0.1), LO, HI)
-                                                        for k in (1, 2)], rtol=0, atol=1e-12)
-        assert rig.g.budget_cuts == cuts_before + 2 and rig.g.shifted_commands == 2 and rig.g.failures == 0
+        np.testing.assert_allclose(u[4:6], [np.clip(plan_input(good, k * 0.1, 0.1), LO, HI) for k in (1, 2)],
+                                   rtol=0, atol=1e-12)
+        assert rig.g.budget_cuts == 2 and rig.g.shifted_commands == 2 and rig.g.failures == 0
         warns = [d for d in rig.diags if d.level == cv.WARN and "cut off at the tick budget" in d.message]
         assert len(warns) == 2 and all("shifted in time" in d.message for d in warns)
         values = [cv.diagnostic_values(d) for d in rig.diags if "stamp_ns" in cv.diagnostic_values(d)]
-        assert [v["mode"] for v in values] == rig.modes()
-        assert values[start + 1]["shifted_commands"] == "2"
-        assert values[start + 2]["start"] == "warm" and values[start + 2]["mode"] == "nmpc"  # the cut's iterate
+        assert values[5]["shifted_commands"] == "2" and values[5]["budget_cuts"] == "2"
+        assert values[6]["start"] == "warm" and values[6]["mode"] == "nmpc"  # the cut's iterate carried on
+        # tick 0.8 s fails (previous plan, cold start next); tick 0.9 s's cold start is cut: background
+        n = len(budgets)
+        fail_next[0], cut_next[0] = 1, 0
+        rig.run(800_000_000, 900_000_000)
+        cut_next[0] = 1
+        rig.run(900_000_000, 1_000_000_000)
+        assert rig.modes()[8:10] == ["plan", "shifted"] and budgets[n + 1:n + 3] == [BUDGET_S, None]
+        assert spin_until(ex, lambda: not rig.g.session.cold_start_running, 60)
+        rig.run(1_000_000_000, 1_400_000_000)
+        modes = rig.modes()
+        assert set(modes[10:]) <= {"shifted", "nmpc"} and modes[-2:] == ["nmpc"] * 2, modes
+        assert rig.g.failures == 1 and rig.g.safe_commands == 0
+        assert_bounded(rig.u())
+        assert [v["mode"] for v in (cv.diagnostic_values(d) for d in rig.diags)
+                if "stamp_ns" in v] == rig.modes()
 
 
 def cpu_share(duration_s: float = 0.3) -> float:
@@ -197,31 +212,33 @@ def cpu_share(duration_s: float = 0.3) -> float:
 
 
 # A real-time claim needs the CPU it is made for: below this share of a core (other processes on a
-# machine with few cores) the cold start alone outlasts the ticks and the test says so instead of failing.
-MIN_CPU_SHARE = 0.5
+# machine with few cores; 0.3-0.45 here at a load average of 4) the ticks cannot keep up whatever the
+# guidance does, and the test says so instead of failing.
+MIN_CPU_SHARE = 0.25
 
 
 def test_steep_path_every_tick_answered_within_the_budget():
     """The first 6 s of the ridge path (terrain falling at 22 %) in real time, states following the
-    commands, from a cold start with the plan solving in the background: every tick is answered, each
-    tick diagnostic leaves the node within 0.2 s of its state's stamp (its own clock), half of them
-    within the budget. Measured on a loaded 2-core machine: up to 0.155 s while the cold start is
-    spread over the first ~1.2 s (safe commands), 0.01-0.03 s after; without the budget
-    (node.enforce_budget = never) the cold start and the first warm solve take 0.25-0.4 s each. The
-    first command comes before the plan is ready (it flies without the terminal cost)."""
+    commands, from a cold start with the plan solving in the background: every tick is answered from a
+    fresh state, each tick diagnostic leaves the node within 0.2 s of its state's stamp (its own
+    clock), half of them within the budget. Measured with 0.33-0.35 of a core: max 0.08-0.17 s,
+    median 0.02-0.03 s, 54-55 of 60 ticks NMPC (the first ~5 safe while the cut cold start solves in
+    the background); without the budget (node.enforce_budget = never, plan solved first) the cold
+    start and the first warm solve took 0.13 s and 0.09 s, a response of 0.24 s. The first command
+    comes before the plan is ready (it flies without the terminal cost)."""
     config = load_config(["config/ridge_path.yaml"])
     fit = fit_from_params(config.terrain, config.base_dir)
+    share = cpu_share()
+    if share < MIN_CPU_SHARE:
+        pytest.skip(f"this process gets {share:.2f} of a core (< {MIN_CPU_SHARE}): the machine is too loaded "
+                    "for a real-time measurement")
     with ros_context() as (ctx, ex, nodes):
         rt = RealTime(ctx, ex, nodes, config, fit)
-        share = cpu_share()
-        if share < MIN_CPU_SHARE:
-            pytest.skip(f"this process gets {share:.2f} of a core (< {MIN_CPU_SHARE}): the machine is too loaded "
-                        "for a real-time measurement")
         rt.fly(6.0, follow=True)
         ticks = rt.tick_diags()
         response = np.array([(stamp - int(v["stamp_ns"])) * 1e-9 for stamp, v in ticks])
         modes = [v["mode"] for _s, v in ticks]
-        print(f"response s: median {np.median(response):.4f} p99 {np.percentile(response, 99):.4f} "
+        print(f"cpu share {share:.2f}; response s: median {np.median(response):.4f} p99 {np.percentile(response, 99):.4f} "
               f"max {response.max():.4f}; modes {({m: modes.count(m) for m in set(modes)})}; "
               f"budget cuts {rt.g.budget_cuts}, missed ticks {rt.g.missed_ticks}, stale ticks {rt.g.stale_ticks}")
         assert len(ticks) >= 50 and rt.g.missed_ticks == 0 and rt.g.stale_ticks == 0  # every tick, from a fresh state

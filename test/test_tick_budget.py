@@ -58,7 +58,7 @@ def test_every_back_end_stops_at_a_passed_deadline(name, standin, cache):
     solver.reset()
     cut = solver.solve(w0, p, deadline=time.perf_counter() - 1.0)
     assert S.budget_exceeded(cut.status) and not cut.success and not S.solved(cut.status), cut.status
-    assert cut.iterations <= 1 and np.all(np.isfinite(cut.x))
+    assert cut.iterations == 0 and np.all(np.isfinite(cut.x))
     if name != "ipopt":
         assert solver.fallbacks == 0 and solver.rescues == 0  # no stage ran after the cut
     solver.reset()
@@ -66,18 +66,30 @@ def test_every_back_end_stops_at_a_passed_deadline(name, standin, cache):
     assert again.success and again.iterations == full.iterations
 
 
-def test_a_rescue_stage_without_time_left_is_skipped(standin, cache):
+def test_a_rescue_stage_without_time_left_is_skipped(standin, cache, monkeypatch):
     """The exact-Hessian pass capped at one iteration fails; the Gauss-Newton retry runs without a
-    deadline, and is skipped when the time left is under min_stage_s."""
-    solver = build("sqp", standin, cache, exact_max_iterations=1, ipopt_cold_start=False, ipopt_rescue=False,
-                   min_stage_s=30.0)
+    deadline, and is skipped when the time left for it is too short (here: the check says so, so the
+    test does not depend on the machine's speed)."""
+    solver = build("sqp", standin, cache, exact_max_iterations=1, ipopt_cold_start=False, ipopt_rescue=False)
     x0 = [100.0, float(ROUGH.h_t(100.0)) + 30.0, 25.0, 0.0]
     p, w0 = standin.params(x0, ROUGH), standin.initial_guess(x0)
     res = solver.solve(w0, p)
     assert res.status.startswith("gn_retry:") and solver.fallbacks == 1
-    res = solver.solve(w0, p, deadline=time.perf_counter() + 10.0)  # 10 s left < min_stage_s: skip the retry
+    monkeypatch.setattr(solver, "_time_left", lambda bound, deadline: bound is solver._full[0])
+    res = solver.solve(w0, p, deadline=time.perf_counter() + 60.0)
     assert res.status == f"Maximum_Iterations_Exceeded;{S.BUDGET_EXCEEDED}" and not res.success
-    assert solver.fallbacks == 1
+    assert solver.fallbacks == 1 and S.budget_exceeded(res.status)
+
+
+def test_a_stage_without_time_to_start_is_not_run(standin, cache):
+    """Less than min_stage_s left: the solver is not started; the result is the guess (clipped into
+    the bounds), 0 iterations, the budget status."""
+    solver = build("ipopt", standin, cache, min_stage_s=30.0)
+    x0 = [100.0, float(ROUGH.h_t(100.0)) + 30.0, 25.0, 0.0]
+    p, w0 = standin.params(x0, ROUGH), standin.initial_guess(x0)
+    res = solver.solve(w0, p, deadline=time.perf_counter() + 10.0)
+    assert res.status == S.BUDGET_EXCEEDED and res.iterations == 0 and not res.success
+    np.testing.assert_array_equal(res.x, np.clip(w0, standin.lbx, standin.ubx))
 
 
 def test_status_helpers():

@@ -24,8 +24,10 @@ than node.max_state_age_s), so the decisions depend on the clock alone, never on
 Bounded ticks (node.enforce_budget; by default on the wall clock, not on sim time, where the lockstep
 sim waits for each command and a run stays reproducible): each solve stops at guidance.tick_budget_s
 (a cut solve flies the previous solution shifted in time, mode "shifted", WARN; then the safe
-command); a cold start (the first solve, or after a failure or a new terrain model) is solved in a
-worker thread while the ticks fly as after a cut; and the path plan of a new path is solved in a
+command); a cold start (after a failure or a new parameter set) that does not fit the budget goes
+on in a worker thread while the ticks fly as after a cut, and a new terrain model starts one at once
+from the path's nominal entry (the first state then finds the solver warm); and the path plan of a
+new path is solved in a
 worker process: until it is ready the guidance flies without it (the terminal cost off;
 `plan_in_force` in the diagnostics).
 
@@ -74,6 +76,7 @@ NAME = "guidance"
 DIAG_NAME = "tfnmpc/guidance"
 RELIABILITIES = ("best_effort", "reliable")
 BUDGET_MODES = ("auto", "always", "never")
+MIN_SOLVE_FRACTION = 0.25  # a bounded tick with less than this share of the budget left does not solve
 STATE_INPUTS = ("path", "map")
 # Applied in flight (a new solver is built in the background and swapped in at a tick).
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
@@ -311,6 +314,7 @@ class Guidance(Node):
         if changed and reset:
             self.loop.fallback.forget()  # a plan over the old terrain must not outlive it
         self.loop.new_path = self.loop.new_path or changed
+        self._prime()
         if leg is not None and (self.leg is None or not np.array_equal(leg.P, self.leg.P) or leg.kappa != self.leg.kappa):
             self.leg = leg
             if self._map_raw is not None and self.settings.state_input == "map":
@@ -381,12 +385,20 @@ class Guidance(Node):
         s.poll()  # a path plan finished in the background comes into force at a tick
         budget = self._budget_s(tick)
         warm, stamp = s.warm, loop.state_ns
-        if budget is not None and not warm and (cold := s.cold_start(loop.state, self.solve_fn)) != "ready":
-            self._fly_cold_start(cold, stamp, tick)
+        if budget is not None and s.cold_start_pending and (cold := s.cold_start()) != "ready":
+            self._fly_without_solve(f"cold start solving in the background ({cold})", "cold_start_" + cold,
+                                    stamp, tick)
+            return
+        if budget is not None and budget < MIN_SOLVE_FRACTION * self.config.guidance.tick_budget_s:
+            self._fly_without_solve(f"no time left for a solve in this tick ({budget * 1e3:.0f} ms)", "no_time",
+                                    stamp, tick)
             return
         result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget))
         d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
         s.after(d)
+        if d.budget_cut and not warm:  # a cold start that does not fit the budget goes on in the background
+            s.reset()
+            s.cold_start(loop.state, self.solve_fn)
         values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
         values["plan_in_force"] = int(s.plan_in_force)
         if budget is not None:
@@ -417,13 +429,23 @@ class Guidance(Node):
         else:
             self._report_safe(d, stamp, f"solve failed ({d.reason}); no plan left", values)
 
-    def _fly_cold_start(self, cold: str, stamp: int, tick) -> None:
-        """A tick while the cold start solves in the background: no solve here; like a budget cut, the
-        previous solution shifted in time while it lasts, else the safe command."""
-        why = f"cold start solving in the background ({cold})"
+    def _prime(self) -> None:
+        """Bounded ticks, cold OCP, a new terrain model: the cold start from the path's nominal entry
+        [0, h_t(0) + h_c, V_bar, 0] in the background, before the first state needs it. Its solution is
+        never flown; it is the warm start of the first tick's solve (the vehicle enters the path near
+        there), and the one-off set-up of the first IPOPT call is paid here, not at a tick."""
+        s = self.session
+        if not self.bounded() or s.warm or s.cold_start_pending or s.missing():
+            return
+        x = np.array([0.0, float(s.terrain.h_t(0.0)) + s.clearance_m, self.vehicle.nominal_speed_mps, 0.0])
+        s.cold_start(x, self.solve_fn)
+
+    def _fly_without_solve(self, why: str, status: str, stamp: int, tick) -> None:
+        """A bounded tick without a solve (the cold start solves in the background, or no time is left):
+        like a budget cut, the previous solution shifted in time while it lasts, else the safe command."""
         d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.ocp.limits)
-        values = solve_values(None, stamp, tick.state_age_s, False, self.solves, self.leg_state)
-        values.update(plan_in_force=int(self.session.plan_in_force), status="cold_start_" + cold)
+        values = solve_values(None, stamp, tick.state_age_s, self.session.warm, self.solves, self.leg_state)
+        values.update(plan_in_force=int(self.session.plan_in_force), status=status)
         self._publish(d.u, stamp, d.mode)
         if d.mode == SHIFTED:
             self._diag(cv.WARN, f"{why}; flying the previous solution shifted in time ({d.plan_age_s:.2f} s old)",
@@ -432,19 +454,20 @@ class Guidance(Node):
             self._report_safe(d, stamp, why, values)
 
     def _budget_s(self, tick) -> float | None:
-        """The wall time this tick's solve may take (None: unbounded). On the wall clock the budget runs
+        """The wall time this tick's solve may take (None: unbounded). On the wall clock the solve runs
         from when the tick's work became due (its state arrived, stamped >= t_k; for a stale solve the
-        end of the wait, t_k + dt/2), so a tick the executor reaches late gets what is left and the
-        ticks catch up instead of all running late (a tick reached with nothing left is not solved: a
-        budget cut); on sim time (node.enforce_budget = always) from now."""
+        end of the wait, t_k + dt/2) for guidance.tick_budget_s, and ends before the next tick t_k + dt,
+        so a tick the executor reaches late gets what is left and the next one is on time (too little
+        left: no solve, a budget cut); on sim time (node.enforce_budget = always) from now."""
         if not self.bounded():
             return None
         budget = self.config.guidance.tick_budget_s
         if self.get_clock().ros_time_is_active:
             return budget
-        due_ns = tick.t_ns + self.loop.dt_ns // 2 if tick.stale else max(tick.t_ns, self.loop.state_ns)
-        late_s = max(self._now() - due_ns, 0) * 1e-9
-        return max(budget - late_s, 0.0)  # nothing left: the solver does not start (a cut)
+        dt = self.loop.dt_ns
+        due_ns = tick.t_ns + dt // 2 if tick.stale else max(tick.t_ns, self.loop.state_ns)
+        end_ns = min(due_ns + round(budget * 1e9), tick.t_ns + dt)
+        return max(end_ns - self._now(), 0) * 1e-9
 
     def _report_safe(self, d, stamp: int, why: str, values: dict) -> None:
         self.get_logger().error(f"{why}: safe command (hold V_bar, climb to {d.safe.gamma_target_rad:.3f} rad)",

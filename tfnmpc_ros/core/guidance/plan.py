@@ -103,14 +103,7 @@ def solve_plan(config: Config, terrain, floor=None, clearance_m: float | None = 
 
 
 def _serve(conn) -> None:
-    """The plan worker's loop: solve the newest request waiting, send (request, solve_plan result).
-    At a lower scheduling priority: on a busy machine the ticks of the guidance come first."""
-    import os
-
-    try:
-        os.nice(PLAN_WORKER_NICE)
-    except OSError:
-        pass
+    """The plan worker's loop: solve the newest request waiting, send (request, solve_plan result)."""
     while True:
         msg = conn.recv()
         while msg is not None and conn.poll():  # requests superseded while the last one was solved
@@ -150,6 +143,12 @@ class PlanWorker:
             self._proc = ctx.Process(target=_serve, args=(child,), name="guidance_plan", daemon=True)
             self._proc.start()
             child.close()
+            try:  # from its start (its imports take a second of CPU): on a busy machine the ticks come first
+                import os
+
+                os.setpriority(os.PRIO_PROCESS, self._proc.pid, PLAN_WORKER_NICE)
+            except (AttributeError, OSError):
+                pass
         self._conn.send((request, args))
 
     def poll(self):

@@ -200,13 +200,13 @@ class GuidanceSession:
         self.warm = False
         self._generation += 1
 
-    def cold_start(self, x, solve_fn=None) -> str:
-        """Bounded ticks, cold OCP: the cold start (15-30 IPOPT iterations, 0.03-0.3 s; more than a tick's
-        budget on steep terrain or a busy machine) solved in a worker thread, unbounded, while the ticks
-        go on without a solve (IPOPT works outside the GIL). Call it at each tick until it answers
-        "ready": "started" (a solve from x began), "running", "ready" (solved: the OCP is warm; solve
-        this tick as usual) or "failed" (the next call starts another from its state). A cold start
-        that outlives its OCP's warm start (reset, new terrain, parameters taken over) is dropped."""
+    def cold_start(self, x=None, solve_fn=None) -> str:
+        """Bounded ticks, a cold start that did not fit a tick's budget (15-30 IPOPT iterations, 0.03-0.3 s;
+        more on steep terrain or a busy machine): solved from x in a worker thread, unbounded, while the
+        ticks go on without a solve (IPOPT works outside the GIL). The first call (with x) starts it
+        ("started"); the next ones (at the ticks, without x) answer "running", "ready" (solved: the OCP
+        is warm, solve this tick as usual) or "failed" (a failed solve, or one that outlived its OCP's
+        warm start: reset, new terrain, parameters taken over; the next tick solves cold again)."""
         if self._cold is None:
             box: dict = {}
 
@@ -233,6 +233,11 @@ class GuidanceSession:
             return "failed"
         self.warm = True
         return "ready"
+
+    @property
+    def cold_start_pending(self) -> bool:
+        """A background cold start was started and not yet answered "ready" or "failed"."""
+        return self._cold is not None
 
     @property
     def cold_start_running(self) -> bool:
