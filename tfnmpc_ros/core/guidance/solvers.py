@@ -41,7 +41,10 @@ BUDGET_EXCEEDED, not a success; its iterate and multipliers are the solver's whe
 warm start for the next tick). The iteration limits (max_iterations, exact_max_iterations and
 exact_qp_max_iterations) still bound each stage; a single QP is not interrupted, so a solve can end
 past the deadline by up to one QP solve. Without a deadline the callback returns at once and changes
-nothing (same iterates, same result).
+nothing (same iterates, same result). Under a deadline two things differ for speed: a cold IPOPT
+solve that was cut goes on in IPOPT at the next call (from its iterate and multipliers), and the SQP
+chain after an IPOPT solve starts from its multipliers with those of inactive constraints zeroed
+(`SqpSolver._budget_start`).
 
 Use in the OCP (built once; per tick only numbers):
 
