@@ -25,9 +25,9 @@ Bounded ticks (node.enforce_budget; by default on the wall clock, not on sim tim
 sim waits for each command and a run stays reproducible): each solve stops at guidance.tick_budget_s
 (a cut solve flies the previous solution shifted in time, mode "shifted", WARN; then the safe
 command); a cold start (after a failure or a new parameter set) that does not fit the budget goes
-on in a worker thread while the ticks fly as after a cut, and a new terrain model starts one at once
-from the path's nominal entry (the first state then finds the solver warm); and the path plan of a
-new path is solved in a
+on in a worker thread while the ticks fly as after a cut, a new terrain model starts one at once from
+the path's nominal entry (the first state then finds the solver warm), and so does the path plan when
+it comes into force (from the held state); and the path plan of a new path is solved in a
 worker process: until it is ready the guidance flies without it (the terminal cost off;
 `plan_in_force` in the diagnostics).
 
@@ -382,8 +382,14 @@ class Guidance(Node):
         if self._pending_ocp is not None:
             self._swap_ocp()
         s, loop = self.session, self.loop
-        s.poll()  # a path plan finished in the background comes into force at a tick
         budget = self._budget_s(tick)
+        if s.poll() and budget is not None and s.warm:
+            # A path plan finished in the background comes into force: the terminal cost switches on, and
+            # the optimum moves further than a tick's budget of SQP iterations from the warm start reaches
+            # (measured: a run of cuts). A cold start with the plan, in the background, while the ticks fly
+            # the last solution shifted in time.
+            s.reset()
+            s.cold_start(loop.state, self.solve_fn)
         warm, stamp = s.warm, loop.state_ns
         if budget is not None and s.cold_start_pending and (cold := s.cold_start()) != "ready":
             self._fly_without_solve(f"cold start solving in the background ({cold})", "cold_start_" + cold,
@@ -458,11 +464,12 @@ class Guidance(Node):
         from when the tick's work became due (its state arrived, stamped >= t_k; for a stale solve the
         end of the wait, t_k + dt/2) for guidance.tick_budget_s, and ends before the next tick t_k + dt,
         so a tick the executor reaches late gets what is left and the next one is on time (too little
-        left: no solve, a budget cut); on sim time (node.enforce_budget = always) from now."""
+        left: no solve, a budget cut). With no previous solution to shift (a cut would fly the safe
+        command, e.g. the first tick), and on sim time (node.enforce_budget = always), from now."""
         if not self.bounded():
             return None
         budget = self.config.guidance.tick_budget_s
-        if self.get_clock().ros_time_is_active:
+        if self.get_clock().ros_time_is_active or self.loop.fallback.plan is None:
             return budget
         dt = self.loop.dt_ns
         due_ns = tick.t_ns + dt // 2 if tick.stale else max(tick.t_ns, self.loop.state_ns)

@@ -102,77 +102,106 @@ def solve_plan(config: Config, terrain, floor=None, clearance_m: float | None = 
                           f"in {time.perf_counter() - t0:.2f} s")
 
 
-def _serve(conn) -> None:
+def _serve(conn_in, conn_out) -> None:
     """The plan worker's loop: solve the newest request waiting, send (request, solve_plan result)."""
     while True:
-        msg = conn.recv()
-        while msg is not None and conn.poll():  # requests superseded while the last one was solved
-            msg = conn.recv()
+        try:
+            msg = conn_in.recv()
+            while msg is not None and conn_in.poll():  # requests superseded while the last one was solved
+                msg = conn_in.recv()
+        except EOFError:  # the guidance is gone
+            return
         if msg is None:
             return
         request, args = msg
-        conn.send((request, solve_plan(*args)))
+        conn_out.send((request, solve_plan(*args)))
 
 
 PLAN_WORKER_NICE = 10
 
 
 class PlanWorker:
-    """Path plans solved in a child process (spawned on the first request, kept for the next ones, so a
+    """Path plans solved in a child process (started on the first request, kept for the next ones, so a
     re-plan of the same problem shape builds nothing).
 
     Why a process: building the plan's NLP is Python code on CasADi's symbolic graph that holds the
     GIL for tens of ms at a time, for seconds; in a thread of the guidance node it starved the tick
     callbacks (measured on the ridge path under load: state ages at the solve growing to 0.3 s, ticks
-    missed, where the same ticks with the plan in another process answered within 0.08 s). The
-    process runs at nice +PLAN_WORKER_NICE, takes the arguments and returns the PlanProfile by
-    pickling (a few kB).
+    missed, where the same ticks with the plan in another process answered within 0.08 s). The child is
+    `python -m tfnmpc_ros.core.guidance.plan FD_IN FD_OUT` (a plain subprocess: unlike multiprocessing's
+    spawn it does not import the parent's main script), at nice +PLAN_WORKER_NICE; arguments and the
+    PlanProfile go through two pipes, pickled (a few kB).
     `submit(request, args)`; `poll()` -> the newest (request, result) received, or None; `close()`
     ends the process at once (a plan being solved is dropped)."""
 
     def __init__(self):
         self._proc = None
-        self._conn = None
+        self._send = self._recv = None
+
+    def _start(self) -> None:
+        import os
+        import subprocess
+        import sys
+        from multiprocessing.connection import Connection
+
+        req_r, req_w = os.pipe()
+        res_r, res_w = os.pipe()
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(req_r), str(res_w)],
+                                      pass_fds=(req_r, res_w), env=env, stdin=subprocess.DEVNULL)
+        os.close(req_r)
+        os.close(res_w)
+        try:  # from its start (its imports take a second of CPU): on a busy machine the ticks come first
+            os.setpriority(os.PRIO_PROCESS, self._proc.pid, PLAN_WORKER_NICE)
+        except (AttributeError, OSError):
+            pass
+        self._send, self._recv = Connection(req_w, readable=False), Connection(res_r, writable=False)
 
     def submit(self, request: int, args: tuple) -> None:
-        if self._proc is None or not self._proc.is_alive():
-            import multiprocessing
-
-            ctx = multiprocessing.get_context("spawn")  # no fork of a process with ROS / DDS threads
-            self._conn, child = ctx.Pipe()
-            self._proc = ctx.Process(target=_serve, args=(child,), name="guidance_plan", daemon=True)
-            self._proc.start()
-            child.close()
-            try:  # from its start (its imports take a second of CPU): on a busy machine the ticks come first
-                import os
-
-                os.setpriority(os.PRIO_PROCESS, self._proc.pid, PLAN_WORKER_NICE)
-            except (AttributeError, OSError):
-                pass
-        self._conn.send((request, args))
+        if self._proc is None or self._proc.poll() is not None:
+            self._start()
+        self._send.send((request, args))
 
     def poll(self):
         out = None
         try:
-            while self._conn is not None and self._conn.poll():
-                out = self._conn.recv()
+            while self._recv is not None and self._recv.poll():
+                out = self._recv.recv()
         except (EOFError, OSError):  # the worker died: the next request starts another
-            self._proc = self._conn = None
+            self._close_pipes()
+            self._proc = None
         return out
 
     @property
     def busy(self) -> bool:
-        return self._proc is not None and self._proc.is_alive()
+        return self._proc is not None and self._proc.poll() is None
+
+    def _close_pipes(self) -> None:
+        for conn in (self._send, self._recv):
+            if conn is not None:
+                conn.close()
+        self._send = self._recv = None
 
     def close(self) -> None:
         if self._proc is not None:
             try:
-                self._conn.send(None)
+                self._send.send(None)
             except (OSError, ValueError):
                 pass
-            self._proc.join(0.5)
-            if self._proc.is_alive():
-                self._proc.kill()  # a plan still being solved: not worth waiting for
-                self._proc.join(5.0)
-            self._conn.close()
-        self._proc = self._conn = None
+            try:
+                self._proc.wait(0.5)
+            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired: still solving
+                self._proc.kill()  # a plan being solved: not worth waiting for
+                self._proc.wait(5.0)
+        self._close_pipes()
+        self._proc = None
+
+
+if __name__ == "__main__":  # the plan worker process (PlanWorker)
+    import sys
+    from multiprocessing.connection import Connection
+
+    # through the imported module, so the plans pickle as tfnmpc_ros.core.guidance.plan.PlanProfile
+    from tfnmpc_ros.core.guidance import plan as _plan
+
+    _plan._serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False))
