@@ -7,7 +7,8 @@ The guidance runs in this process (SingleThreadedExecutor, fresh Context); a thr
 50 Hz that follow the commands (prediction model), as a sim in another process would. The terrain model
 and the first state are sent together, as when a sim starts.
 
-  first command   wall time from sending the first state to receiving the first command
+  first command   wall time from sending the first state to receiving the first command (any mode),
+                  and the first NMPC command
   response        per tick: the tick diagnostic's stamp (the node's clock when it published) minus the
                   stamp of the state it answers; over dt = the command came a period late
 
@@ -96,6 +97,7 @@ def fly(config, fit, mode: str, seconds: float) -> dict:
     done.set()
     sender.join()
     counters = g.loop.counters.values()
+    modes_by_stamp = dict(g.command_modes)
     ex.shutdown(timeout_sec=1.0)
     g.destroy_node()
     drv.destroy_node()
@@ -103,7 +105,9 @@ def fly(config, fit, mode: str, seconds: float) -> dict:
     ticks = [(stamp, v) for stamp, v in diags if "stamp_ns" in v]
     response = np.array([(stamp - int(v["stamp_ns"])) * 1e-9 for stamp, v in ticks])
     modes = [v.get("mode", "") for _s, v in ticks]
+    first_nmpc = next((t for t, m in cmds if modes_by_stamp.get(cv.time_to_ns(m.header.stamp)) == "nmpc"), None)
     return {"first_command_s": (cmds[0][0] - sent[0]) * 1e-9 if cmds else float("nan"),
+            "first_nmpc_s": (first_nmpc - sent[0]) * 1e-9 if first_nmpc is not None else float("nan"),
             "first_mode": modes[0] if modes else "", "response": response, "modes": modes,
             "counters": counters}
 
@@ -111,7 +115,8 @@ def fly(config, fit, mode: str, seconds: float) -> dict:
 def summary(r: dict, dt: float) -> str:
     resp = r["response"] if r["response"].size else np.full(1, np.nan)
     counts = {m: r["modes"].count(m) for m in ("nmpc", "plan", "shifted", "safe")}
-    return (f"first command {r['first_command_s']:.3f} s ({r['first_mode']}); response median "
+    return (f"first command {r['first_command_s']:.3f} s ({r['first_mode']}), first NMPC command "
+            f"{r['first_nmpc_s']:.3f} s; response median "
             f"{np.median(resp):.4f} p99 {np.percentile(resp, 99):.4f} max {resp.max():.4f} s; ticks over dt "
             f"{int(np.sum(resp > dt))}/{resp.size}; modes {counts}; budget cuts {r['counters']['budget_cuts']}, "
             f"missed ticks {r['counters']['missed_ticks']}, stale ticks {r['counters']['stale_ticks']}")
@@ -135,11 +140,15 @@ def main() -> int:
             runs[mode].append(fly(config, fit, mode, args.seconds))
             print(f"{mode:>5}: {summary(runs[mode][-1], dt)}", flush=True)
     first = {m: np.median([r["first_command_s"] for r in rs]) for m, rs in runs.items()}
+    first_nmpc = {m: np.median([r["first_nmpc_s"] for r in rs]) for m, rs in runs.items()}
     worst = {m: np.median([r["response"].max() for r in rs]) for m, rs in runs.items()}
     late = {m: np.mean([np.mean(r["response"] > dt) for r in rs]) for m, rs in runs.items()}
-    print(f"\nbudget {config.guidance.tick_budget_s * 1e3:.0f} ms, dt {dt * 1e3:.0f} ms, medians over {args.repeats} runs")
+    print(f"\nbudget {config.guidance.tick_budget_s * 1e3:.0f} ms, dt {dt * 1e3:.0f} ms, "
+          f"medians over {args.repeats} runs")
     print(f"first command after the first state: never {first['never']:.3f} s, auto {first['auto']:.3f} s "
           f"(ratio never/auto {first['never'] / first['auto']:.1f})")
+    print(f"first NMPC command: never {first_nmpc['never']:.3f} s, auto {first_nmpc['auto']:.3f} s "
+          f"(ratio {first_nmpc['never'] / first_nmpc['auto']:.1f})")
     print(f"largest response: never {worst['never']:.3f} s, auto {worst['auto']:.3f} s "
           f"(ratio {worst['never'] / worst['auto']:.1f}); share of ticks over dt: never {late['never']:.1%}, "
           f"auto {late['auto']:.1%}")
