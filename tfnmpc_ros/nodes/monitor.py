@@ -34,6 +34,7 @@ class MetricsCollector:
         self.states: dict[int, np.ndarray] = {}
         self.commands: dict[int, np.ndarray] = {}
         self.solve_time_s: dict[int, float] = {}
+        self.modes: dict[int, str] = {}   # the guidance's mode (nmpc / plan / shifted / safe) by command stamp
         self.terrain: tuple[float, float, np.ndarray] | None = None
         self.sim_finished = False
 
@@ -48,6 +49,10 @@ class MetricsCollector:
     def add_solve_time(self, stamp_ns: int, solve_time_s: float) -> None:
         with self._lock:
             self.solve_time_s[int(stamp_ns)] = float(solve_time_s)
+
+    def add_mode(self, stamp_ns: int, mode: str) -> None:
+        with self._lock:
+            self.modes[int(stamp_ns)] = str(mode)
 
     def set_terrain(self, length_m: float, clearance_m: float, coefficients) -> None:
         with self._lock:
@@ -79,7 +84,10 @@ class MetricsCollector:
         if self.terrain is None:
             raise ValueError("no terrain model received")
         L, h_c, c = self.terrain
-        t_s, x, u, times = self.series()
+        stamps, x, u, times = self.aligned()
+        t_s = stamps.astype(float) * 1e-9
+        with self._lock:
+            modes = [self.modes.get(int(t), "") for t in stamps[:-1]]
         p_x = x[:, 0]
         h_r = reference_altitude(p_x, L, h_c, c)
         if fit is not None:
@@ -91,7 +99,8 @@ class MetricsCollector:
         u_lo, u_hi = input_bounds(config.vehicle)
         m = compute_metrics(p_x, x[:, 1], x[:, 2], u, h_r, h_dem, times, u_lo, u_hi,
                             config.vehicle.min_speed_mps, clearance_m=h_c,
-                            min_clearance_m=config.guidance.min_clearance_m if fit is not None else None)
+                            min_clearance_m=config.guidance.min_clearance_m if fit is not None else None,
+                            modes=modes)
         m["reached_end"] = bool(p_x[-1] >= L)
         m["flight_time_s"] = float(t_s[-1] - t_s[0])
         return m
@@ -126,6 +135,8 @@ class RunMonitor(Node):
             values = cv.diagnostic_values(status)
             if status.name == "tfnmpc/guidance" and "stamp_ns" in values and "solve_time_ms" in values:
                 self.collector.add_solve_time(int(values["stamp_ns"]), float(values["solve_time_ms"]) * 1e-3)
+            if status.name == "tfnmpc/guidance" and "stamp_ns" in values and "mode" in values:
+                self.collector.add_mode(int(values["stamp_ns"]), values["mode"])
             elif status.name == "tfnmpc/sim" and values.get("finished") == "True":
                 self.collector.sim_finished = True
 
