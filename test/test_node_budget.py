@@ -221,7 +221,8 @@ def test_steep_path_every_tick_answered_within_the_budget():
     """The first 6 s of the ridge path (terrain falling at 22 %) in real time, states following the
     commands, from a cold start with the plan solving in the background: every tick is answered from a
     fresh state, each tick diagnostic leaves the node within 0.2 s of its state's stamp (its own
-    clock), half of them within the budget. Measured with 0.33-0.35 of a core: max 0.08-0.17 s,
+    clock), half of them within the budget. Measured with 0.7 of a core: max 0.06 s, median 0.013 s;
+    with 0.33-0.35 of a core: max 0.08-0.17 s,
     median 0.02-0.03 s, 54-55 of 60 ticks NMPC (the first ~5 safe while the cut cold start solves in
     the background); without the budget (node.enforce_budget = never, plan solved first) the cold
     start and the first warm solve took 0.13 s and 0.09 s, a response of 0.24 s. The first command
