@@ -77,6 +77,7 @@ def test_a_clock_reset_forgets_ticks_and_state_and_takes_the_restarted_source():
     assert t.state_ns == DT and np.array_equal(t.state, X + 1.0) and t.fallback.plan is None
     t.drop_state()
     assert t.state is None and t.state_ns == NO_STAMP and not t.has_state
-    assert t.due(3 * DT) is None                     # no state: waits at t_k ...
-    tick = t.due(3 * DT + DT // 2)                   # ... and at t_k + dt/2 has no fresh one
-    assert not tick.fresh and math.isinf(tick.state_age_s)
+    # no state held: nothing is on its way, so t_k is decided at once (on time alone), not at t_k + dt/2
+    tick = t.due(3 * DT)
+    assert tick is not None and tick.stale and not tick.fresh and math.isinf(tick.state_age_s)
+    assert t.due(3 * DT + DT // 2) is None           # handled already

@@ -20,7 +20,20 @@ Lockstep determinism: if the latest state is older than t_k the solve is deferre
 stamped >= t_k arrives; once the clock passes t_k + dt/2 it solves with the latest state and counts
 it as stale. So in accelerated mode every command comes from the state at exactly t_k, as in the
 core closed loop. Until a state and a terrain model are present nothing is published except a
-throttled warning and a WARN diagnostic naming what is missing.
+throttled warning and a WARN diagnostic naming what is missing. The tick timer is re-armed after
+every call for the next instant the tick loop can decide something (core/guidance/tick.py
+`next_wake`: the next tick, the end of the wait for a state, the instant the held state grows older
+than node.max_state_age_s), so the decisions depend on the clock alone, never on the phase of a timer.
+
+Bounded ticks (node.enforce_budget; by default on the wall clock, not on sim time, where the lockstep
+sim waits for each command and a run stays reproducible): each solve stops at guidance.tick_budget_s
+(a cut solve flies the previous solution shifted in time, mode "shifted", WARN; then the safe
+command); a cold start (after a failure or a new parameter set) that does not fit the budget goes
+on in a worker thread while the ticks fly as after a cut, a new terrain model starts one at once from
+the path's nominal entry (the first state then finds the solver warm), and so does the path plan when
+it comes into force (from the held state); and the path plan of a new path is solved in a
+worker process: until it is ready the guidance flies without it (the terminal cost off;
+`plan_in_force` in the diagnostics).
 
 Faults (docs/faults.md): a failed or non-finite solve is never published; the node flies the last
 good plan while it lasts, then the safe command, and cold starts the next solve (the fallback state
@@ -54,7 +67,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.guidance.fallback import NMPC, PLAN
+from ..core.guidance.fallback import NMPC, PLAN, SHIFTED, Solved
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.guidance.ocp import reference_altitude
@@ -67,6 +80,8 @@ from .common import add_dynamic_callback, declare_node_parameters, load_node_con
 NAME = "guidance"
 DIAG_NAME = "tfnmpc/guidance"
 RELIABILITIES = ("best_effort", "reliable")
+BUDGET_MODES = ("auto", "always", "never")
+MIN_SOLVE_FRACTION = 0.25  # a bounded tick with less than this share of the budget left does not solve
 STATE_INPUTS = ("path", "map")
 # Applied in flight (a new solver is built in the background and swapped in at a tick).
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
@@ -103,6 +118,11 @@ class GuidanceNodeSettings:
         'map input: a state farther than this (m) across the path is rejected (not on this path, e.g. '
         'turning to the next leg)', 0.0, 100000.0)
     reset_on_new_terrain: bool = param(True, "cold start the solver after a different terrain model")
+    enforce_budget: str = param(
+        'auto',
+        'bounded ticks: each solve stops at guidance.tick_budget_s (wall time) and a new path plan is solved '
+        'in the background: auto = on the wall clock only (on sim time the lockstep sim waits for each '
+        'command, so a run stays reproducible), always, never')
     diagnostics_period_s: float = param(1.0, "period of the waiting diagnostic (wall s)", 0.01, 3600.0)
     history_length: int = param(
         6000,
@@ -121,6 +141,8 @@ class GuidanceNodeSettings:
                               f"got {self.state_reliability!r}")
         if self.history_length < 1:
             raise ConfigError(f"node.history_length must be >= 1, got {self.history_length}")
+        if self.enforce_budget not in BUDGET_MODES:
+            raise ConfigError(f"node.enforce_budget must be one of {BUDGET_MODES}, got {self.enforce_budget!r}")
         if self.state_input not in STATE_INPUTS:
             raise ConfigError(f"node.state_input must be one of {STATE_INPUTS}, got {self.state_input!r}")
         if not (math.isfinite(self.max_cross_track_m) and self.max_cross_track_m > 0):
@@ -166,7 +188,8 @@ class Guidance(Node):
             self.state_sub = self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state,
                                                       cv.STATE_SUB_QOS if best_effort else cv.STREAM_QOS)
         self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
-        self.create_timer(config.guidance.step_s, self._try_solve)
+        # Re-armed after every call for the next decision (tick loop next_wake); the first at one period.
+        self.tick_timer = self.create_timer(config.guidance.step_s, self._try_solve)
         # A /clock step wakes the deferred-solve check between ticks (the work runs in the executor).
         self._wake = self.create_guard_condition(self._try_solve)
         self._jump = self.get_clock().create_jump_callback(
@@ -180,6 +203,22 @@ class Guidance(Node):
 
     def _now(self) -> int:
         return self.get_clock().now().nanoseconds
+
+    def destroy_node(self):
+        self.session.close()  # a background path plan stops and its thread ends
+        return super().destroy_node()
+
+    def bounded(self) -> bool:
+        """Whether ticks are bounded now (node.enforce_budget; auto: on the wall clock)."""
+        mode = self.settings.enforce_budget
+        return mode == "always" or (mode == "auto" and not self.get_clock().ros_time_is_active)
+
+    def _arm(self) -> None:
+        """The tick timer fires next at the tick loop's next decision (never later than one period)."""
+        now = self._now()
+        wait = min(max(self.loop.next_wake(now) - now, 100_000), self.loop.dt_ns)
+        self.tick_timer.timer_period_ns = wait
+        self.tick_timer.reset()
 
     # --- parameters ----------------------------------------------------------------------------
     def _on_set(self, config, changed: dict) -> str | None:
@@ -202,6 +241,7 @@ class Guidance(Node):
     def _swap_ocp(self) -> None:
         ocp, guidance, self.parameter_set = self._pending_ocp
         self._pending_ocp = None
+        self.session.background_plan = self.bounded()
         self.session.take_over(ocp, guidance)
         self.get_logger().info(f"new guidance parameters in force (update {self.parameter_updates}), cold start")
 
@@ -274,10 +314,12 @@ class Guidance(Node):
             self.get_logger().error(f"ignoring invalid terrain model: {exc}")
             return
         reset = self.settings.reset_on_new_terrain
+        self.session.background_plan = self.bounded()
         changed = self.session.set_terrain(model, h_c, floor, reset)
         if changed and reset:
             self.loop.fallback.forget()  # a plan over the old terrain must not outlive it
         self.loop.new_path = self.loop.new_path or changed
+        self._prime()
         if leg is not None and (self.leg is None or not np.array_equal(leg.P, self.leg.P) or leg.kappa != self.leg.kappa):
             self.leg = leg
             if self._map_raw is not None and self.settings.state_input == "map":
@@ -315,6 +357,12 @@ class Guidance(Node):
         return out
 
     def _try_solve(self) -> None:
+        try:
+            self._decide()
+        finally:
+            self._arm()
+
+    def _decide(self) -> None:
         now = self._now()
         if self._clock_event is not None:
             why, self._clock_event = self._clock_event, None
@@ -339,18 +387,50 @@ class Guidance(Node):
         if self._pending_ocp is not None:
             self._swap_ocp()
         s, loop = self.session, self.loop
+        budget = self._budget_s(tick)
+        if s.poll() and budget is not None and s.warm:
+            # A path plan finished in the background comes into force: the terminal cost switches on, and
+            # the optimum moves further than a tick's budget of SQP iterations from the warm start reaches
+            # (measured: a run of cuts). A cold start with the plan, in the background, while the ticks fly
+            # the last solution shifted in time.
+            s.reset()
+            s.cold_start(loop.state, self.solve_fn)
         warm, stamp = s.warm, loop.state_ns
-        result = loop.solve(lambda x: s.solve(x, self.solve_fn))
+        if budget is not None and s.cold_start_pending and (cold := s.cold_start()) != "ready":
+            self._fly_without_solve(f"cold start solving in the background ({cold})", "cold_start_" + cold,
+                                    stamp, tick)
+            return
+        if budget is not None and budget < MIN_SOLVE_FRACTION * self.config.guidance.tick_budget_s:
+            self._fly_without_solve(f"no time left for a solve in this tick ({budget * 1e3:.0f} ms)", "no_time",
+                                    stamp, tick)
+            return
+        result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget))
         d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
         s.after(d)
+        if d.budget_cut and not warm:  # a cold start that does not fit the budget goes on in the background
+            s.reset()
+            s.cold_start(loop.state, self.solve_fn)
         values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
         values.update(self._profile_values())
+        values["plan_in_force"] = int(s.plan_in_force)
+        if budget is not None:
+            values["tick_budget_ms"] = budget * 1e3
         self._publish(d.u, stamp, d.mode)
         if d.mode == NMPC:
             sol = self.last_solution = result.sol
             self._publish_prediction(sol, stamp)
             message = sol.status if not tick.stale else f"{sol.status} (stale state, {tick.state_age_s:.3f} s old)"
             self._diag(cv.OK if not tick.stale else cv.WARN, message, self._counters(values))
+            return
+        if d.budget_cut:
+            # Not a failure: the solve ran out of time; its iterate is the next solve's warm start.
+            cut = f"solve cut off at the tick budget ({budget * 1e3:.0f} ms left, {result.sol.iterations} iterations)"
+            self.get_logger().warning(f"{cut}; budget cuts: {self.budget_cuts}", throttle_duration_sec=2.0)
+            if d.mode == SHIFTED:
+                self._diag(cv.WARN, f"{cut}; flying the previous solution shifted in time "
+                                    f"({d.plan_age_s:.2f} s old)", self._counters(values))
+            else:
+                self._report_safe(d, stamp, f"{cut}; no previous solution left", values)
             return
         # Failed: never flown (the fallback flies the last good plan, then the safe command; cold start next).
         self.get_logger().error(f"solve failed ({d.reason}); not flown (failures: {self.failures})",
@@ -360,6 +440,47 @@ class Guidance(Node):
                        self._counters(values))
         else:
             self._report_safe(d, stamp, f"solve failed ({d.reason}); no plan left", values)
+
+    def _prime(self) -> None:
+        """Bounded ticks, cold OCP, a new terrain model: the cold start from the path's nominal entry
+        [0, h_t(0) + h_c, V_bar, 0] in the background, before the first state needs it. Its solution is
+        never flown; it is the warm start of the first tick's solve (the vehicle enters the path near
+        there), and the one-off set-up of the first IPOPT call is paid here, not at a tick."""
+        s = self.session
+        if not self.bounded() or s.warm or s.cold_start_pending or s.missing():
+            return
+        x = np.array([0.0, float(s.terrain.h_t(0.0)) + s.clearance_m, self.vehicle.nominal_speed_mps, 0.0])
+        s.cold_start(x, self.solve_fn)
+
+    def _fly_without_solve(self, why: str, status: str, stamp: int, tick) -> None:
+        """A bounded tick without a solve (the cold start solves in the background, or no time is left):
+        like a budget cut, the previous solution shifted in time while it lasts, else the safe command."""
+        d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.ocp.limits)
+        values = solve_values(None, stamp, tick.state_age_s, self.session.warm, self.solves, self.leg_state)
+        values.update(plan_in_force=int(self.session.plan_in_force), status=status)
+        self._publish(d.u, stamp, d.mode)
+        if d.mode == SHIFTED:
+            self._diag(cv.WARN, f"{why}; flying the previous solution shifted in time ({d.plan_age_s:.2f} s old)",
+                       self._counters(values))
+        else:
+            self._report_safe(d, stamp, why, values)
+
+    def _budget_s(self, tick) -> float | None:
+        """The wall time this tick's solve may take (None: unbounded). On the wall clock the solve runs
+        from when the tick's work became due (its state arrived, stamped >= t_k; for a stale solve the
+        end of the wait, t_k + dt/2) for guidance.tick_budget_s, and ends before the next tick t_k + dt,
+        so a tick the executor reaches late gets what is left and the next one is on time (too little
+        left: no solve, a budget cut). With no previous solution to shift (a cut would fly the safe
+        command, e.g. the first tick), and on sim time (node.enforce_budget = always), from now."""
+        if not self.bounded():
+            return None
+        budget = self.config.guidance.tick_budget_s
+        if self.get_clock().ros_time_is_active or self.loop.fallback.plan is None:
+            return budget
+        dt = self.loop.dt_ns
+        due_ns = tick.t_ns + dt // 2 if tick.stale else max(tick.t_ns, self.loop.state_ns)
+        end_ns = min(due_ns + round(budget * 1e9), tick.t_ns + dt)
+        return max(end_ns - self._now(), 0) * 1e-9
 
     def _report_safe(self, d, stamp: int, why: str, values: dict) -> None:
         self.get_logger().error(f"{why}: safe command (hold V_bar, climb to {d.safe.gamma_target_rad:.3f} rad)",
@@ -456,8 +577,8 @@ def _forward(path: str, names) -> None:
 
 _forward("loop", ("state",))
 _forward("loop.counters", COUNTER_NAMES)
-_forward("session", ("terrain", "clearance_m", "floor", "floor_fn", "path_plan", "ocp", "config",
-                     "parameter_updates", "warm"))
+_forward("session", ("terrain", "clearance_m", "floor", "floor_fn", "path_plan", "plan_pending", "plan_in_force",
+                     "ocp", "config", "parameter_updates", "warm"))
 
 
 def main(argv=None) -> int:

@@ -8,7 +8,7 @@ as a dict {"x": w, "p": p, "f": f, "g": g} of CasADi SX expressions (call nodes 
 `interpolant` are fine) plus the bound arrays, and hands it to `make_solver(name, ...)`. Every
 back-end answers the same call
 
-    res = solver.solve(x0, p, lam_x0=None, lam_g0=None)      -> SolveResult
+    res = solver.solve(x0, p, lam_x0=None, lam_g0=None, deadline=None)      -> SolveResult
     res.x, res.f, res.lam_x, res.lam_g, res.status, res.success, res.iterations, res.time_s
 
 Back-ends (`guidance.solver`):
@@ -27,6 +27,24 @@ Back-ends (`guidance.solver`):
            first call after construction or `reset()` (cold start, new terrain) runs the converged
            "sqp" solve (the same chain, same iteration limit) instead, and so does a call whose
            single iteration failed (same guess, same call): a failed step is never returned.
+
+Tick budget. `solve(..., deadline=t)` (t in time.perf_counter() seconds; None: no time limit) stops
+every stage at the deadline: each nlpsol (IPOPT and sqpmethod alike) carries an `iteration_callback`
+that asks it to stop when the next iteration, predicted to last as long as the last one of the same
+call, would end past the deadline (IPOPT's own max_wall_time is fixed when the solver is built, so it
+could not follow a deadline that moves with each call; the callback makes the same check at the same
+point, once per iteration). A stage that would start with less than `min_stage_s` left is not started (its result
+is the guess, unsolved). A rescue stage (Gauss-Newton retry, IPOPT rescue, the converged solve after
+a failed RTI step, the SQP chain after a failed cold IPOPT) starts only with `min_stage_s` of the
+budget left. A solve stopped or skipped for time returns status ending in
+BUDGET_EXCEEDED, not a success; its iterate and multipliers are the solver's when it stopped (a
+warm start for the next tick). The iteration limits (max_iterations, exact_max_iterations and
+exact_qp_max_iterations) still bound each stage; a single QP is not interrupted, so a solve can end
+past the deadline by up to one QP solve. Without a deadline the callback returns at once and changes
+nothing (same iterates, same result). Under a deadline two things differ for speed: a cold IPOPT
+solve that was cut goes on in IPOPT at the next call (from its iterate and multipliers), and the SQP
+chain after an IPOPT solve starts from its multipliers with those of inactive constraints zeroed
+(`SqpSolver._budget_start`).
 
 Use in the OCP (built once; per tick only numbers):
 
@@ -69,6 +87,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import os
 import shlex
 import subprocess
@@ -84,15 +103,28 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 SOLVER_NAMES = ("ipopt", "sqp", "rti")
+# |multiplier| below this after an IPOPT solve is an inactive constraint's (SqpSolver._budget_start).
+IPOPT_INACTIVE_MULTIPLIER = 1e-8
 # Return statuses of a successful solve: IPOPT's that CasADi reports as success (stats()["success"]),
 # sqpmethod's, and an accepted RTI step. A back-end prefixes what it did before the final solve
 # ("gn_retry:", "safe_start:", "rti_failed:...;safe_start:"), so the last part decides (`solved`).
 SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_Point_Found", "rti"})
+# The last part of the status of a solve stopped (or a rescue stage skipped) at its deadline.
+BUDGET_EXCEEDED = "budget_exceeded"
 
 
 def solved(status: str) -> bool:
     """Whether a SolveResult.status (as logged and recorded) is a successful solve."""
-    return str(status).rsplit(":", 1)[-1] in SUCCESS_STATUSES
+    return _last(status) in SUCCESS_STATUSES
+
+
+def budget_exceeded(status: str) -> bool:
+    """Whether a SolveResult.status is that of a solve cut off by its deadline (tick budget)."""
+    return _last(status) == BUDGET_EXCEEDED
+
+
+def _last(status: str) -> str:
+    return str(status).replace(";", ":").rsplit(":", 1)[-1]
 
 
 @dataclass(frozen=True)
@@ -118,6 +150,7 @@ class SolverOptions:
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
     ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
+    min_stage_s: float = 0.002          # with a deadline: a rescue stage needs this much time left (s)
 
 
 @dataclass
@@ -213,6 +246,68 @@ class BufferedFunction:
         return self.res
 
 
+class IterationDeadline(ca.Callback):
+    """The `iteration_callback` of one nlpsol: 1 (stop) when the next iteration would end past `deadline`.
+
+    Called once before the first iteration and after each one with the iterate (x, f, g, lam_x, lam_g,
+    lam_p), which it ignores. The next iteration is predicted to last as long as the last one of this
+    call; before the first one of a call there is no prediction (a carried-over estimate could stop
+    every call at once), so the first iteration runs whenever the deadline has not passed yet."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "f": 1, "lam_p": np_}
+        self.deadline: float | None = None
+        self.iteration_s = 0.0   # the last iteration of this call (s)
+        self.stopped = False
+        self._t_prev: float | None = None
+        self.listener = None
+        self._k = 0
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        n = self._sizes.get(ca.nlpsol_out(i))
+        return ca.Sparsity.dense(n) if n is not None else ca.Sparsity(0, 0)
+
+    def arm(self, deadline: float | None) -> None:
+        """Watch `deadline` (perf_counter s; None: no time limit)."""
+        self.deadline, self.stopped, self._t_prev = deadline, False, None
+        self.iteration_s = 0.0
+
+    def left_s(self) -> float:
+        """Time left to the deadline (inf without one)."""
+        return math.inf if self.deadline is None else self.deadline - time.perf_counter()
+
+    def start(self, listener) -> None:
+        """Report the iterates of the next solves to `listener` (None: stop reporting)."""
+        self.listener, self._k = listener, 0
+
+    def eval(self, arg):
+        if self.listener is not None:
+            self.listener(self._k, float(arg[1]))
+            self._k += 1
+        if self.deadline is None:
+            return [0]
+        now = time.perf_counter()
+        if self._t_prev is not None:
+            self.iteration_s = now - self._t_prev
+        self._t_prev = now
+        self.stopped = now + self.iteration_s > self.deadline
+        return [1 if self.stopped else 0]
+
+
 class NlpSolver:
     """Common part: problem sizes, bounds, preallocated buffers around one casadi nlpsol Function."""
 
@@ -238,8 +333,13 @@ class NlpSolver:
             raise ValueError(f"bound vector has {a.size} entries, expected {n}")
         return a
 
-    def _bind(self, fun: ca.Function):
-        """Preallocated arguments/results of an nlpsol Function, bound with Function.buffer()."""
+    def _deadline(self, name: str) -> IterationDeadline:
+        """A deadline callback for the nlpsol `name` (kept alive with the solver: CasADi holds a pointer)."""
+        return IterationDeadline(f"{name}_deadline", self.nx, self.ng, self.np)
+
+    def _bind(self, fun: ca.Function, clock: IterationDeadline | None = None):
+        """Preallocated arguments/results of an nlpsol Function, bound with Function.buffer(); with its
+        deadline callback `clock` (None: the solve has no time limit)."""
         buf, call = fun.buffer()
         args = {n: np.zeros(fun.nnz_in(n)) for n in fun.name_in()}
         res = {n: np.zeros(fun.nnz_out(n)) for n in fun.name_out()}
@@ -249,7 +349,12 @@ class NlpSolver:
             buf.set_res(i, memoryview(res[n]))
         args["lbx"][:], args["ubx"][:] = self.lbx, self.ubx
         args["lbg"][:], args["ubg"][:] = self.lbg, self.ubg
-        return buf, call, args, res
+        return buf, call, args, res, clock
+
+    def _time_left(self, bound, deadline: float | None) -> bool:
+        """Whether a stage run on `bound` may start before `deadline`: options.min_stage_s left (the
+        stage itself stops once its next iteration would not fit)."""
+        return deadline is None or deadline - time.perf_counter() >= self.options.min_stage_s
 
     @staticmethod
     def _load(args, x0, p, lam_x0, lam_g0):
@@ -267,63 +372,45 @@ class NlpSolver:
     def reset(self) -> None:
         """Forget solver state (RTI: the next solve is a safe start)."""
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:  # pragma: no cover - abstract
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:  # pragma: no cover
         raise NotImplementedError
 
-    def _run(self, bound, x0, p, lam_x0, lam_g0) -> SolveResult:
-        buf, call, args, res = bound
+    def _run(self, bound, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
+        buf, call, args, res, clock = bound
         self._load(args, x0, p, lam_x0, lam_g0)
+        if deadline is not None and deadline - time.perf_counter() < self.options.min_stage_s:
+            # No time even to start (the solver's set-up alone takes ms): the guess, unsolved.
+            np.clip(args["x0"], self.lbx, self.ubx, out=res["x"])
+            res["lam_x"][:], res["lam_g"][:] = args["lam_x0"], args["lam_g0"]
+            return SolveResult(res["x"], math.nan, res["lam_x"], res["lam_g"], BUDGET_EXCEEDED, False, 0, 0.0)
+        if clock is not None:
+            clock.arm(deadline)
         t0 = time.perf_counter()
         call()
         stats = buf.stats()
         dt = time.perf_counter() - t0
+        status = str(stats.get("return_status", "unknown"))
+        if clock is not None:
+            if clock.stopped:
+                status = BUDGET_EXCEEDED
+            clock.arm(None)
         ok = bool(stats.get("success", False)) and bool(np.isfinite(res["x"]).all())
         # Iterates are inside the bounds up to the QP/IPOPT round-off; make it exact for consumers.
         np.clip(res["x"], self.lbx, self.ubx, out=res["x"])
-        return SolveResult(res["x"], float(res["f"][0]), res["lam_x"], res["lam_g"],
-                           str(stats.get("return_status", "unknown")), ok,
+        return SolveResult(res["x"], float(res["f"][0]), res["lam_x"], res["lam_g"], status, ok,
                            int(stats.get("iter_count", -1)), dt)
 
-
-class IterationWatch(ca.Callback):
-    """IPOPT's iteration callback: `listener(iteration, objective)` at each iterate (iteration 0 is
-    the starting point) while a listener is set; it never stops the solver."""
-
-    def __init__(self, nx: int, ng: int, np_: int):
-        ca.Callback.__init__(self)
-        self._sizes = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
-        self.listener = None
-        self._k = 0
-        self.construct("tfnmpc_ipopt_watch", {})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
-
-    def start(self, listener) -> None:
-        self.listener, self._k = listener, 0
-
-    def eval(self, arg):
-        if self.listener is not None:
-            self.listener(self._k, float(arg[1]))
-            self._k += 1
-        return [0]
+    def _skipped(self, last: SolveResult) -> SolveResult:
+        """`last` (a failed stage) as the result of a solve whose next stage had no time left."""
+        if not budget_exceeded(last.status):
+            last.status = f"{last.status};{BUDGET_EXCEEDED}"
+        last.success = False
+        return last
 
 
 class IpoptSolver(NlpSolver):
-    """The reference: IPOPT through nlpsol, interpreted SX, exact Hessian. With `watch` the iterates
-    are reported to `self.watch` (an IterationWatch: progress of a long solve)."""
+    """The reference: IPOPT through nlpsol, interpreted SX, exact Hessian. With `watch`, `self.watch`
+    is the cold solve's IterationDeadline, whose `start(listener)` reports the iterates."""
 
     name = "ipopt"
 
@@ -333,23 +420,30 @@ class IpoptSolver(NlpSolver):
         ipopt = {"print_level": 0, "sb": "yes", "tol": o.tolerance, "max_iter": o.max_iterations,
                  # Bounds are honoured exactly (no relaxation), as the caller relies on u in U.
                  "bound_relax_factor": 0.0, "mu_strategy": "adaptive"}
-        self.watch = IterationWatch(self.nx, self.ng, self.np) if watch else None
-        extra = {"iteration_callback": self.watch} if watch else {}
-        self._cold = self._bind(ca.nlpsol("tfnmpc_ipopt", "ipopt", self.nlp,
-                                          {"print_time": False, "ipopt": ipopt, **extra}))
+        self._cold = self._ipopt("tfnmpc_ipopt", ipopt)
+        self.watch = self._cold[4] if watch else None  # the cold solve's callback reports its iterates
         self._warm = None
         if o.ipopt_warm_start:
             warm = {**ipopt, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
                     "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
                     "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
-            self._warm = self._bind(ca.nlpsol("tfnmpc_ipopt_warm", "ipopt", self.nlp,
-                                              {"print_time": False, "ipopt": warm}))
+            self._warm = self._ipopt("tfnmpc_ipopt_warm", warm)
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:
-        if self._warm is not None and lam_x0 is not None and lam_g0 is not None:
-            return self._run(self._warm, x0, p, lam_x0, lam_g0)
+    def _ipopt(self, name: str, ipopt: dict):
+        clock = self._deadline(name)
+        return self._bind(ca.nlpsol(name, "ipopt", self.nlp, {"print_time": False, "ipopt": ipopt,
+                                                              "iteration_callback": clock}), clock)
+
+    def bound_for(self, lam_x0, lam_g0):
+        """The nlpsol a call with these multipliers runs (the warm one when both are given)."""
+        return self._warm if self._warm is not None and lam_x0 is not None and lam_g0 is not None else self._cold
+
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
+        bound = self.bound_for(lam_x0, lam_g0)
+        if bound is self._warm:
+            return self._run(bound, x0, p, lam_x0, lam_g0, deadline)
         # Without warm_start_init_point IPOPT ignores multipliers; do not pretend to pass them.
-        return self._run(self._cold, x0, p, None, None)
+        return self._run(bound, x0, p, None, None, deadline)
 
 
 class SqpSolver(NlpSolver):
@@ -410,6 +504,22 @@ class SqpSolver(NlpSolver):
         # (140-210 ms on the default OCP, over the 100 ms tick), IPOPT 15-30 ms.
         self._ipopt = (IpoptSolver(nlp, lbx, ubx, lbg, ubg, self.options)
                        if self.options.ipopt_rescue or self.options.ipopt_cold_start else None)
+        self._after_ipopt = False      # the last result came from IPOPT (its multipliers are interior)
+        self._ipopt_unfinished = False  # the last cold IPOPT solve was cut by its deadline
+
+    def reset(self) -> None:
+        self._after_ipopt = self._ipopt_unfinished = False
+
+    def _budget_start(self, lam_x0, lam_g0):
+        """With a deadline: the multipliers the SQP chain starts from. IPOPT's are interior: those of
+        inactive constraints are tiny but not zero (below 1e-9 at tol 1e-10), and qrqp takes every
+        nonzero one as active, so its first QP removes them one by one (measured on the ridge path's
+        first ticks: 110-250 ms for the first SQP solve after IPOPT, 2-5 ms with them zeroed). Only
+        under a deadline, so unbounded runs keep their exact iterates."""
+        if not self._after_ipopt or lam_x0 is None or lam_g0 is None:
+            return lam_x0, lam_g0
+        tiny = IPOPT_INACTIVE_MULTIPLIER
+        return (np.where(np.abs(lam_x0) < tiny, 0.0, lam_x0), np.where(np.abs(lam_g0) < tiny, 0.0, lam_g0))
 
     def _full_solver(self, name, kind, max_iter):
         o = self.options
@@ -418,7 +528,8 @@ class SqpSolver(NlpSolver):
             extra = {"max_iter": min(max_iter, o.exact_max_iterations),
                      "qpsol_options": {**self._common["qpsol_options"],
                                        "max_iter": o.exact_qp_max_iterations}}
-        return self._bind(self._nlpsol(f"{name}_{kind}", kind, **extra))
+        clock = self._deadline(f"{name}_{kind}")
+        return self._bind(self._nlpsol(f"{name}_{kind}", kind, iteration_callback=clock, **extra), clock)
 
     def _nlpsol(self, name, hessian, **extra) -> ca.Function:
         return ca.nlpsol(name, "sqpmethod", self._mx_nlp,
@@ -442,39 +553,57 @@ class SqpSolver(NlpSolver):
                                               ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
         return out
 
-    def _solve_full(self, x0, p, lam_x0, lam_g0) -> SolveResult:
-        if lam_x0 is None and self.options.ipopt_cold_start and self._ipopt is not None:
-            res = self._ipopt.solve(x0, p)
+    def _solve_full(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
+        res = self._solve_stages(x0, p, lam_x0, lam_g0, deadline)
+        last = str(res.status).replace(";", ":").split(":")
+        self._after_ipopt = res.success and ("cold_ipopt" in last or "ipopt_rescue" in last)
+        return res
+
+    def _solve_stages(self, x0, p, lam_x0, lam_g0, deadline) -> SolveResult:
+        # A cold start cut by its deadline goes on in IPOPT, from where it stopped, on the next call.
+        cold = lam_x0 is None or (deadline is not None and self._ipopt_unfinished)
+        if cold and self.options.ipopt_cold_start and self._ipopt is not None:
+            res = self._ipopt.solve(x0, p, lam_x0, lam_g0, deadline)
             res.status = "cold_ipopt:" + res.status
+            self._ipopt_unfinished = budget_exceeded(res.status)
             if res.success:
                 return res
+            if budget_exceeded(res.status) or not self._time_left(self._full[0], deadline):
+                return self._skipped(res)
             spent, tried = res.time_s, res.iterations
-            res = self._sqp_chain(x0, p, lam_x0, lam_g0)
+            res = self._sqp_chain(x0, p, lam_x0, lam_g0, deadline)
             res.time_s += spent
             res.iterations += tried
             return res
-        return self._sqp_chain(x0, p, lam_x0, lam_g0)
+        if deadline is not None:
+            lam_x0, lam_g0 = self._budget_start(lam_x0, lam_g0)
+        return self._sqp_chain(x0, p, lam_x0, lam_g0, deadline)
 
-    def _sqp_chain(self, x0, p, lam_x0, lam_g0) -> SolveResult:
-        res = self._run(self._full[0], x0, p, lam_x0, lam_g0)
-        if not res.success and len(self._full) > 1:
+    def _sqp_chain(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
+        res = self._run(self._full[0], x0, p, lam_x0, lam_g0, deadline)
+        if not res.success and len(self._full) > 1 and not budget_exceeded(res.status):
+            if not self._time_left(self._full[1], deadline):
+                return self._skipped(res)
             self.fallbacks += 1
             first = res
-            res = self._run(self._full[1], x0, p, lam_x0, lam_g0)
+            res = self._run(self._full[1], x0, p, lam_x0, lam_g0, deadline)
             res.iterations += first.iterations
             res.time_s += first.time_s
             res.status = "gn_retry:" + res.status
-        if not res.success and self.options.ipopt_rescue and self._ipopt is not None:
+        if not res.success and self.options.ipopt_rescue and self._ipopt is not None \
+                and not budget_exceeded(res.status):
+            if not self._time_left(self._ipopt.bound_for(lam_x0, lam_g0), deadline):
+                return self._skipped(res)
             self.rescues += 1
             failed = res
-            res = self._ipopt.solve(x0, p, lam_x0, lam_g0)
+            res = self._ipopt.solve(x0, p, lam_x0, lam_g0, deadline)
             res.iterations += failed.iterations
             res.time_s += failed.time_s
             res.status = f"{failed.status};ipopt_rescue:{res.status}"
         return res
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:
-        return self._solve_full(x0, p, lam_x0, lam_g0)
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
+        return self._solve_full(x0, p, lam_x0, lam_g0, deadline)
 
 
 class RtiSolver(SqpSolver):
@@ -500,7 +629,13 @@ class RtiSolver(SqpSolver):
         self.safe_starts = 0
 
     def reset(self) -> None:
+        super().reset()
         self._need_start = True
+
+    def _run_result_of_step(self, spent: float) -> SolveResult:
+        """The failed step's iterate as a (failed) result: the budget left no time for a safe start."""
+        res = self._step[3]
+        return SolveResult(res["x"], float(res["f"][0]), res["lam_x"], res["lam_g"], "", False, 1, spent)
 
     def _infeasibility(self) -> float:
         g = self._step[3]["g"]
@@ -510,9 +645,11 @@ class RtiSolver(SqpSolver):
         np.subtract(g, self.ubg, out=self._viol)
         return max(worst, float(self._viol.max(initial=0.0)))
 
-    def solve(self, x0, p, lam_x0=None, lam_g0=None) -> SolveResult:
+    def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
         if not self._need_start:
             t0 = time.perf_counter()
+            if deadline is not None:
+                lam_x0, lam_g0 = self._budget_start(lam_x0, lam_g0)
             try:
                 res = self._run(self._step, x0, p, lam_x0, lam_g0)
                 failed = res.status
@@ -524,16 +661,23 @@ class RtiSolver(SqpSolver):
                         bool(np.isfinite(res.x).all()) and \
                         self._infeasibility() <= self.options.rti_max_infeasibility:
                     res.success, res.status = True, "rti"
+                    self._after_ipopt = False
                     return res
             except RuntimeError as exc:
                 failed = "qp_failed" if "conic" in str(exc) else "error"
             spent = time.perf_counter() - t0
-            # A failed step is never returned: this tick becomes a safe start from the same guess.
-            res = self._solve_full(x0, p, lam_x0, lam_g0)
+            # A failed step is never returned: this tick becomes a safe start from the same guess,
+            # when the budget leaves time for it.
+            if deadline is not None and deadline - time.perf_counter() < self.options.min_stage_s:
+                res = self._run_result_of_step(spent)
+                res.status = f"rti_failed:{failed};{BUDGET_EXCEEDED}"
+                self._need_start = True  # the next call is a safe start
+                return res
+            res = self._solve_full(x0, p, lam_x0, lam_g0, deadline)
             res.time_s += spent
             res.status = f"rti_failed:{failed};safe_start:{res.status}"
         else:
-            res = self._solve_full(x0, p, lam_x0, lam_g0)
+            res = self._solve_full(x0, p, lam_x0, lam_g0, deadline)
             res.status = "safe_start:" + res.status
         self.safe_starts += 1
         self._need_start = not res.success
