@@ -20,7 +20,8 @@ machine of core/guidance/fallback.py, tick by tick as the node ran them:
     the plan depends on them, a new plan. A set in force that the bag lacks makes the replay incomplete
     (`missing_parameter_sets`);
   - what is compared is the command flown: each published /tfnmpc/command against the replayed fallback
-    decision (clipped into the input box, or projected onto the exact thrust limits).
+    decision (made exact by the OCP's input set: clipped into the input box, or projected onto the exact
+    thrust limits).
 A bag holds no start-up parameters: the design is the params files given (the defaults without any). A
 design that needs what the bag lacks (guidance.floor_enabled, the default, over terrain models without a
 floor, as in a bag flown with config/paper.yaml) is an input error saying so.
@@ -235,13 +236,13 @@ class _Replay:
         """One solve tick: the node's solve, its verdict (a recorded failure is followed), the fallback."""
         s, loop = self.session, self.loop
         loop.state, loop.state_ns = np.asarray(x, dtype=float), int(stamp)
-        result = loop.solve(s.solve)
+        result = loop.solve(s.solve, s.inputs)
         if result.why is not None:
             self.failures += 1
         elif recorded_mode in ("plan", "safe"):
             self.followed += 1
             result = dataclasses.replace(result, why="the node's solve failed here (recorded)")
-        d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
+        d = loop.fly_solved(result, s.floor_fn, s.inputs)
         s.after(d)
         return d
 

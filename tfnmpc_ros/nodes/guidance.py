@@ -15,7 +15,9 @@ clock, so it follows /clock with use_sim_time. At tick t_k it solves from the la
                           where the vehicle is against the profile at the state solved from: p_x_m,
                           h_m, V_T_mps, h_r_m (the reference), clearance_m = h - h_t(p_x) (above the terrain
                           model), floor_clearance_m = h - h_floor(p_x) (above the clearance floor of
-                          the true DEM, when there is one; to be kept >= h_min)
+                          the true DEM, when there is one; to be kept >= h_min); command_adjusted is
+                          True (a WARN, with adjusted_n in N) when a good solve's u0 had to be moved onto
+                          the OCP's input constraints before it was flown
 Lockstep determinism: if the latest state is older than t_k the solve is deferred until a state
 stamped >= t_k arrives; once the clock passes t_k + dt/2 it solves with the latest state and counts
 it as stale. So in accelerated mode every command comes from the state at exactly t_k, as in the
@@ -331,7 +333,7 @@ class Guidance(Node):
             return
         why = (f"no fresh state (latest {tick.state_age_s:.2f} s old > node.max_state_age_s = "
                f"{self.settings.max_state_age_s} s)")
-        d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.ocp.limits)
+        d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.session.inputs)
         self._publish(d.u, tick.t_ns, d.mode)
         self._report_safe(d, tick.t_ns, why, {"state_age_s": tick.state_age_s})
 
@@ -340,17 +342,24 @@ class Guidance(Node):
             self._swap_ocp()
         s, loop = self.session, self.loop
         warm, stamp = s.warm, loop.state_ns
-        result = loop.solve(lambda x: s.solve(x, self.solve_fn))
-        d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
+        result = loop.solve(lambda x: s.solve(x, self.solve_fn), s.inputs)
+        d = loop.fly_solved(result, s.floor_fn, s.inputs)
         s.after(d)
         values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
         values.update(self._profile_values())
         self._publish(d.u, stamp, d.mode)
+        values["command_adjusted"] = d.mode == NMPC and d.adjusted
         if d.mode == NMPC:
             sol = self.last_solution = result.sol
             self._publish_prediction(sol, stamp)
             message = sol.status if not tick.stale else f"{sol.status} (stale state, {tick.state_age_s:.3f} s old)"
-            self._diag(cv.OK if not tick.stale else cv.WARN, message, self._counters(values))
+            level = cv.OK if not tick.stale else cv.WARN
+            if d.adjusted:  # flying anything but the solve's own u0 is never silent
+                values["adjusted_n"] = d.adjusted_n
+                message += (f"; u0 moved {d.adjusted_n:.3g} N onto the input constraints "
+                            f"({s.inputs.kind}) before it was flown")
+                level = cv.WARN
+            self._diag(level, message, self._counters(values))
             return
         # Failed: never flown (the fallback flies the last good plan, then the safe command; cold start next).
         self.get_logger().error(f"solve failed ({d.reason}); not flown (failures: {self.failures})",

@@ -26,7 +26,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.mission.metrics import compute_metrics
+from ..core.mission.metrics import compute_metrics, mode_counts
 from ..core.vehicle.point_mass import input_bounds
 from ..core.guidance.ocp import reference_altitude
 from . import convert as cv
@@ -52,6 +52,8 @@ class MetricsCollector:
         self.states: dict[int, np.ndarray] = {}
         self.commands: dict[int, np.ndarray] = {}
         self.solve_time_s: dict[int, float] = {}
+        self.modes: dict[int, str] = {}        # the guidance's mode per command stamp (its diagnostics)
+        self.adjusted: dict[int, bool] = {}    # a good solve flown with another u0 than its own
         self.terrain: tuple[float, float, np.ndarray] | None = None
         self.sim_finished = False
 
@@ -66,6 +68,19 @@ class MetricsCollector:
     def add_solve_time(self, stamp_ns: int, solve_time_s: float) -> None:
         with self._lock:
             self.solve_time_s[int(stamp_ns)] = float(solve_time_s)
+
+    def add_mode(self, stamp_ns: int, mode: str, adjusted: bool = False) -> None:
+        with self._lock:
+            self.modes[int(stamp_ns)] = str(mode)
+            self.adjusted[int(stamp_ns)] = bool(adjusted)
+
+    def mode_counts(self, stamps) -> dict:
+        """core mode_counts over the command stamps that carry a mode (none: {})."""
+        with self._lock:
+            known = [int(t) for t in stamps if int(t) in self.modes]
+            modes = [self.modes[t] for t in known]
+            adjusted = [self.adjusted.get(t, False) for t in known]
+        return mode_counts(modes, adjusted) if modes else {}
 
     def set_terrain(self, length_m: float, clearance_m: float, coefficients) -> None:
         with self._lock:
@@ -97,7 +112,8 @@ class MetricsCollector:
         if self.terrain is None:
             raise ValueError("no terrain model received")
         L, h_c, c = self.terrain
-        t_s, x, u, times = self.series()
+        stamps, x, u, times = self.aligned()
+        t_s = stamps.astype(float) * 1e-9
         p_x = x[:, 0]
         h_r = reference_altitude(p_x, L, h_c, c)
         if fit is not None:
@@ -112,6 +128,7 @@ class MetricsCollector:
                             min_clearance_m=config.guidance.min_clearance_m if fit is not None else None)
         m["reached_end"] = bool(p_x[-1] >= L)
         m["flight_time_s"] = float(t_s[-1] - t_s[0])
+        m.update(self.mode_counts(stamps[:-1]))
         return m
 
 
@@ -164,8 +181,12 @@ class RunMonitor(Node):
         self._forward(cv.DIAGNOSTICS_TOPIC, msg)
         for status in msg.status:
             values = cv.diagnostic_values(status)
-            if status.name == "tfnmpc/guidance" and "stamp_ns" in values and "solve_time_ms" in values:
-                self.collector.add_solve_time(int(values["stamp_ns"]), float(values["solve_time_ms"]) * 1e-3)
+            if status.name == "tfnmpc/guidance" and "stamp_ns" in values:
+                stamp = int(values["stamp_ns"])
+                if "solve_time_ms" in values:
+                    self.collector.add_solve_time(stamp, float(values["solve_time_ms"]) * 1e-3)
+                if "mode" in values:
+                    self.collector.add_mode(stamp, values["mode"], values.get("command_adjusted") == "True")
             elif status.name == "tfnmpc/sim" and values.get("finished") == "True":
                 self.collector.sim_finished = True
 

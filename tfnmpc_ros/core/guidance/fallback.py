@@ -27,17 +27,20 @@ solve result (`Solved(sol, why)`, why = usable_solution(sol) or why the result m
 
   | this tick                 | last good plan at age e = t - t_good | flies            | mode | warm start | plan kept |
   |---------------------------|--------------------------------------|------------------|------|------------|-----------|
-  | good solve (why is None)  | any                                  | clip(u0)         | nmpc | kept       | this solve, at t |
-  | failed solve              | plan_input(plan, e) is not None      | clip(U_k(e))     | plan | reset      | yes       |
-  | failed solve              | none, or used up                     | safe_command(x)  | safe | reset      | dropped   |
-  | no solve (stale state)    | any                                  | safe_command(x)  | safe | kept       | yes       |
+  | good solve (why is None)  | any                                  | exact(u0)        | nmpc | kept       | this solve, at t |
+  | failed solve              | plan_input(plan, e) is not None      | exact(U_k(e))    | plan | reset      | yes       |
+  | failed solve              | none, or used up                     | exact(safe(x))   | safe | reset      | dropped   |
+  | no solve (stale state)    | any                                  | exact(safe(x))   | safe | kept       | yes       |
 
 So from nmpc a failed solve leads to plan while the previous plan lasts (at most N periods), then to
 safe; any good solve returns to nmpc, and the solve after a failed one starts cold (the OCP's warm start
 is reset: `Decision.reset_warm_start`). `forget()` drops the plan (a new terrain model, a clock reset).
-The command flown is the mode's command made exact for the vehicle: projected onto the exact thrust
-limits at the state (`limits.project`, guidance.exact_constraints) when the OCP has them, else clipped
-into the input box (a no-op for all three modes, whose commands are already inside it).
+The command flown is the mode's command made exact for the constraint set the OCP really has
+(core/guidance/input_set.py, `InputSet.make_exact`): clipped into the paper's box on u (eq 26-27), or,
+with guidance.input_constraints = exact, projected onto the exact thrust limits at the state
+(`limits.project`; no box on u then). The same set judges a solve (`usable_solution`). `Decision.adjusted_n`
+says how far that moved the mode's own command (u0 of the solve in NMPC mode): more than ADJUST_TOL_N
+is an adjusted tick, which the closed loop counts and the node reports.
 """
 
 from __future__ import annotations
@@ -51,6 +54,10 @@ import numpy as np
 
 from ..vehicle.point_mass import input_bounds
 from ..params import VehicleParams
+from .input_set import BoxInputSet
+
+# A flown command further than this from the mode's own command (N) is an adjusted tick.
+ADJUST_TOL_N = 1e-9
 
 FloorFn = Callable[[np.ndarray], np.ndarray]
 
@@ -161,8 +168,15 @@ def plan_input(sol, elapsed_s: float, dt: float) -> np.ndarray | None:
     return u.copy() if np.all(np.isfinite(u)) else None
 
 
-def usable_solution(sol, vehicle: VehicleParams, tol: float = 1e-8) -> str | None:
-    """None if `sol` may be flown; else why not (failed status, non-finite or out-of-bounds input)."""
+def as_input_set(inputs):
+    """An InputSet (input_set.py) as is; a VehicleParams as the paper's box of that vehicle."""
+    return BoxInputSet(inputs) if isinstance(inputs, VehicleParams) else inputs
+
+
+def usable_solution(sol, inputs) -> str | None:
+    """None if `sol` may be flown; else why not (failed status, non-finite input or plan, or u0 outside
+    the OCP's input set at the solve's state sol.X[0]). `inputs`: the OCP's InputSet (ocp.input_set),
+    or a VehicleParams for the paper's box."""
     if not getattr(sol, "success", False):
         return f"solver status {getattr(sol, 'status', 'unknown')}"
     u0 = np.asarray(sol.u0, dtype=float).reshape(-1)
@@ -170,16 +184,13 @@ def usable_solution(sol, vehicle: VehicleParams, tol: float = 1e-8) -> str | Non
         return "non-finite command"
     if not (np.all(np.isfinite(np.asarray(sol.U))) and np.all(np.isfinite(np.asarray(sol.X)))):
         return "non-finite plan"
-    lo, hi = input_bounds(vehicle)
-    if np.any(u0 < lo - tol) or np.any(u0 > hi + tol):
-        return f"command {u0.tolist()} outside the input bounds"
-    return None
+    x0 = np.asarray(sol.X, dtype=float)[0]
+    return as_input_set(inputs).problem(x0, u0)
 
 
 def clip_to_bounds(u, vehicle: VehicleParams) -> np.ndarray:
-    """u clipped into the input bounds (round-off of a good solve)."""
-    lo, hi = input_bounds(vehicle)
-    return np.minimum(np.maximum(np.asarray(u, dtype=float), lo), hi)
+    """u clipped into the paper's input box (eq 26-27)."""
+    return BoxInputSet(vehicle).make_exact(None, u)
 
 
 def state_problem(x) -> str | None:
@@ -208,15 +219,15 @@ def predict_state(x, u, duration_s: float, vehicle: VehicleParams, step_s: float
 
 
 def choose_command(sol, why: str | None, plan, plan_age_s: float, x, vehicle: VehicleParams, dt: float,
-                   floor_fn: FloorFn | None = None) -> tuple[np.ndarray, str]:
+                   floor_fn: FloorFn | None = None, inputs=None) -> tuple[np.ndarray, str]:
     """One `Fallback.tick` without the bookkeeping: the command to fly and its mode, given this tick's solve.
 
     sol, why: the solution and usable_solution(sol) (why is not None when it must not be flown);
     plan: the last good solution, computed plan_age_s ago (or None); x: the state of this tick.
     Returns (u, "nmpc") for a good solve, (u, "plan") while the previous plan lasts, else
-    (u, "safe"). u is finite and inside the input bounds in every case.
+    (u, "safe"). u is finite and inside the input set `inputs` (default: the paper's box) in every case.
     """
-    machine = Fallback(vehicle, dt)
+    machine = Fallback(vehicle, dt, inputs=inputs)
     machine.plan, machine.plan_t = plan, -plan_age_s
     d = machine.tick(0.0, x, Solved(sol, why), floor_fn)
     return d.u, d.mode
@@ -250,6 +261,12 @@ class Decision:
     reason: str | None           # why not the NMPC (the failed solve's or the missing solve's why)
     plan_age_s: float = 0.0      # age of the plan flown (PLAN mode)
     safe: SafeCommand | None = None  # the safe command (SAFE mode)
+    adjusted_n: float = 0.0      # max |u - the mode's own command| (N): what make_exact changed
+
+    @property
+    def adjusted(self) -> bool:
+        """The flown command is not the mode's own (beyond ADJUST_TOL_N)."""
+        return self.adjusted_n > ADJUST_TOL_N
 
 
 class Fallback:
@@ -257,10 +274,13 @@ class Fallback:
 
     Times t are in any unit with a fixed zero; `time_scale` converts a difference of them to seconds
     (1.0 for seconds, 1e-9 for integer nanoseconds: the difference is taken before the scaling).
+    `inputs` is the OCP's input set (input_set.py; default the paper's box of `vehicle`); a tick may
+    pass the set of the OCP in force instead (parameters set in flight build a new OCP).
     """
 
-    def __init__(self, vehicle: VehicleParams, dt: float, time_scale: float = 1.0):
+    def __init__(self, vehicle: VehicleParams, dt: float, time_scale: float = 1.0, inputs=None):
         self.vehicle, self.dt, self.time_scale = vehicle, float(dt), time_scale
+        self.inputs = BoxInputSet(vehicle) if inputs is None else inputs
         self.plan = None   # the last good solution, or None
         self.plan_t = 0    # the time of its state
 
@@ -268,29 +288,29 @@ class Fallback:
         """Drop the plan (it belongs to a terrain model or a clock that is gone)."""
         self.plan = None
 
-    def tick(self, t, x, result: Solved | NotSolved, floor_fn: FloorFn | None = None, limits=None,
+    def tick(self, t, x, result: Solved | NotSolved, floor_fn: FloorFn | None = None, inputs=None,
              limit_state=None) -> Decision:
-        """The command of this tick (module doc table). `limits` (the OCP's exact thrust limits, or None)
-        projects the command at `limit_state` (default x)."""
+        """The command of this tick (module doc table), made exact by `inputs` (default self.inputs)
+        at `limit_state` (default x)."""
+        inputs = self.inputs if inputs is None else inputs
+        at = x if limit_state is None else limit_state
         if isinstance(result, NotSolved):
             cmd = safe_command(x, self.vehicle, floor_fn)
-            return self._exact(Decision(cmd.u, SAFE, False, result.why, safe=cmd), x, limits, limit_state)
+            return self._exact(Decision(cmd.u, SAFE, False, result.why, safe=cmd), at, inputs)
         if result.why is None:
             self.plan, self.plan_t = result.sol, t
-            return self._exact(Decision(clip_to_bounds(result.sol.u0, self.vehicle), NMPC, False, None), x,
-                               limits, limit_state)
+            u0 = np.asarray(result.sol.u0, dtype=float)
+            return self._exact(Decision(u0, NMPC, False, None), at, inputs)
         age = (t - self.plan_t) * self.time_scale if self.plan is not None else 0.0
         u = plan_input(self.plan, age, self.dt) if self.plan is not None else None
         if u is not None:
-            d = Decision(clip_to_bounds(u, self.vehicle), PLAN, True, result.why, plan_age_s=age)
-            return self._exact(d, x, limits, limit_state)
+            return self._exact(Decision(u, PLAN, True, result.why, plan_age_s=age), at, inputs)
         self.plan = None
         cmd = safe_command(x, self.vehicle, floor_fn)
-        return self._exact(Decision(cmd.u, SAFE, True, result.why, safe=cmd), x, limits, limit_state)
+        return self._exact(Decision(cmd.u, SAFE, True, result.why, safe=cmd), at, inputs)
 
-    def _exact(self, d: Decision, x, limits, limit_state) -> Decision:
-        if limits is not None:
-            u = np.asarray(limits.project(x if limit_state is None else limit_state, d.u), dtype=float)
-        else:
-            u = clip_to_bounds(d.u, self.vehicle)
-        return dataclasses.replace(d, u=u)
+    @staticmethod
+    def _exact(d: Decision, x, inputs) -> Decision:
+        own = np.asarray(d.u, dtype=float)
+        u = np.asarray(inputs.make_exact(x, own), dtype=float)
+        return dataclasses.replace(d, u=u, adjusted_n=float(np.max(np.abs(u - own))))

@@ -47,6 +47,7 @@ import casadi as ca
 import numpy as np
 
 from ..vehicle.exact_limits import limits_for
+from .input_set import input_set_for
 from ..vehicle.point_mass import NU, NX, f_d, input_bounds
 from ..params import AeroParams, GuidanceParams, VehicleParams
 from ..terrain.series import cosine_series
@@ -275,6 +276,9 @@ class GuidanceOCP:
         self.nc = guidance.max_terrain_order + 1
         self.nf = guidance.floor_window_points if guidance.floor_enabled else 0
         self.limits = limits_for(vehicle, guidance, aero, pitch_offset_rad)
+        # the constraint set on u this OCP has (the paper's box or the exact thrust rows): what the
+        # fallback checks and makes the flown command exact by
+        self.input_set = input_set_for(vehicle, guidance, self.limits)
         self.tr = tr = Transcription(vehicle, guidance, guidance.interval_lengths(), self.nc, self.nf,
                                      self.limits, guidance.plan_enabled)
         self.N, self.t = tr.N, tr.t

@@ -7,6 +7,8 @@ The guidance node (nodes/guidance.py) and the replay check (bag/replay_check.py)
   - parameters set in flight take over at a tick (`take_over`) with a new OCP, so a cold start, and
     with a new path plan when they change what the plan depends on (PLAN_INPUTS);
   - `solve` solves from a state with the terrain model's h_c and floor, the guidance's h_min, the plan;
+  - `inputs` is the OCP's input constraint set (the paper's box or the exact thrust rows) that the
+    fallback judges each solve by and makes each flown command exact by;
   - `warm` says whether the next solve starts from the previous one (after the fallback's verdict,
     `after`: a failed solve resets the warm start, a flown one keeps it).
 """
@@ -114,6 +116,11 @@ class GuidanceSession:
     @property
     def floor_fn(self):
         return self.required_altitude if self.floor is not None else None
+
+    @property
+    def inputs(self):
+        """The input set of the OCP in force (input_set.py): what the fallback judges and flies by."""
+        return self.ocp.input_set
 
     def solve_ocp(self, x, terrain, **kwargs):
         """ocp.solve with the plan in force (the solver call the node's solve_fn hook wraps)."""

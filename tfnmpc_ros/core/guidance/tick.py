@@ -33,7 +33,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..params import VehicleParams
-from .fallback import SAFE, Decision, Fallback, NotSolved, Solved, predict_state, state_problem, usable_solution
+from .fallback import NMPC, SAFE, Decision, Fallback, NotSolved, Solved, predict_state, state_problem, usable_solution
 
 STAMP_TOL_NS = 1000
 NO_STAMP = -(1 << 62)
@@ -54,6 +54,7 @@ class TickCounters:
     failures: int = 0            # failed solves (never flown)
     plan_commands: int = 0
     safe_commands: int = 0
+    adjusted_commands: int = 0   # good solves flown with another u0 (make_exact moved it > ADJUST_TOL_N)
     stale_ticks: int = 0         # ticks without a fresh state
     bad_states: int = 0          # states rejected as unusable (the node adds map-frame ones)
     rejected_stamps: int = 0
@@ -178,13 +179,14 @@ class TickLoop:
             self.counters.stale_ticks += 1
         return Tick(k, tick_ns, stale, age_s, fresh)
 
-    def solve(self, solve) -> Solved:
-        """Solve from the held state (`solve`: x -> solution; an exception is a failed solve)."""
+    def solve(self, solve, inputs=None) -> Solved:
+        """Solve from the held state (`solve`: x -> solution; an exception is a failed solve), judged
+        against `inputs`, the OCP's input set (default: the fallback's)."""
         x = self.state
         self.est = (x.copy(), self.state_ns, None)
         try:
             sol = solve(x)
-            why = usable_solution(sol, self.vehicle)
+            why = usable_solution(sol, self.fallback.inputs if inputs is None else inputs)
         except Exception as exc:  # noqa: BLE001 - any solver exception is a failed solve
             sol, why = None, f"solver raised {type(exc).__name__}: {exc}"
         self.counters.solves += 1
@@ -192,28 +194,35 @@ class TickLoop:
             self.counters.deadline_misses += sol.solve_time_s > self.dt_s
         return Solved(sol, why)
 
-    def fly(self, t_ns: int, x, result: Solved | NotSolved, floor_fn=None, limits=None,
+    def fly(self, t_ns: int, x, result: Solved | NotSolved, floor_fn=None, inputs=None,
             limit_state=None) -> Decision:
-        """The fallback machine's command for this tick, counted and remembered for dead reckoning."""
-        d = self.fallback.tick(t_ns, x, result, floor_fn, limits, limit_state)
+        """The fallback machine's command for this tick (made exact by `inputs`, the OCP's input set),
+        counted and remembered for dead reckoning."""
+        d = self.fallback.tick(t_ns, x, result, floor_fn, inputs, limit_state)
         c = self.counters
         c.failures += d.reset_warm_start
         c.plan_commands += d.mode == "plan"
         c.safe_commands += d.mode == SAFE
+        c.adjusted_commands += d.mode == NMPC and d.adjusted
         if d.mode == SAFE:
             self.est = (x, t_ns, d.safe.u)
         self.last_flown = d.u.copy()
         return d
 
-    def fly_solved(self, result: Solved, floor_fn=None, limits=None) -> Decision:
+    def fly_solved(self, result: Solved, floor_fn=None, inputs=None) -> Decision:
         """`fly` at the held state's stamp, after `solve`."""
-        return self.fly(self.state_ns, self.state, result, floor_fn, limits)
+        return self.fly(self.state_ns, self.state, result, floor_fn, inputs)
 
-    def fly_without_state(self, t_ns: int, why: str, floor_fn=None, limits=None) -> Decision:
-        """The safe command at t_ns from the held state predicted forward (no fresh state)."""
+    def fly_without_state(self, t_ns: int, why: str, floor_fn=None, inputs=None) -> Decision:
+        """The safe command at t_ns from the held state predicted forward (no fresh state), made exact
+        at the held state (without one: clipped into the paper's box)."""
         x = self.held_state(t_ns)
         held = self.state
-        return self.fly(t_ns, x, NotSolved(why), floor_fn, limits if held is not None else None, held)
+        if held is None:
+            from .input_set import BoxInputSet
+
+            inputs = BoxInputSet(self.vehicle)
+        return self.fly(t_ns, x, NotSolved(why), floor_fn, inputs, held)
 
     def held_state(self, t_ns: int) -> np.ndarray:
         """The dead-reckoned state at t_ns (module doc)."""

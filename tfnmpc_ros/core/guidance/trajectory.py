@@ -27,6 +27,8 @@ class RunLog:
     status: list = field(default_factory=list)
     reached_end: bool = False
     extra: np.ndarray | None = None   # (K+1, n) model.extra_state per tick, if the model has one
+    mode: list = field(default_factory=list)  # (K,) the fallback's mode per tick: nmpc, plan, safe, ...
+    adjusted: np.ndarray | None = None  # (K,) bool: a good solve flown with another u0 (fallback.ADJUST_TOL_N)
 
 
 

@@ -15,7 +15,10 @@ from ..params import Config
 from ..vehicle.simulator import Simulator, VehicleModel, make_model
 
 
-Controller = Callable[[float, np.ndarray], tuple]  # (t, x_g) -> (u, GuidanceSolution-like info)
+# (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, fallback.Decision): with the decision the
+# log records its mode and whether the flown u is not the solve's own u0; without it the tick is the
+# controller's own command (mode nmpc, not adjusted).
+Controller = Callable[[float, np.ndarray], tuple]
 
 
 def run_closed_loop(config: Config, terrain, controller: Controller | None = None,
@@ -39,16 +42,17 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
         plan = path_plan(config, terrain, floor) if config.guidance.plan_enabled else None
         h_min = config.guidance.min_clearance_m
         floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
-        fallback = Fallback(config.vehicle, config.guidance.step_s)  # the guidance node's state machine
+        # the guidance node's state machine, judging and flying by the OCP's own input set
+        fallback = Fallback(config.vehicle, config.guidance.step_s, inputs=ocp.input_set)
 
         def controller(t, x_g):
             # As the guidance node: a failed solve is never flown; the last good solution's plan is, while
             # it lasts, then the safe command, and the next solve cold starts.
             sol = ocp.solve(x_g, terrain, floor=floor, plan=plan)
-            d = fallback.tick(t, x_g, Solved(sol, usable_solution(sol, config.vehicle)), floor_fn, ocp.limits)
+            d = fallback.tick(t, x_g, Solved(sol, usable_solution(sol, ocp.input_set)), floor_fn)
             if d.reset_warm_start:
                 ocp.reset()
-            return d.u, sol
+            return d.u, sol, d
 
     model = model or make_model(config)
     dt = config.guidance.step_s
@@ -61,11 +65,13 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     extras = [] if extra_of is None else [extra_of(x)]
     max_steps = int(math.ceil(config.sim.max_time_s / dt))
     ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
-    slacks = []
+    slacks, modes, adjusted = [], [], []
     for k in range(max_steps):
         if xs[-1][0] >= end_m:
             break
-        u, info = controller(k * dt, measure(x))
+        u, info, *decision = controller(k * dt, measure(x))
+        modes.append(decision[0].mode if decision else "nmpc")
+        adjusted.append(bool(decision[0].mode == "nmpc" and decision[0].adjusted) if decision else False)
         x = sim.advance(x, u, dt)
         if extra_of is not None:
             extras.append(extra_of(x))
@@ -82,4 +88,5 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     return RunLog(t=np.array(ts), x=np.array(xs), u=np.array(us).reshape(-1, 2),
                   solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
                   floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
-                  extra=np.array(extras) if extra_of is not None else None)
+                  extra=np.array(extras) if extra_of is not None else None, mode=modes,
+                  adjusted=np.array(adjusted, dtype=bool))

@@ -78,6 +78,22 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
     return metrics
 
 
+# The fallback modes every count reports, even at zero (core/guidance/fallback.py); any other mode a
+# guidance names gets its own ticks_<mode> key too.
+MODES = ("nmpc", "plan", "safe")
+
+
+def mode_counts(modes, adjusted=None) -> dict:
+    """ticks_<mode> for every mode of `modes` (one name per tick; MODES always present) and, with
+    `adjusted` ((K,) bool: a good solve flown with another u0 than its own), ticks_adjusted."""
+    out = {f"ticks_{m}": 0 for m in MODES}
+    for m in modes:
+        out[f"ticks_{m}"] = out.get(f"ticks_{m}", 0) + 1
+    if adjusted is not None:
+        out["ticks_adjusted"] = int(np.sum(np.asarray(adjusted, dtype=bool)))
+    return out
+
+
 def unsafe(metrics: dict) -> str:
     """Why the run is a failure for terrain safety ('' if it is not): below the DEM or below h_min."""
     if metrics.get("below_terrain"):
@@ -122,6 +138,9 @@ def metrics_for_run(log, fit, config) -> dict:
                         clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=getattr(log, "floor_slack_m", None))
     m["solver_failures"] = int(np.sum(~np.asarray(log.success, dtype=bool)))
+    modes = getattr(log, "mode", None) or []
+    if len(modes) == len(log.u) and len(modes):  # a closed loop's log (the optimum's has no modes)
+        m.update(mode_counts(modes, getattr(log, "adjusted", None)))
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
     return m
@@ -184,6 +203,10 @@ _LABELS = [
     ("max_speed_violation_mps", "max V_T-bound violation", "m/s", "{:.2e}"),
     ("bound_violated", "any bound violated", "", "{}"),
     ("solver_failures", "solver failures", "", "{}"),
+    ("ticks_nmpc", "ticks flying the NMPC", "", "{}"),
+    ("ticks_plan", "ticks flying the last plan", "", "{}"),
+    ("ticks_safe", "ticks flying the safe command", "", "{}"),
+    ("ticks_adjusted", "NMPC ticks with u0 adjusted", "", "{}"),
     ("solve_time_median_ms", "solve time median", "ms", "{:.2f}"),
     ("solve_time_p99_ms", "solve time p99", "ms", "{:.2f}"),
     ("reached_end", "reached end of path", "", "{}"),
@@ -192,8 +215,12 @@ _LABELS = [
 
 def format_metrics(metrics: dict) -> str:
     """Human-readable table of the metrics that are present."""
+    known = {key for key, *_ in _LABELS}
+    # modes without a label of their own (a guidance may name more than MODES)
+    extra = [(k, f"ticks in mode {k[6:]}", "", "{}") for k in metrics
+             if k.startswith("ticks_") and k not in known]
     lines = []
-    for key, label, unit, fmt in _LABELS:
+    for key, label, unit, fmt in _LABELS + extra:
         if key in metrics:
             value = metrics[key]
             text = fmt.format(value) if not (isinstance(value, float) and math.isnan(value)) else "n/a"
