@@ -63,6 +63,27 @@ def test_calibration_reproduces_table1_trim_exactly():
     assert (D2, L2) == (pytest.approx(25.0), pytest.approx(160.0)) and af2.alpha_trim < af.alpha_trim
 
 
+def test_elevator_is_an_aft_tail_and_calibration_stays_exact():
+    """delta_e + = trailing edge down = nose down: on the aft tail it adds lift and pitches the nose
+    down (C_Lde > 0, C_mde < 0); the calibration still hits Table 1's trim for either sign."""
+    a = AeroParams()
+    assert a.lift_elevator_per_rad > 0 > a.moment_elevator_per_rad
+    v = VehicleParams()
+    af = calibrate(v, a)
+    D0, L0, M0 = af.forces(25.0, af.alpha_trim, 0.0, 0.0)
+    D1, L1, M1 = af.forces(25.0, af.alpha_trim, 0.0, math.radians(1.0))
+    assert L1 > L0 and M1 < M0                  # more tail lift, nose down
+    # the tail lift acts -C_mde / C_Lde = 1.39 chords aft of the CG
+    assert -(M1 - M0) / (L1 - L0) / a.mean_chord_m == pytest.approx(0.5 / 0.36, rel=1e-9)
+    for sign in (1.0, -1.0):
+        af_s = calibrate(v, dataclasses.replace(a, lift_elevator_per_rad=sign * 0.36))
+        D, L, M = af_s.forces(v.nominal_speed_mps, af_s.alpha_trim, 0.0, af_s.elevator_trim)
+        assert D == pytest.approx(22.9, abs=1e-9) and L == pytest.approx(172.6, abs=1e-9) and abs(M) < 1e-9
+    # measured: alpha_bar 5.926 deg, delta_e_bar -7.183 deg (4.537 / -6.127 deg with the canard sign)
+    assert math.degrees(af.alpha_trim) == pytest.approx(5.926, abs=2e-3)
+    assert math.degrees(af.elevator_trim) == pytest.approx(-7.183, abs=2e-3)
+
+
 def test_calibration_errors_name_the_parameter():
     with pytest.raises(ConfigError, match="aero.induced_drag_factor"):
         calibrate(VehicleParams(), AeroParams(induced_drag_factor=0.5))
@@ -307,6 +328,9 @@ def test_steady_flight_path_range_at_constant_attitude():
     assert T_lo[1] == pytest.approx(0.0, abs=1e-6) and T_hi[1] == pytest.approx(45.0, abs=1e-6)
     # Faster flight can only hold climbs, slower only descents.
     assert steady_flight_path_range(af, 30.0)[0] > 0.0 and steady_flight_path_range(af, 22.0)[1] < 0.0
+    # measured (deg): [-0.52, +2.24] at 25 m/s, [-3.85, -0.21] at 22, [+2.90, +4.79] at 30 (aft tail)
+    for V, want in ((22.0, (-3.85, -0.21)), (25.0, (-0.52, 2.24)), (30.0, (2.90, 4.79))):
+        np.testing.assert_allclose(np.degrees(steady_flight_path_range(af, V)), want, atol=0.01)
     # The truth model really holds a steady climb inside the range (u = 0, 20 s).
     m = LongitudinalModel(Config())
     g = 0.5 * (lo + hi)

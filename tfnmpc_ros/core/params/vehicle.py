@@ -61,10 +61,17 @@ class AeroParams:
       C_L = C_L0 + C_La alpha + C_Lq qhat + C_Lde delta_e
       C_D = C_D0 + K C_L^2                     (C_D0 is calibrated, not a parameter)
       C_m = C_m0 + C_ma alpha + C_mq qhat + C_mde delta_e
-    Pitching moment M_y = qbar S c C_m + front_rotor_arm_m T_F. The default arm is 0 (front-rotor
-    thrust line through the CG, an assumption): with these derivatives the elevator's own lift
-    (C_Lde / C_mde = 0.72 c) would cancel l_F / (0.72 c) of every change of T_F, 80 % at l_F = 0.25 m.
-    Derivatives: the Aerosonde small UAV of Beard & McLain, "Small Unmanned Aircraft" (2012), App. E;
+    Elevator sign (delta_e + = trailing edge down = nose down): the elevator is on the aft tail, so a
+    positive deflection adds tail lift behind the CG and pitches the nose down, C_Lde > 0 with
+    C_mde < 0; the tail lift acts -C_mde / C_Lde = 1.39 c aft of the CG.
+    Pitching moment M_y = qbar S c C_m + l_F T_F with l_F = front_rotor_arm_m: the distance along the
+    body x axis from the CG forward to the front rotors' (vertical) thrust line, so T_F pitches the nose
+    up for l_F > 0. Default 0: the front rotors' thrust line through the CG (an assumption, as the
+    paper's eq (3) has no rotor moment; no geometry of the airframe is published). With an arm the
+    elevator that balances l_F T_F adds its own lift to T_F's: l_F / (1.39 c) of every change of T_F
+    (80 % more at l_F = 0.25 m); a negative arm (rotors behind the CG) takes as much away.
+    Derivatives: the Aerosonde small UAV of Beard & McLain, "Small Unmanned Aircraft" (2012), App. E
+    (C_Lde with the aft tail's sign: the magnitude of that table's value);
     geometry scaled from it to m = 18.7 kg at the same wing loading (see README "Truth model"). The
     trim angle of attack, trim elevator and C_D0 follow from Table 1 (D_bar, L_bar at V_bar).
     """
@@ -77,15 +84,16 @@ class AeroParams:
     lift_zero: float = param(0.28, 'C_L0, lift coefficient at zero alpha', lo=-10.0, hi=10.0)
     lift_slope_per_rad: float = param(3.45, 'C_La, lift-curve slope (1/rad), > 0', lo=0.0, hi=100.0)
     lift_pitch_rate: float = param(0.0, 'C_Lq, lift per non-dimensional pitch rate', lo=-100.0, hi=100.0)
-    lift_elevator_per_rad: float = param(-0.36,
-        'C_Lde, lift per elevator deflection (1/rad)', lo=-100.0, hi=100.0)
+    lift_elevator_per_rad: float = param(0.36,
+        'C_Lde, lift per elevator deflection (1/rad; > 0 for an aft tail with + = nose down)', lo=-100.0, hi=100.0)
     induced_drag_factor: float = param(0.0232, 'K in C_D = C_D0 + K C_L^2, >= 0', lo=0.0, hi=10.0)
     moment_zero: float = param(-0.02338, 'C_m0, pitching moment at zero alpha', lo=-10.0, hi=10.0)
     moment_slope_per_rad: float = param(-0.38, 'C_ma, pitching moment slope (1/rad)', lo=-100.0, hi=100.0)
     moment_pitch_rate: float = param(-3.6, 'C_mq, pitch damping derivative', lo=-1000.0, hi=1000.0)
     moment_elevator_per_rad: float = param(-0.5,
         'C_mde, elevator effectiveness (1/rad), non-zero', lo=-100.0, hi=100.0)
-    front_rotor_arm_m: float = param(0.0, 'front-rotor thrust arm ahead of the CG (m)', lo=-10.0, hi=10.0)
+    front_rotor_arm_m: float = param(0.0, 'l_F: distance (m) from the CG forward to the front rotors\' thrust '
+                                     'line (M_y += l_F T_F); 0 = thrust line through the CG', lo=-10.0, hi=10.0)
 
     def __post_init__(self) -> None:
         _positive(self, "air_density_kgpm3", "wing_area_m2", "mean_chord_m", "pitch_inertia_kgm2",

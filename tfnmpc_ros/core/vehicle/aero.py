@@ -3,7 +3,8 @@
 Math names (paper section 2.1 and 3.1):
   V_T, gamma, q, theta   true airspeed (m/s), air-relative flight-path angle (rad), pitch rate
                          (rad/s), pitch angle (rad)
-  alpha = theta - gamma  angle of attack (rad);  delta_e  elevator deflection (rad, + = nose down)
+  alpha = theta - gamma  angle of attack (rad);  delta_e  elevator deflection (rad, + = trailing edge
+                         down = nose down; on the aft tail it adds lift: C_Lde > 0, C_mde < 0)
   T_R, T_F               rear (horizontal, along the body x axis) and front (vertical, along the body
                          -z axis) rotor thrusts (N)
   D, L, M_y              drag, lift (N) and pitching moment (N m)
@@ -12,7 +13,8 @@ Math names (paper section 2.1 and 3.1):
   C_L, C_D, C_m          lift, drag and moment coefficients (AeroParams docstring):
                          C_L = C_L0 + C_La alpha + C_Lq qhat + C_Lde delta_e,  C_D = C_D0 + K C_L^2,
                          C_m = C_m0 + C_ma alpha + C_mq qhat + C_mde delta_e
-  l_F                    arm of the front rotor thrust ahead of the CG (m): M_y = qbar S c C_m + l_F T_F
+  l_F                    arm of the front rotor thrust ahead of the CG (m, aero.front_rotor_arm_m):
+                         M_y = qbar S c C_m + l_F T_F
   u1, u2                 the guidance's pseudo-controls (N), eq (14)-(15)
   m, g                   mass (kg), gravity (m/s^2)
   qS, qSc                qbar S (N) and qbar S c (N m)
