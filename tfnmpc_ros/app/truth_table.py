@@ -51,6 +51,8 @@ COLUMNS = [("altitude_error_rms_m", "RMS \\|h−h_r\\| (m)", "{:.2f}"),
            ("thrust_saturated_fraction", "thrust saturated", "{:.0%}"),
            ("thrust_outside_fraction", "T asked outside", "{:.0%}"),
            ("solver_failures", "fails", "{}"),
+           ("fallback_ticks", "plan / safe ticks", "{}"),   # good or failed solves not flown (fallback)
+           ("ticks_adjusted", "u0 adjusted", "{}"),          # good solves flown with another u0
            ("reached_end", "end", "{}")]
 
 
@@ -88,6 +90,8 @@ def fly(task) -> dict:
         else:
             log = run_closed_loop(cfg, fit.model, floor=floor, end_m=end_m)
         m = metrics_for_run(log, fit, cfg)
+        if "ticks_plan" in m:  # a closed loop (the optimum has no fallback)
+            m["fallback_ticks"] = m["ticks_plan"] + m["ticks_safe"]
         m.update(truth_metrics(log, cfg) if log.extra is not None else thrust_shares(cfg, log))
         row.update({k: m.get(k, math.nan) for k, _, _ in COLUMNS})
         row.update({"steps_below_h_min": m.get("steps_below_h_min"), "distance_m": m.get("distance_m"),
