@@ -95,3 +95,21 @@ def test_paper_design_flies_clipped_commands_counted():
     log = run_closed_loop(cfg, TERRAIN, end_m=60.0)
     counts = mode_counts(log.mode, log.adjusted)
     assert counts["ticks_nmpc"] == len(log.u) and counts["ticks_adjusted"] == 0
+
+
+def test_monitor_counts_the_guidance_modes_at_the_command_stamps():
+    """The ROS monitor's metrics count the modes the guidance's diagnostics name per command stamp."""
+    from tfnmpc_ros.core.params import Config
+    from tfnmpc_ros.nodes.monitor import MetricsCollector
+
+    c = MetricsCollector()
+    c.set_terrain(1000.0, 30.0, np.array([300.0]))
+    modes = ["nmpc", "nmpc", "plan", "safe", "shifted", "nmpc"]
+    for k, mode in enumerate(modes):
+        t = k * 100_000_000
+        c.add_state(t, [25.0 * k * 0.1, 330.0, 25.0, 0.0])
+        c.add_command(t, [0.0, 0.0])
+        c.add_mode(t, mode, adjusted=(k == 1))
+    c.add_state(len(modes) * 100_000_000, [15.0, 330.0, 25.0, 0.0])
+    m = c.metrics(Config())
+    assert (m["ticks_nmpc"], m["ticks_plan"], m["ticks_safe"], m["ticks_shifted"], m["ticks_adjusted"]) == (3, 1, 1, 1, 1)
