@@ -161,6 +161,8 @@ def test_truth_table_command_on_short_paths(tmp_path):
         assert math.isnan(r["theta_deviation_max_deg"]) != r["sim"].startswith("truth")
         if r["constraints"] == "exact" and r["sim"] != "truth_windy":
             assert r["thrust_outside_fraction"] == 0.0   # (noise: the logged state is not the one seen)
+        if r["sim"] == "point_mass":  # every tick flies its own solve, in either constraint set
+            assert r["fallback_ticks"] == 0 and r["ticks_adjusted"] == 0, r
     text = (tmp_path / "truth_table.md").read_text()
     assert text.count("\n") == 2 + len(rows) and all(c[1] in text for c in COLUMNS)
     assert (tmp_path / "fig_default_altitude.png").stat().st_size > 10_000
