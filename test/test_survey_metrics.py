@@ -75,3 +75,25 @@ def test_turn_clearance_samples_the_half_circle_and_fails_below_h_min():
     assert "turn after leg 1" in survey_failure(totals, [], [low], 10.0)
     off = dict(turn_clearance(dem, frame, end, (-84.42, 36.6), np.array([1.0, 0.0]), 1000.0, 10.0), after_leg=0)
     assert math.isnan(off["clearance_m"]) and "turn after leg 1" in survey_failure(totals, [], [off], 10.0)
+
+
+def test_bounds_are_those_the_ocp_has(fit):
+    """With guidance.input_constraints = exact the bound metrics judge the thrusts, not the paper's
+    box: a climb command above the box's u2 limit that the rotors can give is no violation."""
+    import dataclasses
+
+    from tfnmpc_ros.core.vehicle.exact_limits import ExactThrustLimits
+    from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+
+    cfg = Config()
+    exact = cfg.replace(guidance=dataclasses.replace(cfg.guidance, input_constraints="exact", solver="ipopt"))
+    tr = track_with_error(fit, lambda p: np.zeros_like(p))
+    lim = ExactThrustLimits(exact.vehicle, exact.aero)
+    u_hi = input_bounds(cfg.vehicle)[1]
+    # T_F at its limit, T_R mid-range: u2 above the box's u2_hi at level flight (measured 35.98 N > 34.15 N)
+    u = lim.pseudo_controls(tr.x[0], [20.0, lim.T_hi[1]])
+    assert u[1] > u_hi[1] + 1.0
+    tr = dataclasses.replace(tr, u=np.tile(u, (len(tr.u), 1)))
+    assert leg_metrics(tr, fit, 100.0, 30.0, cfg)["bound_violated"]
+    m = leg_metrics(tr, fit, 100.0, 30.0, exact)
+    assert not m["bound_violated"] and m["max_input_violation_n"] <= 1e-6

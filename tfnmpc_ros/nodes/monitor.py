@@ -26,8 +26,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.mission.metrics import compute_metrics, mode_counts
-from ..core.vehicle.point_mass import input_bounds
+from ..core.mission.metrics import compute_metrics, constrained_inputs, mode_counts
 from ..core.guidance.ocp import reference_altitude
 from . import convert as cv
 
@@ -122,8 +121,9 @@ class MetricsCollector:
             h_dem = dem_elevation_along(fit, p_x)
         else:
             h_dem = h_r - h_c
-        u_lo, u_hi = input_bounds(config.vehicle)
-        m = compute_metrics(p_x, x[:, 1], x[:, 2], u, h_r, h_dem, times, u_lo, u_hi,
+        # the bounds the OCP has (the paper's box, or the exact thrusts against Table 1's limits)
+        u_c, u_lo, u_hi = constrained_inputs(config, x, u)
+        m = compute_metrics(p_x, x[:, 1], x[:, 2], u_c, h_r, h_dem, times, u_lo, u_hi,
                             config.vehicle.min_speed_mps, clearance_m=h_c,
                             min_clearance_m=config.guidance.min_clearance_m if fit is not None else None)
         m["reached_end"] = bool(p_x[-1] >= L)

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import compute_metrics
-from ..vehicle.point_mass import input_bounds
+from .metrics import compute_metrics, constrained_inputs
 from ..guidance.ocp import reference_altitude
 from ..terrain.profile import dem_elevation_along
 
@@ -55,8 +54,9 @@ def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float
     L = fit.model.length_m
     h_r = reference_altitude(p_x, L, clearance_m, fit.model.coefficients)
     h_dem = dem_elevation_along(fit, p_x)
-    u_lo, u_hi = input_bounds(config.vehicle)
-    m = compute_metrics(p_x, h, x[:, 2], track.u, h_r, h_dem, track.solve_time_s, u_lo, u_hi,
+    # the bounds the OCP has: u against eq (26)-(27), or the exact thrusts against Table 1's limits
+    u, u_lo, u_hi = constrained_inputs(config, x, track.u)
+    m = compute_metrics(p_x, h, x[:, 2], u, h_r, h_dem, track.solve_time_s, u_lo, u_hi,
                         config.vehicle.min_speed_mps, clearance_m=clearance_m,
                         min_clearance_m=config.guidance.min_clearance_m)
     m["reached_end"] = bool(p_x[-1] >= L)
