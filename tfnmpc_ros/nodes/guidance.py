@@ -15,7 +15,9 @@ clock, so it follows /clock with use_sim_time. At tick t_k it solves from the la
                           where the vehicle is against the profile at the state solved from: p_x_m,
                           h_m, V_T_mps, h_r_m (the reference), clearance_m = h - h_t(p_x) (above the terrain
                           model), floor_clearance_m = h - h_floor(p_x) (above the clearance floor of
-                          the true DEM, when there is one; to be kept >= h_min)
+                          the true DEM, when there is one; to be kept >= h_min); command_adjusted is
+                          True (a WARN, with adjusted_n in N) when a good solve's u0 had to be moved onto
+                          the OCP's input constraints before it was flown
 Lockstep determinism: if the latest state is older than t_k the solve is deferred until a state
 stamped >= t_k arrives; once the clock passes t_k + dt/2 it solves with the latest state and counts
 it as stale. So in accelerated mode every command comes from the state at exactly t_k, as in the
@@ -379,7 +381,7 @@ class Guidance(Node):
             return
         why = (f"no fresh state (latest {tick.state_age_s:.2f} s old > node.max_state_age_s = "
                f"{self.settings.max_state_age_s} s)")
-        d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.ocp.limits)
+        d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.session.inputs)
         self._publish(d.u, tick.t_ns, d.mode)
         self._report_safe(d, tick.t_ns, why, {"state_age_s": tick.state_age_s})
 
@@ -404,8 +406,8 @@ class Guidance(Node):
             self._fly_without_solve(f"no time left for a solve in this tick ({budget * 1e3:.0f} ms)", "no_time",
                                     stamp, tick)
             return
-        result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget))
-        d = loop.fly_solved(result, s.floor_fn, s.ocp.limits)
+        result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget), s.inputs)
+        d = loop.fly_solved(result, s.floor_fn, s.inputs)
         s.after(d)
         if d.budget_cut and not warm:  # a cold start that does not fit the budget goes on in the background
             s.reset()
@@ -416,11 +418,18 @@ class Guidance(Node):
         if budget is not None:
             values["tick_budget_ms"] = budget * 1e3
         self._publish(d.u, stamp, d.mode)
+        values["command_adjusted"] = d.mode == NMPC and d.adjusted
         if d.mode == NMPC:
             sol = self.last_solution = result.sol
             self._publish_prediction(sol, stamp)
             message = sol.status if not tick.stale else f"{sol.status} (stale state, {tick.state_age_s:.3f} s old)"
-            self._diag(cv.OK if not tick.stale else cv.WARN, message, self._counters(values))
+            level = cv.OK if not tick.stale else cv.WARN
+            if d.adjusted:  # flying anything but the solve's own u0 is never silent
+                values["adjusted_n"] = d.adjusted_n
+                message += (f"; u0 moved {d.adjusted_n:.3g} N onto the input constraints "
+                            f"({s.inputs.kind}) before it was flown")
+                level = cv.WARN
+            self._diag(level, message, self._counters(values))
             return
         if d.budget_cut:
             # Not a failure: the solve ran out of time; its iterate is the next solve's warm start.
@@ -455,7 +464,7 @@ class Guidance(Node):
     def _fly_without_solve(self, why: str, status: str, stamp: int, tick) -> None:
         """A bounded tick without a solve (the cold start solves in the background, or no time is left):
         like a budget cut, the previous solution shifted in time while it lasts, else the safe command."""
-        d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.ocp.limits)
+        d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.session.inputs)
         values = solve_values(None, stamp, tick.state_age_s, self.session.warm, self.solves, self.leg_state)
         values.update(plan_in_force=int(self.session.plan_in_force), status=status)
         self._publish(d.u, stamp, d.mode)

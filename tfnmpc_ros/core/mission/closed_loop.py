@@ -15,18 +15,21 @@ from ..params import Config
 from ..vehicle.simulator import Simulator, VehicleModel, make_model
 
 
-# (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, mode) with the fallback mode flown
+# (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, fallback.Decision): with the decision the
+# log records its mode and whether the flown u is not the solve's own u0; without it the tick is the
+# controller's own command (mode nmpc, not adjusted).
 Controller = Callable[[float, np.ndarray], tuple]
 
 
 def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool = False,
                         solve=None) -> Controller:
     """The guidance node's controller without ROS: a fresh GuidanceOCP built from `config`, the path plan
-    of `terrain` and the fallback state machine (core/guidance/fallback.py `Fallback`): a failed solve is
-    never flown; the last good solution's plan is, while it lasts, then the safe command, and the next
-    solve cold starts. `tick_budget` stops each solve at guidance.tick_budget_s of wall time as the
-    node does on the wall clock (then a run depends on the machine's speed; off, it is reproducible).
-    `solve` (default ocp.solve) is the solver call, with ocp.solve's signature (tests wrap it)."""
+    of `terrain` and the fallback state machine (core/guidance/fallback.py `Fallback`), judging and flying
+    by the OCP's own input set: a failed solve is never flown; the last good solution's plan is, while
+    it lasts, then the safe command, and the next solve cold starts. `tick_budget` stops each solve at
+    guidance.tick_budget_s of wall time as the node does on the wall clock (then a run depends on the
+    machine's speed; off, it is reproducible). `solve` (default ocp.solve) is the solver call, with
+    ocp.solve's signature (tests wrap it)."""
     from ..guidance.fallback import Fallback, Solved
     from ..guidance.ocp import GuidanceOCP
     from ..guidance.plan import path_plan
@@ -36,15 +39,15 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
     plan = path_plan(config, terrain, floor) if config.guidance.plan_enabled else None
     h_min = config.guidance.min_clearance_m
     floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
-    fallback = Fallback(config.vehicle, config.guidance.step_s)  # the guidance node's state machine
+    fallback = Fallback(config.vehicle, config.guidance.step_s, inputs=ocp.input_set)
     budget = {"budget_s": config.guidance.tick_budget_s} if tick_budget else {}
 
     def controller(t, x_g):
         sol = solve(x_g, terrain, floor=floor, plan=plan, **budget)
-        d = fallback.tick(t, x_g, Solved.of(sol, config.vehicle), floor_fn, ocp.limits)
+        d = fallback.tick(t, x_g, Solved.of(sol, ocp.input_set), floor_fn)
         if d.reset_warm_start:
             ocp.reset()
-        return d.u, sol, d.mode
+        return d.u, sol, d
 
     controller.ocp = ocp
     return controller
@@ -76,13 +79,13 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     extras = [] if extra_of is None else [extra_of(x)]
     max_steps = int(math.ceil(config.sim.max_time_s / dt))
     ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
-    slacks, modes = [], []
+    slacks, modes, adjusted = [], [], []
     for k in range(max_steps):
         if xs[-1][0] >= end_m:
             break
-        out = controller(k * dt, measure(x))
-        u, info = out[0], out[1]
-        modes.append(out[2] if len(out) > 2 else "")
+        u, info, *decision = controller(k * dt, measure(x))
+        modes.append(decision[0].mode if decision else "nmpc")
+        adjusted.append(bool(decision[0].mode == "nmpc" and decision[0].adjusted) if decision else False)
         x = sim.advance(x, u, dt)
         if extra_of is not None:
             extras.append(extra_of(x))
@@ -99,4 +102,5 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     return RunLog(t=np.array(ts), x=np.array(xs), u=np.array(us).reshape(-1, 2),
                   solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
                   floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
-                  extra=np.array(extras) if extra_of is not None else None, modes=modes)
+                  extra=np.array(extras) if extra_of is not None else None, modes=modes,
+                  adjusted=np.array(adjusted, dtype=bool))

@@ -21,17 +21,24 @@ def _pct(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if values.size else float("nan")
 
 
-# The guidance's fallback modes (core/guidance/fallback.py MODES), counted as ticks_<mode>.
+# The guidance's fallback modes (core/guidance/fallback.py MODES), counted as ticks_<mode> even at zero;
+# any other mode a guidance names gets its own ticks_<mode> key too.
 MODES = ("nmpc", "plan", "shifted", "safe")
 
 
-def mode_counts(modes) -> dict:
-    """{ticks_nmpc, ticks_plan, ticks_shifted, ticks_safe}: ticks flown in each fallback mode; {} when
-    no tick's mode is known ("" or None)."""
+def mode_counts(modes, adjusted=None) -> dict:
+    """ticks_<mode> for every mode of `modes` (one name per tick; MODES always present) and, with
+    `adjusted` ((K,) bool: a good solve flown with another u0 than its own), ticks_adjusted; {} when no
+    tick's mode is known ("" or None)."""
     known = [m for m in (modes or ()) if m]
     if not known:
         return {}
-    return {f"ticks_{m}": int(sum(1 for k in known if k == m)) for m in MODES}
+    out = {f"ticks_{m}": 0 for m in MODES}
+    for m in known:
+        out[f"ticks_{m}"] = out.get(f"ticks_{m}", 0) + 1
+    if adjusted is not None:
+        out["ticks_adjusted"] = int(np.sum(np.asarray(adjusted, dtype=bool)))
+    return out
 
 
 def status_counts(success, status) -> dict:
@@ -45,7 +52,7 @@ def status_counts(success, status) -> dict:
 
 def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
                     clearance_m: float | None = None, min_clearance_m: float | None = None,
-                    floor_slack_m=None, modes=None) -> dict:
+                    floor_slack_m=None, modes=None, adjusted=None) -> dict:
     """Metrics of a run.
 
     p_x, h, V_T, h_r, h_dem: (K+1,) at the ticks (h_r the reference, h_dem the true DEM elevation
@@ -98,7 +105,7 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
     if floor_slack_m is not None:
         slack = np.asarray(floor_slack_m, dtype=float)
         metrics["floor_slack_max_m"] = float(np.max(slack, initial=0.0))
-    metrics.update(mode_counts(modes))
+    metrics.update(mode_counts(modes, adjusted))
     return metrics
 
 
@@ -144,7 +151,8 @@ def metrics_for_run(log, fit, config) -> dict:
     m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, dem_elevation_along(fit, p_x),
                         log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
                         clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
-                        floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None))
+                        floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None),
+                        adjusted=getattr(log, "adjusted", None))
     m.update(status_counts(log.success, log.status))
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
@@ -213,6 +221,7 @@ _LABELS = [
     ("ticks_plan", "ticks flown: previous plan", "", "{}"),
     ("ticks_shifted", "ticks flown: shifted solution", "", "{}"),
     ("ticks_safe", "ticks flown: safe command", "", "{}"),
+    ("ticks_adjusted", "NMPC ticks with u0 adjusted", "", "{}"),
     ("solve_time_median_ms", "solve time median", "ms", "{:.2f}"),
     ("solve_time_p99_ms", "solve time p99", "ms", "{:.2f}"),
     ("reached_end", "reached end of path", "", "{}"),
@@ -221,8 +230,12 @@ _LABELS = [
 
 def format_metrics(metrics: dict) -> str:
     """Human-readable table of the metrics that are present."""
+    known = {key for key, *_ in _LABELS}
+    # modes without a label of their own (a guidance may name more than MODES)
+    extra = [(k, f"ticks in mode {k[6:]}", "", "{}") for k in metrics
+             if k.startswith("ticks_") and k not in known]
     lines = []
-    for key, label, unit, fmt in _LABELS:
+    for key, label, unit, fmt in _LABELS + extra:
         if key in metrics:
             value = metrics[key]
             text = fmt.format(value) if not (isinstance(value, float) and math.isnan(value)) else "n/a"
