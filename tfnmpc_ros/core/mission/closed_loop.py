@@ -16,8 +16,8 @@ from ..vehicle.simulator import Simulator, VehicleModel, make_model
 
 
 # (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, fallback.Decision): with the decision the
-# log records its mode and whether the flown u is not the solve's own u0; without it the tick is the
-# controller's own command (mode nmpc, not adjusted).
+# log records its mode and whether the flown u is not the solve's own u0; without it the tick's mode is
+# not known ("") and the run has no counts by mode.
 Controller = Callable[[float, np.ndarray], tuple]
 
 
@@ -84,7 +84,7 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
         if xs[-1][0] >= end_m:
             break
         u, info, *decision = controller(k * dt, measure(x))
-        modes.append(decision[0].mode if decision else "nmpc")
+        modes.append(decision[0].mode if decision else "")  # "": not known (no metrics by mode)
         adjusted.append(bool(decision[0].mode == "nmpc" and decision[0].adjusted) if decision else False)
         x = sim.advance(x, u, dt)
         if extra_of is not None:
