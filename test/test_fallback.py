@@ -289,16 +289,17 @@ def test_fallback_machine_follows_its_table():
 
 
 def test_fallback_machine_projects_onto_exact_limits():
-    """With the OCP's exact thrust limits the command flown is limits.project(x, u) of the mode's command."""
+    """The command flown is the input set's make_exact(x, u) of the mode's command, at the limit state."""
     from tfnmpc_ros.core.guidance.fallback import Fallback, Solved
 
-    class Halve:  # a stand-in projection: scales u by 1/2 and records the state it was given
-        def project(self, x, u):
+    class Halve:  # a stand-in input set: scales u by 1/2 and records the state it was given
+        def make_exact(self, x, u):
             self.x = np.array(x)
             return np.asarray(u) * 0.5
 
     x, held = np.array([0.0, 100.0, 25.0, 0.0]), np.array([1.0, 101.0, 24.0, 0.01])
-    limits = Halve()
-    d = Fallback(V, 0.1).tick(0.0, x, Solved(sol(np.ones((20, 2))), None), limits=limits, limit_state=held)
+    inputs = Halve()
+    d = Fallback(V, 0.1).tick(0.0, x, Solved(sol(np.ones((20, 2))), None), inputs=inputs, limit_state=held)
     np.testing.assert_array_equal(d.u, [0.5, 0.5])
-    np.testing.assert_array_equal(limits.x, held)
+    np.testing.assert_array_equal(inputs.x, held)
+    assert d.adjusted and d.adjusted_n == 0.5

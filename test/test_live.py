@@ -222,6 +222,8 @@ def test_live_view_streams_every_topic_with_the_bag_schema(tmp_path):
     bag_schema = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
     bag_encoding = {c.topic: c.message_encoding for c in summary.channels.values()}
     for topic, ch in channels.items():
+        if topic not in first:  # advertised from the start, no data in this run (truth_state)
+            continue
         assert bag_encoding[topic] == ch["encoding"]
         assert (bag_schema[topic].name, bag_schema[topic].encoding, bag_schema[topic].data.decode()) == \
             (ch["schemaName"], ch["schemaEncoding"], ch["schema"])

@@ -300,12 +300,12 @@ def test_attitude_hold_through_default_mission(paper_mission_on_truth):
     excess = np.maximum.reduce([commanded[:, 0] - v.rear_thrust_max_n, v.rear_thrust_min_n - commanded[:, 0],
                                 commanded[:, 1] - v.front_thrust_max_n, v.front_thrust_min_n - commanded[:, 1]])
     assert excess.max() > 15.0, excess.max()  # measured 33.7 N above a limit
-    # So a rotor sits on a limit for most of the mission. Measured 0.834 of the 1127 ticks (940), in 5
-    # stretches; the tolerance lets each of the 10 stretch ends move by 3 ticks (0.027).
+    # So a rotor sits on a limit for most of the mission: measured 0.696 of the ticks, in a few
+    # stretches; the tolerance (0.027 of the ticks) lets each stretch's ends move by a few ticks.
     from tfnmpc_ros.core.mission.metrics import truth_metrics
 
     saturated = truth_metrics(log, cfg)["thrust_saturated_fraction"]
-    assert saturated == pytest.approx(0.834, abs=0.027), saturated
+    assert saturated == pytest.approx(0.696, abs=0.027), saturated
 
 
 def test_run_csv_and_metrics_carry_the_truth_states(tmp_path):

@@ -295,9 +295,10 @@ class _RunView:
         self._lock = threading.Lock()  # the monitor's thread makes the progress, the main thread ends it
         self.live = None
         if getattr(args, "live", False):
+            from ..nodes.monitor import FORWARDED_TOPICS
             from .live import LiveView
 
-            self.live = LiveView(args.live_port)
+            self.live = LiveView(args.live_port, topics=FORWARDED_TOPICS)
             console(f"[{label}] live view: Foxglove WebSocket server on {self.live.url} (layout: "
                     f"config/foxglove_layout.json, docs/live-view.md)")
 

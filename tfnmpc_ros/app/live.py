@@ -3,8 +3,11 @@
 `tfnmpc mission --live` and `tfnmpc survey --live` start a server of the Foxglove SDK on 127.0.0.1
 only (the port is `--live-port`, 8765 by default; 0 picks a free one) and hand `LiveView.forward` to the
 monitor (nodes/monitor.py), which calls it with every message of its FORWARDED_TOPICS as it arrives.
-A channel is advertised on the first message of its topic (so a client sees only the topics that
-carry data: /tfnmpc/truth_state only with the truth model) with the bag's encoding: message encoding
+The channels of the `topics` given (the launcher gives FORWARDED_TOPICS; /tfnmpc/truth_state carries
+data only with the truth model) exist before the server starts: a channel created while a client
+subscribes could miss that client (measured: one of the eight topics never reached the client in
+about half the runs when channels were created on their first message). A channel of another topic is
+made on its first message. The encoding is the bag's: message encoding
 `cdr`, the schema `pkg/msg/Type` in `ros2msg` with the complete definition text the recorder writes
 (bag/schema.py), and as data the very CDR bytes the bag records. Foxglove decodes it as it decodes the
 bag, so one layout (config/foxglove_layout.json, docs/live-view.md) shows both.
@@ -43,7 +46,7 @@ def _replay_listener(view: "LiveView"):
 class LiveView:
     """The server and its channels; `forward(topic, data)` may be called from any thread."""
 
-    def __init__(self, port: int = DEFAULT_PORT, name: str = "tfnmpc"):
+    def __init__(self, port: int = DEFAULT_PORT, name: str = "tfnmpc", topics=()):
         import foxglove
 
         if not 0 <= int(port) <= 65535:
@@ -54,6 +57,8 @@ class LiveView:
         self._channels: dict = {}  # topic -> foxglove.Channel
         self._latest: dict[str, bytes] = {}
         self.counts: dict[str, int] = {}
+        for topic in topics:  # before the server: no client can subscribe while a channel registers
+            self._channels[topic] = self._channel(topic)
         try:
             self.server = foxglove.start_server(name=name, host=HOST, port=int(port), context=self._context,
                                                 server_listener=_replay_listener(self))
