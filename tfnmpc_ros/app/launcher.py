@@ -38,6 +38,7 @@ from pathlib import Path
 import yaml
 
 from ..core.params import ConfigError, config_dir, load_config
+from .preflight import add_verdict_argument, path_verdicts, refused
 from .progress import console
 
 PROCESSES = [
@@ -69,6 +70,7 @@ def parse_args(argv):
     p.add_argument("--out", type=Path, default=Path("out/mission"),
                    help="folder for the figures and metrics.json made from the bag (default out/mission)")
     add_view_arguments(p)
+    add_verdict_argument(p)
     args = p.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         p.error("--domain-id must be in 0..101")
@@ -234,10 +236,14 @@ def main(argv=None, extra=None) -> int:
         if args.waypoints:
             config = config.replace(terrain=dataclasses.replace(
                 config.terrain, waypoints=tuple(parse_waypoints(args.waypoints))))
-    except ConfigError as exc:
+        verdicts = _path_verdict(config)
+    except (ConfigError, ValueError) as exc:
         print(f"tfnmpc mission: {exc}", file=sys.stderr)
         tmp.cleanup()
         return 2
+    if refused(verdicts, "mission", args.fly_unflyable):
+        tmp.cleanup()
+        return 1
     try:
         rc = _run(args, commands, config, report_metrics=bag is None)
         if bag is not None and bag.exists():
@@ -245,6 +251,13 @@ def main(argv=None, extra=None) -> int:
         return rc
     finally:
         tmp.cleanup()
+
+
+def _path_verdict(config) -> list:
+    """The flyability verdict of the mission's path (app/preflight.py), before any process starts."""
+    from ..core.terrain.profile import fit_from_params
+
+    return path_verdicts(config, [fit_from_params(config.terrain, config.base_dir)], ["path"])
 
 
 def _report_bag(bag: Path, out: Path, params_files) -> int:

@@ -57,6 +57,7 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 def parse_args(argv):
     from . import launcher
+    from .preflight import add_verdict_argument
 
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
     p.add_argument("--survey", type=Path, default=None,
@@ -75,6 +76,7 @@ def parse_args(argv):
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--out", type=Path, default=Path("out/survey"), help="report folder (default out/survey)")
     launcher.add_view_arguments(p)
+    add_verdict_argument(p)
     args = p.parse_args(argv)
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         p.error("--domain-id must be in 0..101")
@@ -93,6 +95,12 @@ def survey_parameters(plan, config) -> tuple[dict, dict]:
     per_node = {"guidance": {"node.state_input": "map"},
                 "sim": {"node.map_odometry": True, "node.legs": len(plan.legs)}}
     return common, per_node
+
+
+def survey_config(plan, config):
+    """The configuration the nodes fly the survey with (survey_parameters), for the verdict and report."""
+    return config.replace(guidance=dataclasses.replace(
+        config.guidance, clearance_m=plan.survey.clearance_m, min_clearance_m=plan.survey.min_clearance_m))
 
 
 def make_driver(plan, fits, config):
@@ -235,6 +243,7 @@ def report_markdown(report: dict) -> str:
 
 def main(argv=None) -> int:
     from . import launcher
+    from .preflight import path_verdicts, refused
     from ..core.terrain.dem import DemError
     from ..core.mission.area_file import GisError
     from ..core.mission.gis_export import write_flight_files
@@ -257,14 +266,15 @@ def main(argv=None) -> int:
         if args.plan_only:
             return 0
         common, per_node = survey_parameters(plan, config)
-        # the configuration the nodes run with (survey_parameters), for the report
-        config = config.replace(guidance=dataclasses.replace(
-            config.guidance, clearance_m=plan.survey.clearance_m, min_clearance_m=plan.survey.min_clearance_m))
+        config = survey_config(plan, config)
         tp = config.terrain
         fits = [fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m) for leg in plan.legs]
+        verdicts = path_verdicts(config, fits, [f"leg {i + 1}" for i in range(len(fits))])
     except (ConfigError, DemError, SurveyError, TerrainError, GisError) as exc:
         print(f"tfnmpc survey: error: {exc}", file=sys.stderr)
         return 2
+    if refused(verdicts, "survey", args.fly_unflyable):
+        return 1
     bag, recorder = None, []
     if not args.no_record:
         bag = (args.bag_dir / time.strftime("survey_%Y%m%d-%H%M%S.mcap")).resolve()

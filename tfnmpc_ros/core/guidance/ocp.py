@@ -47,8 +47,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..vehicle.exact_limits import limits_for
+from ..vehicle.exact_limits import ExactThrustLimits, limits_for
 from .input_set import input_set_for
+from .model import PointMassInputs, prediction_inputs
 from ..vehicle.point_mass import NU, NX, f_d, input_bounds
 from ..params import AeroParams, GuidanceParams, VehicleParams
 from ..terrain.series import cosine_series
@@ -74,6 +75,8 @@ class GuidanceSolution:
     success: bool
     iterations: int
     solve_time_s: float     # wall time of the solver call
+    thrust: np.ndarray | None = None            # (N, 2) [T_R, T_F] of the envelope model (N)
+    pitch_offset_rad: np.ndarray | None = None  # (N,) dtheta of the envelope model with a pitch band
 
 
 _SERIES_FUNCTIONS: dict = {}
@@ -113,76 +116,127 @@ WEIGHT_FIELDS = ("weight_speed", "weight_altitude", "weight_u1", "weight_u2", "f
                  "floor_weight_l2", "speed_weight_l1", "speed_weight_l2")
 
 
+def weight_fields(pitch: bool = False, tube: bool = False) -> tuple[str, ...]:
+    """The weight parameters of an OCP with or without a pitch-offset input and a plan tube."""
+    return (WEIGHT_FIELDS + (("weight_pitch",) if pitch else ())
+            + (("plan_tube_weight_l1", "plan_tube_weight_l2") if tube else ()))
+
+
 class Transcription:
     """Multiple-shooting NLP over intervals `dts` (module docstring), shared by the receding-horizon
     guidance and the whole-path optimum. `nc` series slots, `nf` floor-table slots (0: no floor)."""
 
     def __init__(self, vehicle: VehicleParams, guidance: GuidanceParams, dts, nc: int, nf: int,
-                 limits=None, terminal: bool = False):
+                 limits=None, terminal: bool = False, inputs=None):
         self.limits = limits    # exact_limits.ExactThrustLimits, or None for the paper's u box
+        # the OCP's own inputs v per stage and the forces u(x, v) they give (model.py)
+        self.inputs = inputs or PointMassInputs(vehicle, exact=limits is not None)
+        self.nu = self.inputs.nu
         self.dts = np.asarray(dts, dtype=float)
-        self.N = N = self.dts.size
+        self.N = self.dts.size
         self.nc, self.nf, self.terminal = nc, nf, terminal
         self.vehicle = vehicle
         self.t = np.concatenate([[0.0], np.cumsum(self.dts)])
-        self.nv = NU + NX + 1 + (1 if nf else 0)          # variables per stage: u, x, v, (s)
-        self.ns = 1 + (1 if nf else 0)                    # soft constraints per stage
+        self.envelope = self.inputs.kind == "envelope"
+        self.pitch = self.inputs.pitch
+        self.tube = bool(terminal and nf)  # the tube around the path plan needs the plan and the floor table
+        # variables per stage: v, x, speed slack, (floor slack s), (tube slack)
+        self.nv = self.nu + NX + 1 + (1 if nf else 0) + (1 if self.tube else 0)
+        # soft rows per stage: V_min, (V_max: the envelope model), (floor), (tube: below, above)
+        self.ns = 1 + (1 if self.envelope else 0) + (1 if nf else 0) + (2 if self.tube else 0)
         # The cost weights are parameters too (weight_values), so changing one in flight needs no new
         # solver code (no recompile of the C back-ends).
-        cw = ca.SX.sym("cost_weights", len(WEIGHT_FIELDS))
-        weights = (cw[0], cw[1], cw[2], cw[3])
-        V_bar, V_min = vehicle.nominal_speed_mps, vehicle.min_speed_mps
+        self.cw = ca.SX.sym("cost_weights", len(weight_fields(self.pitch, self.tube)))
         x0, L, h_c, c = ca.SX.sym("x0", NX), ca.SX.sym("L"), ca.SX.sym("h_c"), ca.SX.sym("c", nc)
+        self._sym = {"x0": x0, "L": L, "h_c": h_c, "c": c}
         p = [x0, L, h_c, c]
         if nf:
-            f0, ds, h_min, F = ca.SX.sym("f0"), ca.SX.sym("ds"), ca.SX.sym("h_min"), ca.SX.sym("F", nf)
-            p += [f0, ds, h_min, F]
-            table = ca.interpolant("floor_table", "linear", [np.arange(nf, dtype=float)], 1)
+            self._sym.update(f0=ca.SX.sym("f0"), ds=ca.SX.sym("ds"), h_min=ca.SX.sym("h_min"),
+                             F=ca.SX.sym("F", nf))
+            p += [self._sym[k] for k in ("f0", "ds", "h_min", "F")]
+            self._table = ca.interpolant("floor_table", "linear", [np.arange(nf, dtype=float)], 1)
+        if self.pitch:
+            self._sym["dtheta_prev"] = ca.SX.sym("dtheta_prev")  # the pitch offset flown now
+            p.append(self._sym["dtheta_prev"])
+        if self.tube:  # half-width (m) and the plan's altitude on the floor table's samples
+            self._sym.update(tube=ca.SX.sym("tube_m"), H=ca.SX.sym("H_plan", nf))
+        x_N, J, P, r = self._stages()
+        if terminal:
+            J, p_T = self._terminal_cost(x_N, J, r)
+            p += p_T
+        if self.tube:
+            p += [self._sym["tube"], self._sym["H"]]
+        p.append(self.cw)
+        self.w_sym, self.p_sym = ca.vertcat(*self._w), ca.vertcat(*p)
+        # eq (34)
+        self.nlp = {"x": self.w_sym, "p": self.p_sym, "f": J + P, "g": ca.vertcat(*self._g)}
+        self.residual, self.penalty = ca.vertcat(*r), P
+        self.np_ = int(self.p_sym.numel())
+        href, hlow, tube_gap = self._along
+        self.along = BufferedFunction(ca.Function("along", [self.p_sym, self.w_sym], [
+            ca.densify(ca.vertcat(*href)), ca.densify(ca.vertcat(*hlow)) if nf else ca.DM.zeros(0),
+            ca.densify(ca.vertcat(*tube_gap)) if self.tube else ca.DM.zeros(0)]))
+        self._set_bounds(limits, guidance)
 
-            def h_low(p_x):
-                return table(ca.fmin(ca.fmax((p_x - f0) / ds, 0.0), nf - 1.0), F) + h_min
-        w, g, J, href, hlow = [], [], 0, [reference_altitude(x0[0], L, h_c, c, ca)], [-ca.inf]
-        r = []  # least-squares residual: J = r'r + P (Gauss-Newton back-ends)
-        P = 0   # the slack penalties (constant PSD Hessian)
+    def _on_table(self, values, p_x):
+        """The floor-window table `values` (F or H) at downrange p_x (linear, held at its ends)."""
+        q = self._sym
+        return self._table(ca.fmin(ca.fmax((p_x - q["f0"]) / q["ds"], 0.0), self.nf - 1.0), values)
+
+    def _stages(self):
+        """The N stages: decision variables self._w, constraint rows self._g, (x_N, J, P, r) with
+        J = r'r + P (r the least-squares residual of the Gauss-Newton back-ends, P the slack penalties)."""
+        q, cw, vehicle = self._sym, self.cw, self.vehicle
+        weights = (cw[0], cw[1], cw[2], cw[3])
         sq = [ca.sqrt(v) for v in weights]
+        V_bar, V_min, V_max = vehicle.nominal_speed_mps, vehicle.min_speed_mps, vehicle.max_speed_mps
+        self._w, self._g, J, P, r = [], [], 0, 0, []
+        href, hlow, tube_gap = [reference_altitude(q["x0"][0], q["L"], q["h_c"], q["c"], ca)], [], []
         self._steps = {}
-        x_k = x0
-        for k in range(N):
-            u_k = ca.SX.sym(f"u{k}", NU)
+        x_k, dtheta_prev = q["x0"], q.get("dtheta_prev")
+        i_pitch, i_tube = len(WEIGHT_FIELDS), len(weight_fields(self.pitch))
+        for k in range(self.N):
+            v_k = ca.SX.sym(f"u{k}", self.nu)
+            u_k = ca.vertcat(*self.inputs.forces(x_k, v_k))
             weight = self.dts[k] / self.dts[0]
             J += weight * stage_cost(x_k, u_k, href[-1], V_bar, weights)
             r += [math.sqrt(weight) * v for v in (sq[0] * (x_k[2] - V_bar), sq[1] * (x_k[1] - href[-1]),
                                                    sq[2] * u_k[0], sq[3] * u_k[1])]
-            x_next = ca.SX.sym(f"x{k + 1}", NX)
-            v_next = ca.SX.sym(f"v{k + 1}")
-            w += [u_k, x_next, v_next]
-            g.append(x_next - self._step(float(self.dts[k]))(x_k, u_k))
+            if self.pitch:
+                J += weight * cw[i_pitch] * v_k[2] ** 2
+                r.append(math.sqrt(weight) * ca.sqrt(cw[i_pitch]) * v_k[2])
+            x_next, s_v = ca.SX.sym(f"x{k + 1}", NX), ca.SX.sym(f"v{k + 1}")
+            self._w += [v_k, x_next, s_v]
+            self._g.append(x_next - self._step(float(self.dts[k]))(x_k, u_k))
             # eq (28), softened
-            g.append(x_next[2] + v_next - V_min)
-            P += weight * slack_penalty(v_next, cw[6], cw[7])
-            href.append(reference_altitude(x_next[0], L, h_c, c, ca))
-            if nf:
+            self._g.append(x_next[2] + s_v - V_min)
+            if self.envelope:  # the upper speed limit, soft with the same slack (both cannot be active)
+                self._g.append(V_max - x_next[2] + s_v)
+            P += weight * slack_penalty(s_v, cw[6], cw[7])
+            href.append(reference_altitude(x_next[0], q["L"], q["h_c"], q["c"], ca))
+            if self.nf:
                 s_next = ca.SX.sym(f"s{k + 1}")
-                w.append(s_next)
-                hlow.append(h_low(x_next[0]))
-                g.append(x_next[1] + s_next - hlow[-1])
+                self._w.append(s_next)
+                hlow.append(self._on_table(q["F"], x_next[0]) + q["h_min"])
+                self._g.append(x_next[1] + s_next - hlow[-1])
                 P += weight * slack_penalty(s_next, cw[4], cw[5])
-            if limits is not None:
+            if self.tube:  # |h - h_plan(p_x)| <= tube, soft: the plan where the terrain turns hard
+                sigma = ca.SX.sym(f"sigma{k + 1}")
+                self._w.append(sigma)
+                e = x_next[1] - self._on_table(q["H"], x_next[0])
+                self._g += [e + q["tube"] + sigma, q["tube"] - e + sigma]
+                tube_gap.append(ca.fabs(e) - q["tube"])
+                P += weight * slack_penalty(sigma, cw[i_tube], cw[i_tube + 1])
+            if self.limits is not None:
                 # T_lo <= T(x_k, u_k) <= T_hi replaces eq (20)-(27) (exact_limits.py)
-                g.append(ca.vertcat(*limits.thrusts(x_k, u_k)))
+                self._g.append(ca.vertcat(*self.limits.thrusts(x_k, u_k)))
+            if self.pitch:  # |dtheta_k - dtheta_{k-1}| <= rate dt_{k-1}: what the attitude hold follows
+                self._g.append(v_k[2] - dtheta_prev)
+                dtheta_prev = v_k[2]
+                self._g.append(self.inputs.alpha(x_k, v_k))  # |alpha| within the stall margin
             x_k = x_next
-        if terminal:
-            J, p_T = self._terminal_cost(x_k, J, r)
-            p += p_T
-        p.append(cw)
-        self.w_sym, self.p_sym = ca.vertcat(*w), ca.vertcat(*p)
-        # eq (34)
-        self.nlp = {"x": self.w_sym, "p": self.p_sym, "f": J + P, "g": ca.vertcat(*g)}
-        self.residual, self.penalty = ca.vertcat(*r), P
-        self.np_ = int(self.p_sym.numel())
-        self.along = BufferedFunction(ca.Function("along", [self.p_sym, self.w_sym], [
-            ca.densify(ca.vertcat(*href)), ca.densify(ca.vertcat(*hlow[1:])) if nf else ca.DM.zeros(0)]))
-        self._set_bounds(vehicle, limits)
+        self._along = (href, hlow, tube_gap)
+        return x_k, J, P, r
 
     @staticmethod
     def _terminal_cost(x_N, J, r: list):
@@ -201,25 +255,29 @@ class Transcription:
             r.append(r_i)
         return J, [sqrt_W, x_T, delta]
 
-    def _set_bounds(self, vehicle: VehicleParams, limits) -> None:
-        """lbg/ubg (dynamics = 0, soft constraints >= 0, exact thrust rows) and lbw/ubw (the u box)."""
-        N = self.N
-        u_lo, u_hi = input_bounds(vehicle)
+    def _set_bounds(self, limits, guidance: GuidanceParams) -> None:
+        """lbg/ubg (dynamics = 0, soft constraints >= 0, exact thrust rows, pitch rate) and lbw/ubw (the
+        box on the inputs v: model.py)."""
         g_lo, g_hi = [np.zeros(NX), np.zeros(self.ns)], [np.zeros(NX), np.full(self.ns, np.inf)]
         if limits is not None:
             g_lo.append(limits.T_lo)
             g_hi.append(limits.T_hi)
-            # the thrust constraints bound u; no box on u
-            u_lo, u_hi = np.full(NU, -np.inf), np.full(NU, np.inf)
-        self.lbg, self.ubg = np.tile(np.concatenate(g_lo), N), np.tile(np.concatenate(g_hi), N)
-        lo = np.concatenate([u_lo, np.full(NX, -np.inf), np.zeros(self.nv - NU - NX)])
-        hi = np.concatenate([u_hi, np.full(NX, np.inf), np.full(self.nv - NU - NX, np.inf)])
-        self.lbw, self.ubw = np.tile(lo, N), np.tile(hi, N)
+        lbg, ubg = [], []
+        for dt_k in np.concatenate([[self.dts[0]], self.dts[:-1]]):
+            # over the interval before v_k; then |alpha_k|
+            rate = [guidance.pitch_rate_radps * dt_k, self.inputs.alpha_max] if self.pitch else []
+            lbg.append(np.concatenate(g_lo + [np.negative(rate)]))
+            ubg.append(np.concatenate(g_hi + [rate]))
+        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        lo = np.concatenate([self.inputs.lo, np.full(NX, -np.inf), np.zeros(self.nv - self.nu - NX)])
+        hi = np.concatenate([self.inputs.hi, np.full(NX, np.inf), np.full(self.nv - self.nu - NX, np.inf)])
+        self.lbw, self.ubw = np.tile(lo, self.N), np.tile(hi, self.N)
 
     @staticmethod
-    def weight_values(guidance: GuidanceParams) -> np.ndarray:
+    def weight_values(guidance: GuidanceParams, tube: bool = False) -> np.ndarray:
         """The cost-weight parameters (the last entries of p) of `guidance`."""
-        return np.array([float(getattr(guidance, name)) for name in WEIGHT_FIELDS])
+        return np.array([float(getattr(guidance, name)) for name in weight_fields(
+            guidance.model == "envelope" and guidance.pitch_band_rad > 0, tube)])
 
     def _step(self, dt: float) -> ca.Function:
         """f_d over one interval of length dt as an SX Function, one per distinct dt: calling it with
@@ -231,26 +289,36 @@ class Transcription:
 
     # --- layout helpers -------------------------------------------------------------------------
     def split(self, w: np.ndarray):
-        """w -> (U (N, 2), X_1..N (N, 4), v (N,), s (N,) or zeros)."""
+        """w -> (V (N, nu) the OCP's inputs, X_1..N (N, 4), speed slack (N,), floor slack (N,) or zeros)."""
         W = w.reshape(self.N, self.nv)
-        s = W[:, NU + NX + 1] if self.nf else np.zeros(self.N)
-        return W[:, :NU], W[:, NU:NU + NX], W[:, NU + NX], s
+        nu = self.nu
+        s = W[:, nu + NX + 1] if self.nf else np.zeros(self.N)
+        return W[:, :nu], W[:, nu:nu + NX], W[:, nu + NX], s
 
-    def join(self, U, X, v, s) -> np.ndarray:
+    def forces(self, x0, V, X) -> np.ndarray:
+        """(N, 2) the forces u_k of the inputs V (N, nu) at the states [x0, X_1 .. X_{N-1}]."""
+        return self.inputs.forces_along(np.vstack([x0, X[:-1]]), V)
+
+    def join(self, U, X, v, s, sigma=None) -> np.ndarray:
         cols = [U, X, np.asarray(v).reshape(-1, 1)]
         if self.nf:
             cols.append(np.asarray(s).reshape(-1, 1))
+        if self.tube:
+            cols.append(np.zeros((self.N, 1)) if sigma is None else np.asarray(sigma).reshape(-1, 1))
         return np.hstack(cols).reshape(-1)
 
-    def coast_guess(self, x0: np.ndarray) -> np.ndarray:
-        """Cold start: hold trim (u = 0) and coast the state along the grid."""
+    def coast_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cold start: hold trim (u = 0) and coast the state along the grid: (V (N, nu), X (N, 4))."""
         X = np.empty((self.N, NX))
         x = np.asarray(x0, dtype=float)
         for k in range(self.N):
             x = np.asarray(f_d(x, np.zeros(NU), self.vehicle, self.dts[k])).reshape(-1)
             X[k] = x
-        return X
+        V = self.inputs.inputs_for(np.vstack([x0, X[:-1]]), np.zeros((self.N, NU)))
+        return V, X
 
+
+TUBE_OFF_M = 1e6  # the tube's half-width without a plan: no predicted state reaches it
 
 # CasADi's symbolic graphs are not thread-safe (unsynchronised reference counts, global state in
 # Function construction): two threads building at once can crash the process (seen: the guidance node
@@ -276,22 +344,28 @@ class GuidanceOCP:
         self.dt = guidance.step_s
         self.nc = guidance.max_terrain_order + 1
         self.nf = guidance.floor_window_points if guidance.floor_enabled else 0
-        self.limits = limits_for(vehicle, guidance, aero, pitch_offset_rad)
-        # the constraint set on u this OCP has (the paper's box or the exact thrust rows): what the
-        # fallback checks and makes the flown command exact by
+        self.inputs = prediction_inputs(vehicle, guidance, aero, pitch_offset_rad)
+        envelope = self.inputs.kind == "envelope"
+        # The thrust map at the held attitude: the exact rows of the point mass, or with the envelope
+        # model (whose thrust box is exact by construction) the check and the /tfnmpc/thrust of u0.
+        self.limits = (ExactThrustLimits(vehicle, aero, pitch_offset_rad) if envelope
+                       else limits_for(vehicle, guidance, aero, pitch_offset_rad))
+        # the constraint set on u this OCP has (the paper's box, the exact thrust rows or the envelope's
+        # thrust box): what the fallback checks and makes the flown command exact by
         self.input_set = input_set_for(vehicle, guidance, self.limits)
         self.tr = tr = Transcription(vehicle, guidance, guidance.interval_lengths(), self.nc, self.nf,
-                                     self.limits, guidance.plan_enabled)
+                                     None if envelope else self.limits, guidance.plan_enabled, self.inputs)
         self.N, self.t = tr.N, tr.t
         self.u_lo, self.u_hi = input_bounds(vehicle)
         self.weights = (guidance.weight_speed, guidance.weight_altitude, guidance.weight_u1, guidance.weight_u2)
-        self._weight_values = Transcription.weight_values(guidance)
+        self._weight_values = Transcription.weight_values(guidance, tr.tube)
 
         # core/guidance/solvers.py: IPOPT (the reference), converged SQP with code generation, or real-time
         # iteration; built once, called with numbers only.
         self._backend = make_solver(guidance.solver, self._nlp_dict(), tr.lbw, tr.ubw, tr.lbg,
                                     tr.ubg, options_from_guidance(guidance))
         self._shift = self._shift_operator()
+        self.pitch_offset_flown = 0.0  # dtheta now (envelope model with a pitch band): the rate's start
         self.reset()
 
     def _shift_operator(self):
@@ -353,6 +427,8 @@ class GuidanceOCP:
                 raise GuidanceError(f"minimum clearance h_min must be finite and >= 0, got {h_min}")
             f0, table = floor.window(float(x0[0]), self.nf)
             p += [[f0, floor.spacing_m, h_min], table]
+        if self.tr.pitch:
+            p.append([self.pitch_offset_flown])
         if self.guidance.plan_enabled:
             g = self.guidance
             delta = [g.plan_scale_downrange_m, g.plan_scale_altitude_m, g.plan_scale_speed_mps,
@@ -366,28 +442,45 @@ class GuidanceOCP:
                 if self.nf:  # the target never below the floor: the terminal cost must not fight it
                     x_T[1] = max(x_T[1], float(floor.at(x_T[0])) + h_min + g.plan_margin_m)
                 p += [np.sqrt(W), x_T, delta]
+            if self.tr.tube:
+                p += self._tube_parameters(plan, f0, floor, h_min)
         p.append(self._weight_values)
         return np.concatenate(p)
+
+    def _tube_parameters(self, plan, f0: float, floor, h_min: float) -> list:
+        """[tube half-width], H: the plan's altitude at the floor window's samples, never below the
+        floor's h_min + plan_margin (the tube must not fight the floor). Without a converged plan the
+        tube is off (a half-width no state reaches)."""
+        p_x = f0 + floor.spacing_m * np.arange(self.nf)
+        if plan is None or not plan.success:
+            return [[TUBE_OFF_M], np.zeros(self.nf)]
+        H = np.interp(p_x, plan.x[:, 0], plan.x[:, 1])
+        H = np.maximum(H, floor.at(p_x) + h_min + self.guidance.plan_margin_m)
+        return [[self.guidance.plan_tube_m], H]
 
     def _initial_guess(self, x0: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Previous solution shifted by one command period in time; cold start: coast at trim."""
         tr = self.tr
         if self._w_prev is None:
-            X = tr.coast_guess(x0)
-            U = np.zeros((tr.N, NU))
+            U, X = tr.coast_guess(x0)
         else:
             U_prev, X_prev, _, _ = tr.split(self._w_prev)
             S, beyond, idx = self._shift
             X = S @ np.vstack([self._x0_prev, X_prev])
+            u_last = tr.inputs.forces_along(X_prev[-1:], U_prev[-1:])[0]
             for k, dt_k in beyond:
-                X[k] = np.asarray(f_d(X_prev[-1], U_prev[-1], self.vehicle, dt_k)).reshape(-1)
+                X[k] = np.asarray(f_d(X_prev[-1], u_last, self.vehicle, dt_k)).reshape(-1)
             U = U_prev[idx]
         v = np.maximum(self.vehicle.min_speed_mps - X[:, 2], 0.0)
-        s = np.zeros(tr.N)
-        if self.nf:
-            w = tr.join(U, X, v, s)
-            s = np.maximum(tr.along(p, w)[1] - X[:, 1], 0.0)
-        return tr.join(U, X, v, s)
+        if tr.envelope:
+            v = np.maximum(v, X[:, 2] - self.vehicle.max_speed_mps)
+        s = sigma = np.zeros(tr.N)
+        if self.nf:  # the slacks that make the guess feasible
+            _href, hlow, gap = tr.along(p, tr.join(U, X, v, s))
+            s = np.maximum(hlow - X[:, 1], 0.0)
+            if tr.tube:
+                sigma = np.maximum(gap, 0.0)
+        return tr.join(U, X, v, s, sigma)
 
     def solve(self, x0, terrain, clearance_m: float | None = None, floor=None,
               min_clearance_m: float | None = None, plan=None, budget_s: float | None = None) -> GuidanceSolution:
@@ -420,7 +513,7 @@ class GuidanceOCP:
                           else (None, None))
         # IPOPT keeps iterates inside bounds up to round-off; make it exact for consumers.
         w = np.clip(w, tr.lbw, tr.ubw)
-        if self.limits is not None and np.all(np.isfinite(w)):
+        if tr.limits is not None and np.all(np.isfinite(w)):
             # the thrust constraints hold to the solver tolerance; make u_0's exact
             w[:NU] = self.limits.project(x0, w[:NU])
         if np.all(np.isfinite(w)):
@@ -431,12 +524,16 @@ class GuidanceOCP:
 
     def _solution(self, w, x0, p, cost, status, success, iterations, solve_time_s) -> GuidanceSolution:
         tr = self.tr
-        U, X, v, s = tr.split(w)
-        href, hlow = tr.along(p, w)
+        V, X, v, s = tr.split(w)
+        U = tr.forces(x0, V, X) if np.all(np.isfinite(w)) else V[:, :NU].copy()
+        href, hlow, _gap = tr.along(p, w)
         h_min_along = (np.concatenate([[-np.inf], hlow]) if self.nf
                        else np.full(tr.N + 1, -np.inf))
+        envelope = tr.inputs.kind == "envelope"
         return GuidanceSolution(
-            u0=U[0].copy(), U=U.copy(), X=np.vstack([x0, X]), t=tr.t.copy(),
+            u0=U[0].copy(), U=U, X=np.vstack([x0, X]), t=tr.t.copy(),
             h_r=href.copy(), h_min_along=h_min_along,
             floor_slack_max_m=float(np.max(s)) if self.nf else 0.0, speed_slack_max_mps=float(np.max(v)),
-            cost=cost, status=status, success=success, iterations=iterations, solve_time_s=solve_time_s)
+            cost=cost, status=status, success=success, iterations=iterations, solve_time_s=solve_time_s,
+            thrust=V[:, :NU].copy() if envelope else None,
+            pitch_offset_rad=V[:, NU].copy() if tr.pitch else None)

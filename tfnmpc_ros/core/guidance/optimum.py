@@ -22,7 +22,8 @@ import numpy as np
 
 from ..vehicle.exact_limits import limits_for
 from ..vehicle.point_mass import NU
-from .ocp import BUILD_LOCK, WEIGHT_FIELDS, Transcription, reference_altitude
+from .model import prediction_inputs
+from .ocp import BUILD_LOCK, Transcription, reference_altitude, weight_fields
 from ..params import Config
 from .trajectory import RunLog, initial_guidance_state
 from .solvers import IpoptSolver, SolverOptions
@@ -41,12 +42,13 @@ def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_
     weights, the terrain, the floor and x0 are parameters, so they are not part of the key."""
     # h_c, h_min and the cost weights are NLP parameters: not part of the problem's shape
     g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0,
-                            **{name: 1.0 for name in WEIGHT_FIELDS})
+                            **{name: 1.0 for name in weight_fields(True)})
     key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations, watch)
     with BUILD_LOCK:  # CasADi construction is not thread-safe (ocp.py)
         if key not in _BUILT:
             limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
-            tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits)
+            inputs = prediction_inputs(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
+            tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits, inputs=inputs)
             solver = IpoptSolver(tr.nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
                                  SolverOptions(tolerance=tol, max_iterations=max_iterations, ipopt_warm_start=False),
                                  watch=watch)
@@ -68,7 +70,8 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     L = float(terrain.length_m)
     # With the exact thrust limits the vehicle may trade the (soft) V_min for altitude on climbs; the
     # grid then also covers a flight at 0.8 V_min.
-    V_grid = config.vehicle.min_speed_mps * (0.8 if g.input_constraints == "exact" else 1.0)
+    V_grid = config.vehicle.min_speed_mps * (0.8 if g.input_constraints == "exact" or g.model == "envelope"
+                                             else 1.0)
     K = int(math.ceil(L / (V_grid * dt))) + 1
     c = np.asarray(terrain.coefficients, dtype=float)
     use_floor = g.floor_enabled and floor is not None
@@ -80,6 +83,8 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     p = [x0, [L, g.clearance_m], c]
     if use_floor:
         p += [[0.0, floor.spacing_m, g.min_clearance_m], floor.values]
+    if tr.pitch:
+        p.append([0.0])  # the flight starts at the held attitude
     p = np.concatenate(p + [Transcription.weight_values(g)])
     # Initial guess: fly at V_bar on the reference, lifted onto the floor where it lies below.
     t = tr.t[1:]
@@ -89,7 +94,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
         h = np.maximum(h, floor.at(p_x) + g.min_clearance_m)
     X = np.column_stack([p_x, h, np.full(K, config.vehicle.nominal_speed_mps),
                          np.gradient(h, p_x)])
-    w0 = tr.join(np.zeros((K, NU)), X, np.zeros(K), np.zeros(K))
+    w0 = tr.join(tr.inputs.inputs_for(np.vstack([x0, X[:-1]]), np.zeros((K, NU))), X, np.zeros(K), np.zeros(K))
     with _SOLVE_LOCK:
         if solver.watch is not None:
             solver.watch.start(on_iteration)
@@ -98,7 +103,8 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
         finally:
             if solver.watch is not None:
                 solver.watch.start(None)
-        U, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
+        V, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
+        U = tr.forces(x0, V, Xs)
         res = dataclasses.replace(res, x=None, lam_x=None, lam_g=None)
     X_all = np.vstack([x0, Xs])
     reached = np.flatnonzero(X_all[:, 0] >= L)

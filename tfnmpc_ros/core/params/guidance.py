@@ -109,6 +109,15 @@ class GuidanceParams:
     plan_scale_flight_path_rad: float = param(
         0.05, 'deviation of gamma_N beyond which its terminal cost grows linearly (rad)', lo=0.0, hi=10.0,
         dynamic=True)
+    # Tube around the plan (ocp.py): the predicted altitudes stay within plan_tube_m of the plan's at
+    # the same downrange, soft. Where the terrain turns harder than the preview can see, the plan knows
+    # when to climb or push over; where h_r and the plan agree the tube is never active.
+    plan_tube_m: float = param(
+        5.0, 'half-width of the soft tube around the path plan\'s altitude (m)', lo=0.0, hi=1e6, dynamic=True)
+    plan_tube_weight_l1: float = param(
+        100.0, 'exact-penalty weight on leaving the plan tube (per m)', lo=0.0, hi=1e9, dynamic=True)
+    plan_tube_weight_l2: float = param(
+        10.0, 'quadratic penalty weight on leaving the plan tube (per m^2)', lo=0.0, hi=1e9, dynamic=True)
     weight_speed: float = param(
         0.01,
         'cost weight w_VT on (V_T - V_bar)^2, eq (33), Table 2',
@@ -151,8 +160,43 @@ class GuidanceParams:
     input_constraints: str = param("paper", 'input constraints: paper (box on u, eq 26-27) or exact '
                                    '(T_R, T_F within limits through eq 14-15)')
 
+    # Prediction model (core/guidance/model.py): "point_mass" = the paper's eq (29) with the box of eq
+    # (26)-(27) or the exact rows above; "envelope" = the airframe's real envelope: the rotor thrusts
+    # are the inputs (Table 1's limits as box bounds), L and D from the aero model at
+    # alpha = theta_hold + dtheta - gamma, m g sin gamma kept, V_T within [V_min, V_max] (soft).
+    model: str = param("point_mass", 'prediction model: point_mass (the paper, eq 29) or envelope (thrust '
+                       'inputs within Table 1 limits, aero lift and drag, docs/envelope.md)')
+    pitch_band_rad: float = param(
+        0.0,
+        'envelope model: largest pitch offset dtheta from the held attitude the guidance may command '
+        '(rad); 0 = the attitude held (the mine-detection sensor faces the ground)',
+        lo=0.0, hi=0.5)
+    weight_pitch: float = param(
+        1000.0,
+        'envelope model: cost weight on dtheta^2 (per rad^2), stage cost, so the attitude leaves the '
+        'hold only when the altitude error is worth it', lo=0.0, hi=1e9, dynamic=True)
+    pitch_rate_radps: float = param(
+        0.1,
+        'envelope model: largest rate of the commanded pitch offset (rad/s), what the attitude hold '
+        'follows without overshoot', lo=0.0, hi=10.0)
+
+    # Flyability before flight (core/mission/verdict.py).
+    escape_pitch_rad: float = param(
+        math.radians(10.0),
+        'pitch band (rad) the flyability verdict allows when the held attitude cannot keep h_min '
+        '(the pitch free within the stall margin)', lo=0.0, hi=0.5)
+    stall_margin_rad: float = param(
+        math.radians(3.0),
+        'envelope model with a pitch band: |alpha| stays this far below aero.stall_alpha_rad (rad)',
+        lo=0.0, hi=0.5)
+    verdict_margin_m: float = param(
+        2.0,
+        'a path is flyable when its held-attitude optimum keeps h_min plus this (m): what the truth '
+        'model and the receding horizon lose against the optimum', lo=0.0, hi=1000.0)
+
     SOLVERS = ("ipopt", "sqp", "rti")  # core/guidance/solvers.py back-ends
     INPUT_CONSTRAINTS = ("paper", "exact")
+    MODELS = ("point_mass", "envelope")
 
     def __post_init__(self) -> None:
         _positive(self, "step_s", "clearance_m", "tolerance", "coarse_step_s", "plan_step_s", "plan_scale_downrange_m",
@@ -187,6 +231,17 @@ class GuidanceParams:
             # measured: sqpmethod + qrqp do not converge on the nonlinear thrust rows (docs/truth-model.md)
             raise ConfigError(f"guidance.input_constraints = exact needs guidance.solver = ipopt, got "
                               f"{self.solver!r} (config/exact_constraints.yaml sets both)")
+        if self.model not in self.MODELS:
+            raise ConfigError(f"guidance.model must be one of {self.MODELS}, got {self.model!r}")
+        if self.model == "envelope" and self.input_constraints != "paper":
+            raise ConfigError("guidance.model = envelope has its own input constraints (the thrusts within "
+                              "Table 1's limits, exact by construction); leave guidance.input_constraints "
+                              f"at its default, got {self.input_constraints!r}")
+        if self.pitch_band_rad > 0 and self.model != "envelope":
+            raise ConfigError(f"guidance.pitch_band_rad = {self.pitch_band_rad} needs guidance.model = "
+                              "envelope (the point mass has no attitude)")
+        if self.pitch_band_rad > 0 and not self.pitch_rate_radps > 0:
+            raise ConfigError("guidance.pitch_rate_radps must be > 0 with a pitch band")
         if self.input_constraints not in self.INPUT_CONSTRAINTS:
             raise ConfigError(f"guidance.input_constraints must be one of {self.INPUT_CONSTRAINTS}, "
                               f"got {self.input_constraints!r}")

@@ -35,6 +35,13 @@ class VehicleParams:
         22.0,
         'minimum true airspeed V_T,min (m/s), eq (28); must be <= nominal_speed_mps',
         lo=0.0, hi=200.0)
+    # The paper gives no upper speed; a real airframe has one (structure, rotor advance ratio). 30 m/s is
+    # 1.2 V_bar, where the held-attitude window is +2.4 .. +4.1 deg (docs/envelope.md): without a bound
+    # the envelope guidance buys climb with speed alone (measured: 40 m/s on the reversed ridge).
+    max_speed_mps: float = param(
+        30.0,
+        'maximum true airspeed V_T,max (m/s) of the envelope guidance (soft, like V_min); must be > '
+        'nominal_speed_mps', lo=0.0, hi=400.0)
     gravity_mps2: float = param(9.81, 'gravitational acceleration g (m/s^2)', lo=0.0, hi=100.0)
 
     def __post_init__(self) -> None:
@@ -47,6 +54,10 @@ class VehicleParams:
         for name in ("nominal_drag_n", "nominal_lift_n"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"vehicle.{name} must be finite")
+        if not self.max_speed_mps > self.nominal_speed_mps:
+            raise ConfigError(
+                f"vehicle.max_speed_mps ({self.max_speed_mps}) must exceed "
+                f"vehicle.nominal_speed_mps ({self.nominal_speed_mps})")
         if self.min_speed_mps > self.nominal_speed_mps:
             raise ConfigError(
                 f"vehicle.min_speed_mps ({self.min_speed_mps}) exceeds "
@@ -94,6 +105,10 @@ class AeroParams:
         'C_mde, elevator effectiveness (1/rad), non-zero', lo=-100.0, hi=100.0)
     front_rotor_arm_m: float = param(0.0, 'l_F: distance (m) from the CG forward to the front rotors\' thrust '
                                      'line (M_y += l_F T_F); 0 = thrust line through the CG', lo=-10.0, hi=10.0)
+    # The linear lift model above holds only below stall. 15 deg is an assumption for a small UAV wing
+    # (Beard & McLain blend to flat-plate lift from 0.47 rad); the guidance keeps |alpha| below it.
+    stall_alpha_rad: float = param(0.26, 'angle of attack (rad) of stall, |alpha| above it is outside the '
+                                   'lift model; the envelope guidance keeps a margin below it', lo=0.0, hi=1.0)
 
     def __post_init__(self) -> None:
         _positive(self, "air_density_kgpm3", "wing_area_m2", "mean_chord_m", "pitch_inertia_kgm2",

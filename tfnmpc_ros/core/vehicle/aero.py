@@ -192,6 +192,20 @@ def attitude_hold_solution(af: Airframe, V_T, gamma, u1, u2, theta_hold):
     return T_R, T_F, delta_e
 
 
+def net_forces(af: Airframe, V_T, gamma, T_R, T_F, theta):
+    """(u1, u2): the net forces along and normal to the flight path that thrusts (T_R, T_F) give at
+    airspeed V_T and flight-path angle gamma with the attitude held at pitch `theta` (q = 0, elevator
+    trimmed for M_y = 0), D and L from the aero model at alpha = theta - gamma (numpy or CasADi)."""
+    ops = _ops(V_T)
+    alpha = theta - gamma
+    D, L = forces_at_hold(af, V_T, alpha, T_F)
+    ca, sa = ops.cos(alpha), ops.sin(alpha)
+    # eq (14)-(15), forward, with the m g sin gamma and m g cos gamma terms kept
+    u1 = T_R * ca - T_F * sa - D - af.mg * ops.sin(gamma)
+    u2 = T_R * sa + T_F * ca + L - af.mg * ops.cos(gamma)
+    return u1, u2
+
+
 def exact_thrusts(af: Airframe, x_g, u, theta_hold: float):
     """[T_R, T_F] the truth model needs for pseudo-controls u = [u1, u2] at the (predicted) guidance
     state x_g = [p_x, h, V_T, gamma] with the attitude held at theta_hold (`attitude_hold_solution`).

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .aero import Airframe, calibrate, exact_thrusts, forces_at_hold
+from .aero import Airframe, calibrate, exact_thrusts, net_forces
 from ..params import AeroParams, GuidanceParams, VehicleParams
 
 
@@ -43,15 +43,8 @@ class ExactThrustLimits:
 
     def pseudo_controls(self, x, T) -> np.ndarray:
         """u = [u1, u2] that thrusts T give at state x with the attitude held (inverse of `thrusts`)."""
-        V_T, gamma = float(x[2]), float(x[3])
-        T_R, T_F = float(T[0]), float(T[1])
-        alpha = self.theta_hold - gamma
-        D, L = forces_at_hold(self.airframe, V_T, alpha, T_F)
-        mg = self.airframe.mg
-        # eq (14)-(15), forward: the net forces along and normal to the flight path
-        u1 = T_R * np.cos(alpha) - T_F * np.sin(alpha) - D - mg * np.sin(gamma)
-        u2 = T_R * np.sin(alpha) + T_F * np.cos(alpha) + L - mg * np.cos(gamma)
-        return np.array([u1, u2])
+        return np.array(net_forces(self.airframe, float(x[2]), float(x[3]), float(T[0]), float(T[1]),
+                                   self.theta_hold))
 
     def project(self, x, u) -> np.ndarray:
         """u moved so that T(x, u) lies within [T_lo, T_hi] (clipping T); unchanged if it does."""

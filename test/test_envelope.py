@@ -1,0 +1,153 @@
+"""The envelope prediction model (guidance.model = envelope) and the flyability verdict."""
+
+import dataclasses
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq, fsolve
+
+from synthetic import SeriesTerrain, floor_of
+from tfnmpc_ros.core.guidance.model import EnvelopeInputs
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.params import load_config
+from tfnmpc_ros.core.vehicle.exact_limits import ExactThrustLimits
+from tfnmpc_ros.core.vehicle.longitudinal import LongitudinalModel
+
+ROOT = Path(__file__).resolve().parents[1]
+ENVELOPE = ["config/truth_model.yaml", "config/envelope.yaml"]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(ENVELOPE)
+
+
+def _window(margin, span=0.3):
+    """(lo, hi) of the gamma where margin(gamma) >= 0 (one interval inside +-span), rad."""
+    grid = np.linspace(-span, span, 601)
+    ok = np.array([margin(g) >= 0 for g in grid])
+    i, j = int(np.argmax(ok)), len(ok) - 1 - int(np.argmax(ok[::-1]))
+    return brentq(margin, grid[i - 1], grid[i], xtol=1e-12), brentq(margin, grid[j], grid[j + 1], xtol=1e-12)
+
+
+def _box_margin(cfg, T_R, T_F):
+    v = cfg.vehicle
+    return min(T_R - v.rear_thrust_min_n, v.rear_thrust_max_n - T_R, T_F - v.front_thrust_min_n,
+               v.front_thrust_max_n - T_F)
+
+
+@pytest.mark.parametrize("V", [22.0, 25.0, 30.0])
+def test_steady_window_equals_the_truth_models_equilibrium(cfg, V):
+    """Steady flight (u = 0) at V with the attitude held: the gamma window of the envelope model's own
+    force map equals the one of the truth model's equilibrium (its derivative at rest, solved for the
+    thrusts and the elevator independently) to 0.05 deg."""
+    model = EnvelopeInputs(cfg.vehicle, cfg.guidance, cfg.aero, cfg.truth.pitch_offset_rad)
+
+    def envelope_margin(gamma):
+        x = np.array([0.0, 0.0, V, gamma])
+        T = fsolve(lambda T: model.forces(x, T), [20.0, 20.0], xtol=1e-10)
+        return _box_margin(cfg, *T)
+
+    truth = LongitudinalModel(cfg)
+
+    def truth_margin(gamma):
+        def rates(z):  # V_dot, gamma_dot, q_dot at rest with the actuators settled on (T_R, T_F, delta_e)
+            T_R, T_F, d_e = z
+            x = np.array([V, gamma, 0.0, truth.theta_hold, 0.0, 100.0, d_e, T_R, T_F, 0.0])
+            d = truth.derivative(x, truth.thrust_command(x, np.zeros(2)))
+            return [d[0], d[1] * V, d[2]]
+        T_R, T_F, _ = fsolve(rates, [20.0, 20.0, truth.airframe.elevator_trim], xtol=1e-10)
+        return _box_margin(cfg, T_R, T_F)
+
+    lo, hi = _window(envelope_margin)
+    lo_t, hi_t = _window(truth_margin)
+    assert math.degrees(abs(lo - lo_t)) < 0.05 and math.degrees(abs(hi - hi_t)) < 0.05, \
+        (math.degrees(lo), math.degrees(hi), math.degrees(lo_t), math.degrees(hi_t))
+    if V == 25.0:  # the held-attitude window of the docs (docs/envelope.md): about -0.5 .. +2.2 deg
+        assert -0.8 < math.degrees(lo) < -0.2 and 1.9 < math.degrees(hi) < 2.5
+
+
+TERRAIN = SeriesTerrain(600.0, np.array([300.0, -4.0, 2.0]))
+
+
+def test_flown_thrusts_within_table_1_on_every_tick(cfg):
+    """The command flown at each tick needs thrusts within Table 1's limits at that state (to 1e-9 N),
+    and the truth model's rotors never saturate."""
+    log = run_closed_loop(cfg, TERRAIN, end_m=400.0, floor=floor_of(TERRAIN))
+    assert log.reached_end and bool(log.success.all())
+    limits = ExactThrustLimits(cfg.vehicle, cfg.aero, cfg.truth.pitch_offset_rad)
+    T = limits.thrusts(log.x[:len(log.u)], log.u)
+    v = cfg.vehicle
+    assert T[:, 0].min() >= v.rear_thrust_min_n - 1e-9 and T[:, 0].max() <= v.rear_thrust_max_n + 1e-9
+    assert T[:, 1].min() >= v.front_thrust_min_n - 1e-9 and T[:, 1].max() <= v.front_thrust_max_n + 1e-9
+    assert set(log.modes) == {"nmpc"} and not log.adjusted.any()
+
+
+def test_sqp_agrees_with_ipopt_on_20_states(cfg):
+    """The envelope OCP on sqp (compiled) and on IPOPT: the same u0 to 1e-4 N from 20 states."""
+    floor = floor_of(TERRAIN)
+    ocps = {s: GuidanceOCP(cfg.vehicle, dataclasses.replace(cfg.guidance, solver=s, plan_enabled=False), cfg.aero,
+                           cfg.truth.pitch_offset_rad) for s in ("ipopt", "sqp")}
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(20):
+        p_x = rng.uniform(0.0, 400.0)
+        x = np.array([p_x, TERRAIN.h_t(p_x) + 30.0 + rng.uniform(-5.0, 5.0), rng.uniform(22.5, 27.5),
+                      rng.uniform(-0.02, 0.03)])
+        sols = {s: ocp.solve(x, TERRAIN, floor=floor) for s, ocp in ocps.items()}
+        assert all(sol.success for sol in sols.values()), [sol.status for sol in sols.values()]
+        worst = max(worst, float(np.max(np.abs(sols["sqp"].u0 - sols["ipopt"].u0))))
+        for ocp in ocps.values():
+            ocp.reset()
+    assert worst < 1e-4, worst
+
+
+def _wall_dem(path: Path) -> Path:
+    """A projected DEM with a 160 m wall 400 m into an east-going path: no pitch clears it."""
+    x = np.arange(0.0, 2000.0, 10.0)
+    z = 100.0 + 160.0 / (1.0 + np.exp(-(x - 700.0) / 15.0))
+    elevation = np.tile(z, (40, 1))
+    np.savez(path, elevation=elevation, x0=0.0, y0=200.0, dx=10.0, dy=-10.0, crs="EPSG:32633")
+    return path
+
+
+def _wall_params(tmp_path: Path) -> Path:
+    dem = _wall_dem(tmp_path / "wall.npz")
+    params = tmp_path / "wall.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    terrain:\n"
+                      f"      dem_file: {dem}\n      waypoints: [300.0, 100.0, 1300.0, 100.0]\n"
+                      "      vertical_datum: EPSG:5773\n")
+    return params
+
+
+def test_wall_is_unflyable_and_the_mission_refuses_it_before_takeoff(tmp_path):
+    params = _wall_params(tmp_path)
+    run = lambda *a: subprocess.run([sys.executable, "-m", "tfnmpc_ros.app.cli", *a], cwd=tmp_path, text=True,
+                                    capture_output=True, timeout=600)
+    check = run("check", "--params", str(params))
+    assert check.returncode == 1 and "path: UNFLYABLE" in check.stdout, check.stdout + check.stderr
+    mission = run("mission", "--params-file", str(params), "--no-record", "--quiet", "--domain-id", "91")
+    assert mission.returncode == 1, mission.stdout + mission.stderr
+    assert "REFUSED before takeoff: path unflyable" in mission.stdout
+    assert "[guidance]" not in mission.stdout and "[sim]" not in mission.stdout  # no node was started
+
+
+def test_default_and_ridge_paths_are_flyable_and_the_reversed_ridge_is_not():
+    from tfnmpc_ros.core.mission.verdict import FLYABLE, MARGINAL, verdict
+    from tfnmpc_ros.core.terrain.floor import floor_for_fit
+    from tfnmpc_ros.core.terrain.profile import fit_from_params
+
+    levels = {}
+    for name, files in (("default", []), ("ridge", ["config/ridge_path.yaml"]),
+                        ("reversed", ["config/ridge_reversed_path.yaml"])):
+        c = load_config(files)
+        fit = fit_from_params(c.terrain, c.base_dir)
+        levels[name] = verdict(c, fit, floor_for_fit(fit, c.terrain))
+    assert levels["default"].level == FLYABLE and levels["ridge"].level == FLYABLE
+    # measured 10.9 m: above h_min (10 m) but within the verdict's margin, where the truth model dips to 7 m
+    assert levels["reversed"].level == MARGINAL, levels["reversed"].line()

@@ -1,0 +1,114 @@
+"""Flyability before flight: can this airframe keep its clearance floor along this path?
+
+The whole-path optimum (core/guidance/optimum.py, on the path plan's grid of guidance.plan_step_s) on
+the envelope model (core/guidance/model.py: the
+rotor thrusts within Table 1's limits, lift and drag from the aero model, V_min <= V_T <= V_max) is
+the best any guidance can do along a path with the terrain known in advance. Its smallest clearance
+above the DEM along the path, c_held with the attitude held (pitch band 0) and c_escape with the
+pitch free within guidance.escape_pitch_rad (the stall margin on alpha kept), decides:
+
+  flyable     c_held >= h_min + verdict_margin_m   (the margin covers what the truth model's lags and
+                                                    the receding horizon lose against the optimum)
+  marginal    h_min <= c_held < h_min + verdict_margin_m
+  escape      c_held < h_min <= c_escape: flyable only by leaving the held attitude
+  unflyable   c_escape < h_min: not even with the pitch free
+
+`mission` and `survey` refuse an unflyable path before the vehicle starts (a flag flies it anyway, for
+a test flight). For a path that is not flyable with the attitude held, `suggest` tries a small grid
+of larger clearances h_c (CLEARANCE_GRID_M) and of pitch bands (PITCH_BAND_GRID_RAD) and reports the
+smallest of each that makes it flyable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from ..params import Config
+from ..terrain.profile import dem_elevation_along
+
+FLYABLE, MARGINAL, ESCAPE, UNFLYABLE = "flyable", "marginal", "escape", "unflyable"
+CLEARANCE_GRID_M = (40.0, 50.0, 60.0, 80.0, 100.0)
+PITCH_BAND_GRID_RAD = tuple(math.radians(d) for d in (2.0, 5.0, 10.0))
+
+
+@dataclass(frozen=True)
+class Verdict:
+    level: str                      # FLYABLE, MARGINAL, ESCAPE or UNFLYABLE
+    min_clearance_m: float          # c_held: the held-attitude optimum's smallest clearance above the DEM
+    min_clearance_escape_m: float   # c_escape (nan when not computed: c_held already flyable)
+    min_clearance_floor_m: float    # h_min
+    margin_m: float
+    speed_max_mps: float            # the held-attitude optimum's largest V_T
+    suggestions: tuple = ()         # ("h_c", value) / ("pitch_band_rad", value) that make it flyable
+
+    @property
+    def refused(self) -> bool:
+        """Not flyable even with the pitch free: `mission` and `survey` do not take off."""
+        return self.level == UNFLYABLE
+
+    def line(self, name: str = "path") -> str:
+        held = f"held-attitude optimum keeps {self.min_clearance_m:.1f} m (h_min {self.min_clearance_floor_m:.0f} m"
+        held += f" + margin {self.margin_m:.0f} m)"
+        text = f"{name}: {self.level.upper()}: {held}"
+        if math.isfinite(self.min_clearance_escape_m):
+            text += f"; with the pitch free {self.min_clearance_escape_m:.1f} m"
+        for key, value in self.suggestions:
+            text += (f"; flyable with h_c = {value:.0f} m" if key == "h_c"
+                     else f"; flyable with a pitch band of {math.degrees(value):.0f} deg")
+        return text
+
+
+def envelope_config(config: Config, pitch_band_rad: float = 0.0, clearance_m: float | None = None) -> Config:
+    """`config` with the envelope model (and a pitch band, another h_c) for the verdict's optimum."""
+    g = dataclasses.replace(config.guidance, model="envelope", input_constraints="paper", solver="ipopt",
+                            pitch_band_rad=float(pitch_band_rad),
+                            clearance_m=config.guidance.clearance_m if clearance_m is None else clearance_m)
+    return config.replace(guidance=g)
+
+
+def optimum_clearance(config: Config, fit, floor) -> tuple[float, float]:
+    """(smallest clearance above the DEM, largest V_T) of the whole-path optimum of `config`."""
+    from ..guidance.optimum import whole_path_optimum
+
+    g = config.guidance
+    # on the path plan's grid (plan.py): the same coarse optimum the guidance plans with, seconds to solve
+    log, _ = whole_path_optimum(config, fit.model, floor if g.floor_enabled else None, step_s=g.plan_step_s,
+                                tol=1e-6, max_iterations=g.plan_max_iterations)
+    if not bool(log.success.all()) or not log.reached_end:
+        return -math.inf, math.nan  # no optimum reaches the end: nothing says this path can be flown
+    clearance = log.x[:, 1] - dem_elevation_along(fit, log.x[:, 0])
+    return float(clearance.min()), float(log.x[:, 2].max())
+
+
+def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
+    """The flyability of the path of `fit` (module docstring)."""
+    g = config.guidance
+    h_min, margin = g.min_clearance_m, g.verdict_margin_m
+    held, v_max = optimum_clearance(envelope_config(config), fit, floor)
+    escape = math.nan
+    if held >= h_min + margin:
+        level = FLYABLE
+    elif held >= h_min:
+        level = MARGINAL
+    else:
+        escape, _ = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
+        level = ESCAPE if escape >= h_min else UNFLYABLE
+    found = _suggestions(config, fit, floor, h_min + margin) if suggest and level != FLYABLE else ()
+    return Verdict(level, held, escape, h_min, margin, v_max, found)
+
+
+def _suggestions(config: Config, fit, floor, need_m: float) -> tuple:
+    """The smallest h_c and the smallest pitch band of the grids whose optimum keeps need_m."""
+    out = []
+    for h_c in (v for v in CLEARANCE_GRID_M if v > config.guidance.clearance_m):
+        # the floor belongs to the DEM, not to h_c; the clearance kept above it is what is judged
+        if optimum_clearance(envelope_config(config, clearance_m=h_c), fit, floor)[0] >= need_m:
+            out.append(("h_c", h_c))
+            break
+    for band in PITCH_BAND_GRID_RAD:
+        if optimum_clearance(envelope_config(config, band), fit, floor)[0] >= need_m:
+            out.append(("pitch_band_rad", band))
+            break
+    return tuple(out)
