@@ -36,7 +36,7 @@ class VehicleParams:
         'minimum true airspeed V_T,min (m/s), eq (28); must be <= nominal_speed_mps',
         lo=0.0, hi=200.0)
     # The paper gives no upper speed; a real airframe has one (structure, rotor advance ratio). 30 m/s is
-    # 1.2 V_bar, where the held-attitude window is +2.4 .. +4.1 deg (docs/envelope.md): without a bound
+    # 1.2 V_bar, where the held-attitude window is +2.9 .. +4.8 deg (docs/envelope.md): without a bound
     # the envelope guidance buys climb with speed alone (measured: 40 m/s on the reversed ridge).
     max_speed_mps: float = param(
         30.0,
