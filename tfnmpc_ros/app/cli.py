@@ -336,7 +336,7 @@ PASS_THROUGH = {
                  "designs), local or on Dask: Parquet, CSV, summary, plots"),
     "truth-table": ("tfnmpc_ros.app.truth_table", "both designs x (paper, exact) constraints x (point mass, truth, "
                     "truth in wind) on the default and ridge paths, in parallel: the results table (docs/truth-model.md) + figures"),
-    "check": ("tfnmpc_ros.app.preflight", "the flyability verdict of the path or of every survey leg, before "
+    "check": ("tfnmpc_ros.app.check", "the flyability verdict of the path or of every survey leg, before "
               "flight (docs/envelope.md)"),
     "report": ("tfnmpc_ros.bag.report", "figures and metrics from a bag"),
     "replay-check": ("tfnmpc_ros.bag.replay_check", "re-run a bag's states through a fresh guidance"),
