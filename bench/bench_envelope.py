@@ -56,8 +56,8 @@ def run_path(task) -> dict:
         cfg = cfg.replace(terrain=dataclasses.replace(cfg.terrain, waypoints=tuple(np.ravel(waypoints))))
     fit = fit_from_params(cfg.terrain, cfg.base_dir)
     floor = floor_for_fit(fit, cfg.terrain)
-    env = envelope_config(cfg)
-    env = env.replace(guidance=dataclasses.replace(env.guidance, solver=cfg.guidance.solver))  # sqp
+    env = load_config([ROOT / f for f in TRUTH + files + ["config/envelope.yaml"]])  # as a user flies it
+    env = env.replace(terrain=cfg.terrain)
     out = {"name": name}
     out["point_mass"] = _metrics(run_closed_loop(cfg, fit.model, floor=floor), fit, cfg)
     out["held"] = _metrics(run_closed_loop(env, fit.model, floor=floor), fit, env)

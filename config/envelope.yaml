@@ -7,3 +7,4 @@
   ros__parameters:
     guidance:
       model: envelope
+      plan_tube_m: 5.0   # follow the path plan where the terrain turns harder than the preview sees

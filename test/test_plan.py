@@ -13,7 +13,7 @@ from std_msgs.msg import Float64MultiArray
 from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from synthetic import GENTLE, ROUGH, floor_of
 from tfnmpc_ros.core.vehicle.point_mass import NX
-from tfnmpc_ros.core.guidance.ocp import WEIGHT_FIELDS, GuidanceOCP
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription
 from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams
 from tfnmpc_ros.core.guidance.plan import PlanProfile, path_plan
 from tfnmpc_ros.nodes import convert as cv
@@ -102,7 +102,8 @@ def test_terminal_target_never_below_the_floor():
     ocp = GuidanceOCP(config.vehicle, config.guidance)
     x0 = np.array([100.0, float(GENTLE.h_t(100.0)) + 30.0, 25.0, 0.0])
     p = ocp.parameters(x0, GENTLE.length_m, g.clearance_m, GENTLE.coefficients, floor, plan=low)
-    p = p[:-len(WEIGHT_FIELDS)]  # the cost weights come last
+    p = p[:-len(Transcription.weight_values(g, ocp.tr.tube))]  # the cost weights come last
+    p = p[:-(1 + ocp.nf)] if ocp.tr.tube else p  # then the plan tube's half-width and table
     W, x_T = p[-3 * NX:-2 * NX], p[-2 * NX:-NX]  # sqrt(W), x_T, then the linear-growth scales
     assert x_T[1] == pytest.approx(float(floor.at(x_T[0])) + g.min_clearance_m + g.plan_margin_m)
     np.testing.assert_allclose(W ** 2, [g.plan_weight_downrange, g.plan_weight_altitude,

@@ -160,6 +160,7 @@ def vehicles(draw):
     rlo = draw(st.floats(-50.0, 50.0, **finite))
     flo = draw(st.floats(-50.0, 200.0, **finite))
     return VehicleParams(mass_kg=m, nominal_speed_mps=V, min_speed_mps=V * draw(st.floats(0.3, 1.0)),
+                         max_speed_mps=V * draw(st.floats(1.01, 2.0)),
                          nominal_drag_n=draw(st.floats(0.0, 60.0, **finite)),
                          nominal_lift_n=draw(st.floats(0.0, 1500.0, **finite)),
                          rear_thrust_min_n=rlo, rear_thrust_max_n=rlo + draw(st.floats(1.0, 300.0, **finite)),

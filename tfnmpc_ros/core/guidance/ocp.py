@@ -139,7 +139,8 @@ class Transcription:
         self.t = np.concatenate([[0.0], np.cumsum(self.dts)])
         self.envelope = self.inputs.kind == "envelope"
         self.pitch = self.inputs.pitch
-        self.tube = bool(terminal and nf)  # the tube around the path plan needs the plan and the floor table
+        # the tube around the path plan needs the plan and the floor table; plan_tube_m = 0: no tube
+        self.tube = bool(terminal and nf and guidance.plan_tube_m > 0)
         # variables per stage: v, x, speed slack, (floor slack s), (tube slack)
         self.nv = self.nu + NX + 1 + (1 if nf else 0) + (1 if self.tube else 0)
         # soft rows per stage: V_min, (V_max: the envelope model), (floor), (tube: below, above)

@@ -111,9 +111,11 @@ class GuidanceParams:
         dynamic=True)
     # Tube around the plan (ocp.py): the predicted altitudes stay within plan_tube_m of the plan's at
     # the same downrange, soft. Where the terrain turns harder than the preview can see, the plan knows
-    # when to climb or push over; where h_r and the plan agree the tube is never active.
+    # when to climb or push over; where h_r and the plan agree the tube is never active. Off (0) by
+    # default: on the point mass it made the SQP fail on states far from the plan (ridge path);
+    # config/envelope.yaml turns it on (docs/envelope.md).
     plan_tube_m: float = param(
-        5.0, 'half-width of the soft tube around the path plan\'s altitude (m)', lo=0.0, hi=1e6, dynamic=True)
+        0.0, 'half-width of the soft tube around the path plan\'s altitude (m); 0 = no tube', lo=0.0, hi=1e6)
     plan_tube_weight_l1: float = param(
         100.0, 'exact-penalty weight on leaving the plan tube (per m)', lo=0.0, hi=1e9, dynamic=True)
     plan_tube_weight_l2: float = param(

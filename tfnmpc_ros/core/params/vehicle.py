@@ -41,7 +41,7 @@ class VehicleParams:
     max_speed_mps: float = param(
         30.0,
         'maximum true airspeed V_T,max (m/s) of the envelope guidance (soft, like V_min); must be > '
-        'nominal_speed_mps', lo=0.0, hi=400.0)
+        'min_speed_mps', lo=0.0, hi=400.0)
     gravity_mps2: float = param(9.81, 'gravitational acceleration g (m/s^2)', lo=0.0, hi=100.0)
 
     def __post_init__(self) -> None:
@@ -54,10 +54,10 @@ class VehicleParams:
         for name in ("nominal_drag_n", "nominal_lift_n"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"vehicle.{name} must be finite")
-        if not self.max_speed_mps > self.nominal_speed_mps:
+        if not self.max_speed_mps > self.min_speed_mps:
             raise ConfigError(
                 f"vehicle.max_speed_mps ({self.max_speed_mps}) must exceed "
-                f"vehicle.nominal_speed_mps ({self.nominal_speed_mps})")
+                f"vehicle.min_speed_mps ({self.min_speed_mps})")
         if self.min_speed_mps > self.nominal_speed_mps:
             raise ConfigError(
                 f"vehicle.min_speed_mps ({self.min_speed_mps}) exceeds "
