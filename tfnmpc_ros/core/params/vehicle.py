@@ -54,14 +54,14 @@ class VehicleParams:
         for name in ("nominal_drag_n", "nominal_lift_n"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"vehicle.{name} must be finite")
-        if not self.max_speed_mps > self.min_speed_mps:
-            raise ConfigError(
-                f"vehicle.max_speed_mps ({self.max_speed_mps}) must exceed "
-                f"vehicle.min_speed_mps ({self.min_speed_mps})")
         if self.min_speed_mps > self.nominal_speed_mps:
             raise ConfigError(
                 f"vehicle.min_speed_mps ({self.min_speed_mps}) exceeds "
                 f"vehicle.nominal_speed_mps ({self.nominal_speed_mps})")
+        if not self.max_speed_mps > self.min_speed_mps:
+            raise ConfigError(
+                f"vehicle.max_speed_mps ({self.max_speed_mps}) must exceed "
+                f"vehicle.min_speed_mps ({self.min_speed_mps})")
 
 
 @dataclass(frozen=True)
