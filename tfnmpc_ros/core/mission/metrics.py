@@ -121,12 +121,13 @@ def unsafe(metrics: dict) -> str:
 
 def constrained_inputs(config, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(values, lower, upper) the bound metrics measure: u and eq (26)-(27) with the paper's input
-    constraints; with guidance.input_constraints = "exact" the thrusts T(x_k, u_k) at the logged
-    states x (K+1 or K rows) against Table 1's limits (exact_limits.py)."""
+    constraints; with guidance.input_constraints = "exact" or the envelope model (whose inputs are the
+    thrusts) the thrusts T(x_k, u_k) at the logged states x (K+1 or K rows) against Table 1's limits
+    (exact_limits.py)."""
     from ..vehicle.point_mass import input_bounds
 
     u = np.asarray(u, dtype=float).reshape(-1, 2)
-    if config.guidance.input_constraints != "exact":
+    if config.guidance.input_constraints != "exact" and config.guidance.model != "envelope":
         u_lo, u_hi = input_bounds(config.vehicle)
         return u, u_lo, u_hi
     from ..vehicle.exact_limits import ExactThrustLimits
