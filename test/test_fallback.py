@@ -293,7 +293,7 @@ def test_fallback_machine_projects_onto_exact_limits():
     from tfnmpc_ros.core.guidance.fallback import Fallback, Solved
 
     class Halve:  # a stand-in input set: scales u by 1/2 and records the state it was given
-        def make_exact(self, x, u):
+        def make_exact(self, x, u, dtheta=0.0):
             self.x = np.array(x)
             return np.asarray(u) * 0.5
 

@@ -3,13 +3,14 @@
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
+from tfnmpc_ros.core.vehicle.aero import calibrate
 from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
@@ -35,9 +36,10 @@ def test_commands_at_10hz_on_sim_time_equal_core(fit):
     with ros_context() as (ctx, ex, nodes):
         guidance = add(ex, nodes, Guidance(context=ctx, parameters={"use_sim_time": True}))
         test = add(ex, nodes, Node("guidance_driver", context=ctx))
-        cmds, thrusts, paths = [], [], []
+        cmds, thrusts, paths, attitudes = [], [], [], []
         cmd_sub = test.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, cmds.append, cv.STREAM_QOS)
         test.create_subscription(WrenchStamped, cv.THRUST_TOPIC, thrusts.append, cv.STREAM_QOS)
+        test.create_subscription(QuaternionStamped, cv.ATTITUDE_REFERENCE_TOPIC, attitudes.append, cv.STREAM_QOS)
         test.create_subscription(Path, cv.PREDICTED_PATH_TOPIC, paths.append, cv.STREAM_QOS)
         model_pub = test.create_publisher(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, cv.LATCHED_QOS)
         state_pub = test.create_publisher(Odometry, cv.STATE_TOPIC, cv.STREAM_QOS)
@@ -72,6 +74,11 @@ def test_commands_at_10hz_on_sim_time_equal_core(fit):
     plan = path_plan(config, fit.model, floor)  # as the node plans the path on the terrain model
     expected = np.array([ocp.solve(x, fit.model, floor=floor, plan=plan).u0 for _ in stamps])
     np.testing.assert_allclose(u, expected, rtol=0, atol=1e-9)
+    # the point mass holds the attitude: every command goes with the reference theta_hold, same stamp
+    pitch = [cv.quaternion_to_pitch(m) for m in attitudes]
+    assert [stamp for _, stamp in pitch] == stamps
+    theta_hold = calibrate(config.vehicle, config.aero).theta_trim + config.truth.pitch_offset_rad
+    assert max(abs(theta - theta_hold) for theta, _ in pitch) < 1e-12 and theta_hold > 0.01
     T = np.array([cv.wrench_to_vector(m)[0] for m in thrusts])
     assert T.shape == u.shape and np.all(T >= -1e-8)
     assert len(paths[-1].poses) == config.guidance.horizon_steps + 1

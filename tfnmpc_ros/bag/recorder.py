@@ -62,6 +62,7 @@ DEFAULT_TOPICS: dict[str, str] = {
     cv.SET_PATH_TOPIC: "nav_msgs/msg/Path",
     cv.COMMAND_TOPIC: "geometry_msgs/msg/WrenchStamped",
     cv.THRUST_TOPIC: "geometry_msgs/msg/WrenchStamped",
+    cv.ATTITUDE_REFERENCE_TOPIC: "geometry_msgs/msg/QuaternionStamped",
     cv.PREDICTED_PATH_TOPIC: "nav_msgs/msg/Path",
     cv.REFERENCE_PATH_TOPIC: "nav_msgs/msg/Path",
     cv.FLOOR_PATH_TOPIC: "nav_msgs/msg/Path",

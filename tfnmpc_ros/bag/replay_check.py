@@ -253,8 +253,8 @@ class _Replay:
         elif recorded_mode in ("plan", "safe"):
             self.followed += 1
             result = dataclasses.replace(result, why="the node's solve failed here (recorded)")
-        d = loop.fly_solved(result, s.floor_fn, s.inputs)
-        s.after(d)
+        d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.escaping)
+        s.after(d, result.sol, loop.state_ns * 1e-9)
         return d
 
 

@@ -17,6 +17,9 @@ STATE_SUB_QOS, which matches reliable and best-effort publishers alike):
       frame tfnmpc_velocity: force.x = u1 along the velocity, .z = u2 normal to it (N); stamp = stamp of
       the state it was computed from
   /tfnmpc/thrust          geometry_msgs/WrenchStamped volatile depth 10   force.x = T_R, .z = T_F (N)
+  /tfnmpc/attitude_reference  geometry_msgs/QuaternionStamped  volatile depth 10   guidance -> sim (the
+      attitude hold): the pitch theta_ref = theta_hold + dtheta of base_link in tfnmpc_path, a rotation
+      by theta_ref about -y (nose up positive, as the velocity frame's gamma); same stamp as the command
   /tfnmpc/predicted_path  nav_msgs/Path               volatile depth 10   N+1 predicted states
   /tfnmpc/reference_path  nav_msgs/Path               transient_local 1   h_r = h_t + h_c along the path
   /tfnmpc/terrain_model   std_msgs/Float64MultiArray  transient_local 1   [L, h_c, c_0 .. c_n, ds, F_0 .. F_K-1,
@@ -37,7 +40,7 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -59,6 +62,7 @@ STATE_TOPIC = "/tfnmpc/state"
 MAP_ODOMETRY_TOPIC = "/tfnmpc/odometry"
 COMMAND_TOPIC = "/tfnmpc/command"
 THRUST_TOPIC = "/tfnmpc/thrust"
+ATTITUDE_REFERENCE_TOPIC = "/tfnmpc/attitude_reference"
 PREDICTED_PATH_TOPIC = "/tfnmpc/predicted_path"
 REFERENCE_PATH_TOPIC = "/tfnmpc/reference_path"
 TERRAIN_MODEL_TOPIC = "/tfnmpc/terrain_model"
@@ -185,6 +189,23 @@ def vector_to_wrench(v, stamp_ns: int, frame_id: str = BODY_FRAME) -> WrenchStam
 
 def wrench_to_vector(msg: WrenchStamped) -> tuple[np.ndarray, int]:
     return np.array([msg.wrench.force.x, msg.wrench.force.z]), time_to_ns(msg.header.stamp)
+
+
+def pitch_to_quaternion(theta: float, stamp_ns: int) -> QuaternionStamped:
+    """Pitch theta (rad, nose up) -> QuaternionStamped in tfnmpc_path: a rotation by theta about -y."""
+    msg = QuaternionStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = PATH_FRAME
+    msg.quaternion.y = -math.sin(0.5 * float(theta))
+    msg.quaternion.w = math.cos(0.5 * float(theta))
+    return msg
+
+
+def quaternion_to_pitch(msg: QuaternionStamped) -> tuple[float, int]:
+    """QuaternionStamped -> (pitch theta in rad, nose up; stamp_ns): the rotation's angle about -y
+    (a roll or yaw part, which this longitudinal guidance never commands, is ignored)."""
+    q = msg.quaternion
+    return -2.0 * math.atan2(q.y, q.w), time_to_ns(msg.header.stamp)
 
 
 # --- paths ------------------------------------------------------------------------------------

@@ -10,8 +10,12 @@ clock, so it follows /clock with use_sim_time. At tick t_k it solves from the la
   /tfnmpc/command         WrenchStamped  frame tfnmpc_velocity: force.x = u1 (along the velocity),
                                          force.z = u2 (normal to it) (N)
   /tfnmpc/thrust          WrenchStamped  force.x = T_R, force.z = T_F (N)
+  /tfnmpc/attitude_reference  QuaternionStamped  the pitch to hold, theta_hold + dtheta (convert.py), sent
+                          just before the command it goes with (the envelope model's dtheta; else theta_hold)
   /tfnmpc/predicted_path  Path           N+1 predicted states (x = p_x, z = h), good solves only
-  /diagnostics            tfnmpc/guidance: mode (nmpc / plan / safe), solve time, status, counters, and
+  /diagnostics            tfnmpc/guidance: mode (nmpc / escape / plan / shifted / safe; escape is an ERROR:
+                          the pitch left its band to keep h_min, core/guidance/escape.py), pitch_offset_rad,
+                          pitch_band_rad, solve time, status, counters, and
                           where the vehicle is against the profile at the state solved from: p_x_m,
                           h_m, V_T_mps, h_r_m (the reference), clearance_m = h - h_t(p_x) (above the terrain
                           model), floor_clearance_m = h - h_floor(p_x) (above the clearance floor of
@@ -62,19 +66,20 @@ from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.guidance.fallback import NMPC, PLAN, SHIFTED, Solved
+from ..core.guidance.fallback import ESCAPE, NMPC, PLAN, SHIFTED, Solved
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.guidance.ocp import reference_altitude
 from ..core.params import ConfigError, param
 from ..core.terrain.profile import TerrainModel
+from ..core.vehicle.aero import calibrate
 from ..core.vehicle.point_mass import thrusts
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
@@ -178,6 +183,9 @@ class Guidance(Node):
 
         self.cmd_pub = self.create_publisher(WrenchStamped, cv.COMMAND_TOPIC, cv.STREAM_QOS)
         self.thrust_pub = self.create_publisher(WrenchStamped, cv.THRUST_TOPIC, cv.STREAM_QOS)
+        self.att_pub = self.create_publisher(QuaternionStamped, cv.ATTITUDE_REFERENCE_TOPIC, cv.STREAM_QOS)
+        c = self.config  # the held attitude theta_hold: trim pitch plus truth.pitch_offset_rad
+        self.theta_hold = calibrate(c.vehicle, c.aero).theta_trim + c.truth.pitch_offset_rad
         self.pred_pub = self.create_publisher(Path, cv.PREDICTED_PATH_TOPIC, cv.STREAM_QOS)
         # the predicted path, allocated once (PathBuffer), for the grid times _pred_t
         self._pred_buf, self._pred_t, self._pred_offsets = None, None, None
@@ -382,7 +390,7 @@ class Guidance(Node):
         why = (f"no fresh state (latest {tick.state_age_s:.2f} s old > node.max_state_age_s = "
                f"{self.settings.max_state_age_s} s)")
         d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.session.inputs)
-        self._publish(d.u, tick.t_ns, d.mode)
+        self._publish(d, tick.t_ns)
         self._report_safe(d, tick.t_ns, why, {"state_age_s": tick.state_age_s})
 
     def _solve(self, tick) -> None:
@@ -407,8 +415,10 @@ class Guidance(Node):
                                     stamp, tick)
             return
         result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget), s.inputs)
-        d = loop.fly_solved(result, s.floor_fn, s.inputs)
-        s.after(d)
+        d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.escaping)
+        if (change := s.after(d, result.sol, stamp * 1e-9)) is not None:
+            log = self.get_logger().error if change.entered else self.get_logger().info
+            log(("ESCAPE: " if change.entered else "back to the pitch band: ") + change.why)
         if d.budget_cut and not warm:  # a cold start that does not fit the budget goes on in the background
             s.reset()
             s.cold_start(loop.state, self.solve_fn)
@@ -417,18 +427,23 @@ class Guidance(Node):
         values["plan_in_force"] = int(s.plan_in_force)
         if budget is not None:
             values["tick_budget_ms"] = budget * 1e3
-        self._publish(d.u, stamp, d.mode)
-        values["command_adjusted"] = d.mode == NMPC and d.adjusted
-        if d.mode == NMPC:
+        self._publish(d, stamp)
+        values["command_adjusted"] = d.mode in (NMPC, ESCAPE) and d.adjusted
+        values.update(pitch_offset_rad=d.pitch_offset_rad, pitch_band_rad=s.escape.band_rad)
+        if d.mode in (NMPC, ESCAPE):
             sol = self.last_solution = result.sol
             self._publish_prediction(sol, stamp)
             message = sol.status if not tick.stale else f"{sol.status} (stale state, {tick.state_age_s:.3f} s old)"
             level = cv.OK if not tick.stale else cv.WARN
+            if d.mode == ESCAPE:  # the attitude is traded for safety: the sensor no longer faces the ground
+                message = (f"ESCAPE: pitch offset {math.degrees(d.pitch_offset_rad):.1f} deg (band widened to "
+                           f"{math.degrees(s.escape.band_rad):.0f} deg to keep h_min); {message}")
+                level = cv.ERROR
             if d.adjusted:  # flying anything but the solve's own u0 is never silent
                 values["adjusted_n"] = d.adjusted_n
                 message += (f"; u0 moved {d.adjusted_n:.3g} N onto the input constraints "
                             f"({s.inputs.kind}) before it was flown")
-                level = cv.WARN
+                level = max(level, cv.WARN)
             self._diag(level, message, self._counters(values))
             return
         if d.budget_cut:
@@ -467,7 +482,7 @@ class Guidance(Node):
         d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.session.inputs)
         values = solve_values(None, stamp, tick.state_age_s, self.session.warm, self.solves, self.leg_state)
         values.update(plan_in_force=int(self.session.plan_in_force), status=status)
-        self._publish(d.u, stamp, d.mode)
+        self._publish(d, stamp)
         if d.mode == SHIFTED:
             self._diag(cv.WARN, f"{why}; flying the previous solution shifted in time ({d.plan_age_s:.2f} s old)",
                        self._counters(values))
@@ -497,17 +512,21 @@ class Guidance(Node):
         values = dict(values, stamp_ns=stamp, status="safe_command", gamma_target_rad=d.safe.gamma_target_rad)
         self._diag(cv.ERROR, f"SAFE COMMAND: {why}", self._counters(values))
 
-    def _publish(self, u: np.ndarray, stamp: int, mode: str) -> None:
+    def _publish(self, d, stamp: int) -> None:
+        """The decision `d` (fallback.Decision) of this tick: attitude reference, command, thrusts."""
+        u, mode, dtheta = d.u, d.mode, float(d.pitch_offset_rad)
         # Last line of defence: nothing non-finite leaves the node (the fallback made u exact for the vehicle).
-        if not np.all(np.isfinite(u)):  # pragma: no cover - fallback commands are finite by construction
-            raise RuntimeError(f"refusing to publish a non-finite command {u.tolist()}")
+        if not (np.all(np.isfinite(u)) and math.isfinite(dtheta)):  # pragma: no cover - finite by construction
+            raise RuntimeError(f"refusing to publish a non-finite command {u.tolist()} / pitch offset {dtheta}")
         self.mode = mode
         self.commands_published += 1
         self.commands.append((stamp, u.copy()))
         self.command_modes.append((stamp, mode))
+        # the attitude first: a lockstep sim advances once the command is in and flies it at this attitude
+        self.att_pub.publish(cv.pitch_to_quaternion(self.theta_hold + dtheta, stamp))
         self.cmd_pub.publish(cv.vector_to_wrench(u, stamp, cv.VELOCITY_FRAME))
         limits, x = self.ocp.limits, self.state
-        thrust = (np.asarray(limits.thrusts(x, u), dtype=float).reshape(-1)
+        thrust = (np.asarray(limits.thrusts(x, u, dtheta), dtype=float).reshape(-1)
                   if limits is not None and x is not None else thrusts(u, self.vehicle))
         self.thrust_pub.publish(cv.vector_to_wrench(thrust, stamp))
 

@@ -8,7 +8,8 @@ Waits for /tfnmpc/terrain_model (L and h_t(0) give the paper's initial state, co
 `initial_guidance_state`, with h_c from the model) and, if node.wait_for_guidance, for a command
 publisher, node.start_subscribers matched state subscribers and as many /tfnmpc/command subscribers
 in the graph (the sim's own included; so 2 = guidance + one observer such as the mission monitor). Then it integrates with a zero-order hold of
-the last /tfnmpc/command (zero = trim before the first one) and publishes /tfnmpc/state every
+the last /tfnmpc/command (zero = trim before the first one; the truth model's attitude hold tracks the
+last /tfnmpc/attitude_reference, theta_hold before the first one) and publishes /tfnmpc/state every
 1 / node.publish_rate_hz seconds of sim time, stamped with the sim time of the state.
 
 node.mode:
@@ -48,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -133,6 +134,9 @@ class Sim(Node):
         self.t0_ns = 0                # stamp of sim time 0
         self.u = np.zeros(2)          # zero-order hold (trim until the first command)
         self.cmd_ns = -(1 << 62)     # stamp of the held command (none yet)
+        # the attitude reference's offset from the truth model's theta_hold (rad), held like u; its stamp
+        self.dtheta, self.att_ns = 0.0, -(1 << 62)
+        self.theta_hold = getattr(model, "theta_hold", None)  # None: a model without attitude
         self.commands = 0
         self.terrain: TerrainModel | None = None
         self.clearance_m = g.clearance_m
@@ -164,6 +168,8 @@ class Sim(Node):
                           if self._extra is not None else None)
         self.clock_pub = self.create_publisher(ClockMsg, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.accelerated else None
         self.diag_pub = self.create_publisher(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, 10)
+        # the attitude reference before the command: with both waiting, the executor takes them in this order
+        self.create_subscription(QuaternionStamped, cv.ATTITUDE_REFERENCE_TOPIC, self._on_attitude, cv.STREAM_QOS)
         self.cmd_sub = self.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, self._on_command, cv.STREAM_QOS)
         self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -197,6 +203,22 @@ class Sim(Node):
             self.get_logger().info(f"terrain model updated in flight: L = {L:.1f} m")
         self.terrain, self.clearance_m, self.leg = model, h_c, leg
 
+    def _on_attitude(self, msg: QuaternionStamped) -> None:
+        theta, stamp = cv.quaternion_to_pitch(msg)
+        if stamp < self.att_ns or not math.isfinite(theta) or self.theta_hold is None:
+            return  # out of order, invalid, or a model without attitude (the point mass)
+        self.dtheta, self.att_ns = theta - self.theta_hold, stamp
+        if self.waiting_ns is not None and self._tick_inputs_in(self.waiting_ns):
+            self._release()
+
+    def _tick_inputs_in(self, stamp: int) -> bool:
+        """Lockstep: the command of the tick stamped `stamp` is in, and so is its attitude reference when
+        the guidance sends one (the truth model; a guidance without one is not waited for)."""
+        tol = cv.STAMP_TOL_NS
+        if self.cmd_ns < stamp - tol:
+            return False
+        return self.theta_hold is None or self.att_ns < 0 or self.att_ns >= stamp - tol
+
     def _on_command(self, msg: WrenchStamped) -> None:
         u, stamp = cv.wrench_to_vector(msg)
         if stamp < self.cmd_ns or not np.all(np.isfinite(u)):
@@ -207,7 +229,7 @@ class Sim(Node):
             self.on_safe = False
             self.get_logger().info("commands are back: safe command ended")
         self.commands += 1
-        if self.waiting_ns is not None and stamp >= self.waiting_ns - cv.STAMP_TOL_NS:
+        if self.waiting_ns is not None and self._tick_inputs_in(self.waiting_ns):
             self._release()
 
     # --- start / supervision ----------------------------------------------------------------------
@@ -290,7 +312,8 @@ class Sim(Node):
             self.clock_pub.publish(clock)
 
     def _advance(self) -> None:
-        self.x = self.sim.advance(self.x, self.u, self.pub_steps * self.sim.h)
+        # the truth model's attitude hold tracks theta_hold + dtheta (u[2]); the point mass ignores it
+        self.x = self.sim.advance(self.x, np.append(self.u, self.dtheta), self.pub_steps * self.sim.h)
         self.n += self.pub_steps
         self.j += 1
         self._publish_state()
@@ -314,7 +337,7 @@ class Sim(Node):
             return True
         if self.accelerated:
             stamp = self.t0_ns + self._t_ns()
-            if self.cmd_ns >= stamp - cv.STAMP_TOL_NS:
+            if self._tick_inputs_in(stamp):
                 self._release()
             else:
                 self.waiting_ns, self.wait_since = stamp, time.monotonic()

@@ -160,22 +160,38 @@ def plan_times(sol, dt: float) -> np.ndarray:
     return np.arange(n + 1) * dt if t is None else np.asarray(t, dtype=float).reshape(-1)
 
 
+def _plan_index(sol, elapsed_s: float, dt: float) -> int | None:
+    """The stage k of `sol`'s plan flown at `elapsed_s` after its state (`plan_input`), or None."""
+    n = int(np.asarray(sol.U).shape[0])
+    t = plan_times(sol, dt)
+    e = float(elapsed_s)
+    if not (math.isfinite(e) and 0 <= e + 1e-9 and e < t[-1] - 1e-9 and e < n * dt - 1e-9):
+        return None
+    k = int(np.searchsorted(t, e + 1e-9, side="right") - 1)
+    return min(max(k, 0), n - 1)
+
+
 def plan_input(sol, elapsed_s: float, dt: float) -> np.ndarray | None:
     """Planned input of `sol` at `elapsed_s` after its state, or None when the plan is used up.
 
     Zero-order hold on the plan's grid: u_k for t_k <= e < t_{k+1}. The plan lasts while e < t[-1] and
     for at most N command periods (e < N dt); a non-finite planned input also ends it.
     """
-    U = np.asarray(sol.U, dtype=float)
-    n = U.shape[0]
-    t = plan_times(sol, dt)
-    e = float(elapsed_s)
-    if not (math.isfinite(e) and 0 <= e + 1e-9 and e < t[-1] - 1e-9 and e < n * dt - 1e-9):
+    k = _plan_index(sol, elapsed_s, dt)
+    if k is None:
         return None
-    k = int(np.searchsorted(t, e + 1e-9, side="right") - 1)
-    k = min(max(k, 0), n - 1)
-    u = U[k]
+    u = np.asarray(sol.U, dtype=float)[k]
     return u.copy() if np.all(np.isfinite(u)) else None
+
+
+def pitch_offset(sol, elapsed_s: float = 0.0, dt: float = 1.0) -> float:
+    """The pitch offset dtheta (rad) `sol` plans at `elapsed_s` after its state (the same stage as
+    `plan_input`); 0 for a solution without one (the attitude held)."""
+    dtheta = getattr(sol, "pitch_offset_rad", None)
+    if dtheta is None:
+        return 0.0
+    k = _plan_index(sol, elapsed_s, dt) if elapsed_s > 0 else 0
+    return float(np.asarray(dtheta, dtype=float)[k or 0])
 
 
 def as_input_set(inputs):
@@ -195,7 +211,7 @@ def usable_solution(sol, inputs) -> str | None:
     if not (np.all(np.isfinite(np.asarray(sol.U))) and np.all(np.isfinite(np.asarray(sol.X)))):
         return "non-finite plan"
     x0 = np.asarray(sol.X, dtype=float)[0]
-    return as_input_set(inputs).problem(x0, u0)
+    return as_input_set(inputs).problem(x0, u0, pitch_offset(sol))
 
 
 def clip_to_bounds(u, vehicle: VehicleParams) -> np.ndarray:
@@ -244,8 +260,8 @@ def choose_command(sol, why: str | None, plan, plan_age_s: float, x, vehicle: Ve
     return d.u, d.mode
 
 
-NMPC, PLAN, SHIFTED, SAFE = "nmpc", "plan", "shifted", "safe"
-MODES = (NMPC, PLAN, SHIFTED, SAFE)
+NMPC, PLAN, SHIFTED, SAFE, ESCAPE = "nmpc", "plan", "shifted", "safe", "escape"
+MODES = (NMPC, PLAN, SHIFTED, SAFE, ESCAPE)
 
 
 @dataclass(frozen=True)
@@ -278,13 +294,14 @@ class Decision:
     """What `Fallback.tick` decided for one tick."""
 
     u: np.ndarray                # (2,) the command flown (N), exact for the vehicle (see the module doc)
-    mode: str                    # NMPC, PLAN, SHIFTED or SAFE
+    mode: str                    # NMPC, PLAN, SHIFTED, SAFE or ESCAPE (a good solve in the escape band)
     reset_warm_start: bool       # the OCP must forget its warm start (after a failed solve)
     reason: str | None           # why not the NMPC (the failed solve's or the missing solve's why)
     plan_age_s: float = 0.0      # age of the plan flown (PLAN and SHIFTED modes)
     budget_cut: bool = False     # this tick's solve was cut off by the tick budget
     safe: SafeCommand | None = None  # the safe command (SAFE mode)
     adjusted_n: float = 0.0      # max |u - the mode's own command| (N): what make_exact changed
+    pitch_offset_rad: float = 0.0  # dtheta flown with u: the solve's or the plan's; SAFE holds the last
 
     @property
     def adjusted(self) -> bool:
@@ -306,36 +323,42 @@ class Fallback:
         self.inputs = BoxInputSet(vehicle) if inputs is None else inputs
         self.plan = None   # the last good solution, or None
         self.plan_t = 0    # the time of its state
+        self.pitch_flown = 0.0  # dtheta of the last command flown (the safe command keeps the attitude)
 
     def forget(self) -> None:
         """Drop the plan (it belongs to a terrain model or a clock that is gone)."""
         self.plan = None
 
     def tick(self, t, x, result: Solved | NotSolved, floor_fn: FloorFn | None = None, inputs=None,
-             limit_state=None) -> Decision:
+             limit_state=None, escape: bool = False) -> Decision:
         """The command of this tick (module doc table), made exact by `inputs` (default self.inputs)
-        at `limit_state` (default x)."""
+        at `limit_state` (default x). `escape`: this tick's solve had the escape band
+        (core/guidance/escape.py); a good one is flown in mode ESCAPE instead of NMPC."""
         inputs = self.inputs if inputs is None else inputs
         at = x if limit_state is None else limit_state
+        hold = self.pitch_flown
         if isinstance(result, NotSolved):
             cmd = safe_command(x, self.vehicle, floor_fn)
-            return self._exact(Decision(cmd.u, SAFE, False, result.why, safe=cmd), at, inputs)
+            return self._exact(Decision(cmd.u, SAFE, False, result.why, safe=cmd, pitch_offset_rad=hold), at, inputs)
         if result.why is None:
             self.plan, self.plan_t = result.sol, t
             u0 = np.asarray(result.sol.u0, dtype=float)
-            return self._exact(Decision(u0, NMPC, False, None), at, inputs)
+            d = Decision(u0, ESCAPE if escape else NMPC, False, None, pitch_offset_rad=pitch_offset(result.sol))
+            return self._exact(d, at, inputs)
         cut = bool(result.budget_cut)
         age = (t - self.plan_t) * self.time_scale if self.plan is not None else 0.0
         u = plan_input(self.plan, age, self.dt) if self.plan is not None else None
         if u is not None:
-            d = Decision(u, SHIFTED if cut else PLAN, not cut, result.why, plan_age_s=age, budget_cut=cut)
+            d = Decision(u, SHIFTED if cut else PLAN, not cut, result.why, plan_age_s=age, budget_cut=cut,
+                         pitch_offset_rad=pitch_offset(self.plan, age, self.dt))
             return self._exact(d, at, inputs)
         self.plan = None
         cmd = safe_command(x, self.vehicle, floor_fn)
-        return self._exact(Decision(cmd.u, SAFE, not cut, result.why, safe=cmd, budget_cut=cut), at, inputs)
+        d = Decision(cmd.u, SAFE, not cut, result.why, safe=cmd, budget_cut=cut, pitch_offset_rad=hold)
+        return self._exact(d, at, inputs)
 
-    @staticmethod
-    def _exact(d: Decision, x, inputs) -> Decision:
+    def _exact(self, d: Decision, x, inputs) -> Decision:
         own = np.asarray(d.u, dtype=float)
-        u = np.asarray(inputs.make_exact(x, own), dtype=float)
+        u = np.asarray(inputs.make_exact(x, own, d.pitch_offset_rad), dtype=float)
+        self.pitch_flown = d.pitch_offset_rad
         return dataclasses.replace(d, u=u, adjusted_n=float(np.max(np.abs(u - own))))

@@ -1,7 +1,9 @@
 """The input constraint set the guidance OCP really has, as one object for everything that checks or
 makes a command exact (the fallback state machine, the closed loop, the guidance node, the replay check).
 
-Math names: x = [p_x, h, V_T, gamma] (guidance state), u = [u1, u2] (N), T = [T_R, T_F] (N).
+Math names: x = [p_x, h, V_T, gamma] (guidance state), u = [u1, u2] (N), T = [T_R, T_F] (N),
+dtheta the pitch offset from the held attitude the command is flown with (rad; the envelope model's
+third input, 0 with the attitude held): the thrusts a u needs depend on the attitude it is flown at.
 
   guidance.input_constraints = "paper": the box u_lo <= u <= u_hi of eq (26)-(27)
       problem(x, u): u outside the box by more than tol_n;  make_exact(x, u) = clip(u, u_lo, u_hi)
@@ -44,7 +46,7 @@ class BoxInputSet:
         self.lo, self.hi = input_bounds(vehicle)
         self.tol_n = _scaled(solver_tolerance(None) if tol is None else tol, (self.lo, self.hi))
 
-    def problem(self, x, u) -> str | None:
+    def problem(self, x, u, dtheta: float = 0.0) -> str | None:
         """None if u is inside the box to tol_n; else why not."""
         u = np.asarray(u, dtype=float).reshape(-1)
         if np.any(u < self.lo - self.tol_n) or np.any(u > self.hi + self.tol_n):
@@ -52,7 +54,7 @@ class BoxInputSet:
                     f"[{np.round(self.lo, 3).tolist()}, {np.round(self.hi, 3).tolist()}] (eq 26-27)")
         return None
 
-    def make_exact(self, x, u) -> np.ndarray:
+    def make_exact(self, x, u, dtheta: float = 0.0) -> np.ndarray:
         return np.minimum(np.maximum(np.asarray(u, dtype=float), self.lo), self.hi)
 
 
@@ -65,18 +67,18 @@ class ExactInputSet:
         self.limits = limits
         self.tol_n = _scaled(solver_tolerance(None) if tol is None else tol, (limits.T_lo, limits.T_hi))
 
-    def problem(self, x, u) -> str | None:
+    def problem(self, x, u, dtheta: float = 0.0) -> str | None:
         """None if T(x, u) is within the thrust limits to tol_n; else why not."""
-        excess = float(np.max(self.limits.excess(np.asarray(x, float), np.asarray(u, float))))
+        excess = float(np.max(self.limits.excess(np.asarray(x, float), np.asarray(u, float), dtheta)))
         if not excess <= self.tol_n:
-            T = np.asarray(self.limits.thrusts(np.asarray(x, float), np.asarray(u, float)), dtype=float)
+            T = np.asarray(self.limits.thrusts(np.asarray(x, float), np.asarray(u, float), dtheta), dtype=float)
             return (f"command {np.round(np.asarray(u, float), 3).tolist()} needs thrusts "
                     f"{np.round(T.reshape(-1), 3).tolist()} N outside the limits "
                     f"[{self.limits.T_lo.tolist()}, {self.limits.T_hi.tolist()}] by {excess:.3g} N")
         return None
 
-    def make_exact(self, x, u) -> np.ndarray:
-        return np.asarray(self.limits.project(np.asarray(x, float), u), dtype=float)
+    def make_exact(self, x, u, dtheta: float = 0.0) -> np.ndarray:
+        return np.asarray(self.limits.project(np.asarray(x, float), u, dtheta), dtype=float)
 
 
 def input_set_for(vehicle: VehicleParams, guidance: GuidanceParams | None = None, limits=None):

@@ -8,8 +8,10 @@ per stage, with box bounds v_lo <= v <= v_hi:
   point_mass   v = u. The paper's box of eq (26)-(27), or, with guidance.input_constraints = exact, no
                box and the thrust rows of exact_limits.py instead (they belong to the transcription).
   envelope     v = [T_R, T_F], plus dtheta (the pitch offset from the held attitude theta_hold) when
-               guidance.pitch_band_rad > 0; the box is Table 1's thrust limits (exact by construction)
-               and |dtheta| <= pitch_band_rad. u = u(x, v) is eq (14)-(15) forward with D and L from
+               guidance.pitch_band_rad > 0 or guidance.escape; the box is Table 1's thrust limits (exact
+               by construction) and |dtheta| <= the widest band the guidance may fly (escape_pitch_rad
+               with the escape, else pitch_band_rad; the OCP narrows it per solve: ocp.set_pitch_band).
+               u = u(x, v) is eq (14)-(15) forward with D and L from
                the aero model at alpha = theta_hold + dtheta - gamma and the current V_T, the elevator
                trimmed for M_y = 0, and m g sin gamma, m g cos gamma kept (aero.net_forces).
 
@@ -65,10 +67,10 @@ class EnvelopeInputs:
                  pitch_offset_rad: float = 0.0):
         self.airframe = calibrate(vehicle, aero or AeroParams())
         self.theta_hold = self.airframe.theta_trim + float(pitch_offset_rad)
-        self.band = float(guidance.pitch_band_rad)
+        self.band = float(guidance.escape_pitch_rad if guidance.escape else guidance.pitch_band_rad)
         # |alpha| <= alpha_max with a pitch band (with the attitude held alpha moves by -gamma only)
         self.alpha_max = float((aero or AeroParams()).stall_alpha_rad - guidance.stall_margin_rad)
-        self.pitch = self.band > 0
+        self.pitch = has_pitch_input(guidance)
         self.nu = NU + (1 if self.pitch else 0)
         lo = [vehicle.rear_thrust_min_n, vehicle.front_thrust_min_n] + ([-self.band] if self.pitch else [])
         hi = [vehicle.rear_thrust_max_n, vehicle.front_thrust_max_n] + ([self.band] if self.pitch else [])
@@ -101,6 +103,11 @@ class EnvelopeInputs:
                                              self.theta_hold + d)
         cols = [T_R, T_F] + ([d] if self.pitch else [])
         return np.clip(np.column_stack(cols), self.lo, self.hi)
+
+
+def has_pitch_input(guidance: GuidanceParams) -> bool:
+    """Whether the OCP of `guidance` has the pitch offset dtheta among its inputs (module docstring)."""
+    return guidance.model == "envelope" and (guidance.pitch_band_rad > 0 or guidance.escape)
 
 
 def prediction_inputs(vehicle: VehicleParams, guidance: GuidanceParams, aero: AeroParams | None = None,

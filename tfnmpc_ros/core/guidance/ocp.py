@@ -49,7 +49,7 @@ import numpy as np
 
 from ..vehicle.exact_limits import ExactThrustLimits, limits_for
 from .input_set import input_set_for
-from .model import PointMassInputs, prediction_inputs
+from .model import PointMassInputs, has_pitch_input, prediction_inputs
 from ..vehicle.point_mass import NU, NX, f_d, input_bounds
 from ..params import AeroParams, GuidanceParams, VehicleParams
 from ..terrain.series import cosine_series
@@ -278,7 +278,16 @@ class Transcription:
     def weight_values(guidance: GuidanceParams, tube: bool = False) -> np.ndarray:
         """The cost-weight parameters (the last entries of p) of `guidance`."""
         return np.array([float(getattr(guidance, name)) for name in weight_fields(
-            guidance.model == "envelope" and guidance.pitch_band_rad > 0, tube)])
+            has_pitch_input(guidance), tube)])
+
+    def pitch_bounds(self, band_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lbw, ubw) with |dtheta_k| <= band_rad (at most the box the inputs were built with)."""
+        lbw, ubw = self.lbw.copy(), self.ubw.copy()
+        if self.pitch:
+            b = min(max(float(band_rad), 0.0), float(self.inputs.hi[NU]))
+            idx = np.arange(self.N) * self.nv + NU
+            lbw[idx], ubw[idx] = -b, b
+        return lbw, ubw
 
     def _step(self, dt: float) -> ca.Function:
         """f_d over one interval of length dt as an SX Function, one per distinct dt: calling it with
@@ -366,8 +375,29 @@ class GuidanceOCP:
         self._backend = make_solver(guidance.solver, self._nlp_dict(), tr.lbw, tr.ubw, tr.lbg,
                                     tr.ubg, options_from_guidance(guidance))
         self._shift = self._shift_operator()
-        self.pitch_offset_flown = 0.0  # dtheta now (envelope model with a pitch band): the rate's start
+        # dtheta flown now (envelope model with a pitch input): where the pitch-rate rows start; the
+        # caller sets it after each tick (the flown offset, fallback.Decision.pitch_offset_rad)
+        self.pitch_offset_flown = 0.0
+        self.lbw, self.ubw = tr.lbw, tr.ubw
+        self.pitch_band_rad = math.nan  # the box of the inputs until set_pitch_band narrows it
+        if tr.pitch:
+            self.set_pitch_band(guidance.pitch_band_rad)
         self.reset()
+
+    def set_pitch_band(self, band_rad: float) -> None:
+        """|dtheta| <= band_rad from the next solve on (numbers only: the solver's bounds; the escape
+        widens the band to guidance.escape_pitch_rad and narrows it back, core/guidance/escape.py)."""
+        if not self.tr.pitch:
+            return
+        # never narrower than the flown offset less one period's rate: the pitch-rate rows of the next
+        # solve must be satisfiable (with room), so after an escape the offset comes back near the rate limit
+        reach = abs(self.pitch_offset_flown) - 0.9 * self.guidance.pitch_rate_radps * self.dt
+        band_rad = max(float(band_rad), reach)
+        if band_rad == self.pitch_band_rad:
+            return
+        self.lbw, self.ubw = self.tr.pitch_bounds(band_rad)
+        self.pitch_band_rad = float(self.ubw[NU])
+        self._backend.set_bounds(self.lbw, self.ubw)
 
     def _shift_operator(self):
         """The warm start's shift by one command period, made once: (S, beyond, idx) with
@@ -502,7 +532,7 @@ class GuidanceOCP:
                             plan)
         x0 = p[:NX]
         tr = self.tr
-        guess = self._initial_guess(x0, p)
+        guess = np.clip(self._initial_guess(x0, p), self.lbw, self.ubw)  # the band may have narrowed
         # The previous multipliers, unshifted (a one-stage shift puts them at the wrong scale at the
         # fine/coarse junction of the grid; solvers.py), warm start IPOPT and the SQP active set.
         res = self._backend.solve(guess, p, self._lam_prev[0], self._lam_prev[1], deadline)
@@ -513,7 +543,7 @@ class GuidanceOCP:
         self._lam_prev = ((lam[0].copy(), lam[1].copy()) if keep and all(np.isfinite(v).all() for v in lam)
                           else (None, None))
         # IPOPT keeps iterates inside bounds up to round-off; make it exact for consumers.
-        w = np.clip(w, tr.lbw, tr.ubw)
+        w = np.clip(w, self.lbw, self.ubw)
         if tr.limits is not None and np.all(np.isfinite(w)):
             # the thrust constraints hold to the solver tolerance; make u_0's exact
             w[:NU] = self.limits.project(x0, w[:NU])

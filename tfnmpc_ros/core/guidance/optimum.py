@@ -65,6 +65,8 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
 
     `step_s` (default guidance.step_s) is the interval of the grid; the path plan (plan.py) uses a
     coarse one. `on_iteration(iteration, objective)` is called at each IPOPT iterate (progress)."""
+    # The escape is a closed-loop decision: the optimum (and the path plan) keep to the pitch band.
+    config = config.replace(guidance=dataclasses.replace(config.guidance, escape=False))
     g = config.guidance
     dt = g.step_s if step_s is None else float(step_s)
     L = float(terrain.length_m)

@@ -11,7 +11,9 @@ The guidance node (nodes/guidance.py) and the replay check (bag/replay_check.py)
   - `inputs` is the OCP's input constraint set (the paper's box or the exact thrust rows) that the
     fallback judges each solve by and makes each flown command exact by;
   - `warm` says whether the next solve starts from the previous one (after the fallback's verdict,
-    `after`: a failed solve resets the warm start, a flown one keeps it).
+    `after`: a failed solve resets the warm start, a flown one keeps it);
+  - `escape` (escape.py) sets the pitch band of each solve and, in `after`, leaves it for the escape
+    band or comes back.
 
 Path plan in the background (`background_plan`, the node on the wall clock): the whole-path plan
 (0.2-2 s, more on a loaded machine) is solved in a worker process (plan.PlanWorker: a thread would
@@ -33,6 +35,8 @@ from typing import Callable
 import numpy as np
 
 from ..params import Config, GuidanceParams
+from .escape import EscapeMonitor
+from .fallback import ESCAPE, NMPC
 from .ocp import GuidanceOCP
 from .plan import PlanWorker, solve_plan
 
@@ -57,6 +61,7 @@ class GuidanceSession:
         self._waiting = False             # the latest plan is being solved in the background
         self._done = None                 # its result (plan.solve_plan), received, not yet in force
         self.ocp = self.build(config.guidance)
+        self.escape = EscapeMonitor(config.guidance)  # the pitch band of each solve (escape.py)
         self.terrain = None              # core.terrain.profile.TerrainModel in force
         self.clearance_m = config.guidance.clearance_m  # h_c: comes with the terrain model
         self.floor = None                # core.terrain.floor.FloorProfile of the terrain model, or None
@@ -75,6 +80,7 @@ class GuidanceSession:
         """Parameters set in flight: `ocp` (built by `build(guidance)`) is used from now on, cold."""
         old = self.config.guidance
         self.ocp = ocp
+        self.escape = EscapeMonitor(guidance)
         self.config = dataclasses.replace(self.config, guidance=guidance)
         if any(getattr(old, n) != getattr(guidance, n) for n in PLAN_INPUTS):
             self.make_plan()  # the plan keeps h_min + margin: a new h_min needs a new plan
@@ -196,6 +202,7 @@ class GuidanceSession:
         within `budget_s` wall seconds when given; `use_plan` False solves without the path plan (the
         replay of a tick the node flew before its plan was ready)."""
         kwargs = {} if use_plan else {"use_plan": False}
+        self.ocp.set_pitch_band(self.escape.band_rad)  # the band, or the escape's
         if budget_s is not None:
             kwargs["budget_s"] = budget_s
         return (solve_fn or self.solve_ocp)(x, self.terrain, clearance_m=self.clearance_m, floor=self.floor,
@@ -250,9 +257,15 @@ class GuidanceSession:
     def cold_start_running(self) -> bool:
         return self._cold is not None and self._cold[0].is_alive()
 
-    def after(self, decision) -> None:
-        """The fallback's verdict of this tick (core/guidance/fallback.Decision) on the warm start."""
+    def after(self, decision, sol=None, t_s: float = 0.0):
+        """The fallback's verdict of this tick (core/guidance/fallback.Decision) on the warm start, the
+        pitch offset flown (the next solve's pitch-rate rows start there) and the escape (escape.py;
+        `sol` the tick's solution, at time t_s): the escape's Transition, or None."""
+        self.ocp.pitch_offset_flown = decision.pitch_offset_rad
+        good = decision.mode in (NMPC, ESCAPE)
+        change = self.escape.update(t_s, sol if good else None)
         if decision.reset_warm_start:
             self.reset()
-        elif decision.mode == "nmpc" or decision.budget_cut:
+        elif good or decision.budget_cut:
             self.warm = True  # a cut solve's iterate is the next solve's start
+        return change

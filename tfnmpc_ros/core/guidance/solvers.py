@@ -325,6 +325,7 @@ class NlpSolver:
         self.lbg, self.ubg = self._vec(lbg, self.ng), self._vec(ubg, self.ng)
         self.compiled = False
         self.library: Path | None = None
+        self._bound = []  # the argument buffers of every bound nlpsol (set_bounds updates them)
 
     @staticmethod
     def _vec(v, n):
@@ -349,7 +350,14 @@ class NlpSolver:
             buf.set_res(i, memoryview(res[n]))
         args["lbx"][:], args["ubx"][:] = self.lbx, self.ubx
         args["lbg"][:], args["ubg"][:] = self.lbg, self.ubg
+        self._bound.append(args)
         return buf, call, args, res, clock
+
+    def set_bounds(self, lbx, ubx) -> None:
+        """New variable bounds for every later solve (numbers only: no new solver)."""
+        self.lbx[:], self.ubx[:] = self._vec(lbx, self.nx), self._vec(ubx, self.nx)
+        for args in self._bound:
+            args["lbx"][:], args["ubx"][:] = self.lbx, self.ubx
 
     def _time_left(self, bound, deadline: float | None) -> bool:
         """Whether a stage run on `bound` may start before `deadline`: options.min_stage_s left (the
@@ -509,6 +517,11 @@ class SqpSolver(NlpSolver):
 
     def reset(self) -> None:
         self._after_ipopt = self._ipopt_unfinished = False
+
+    def set_bounds(self, lbx, ubx) -> None:
+        super().set_bounds(lbx, ubx)
+        if self._ipopt is not None:
+            self._ipopt.set_bounds(lbx, ubx)
 
     def _budget_start(self, lam_x0, lam_g0):
         """With a deadline: the multipliers the SQP chain starts from. IPOPT's are interior: those of

@@ -40,7 +40,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..params import VehicleParams
-from .fallback import NMPC, PLAN, SAFE, SHIFTED, Decision, Fallback, NotSolved, Solved, predict_state, state_problem
+from .fallback import ESCAPE, NMPC, PLAN, SAFE, SHIFTED, Decision, Fallback, NotSolved, Solved, predict_state, state_problem
 
 STAMP_TOL_NS = 1000
 NO_STAMP = -(1 << 62)
@@ -63,6 +63,7 @@ class TickCounters:
     plan_commands: int = 0
     shifted_commands: int = 0    # the previous solution shifted in time, after a budget cut
     safe_commands: int = 0
+    escape_commands: int = 0     # good solves flown in the escape band (core/guidance/escape.py)
     adjusted_commands: int = 0   # good solves flown with another u0 (make_exact moved it > ADJUST_TOL_N)
     stale_ticks: int = 0         # ticks without a fresh state
     bad_states: int = 0          # states rejected as unusable (the node adds map-frame ones)
@@ -221,25 +222,26 @@ class TickLoop:
         return result
 
     def fly(self, t_ns: int, x, result: Solved | NotSolved, floor_fn=None, inputs=None,
-            limit_state=None) -> Decision:
+            limit_state=None, escape: bool = False) -> Decision:
         """The fallback machine's command for this tick (made exact by `inputs`, the OCP's input set),
-        counted and remembered for dead reckoning."""
-        d = self.fallback.tick(t_ns, x, result, floor_fn, inputs, limit_state)
+        counted and remembered for dead reckoning; `escape`: the solve had the escape band."""
+        d = self.fallback.tick(t_ns, x, result, floor_fn, inputs, limit_state, escape=escape)
         c = self.counters
         c.failures += d.reset_warm_start
         c.budget_cuts += d.budget_cut
         c.plan_commands += d.mode == PLAN
         c.shifted_commands += d.mode == SHIFTED
         c.safe_commands += d.mode == SAFE
-        c.adjusted_commands += d.mode == NMPC and d.adjusted
+        c.adjusted_commands += d.mode in (NMPC, ESCAPE) and d.adjusted
+        c.escape_commands += d.mode == ESCAPE
         if d.mode == SAFE:
             self.est = (x, t_ns, d.safe.u)
         self.last_flown = d.u.copy()
         return d
 
-    def fly_solved(self, result: Solved, floor_fn=None, inputs=None) -> Decision:
+    def fly_solved(self, result: Solved, floor_fn=None, inputs=None, escape: bool = False) -> Decision:
         """`fly` at the held state's stamp, after `solve`."""
-        return self.fly(self.state_ns, self.state, result, floor_fn, inputs)
+        return self.fly(self.state_ns, self.state, result, floor_fn, inputs, escape=escape)
 
     def fly_without_state(self, t_ns: int, why: str, floor_fn=None, inputs=None) -> Decision:
         """The safe command at t_ns from the held state predicted forward (no fresh state), made exact

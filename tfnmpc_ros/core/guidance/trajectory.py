@@ -29,6 +29,7 @@ class RunLog:
     extra: np.ndarray | None = None   # (K+1, n) model.extra_state per tick, if the model has one
     modes: list = field(default_factory=list)  # (K,) fallback mode flown (nmpc/plan/shifted/safe; "" unknown)
     adjusted: np.ndarray | None = None  # (K,) bool: a good solve flown with another u0 (fallback.ADJUST_TOL_N)
+    pitch_offset_rad: np.ndarray | None = None  # (K,) dtheta flown with u (the attitude reference - theta_hold)
 
 
 

@@ -16,8 +16,9 @@ from ..vehicle.simulator import Simulator, VehicleModel, make_model
 
 
 # (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, fallback.Decision): with the decision the
-# log records its mode and whether the flown u is not the solve's own u0; without it the tick's mode is
-# not known ("") and the run has no counts by mode.
+# log records its mode, whether the flown u is not the solve's own u0, and its pitch offset (the
+# vehicle model's attitude reference); without it the tick's mode is not known ("") and the run has no
+# counts by mode.
 Controller = Callable[[float, np.ndarray], tuple]
 
 
@@ -30,7 +31,8 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
     guidance.tick_budget_s of wall time as the node does on the wall clock (then a run depends on the
     machine's speed; off, it is reproducible). `solve` (default ocp.solve) is the solver call, with
     ocp.solve's signature (tests wrap it)."""
-    from ..guidance.fallback import Fallback, Solved
+    from ..guidance.escape import EscapeMonitor
+    from ..guidance.fallback import ESCAPE, NMPC, Fallback, Solved
     from ..guidance.ocp import GuidanceOCP
     from ..guidance.plan import path_plan
 
@@ -41,15 +43,20 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
     floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
     fallback = Fallback(config.vehicle, config.guidance.step_s, inputs=ocp.input_set)
     budget = {"budget_s": config.guidance.tick_budget_s} if tick_budget else {}
+    escape = EscapeMonitor(config.guidance)
 
     def controller(t, x_g):
+        escaping = escape.escaping
+        ocp.set_pitch_band(escape.band_rad)
         sol = solve(x_g, terrain, floor=floor, plan=plan, **budget)
-        d = fallback.tick(t, x_g, Solved.of(sol, ocp.input_set), floor_fn)
+        d = fallback.tick(t, x_g, Solved.of(sol, ocp.input_set), floor_fn, escape=escaping)
         if d.reset_warm_start:
             ocp.reset()
+        ocp.pitch_offset_flown = d.pitch_offset_rad
+        escape.update(t, sol if d.mode in (NMPC, ESCAPE) else None)
         return d.u, sol, d
 
-    controller.ocp = ocp
+    controller.ocp, controller.escape = ocp, escape
     return controller
 
 
@@ -79,14 +86,16 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     extras = [] if extra_of is None else [extra_of(x)]
     max_steps = int(math.ceil(config.sim.max_time_s / dt))
     ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
-    slacks, modes, adjusted = [], [], []
+    slacks, modes, adjusted, pitch = [], [], [], []
     for k in range(max_steps):
         if xs[-1][0] >= end_m:
             break
         u, info, *decision = controller(k * dt, measure(x))
         modes.append(decision[0].mode if decision else "")  # "": not known (no metrics by mode)
         adjusted.append(bool(decision[0].mode == "nmpc" and decision[0].adjusted) if decision else False)
-        x = sim.advance(x, u, dt)
+        pitch.append(float(decision[0].pitch_offset_rad) if decision else 0.0)
+        # the attitude reference goes with the command: the truth model's hold tracks theta_hold + dtheta
+        x = sim.advance(x, np.append(np.asarray(u, dtype=float)[:2], pitch[-1]), dt)
         if extra_of is not None:
             extras.append(extra_of(x))
         us.append(np.asarray(u, dtype=float))
@@ -103,4 +112,4 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
                   solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
                   floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
                   extra=np.array(extras) if extra_of is not None else None, modes=modes,
-                  adjusted=np.array(adjusted, dtype=bool))
+                  adjusted=np.array(adjusted, dtype=bool), pitch_offset_rad=np.array(pitch))

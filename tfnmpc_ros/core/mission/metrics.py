@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from ..guidance.fallback import MODES
+
 # A command within this fraction of the bound range of a bound counts as "on the bound".
 ON_BOUND_REL = 1e-6
 # A value beyond a bound by more than this (N or m/s) is a violation.
@@ -21,9 +23,10 @@ def _pct(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if values.size else float("nan")
 
 
-# The guidance's fallback modes (core/guidance/fallback.py MODES), counted as ticks_<mode> even at zero;
-# any other mode a guidance names gets its own ticks_<mode> key too.
-MODES = ("nmpc", "plan", "shifted", "safe")
+# The guidance's fallback modes (fallback.MODES) are counted as ticks_<mode> even at zero; any other
+# mode a guidance names gets its own ticks_<mode> key too.
+# A commanded pitch offset within this of the pitch band counts as inside it (rad).
+PITCH_BAND_TOL_RAD = 1e-6
 
 
 def mode_counts(modes, adjusted=None) -> dict:
@@ -52,14 +55,17 @@ def status_counts(success, status) -> dict:
 
 def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
                     clearance_m: float | None = None, min_clearance_m: float | None = None,
-                    floor_slack_m=None, modes=None, adjusted=None) -> dict:
+                    floor_slack_m=None, modes=None, adjusted=None, pitch_offset_rad=None,
+                    pitch_band_rad: float = 0.0) -> dict:
     """Metrics of a run.
 
     p_x, h, V_T, h_r, h_dem: (K+1,) at the ticks (h_r the reference, h_dem the true DEM elevation
     under the vehicle); u: (K, 2) commands; solve_time_s: (K,) (NaN where unknown); min_clearance_m:
     h_min, the clearance above the true DEM below which a tick counts as unsafe; floor_slack_m: (K,)
     largest floor slack of each solve, if known; modes: (K,) the fallback mode of each tick, if known
-    (`mode_counts`).
+    (`mode_counts`); pitch_offset_rad: (K,) the pitch offset flown with each command, if known: the
+    sensor share (within_2m_share) then counts only the intervals flown inside pitch_band_rad, where
+    the mine-detection sensor faces the ground, and pitch_offset_max_deg is the largest |offset|.
     """
     p_x, h, V_T, h_r, h_dem = (np.asarray(a, dtype=float).reshape(-1) for a in (p_x, h, V_T, h_r, h_dem))
     u = np.asarray(u, dtype=float).reshape(-1, 2)
@@ -95,6 +101,10 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
     # interval counts with its downrange length, as within the band when both ends are.
     dp = np.abs(np.diff(p_x))
     inside = (err[:-1] <= SENSOR_BAND_M) & (err[1:] <= SENSOR_BAND_M)
+    if pitch_offset_rad is not None and len(pitch_offset_rad) == len(inside):
+        off = np.abs(np.asarray(pitch_offset_rad, dtype=float))
+        inside &= off <= pitch_band_rad + PITCH_BAND_TOL_RAD
+        metrics["pitch_offset_max_deg"] = float(np.degrees(off.max(initial=0.0)))
     metrics["within_2m_share"] = float(np.sum(dp * inside) / np.sum(dp)) if np.sum(dp) > 0 else float("nan")
     metrics["below_terrain"] = bool(np.min(clearance) < 0.0)
     if clearance_m is not None:
@@ -119,11 +129,11 @@ def unsafe(metrics: dict) -> str:
     return ""
 
 
-def constrained_inputs(config, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def constrained_inputs(config, x, u, pitch_offset_rad=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(values, lower, upper) the bound metrics measure: u and eq (26)-(27) with the paper's input
     constraints; with guidance.input_constraints = "exact" or the envelope model (whose inputs are the
-    thrusts) the thrusts T(x_k, u_k) at the logged states x (K+1 or K rows) against Table 1's limits
-    (exact_limits.py)."""
+    thrusts) the thrusts T(x_k, u_k) at the logged states x (K+1 or K rows) and pitch offsets (K,)
+    against Table 1's limits (exact_limits.py)."""
     from ..vehicle.point_mass import input_bounds
 
     u = np.asarray(u, dtype=float).reshape(-1, 2)
@@ -133,7 +143,8 @@ def constrained_inputs(config, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray
     from ..vehicle.exact_limits import ExactThrustLimits
 
     lim = ExactThrustLimits(config.vehicle, config.aero, config.truth.pitch_offset_rad)
-    T = lim.thrusts(np.asarray(x, dtype=float)[:len(u)], u) if len(u) else np.zeros((0, 2))
+    dtheta = 0.0 if pitch_offset_rad is None else np.asarray(pitch_offset_rad, dtype=float)[:len(u)]
+    T = lim.thrusts(np.asarray(x, dtype=float)[:len(u)], u, dtheta) if len(u) else np.zeros((0, 2))
     return T, lim.T_lo, lim.T_hi
 
 
@@ -148,12 +159,14 @@ def metrics_for_run(log, fit, config) -> dict:
 
     p_x = log.x[:, 0]
     h_r = reference_altitude(p_x, fit.model.length_m, config.guidance.clearance_m, fit.model.coefficients)
-    u, u_lo, u_hi = constrained_inputs(config, log.x, log.u)
+    u, u_lo, u_hi = constrained_inputs(config, log.x, log.u, getattr(log, "pitch_offset_rad", None))
     m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, dem_elevation_along(fit, p_x),
                         log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
                         clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None),
-                        adjusted=getattr(log, "adjusted", None))
+                        adjusted=getattr(log, "adjusted", None),
+                        pitch_offset_rad=getattr(log, "pitch_offset_rad", None),
+                        pitch_band_rad=config.guidance.pitch_band_rad)
     m.update(status_counts(log.success, log.status))
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
@@ -222,6 +235,8 @@ _LABELS = [
     ("ticks_plan", "ticks flown: previous plan", "", "{}"),
     ("ticks_shifted", "ticks flown: shifted solution", "", "{}"),
     ("ticks_safe", "ticks flown: safe command", "", "{}"),
+    ("ticks_escape", "ticks flown: escape", "", "{}"),
+    ("pitch_offset_max_deg", "largest pitch offset", "deg", "{:.2f}"),
     ("ticks_adjusted", "NMPC ticks with u0 adjusted", "", "{}"),
     ("solve_time_median_ms", "solve time median", "ms", "{:.2f}"),
     ("solve_time_p99_ms", "solve time p99", "ms", "{:.2f}"),

@@ -63,7 +63,7 @@ class Verdict:
 def envelope_config(config: Config, pitch_band_rad: float = 0.0, clearance_m: float | None = None) -> Config:
     """`config` with the envelope model (and a pitch band, another h_c) for the verdict's optimum."""
     g = dataclasses.replace(config.guidance, model="envelope", input_constraints="paper", solver="ipopt",
-                            pitch_band_rad=float(pitch_band_rad),
+                            pitch_band_rad=float(pitch_band_rad), escape=False,
                             clearance_m=config.guidance.clearance_m if clearance_m is None else clearance_m)
     return config.replace(guidance=g)
 

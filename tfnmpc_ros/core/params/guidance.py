@@ -182,11 +182,22 @@ class GuidanceParams:
         'envelope model: largest rate of the commanded pitch offset (rad/s), what the attitude hold '
         'follows without overshoot', lo=0.0, hi=10.0)
 
-    # Flyability before flight (core/mission/verdict.py).
+    # Escape (core/guidance/escape.py) and flyability before flight (core/mission/verdict.py).
+    escape: bool = param(
+        False,
+        'envelope model: when no solution inside the pitch band keeps h_min, widen the band to '
+        'guidance.escape_pitch_rad (ESCAPE, an ERROR on /diagnostics) until the preview is clear')
     escape_pitch_rad: float = param(
         math.radians(10.0),
-        'pitch band (rad) the flyability verdict allows when the held attitude cannot keep h_min '
-        '(the pitch free within the stall margin)', lo=0.0, hi=0.5)
+        'pitch band (rad) of the escape, and the one the flyability verdict allows when the held attitude '
+        'cannot keep h_min (the pitch free within the stall margin)', lo=0.0, hi=0.5)
+    escape_slack_m: float = param(
+        0.5,
+        'escape: a solve in the band whose predicted floor slack exceeds this (m) starts the escape',
+        lo=0.0, hi=1000.0)
+    escape_dwell_s: float = param(
+        2.0,
+        'escape: the shortest time (s) in escape before the guidance comes back to the band', lo=0.0, hi=600.0)
     stall_margin_rad: float = param(
         math.radians(3.0),
         'envelope model with a pitch band: |alpha| stays this far below aero.stall_alpha_rad (rad)',
@@ -244,6 +255,11 @@ class GuidanceParams:
                               "envelope (the point mass has no attitude)")
         if self.pitch_band_rad > 0 and not self.pitch_rate_radps > 0:
             raise ConfigError("guidance.pitch_rate_radps must be > 0 with a pitch band")
+        if self.escape and self.model != "envelope":
+            raise ConfigError("guidance.escape needs guidance.model = envelope (the point mass has no attitude)")
+        if self.escape and not (self.escape_pitch_rad > self.pitch_band_rad and self.pitch_rate_radps > 0):
+            raise ConfigError(f"guidance.escape needs guidance.escape_pitch_rad ({self.escape_pitch_rad}) > "
+                              f"guidance.pitch_band_rad ({self.pitch_band_rad}) and guidance.pitch_rate_radps > 0")
         if self.input_constraints not in self.INPUT_CONSTRAINTS:
             raise ConfigError(f"guidance.input_constraints must be one of {self.INPUT_CONSTRAINTS}, "
                               f"got {self.input_constraints!r}")

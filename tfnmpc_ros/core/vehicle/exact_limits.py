@@ -33,31 +33,35 @@ class ExactThrustLimits:
         self.T_lo = np.array([vehicle.rear_thrust_min_n, vehicle.front_thrust_min_n])
         self.T_hi = np.array([vehicle.rear_thrust_max_n, vehicle.front_thrust_max_n])
 
-    def thrusts(self, x, u):
-        """[T_R, T_F] for u at state x; numpy (also (K, 4), (K, 2) arrays -> (K, 2)) or CasADi (2-list)."""
+    def thrusts(self, x, u, dtheta=0.0):
+        """[T_R, T_F] for u at state x with the pitch `dtheta` off the held attitude (scalar, or (K,)
+        with (K, 4), (K, 2) arrays -> (K, 2)); numpy or CasADi (2-list)."""
+        theta = self.theta_hold + dtheta
         if isinstance(x, np.ndarray) and x.ndim == 2:
             x, u = np.asarray(x, float), np.asarray(u, float)
-            T = exact_thrusts(self.airframe, x.T, u.T, self.theta_hold)
+            T = exact_thrusts(self.airframe, x.T, u.T, theta)
             return np.column_stack(T)
-        return exact_thrusts(self.airframe, x, u, self.theta_hold)
+        return exact_thrusts(self.airframe, x, u, theta)
 
-    def pseudo_controls(self, x, T) -> np.ndarray:
-        """u = [u1, u2] that thrusts T give at state x with the attitude held (inverse of `thrusts`)."""
+    def pseudo_controls(self, x, T, dtheta: float = 0.0) -> np.ndarray:
+        """u = [u1, u2] that thrusts T give at state x with the attitude held at theta_hold + dtheta
+        (inverse of `thrusts`)."""
         return np.array(net_forces(self.airframe, float(x[2]), float(x[3]), float(T[0]), float(T[1]),
-                                   self.theta_hold))
+                                   self.theta_hold + dtheta))
 
-    def project(self, x, u) -> np.ndarray:
+    def project(self, x, u, dtheta: float = 0.0) -> np.ndarray:
         """u moved so that T(x, u) lies within [T_lo, T_hi] (clipping T); unchanged if it does."""
         u = np.asarray(u, dtype=float)
-        T = np.array(self.thrusts(np.asarray(x, float), u), dtype=float)
+        T = np.array(self.thrusts(np.asarray(x, float), u, dtheta), dtype=float)
         T_c = np.clip(T, self.T_lo, self.T_hi)
         if np.array_equal(T_c, T):
             return u
-        return self.pseudo_controls(x, T_c)
+        return self.pseudo_controls(x, T_c, dtheta)
 
-    def excess(self, x, u) -> np.ndarray:
+    def excess(self, x, u, dtheta=0.0) -> np.ndarray:
         """Amount (N, >= 0) by which T(x, u) lies outside the limits; (K,) for (K, 4), (K, 2) arrays."""
-        T = np.atleast_2d(np.asarray(self.thrusts(np.asarray(x, float), np.asarray(u, float)), dtype=float))
+        T = np.atleast_2d(np.asarray(self.thrusts(np.asarray(x, float), np.asarray(u, float), dtheta),
+                                     dtype=float))
         out = np.maximum(np.max(self.T_lo - T, axis=-1), np.max(T - self.T_hi, axis=-1))
         return np.maximum(out, 0.0)
 

@@ -7,8 +7,9 @@ Math names (see also core/vehicle/aero.py):
       V_T    true airspeed (m/s);  gamma  air-relative flight-path angle (rad)
       q, theta  pitch rate (rad/s), pitch angle (rad);  p_x, h  downrange, altitude (m, inertial)
       delta_e   elevator (rad);  T_R, T_F  rotor thrusts (N, lagged actuator states)
-      e_I       integral of the pitch error theta - theta_hold (rad s)
-  u = [u1, u2]        the guidance's pseudo-controls (N), held over the guidance interval
+      e_I       integral of the pitch error theta - theta_ref (rad s)
+  u = [u1, u2(, dtheta)]  the guidance's pseudo-controls (N), held over the guidance interval, and the
+                      attitude reference's offset from theta_hold (rad; absent: 0, the attitude held)
   alpha = theta - gamma;  W_x, W_h, dW/dx  wind and its downrange gradient (core/vehicle/wind.py)
   T_R_c, T_F_c        allocated thrust commands (N), before the rotor lag
   tau_R, tau_e        rotor and elevator time constants (s)
@@ -31,12 +32,13 @@ Allocation: T_R_c, T_F_c invert eq (14)-(15) at the actual alpha, gamma, D and L
 inner loop much faster than the 10 Hz guidance), saturated at the Table 1 limits; the rotors follow
 with a first-order lag tau_R.
 
-Pitch hold: delta_e_c = delta_ff + k_q (K_p (theta - theta_hold) + K_d q + K_i e_I), with the
+Pitch hold: delta_e_c = delta_ff + k_q (K_p (theta - theta_ref) + K_d q + K_i e_I), theta_ref =
+theta_hold + dtheta (the guidance's attitude reference), with the
 feed-forward delta_ff = `hold_elevator` (core/vehicle/aero.py): the elevator that balances the moment at the
-current dynamic pressure, front-rotor moment l_F T_F and alpha_ff = theta_hold - gamma, the angle of
+current dynamic pressure, front-rotor moment l_F T_F and alpha_ff = theta_ref - gamma, the angle of
 attack the vehicle has when its attitude is on hold (gamma from air data; truth.alpha_feedforward,
-default on; off: alpha_ff = theta_hold, the integrator then carries the C_ma moment). Using
-theta_hold rather than the actual theta keeps the static stability C_ma in the loop. The gains place
+default on; off: alpha_ff = theta_ref, the integrator then carries the C_ma moment). Using
+theta_ref rather than the actual theta keeps the static stability C_ma in the loop. The gains place
 the poles of J_y theta'' = M_theta theta + M_q q + M_delta delta_e (alpha = theta - gamma with gamma
 frozen) at s^2 + 2 zeta w s + w^2 and s + p_i (TruthParams). Conditional integration stops e_I
 while the elevator command is saturated. The elevator follows with a first-order lag tau_e. The
@@ -102,11 +104,11 @@ class LongitudinalModel:
         D, L, _ = self.airframe.forces(V, alpha, q, de)
         return thrusts_from_pseudo_controls(float(u[0]), float(u[1]), alpha, g, D, L, self.airframe.mg)
 
-    def _elevator_command(self, V, q, theta, gamma, T_F, e_I) -> tuple[float, bool]:
+    def _elevator_command(self, V, q, theta, gamma, T_F, e_I, theta_ref) -> tuple[float, bool]:
         K_p, K_d, K_i = self.gains
         k_q = self.qbar_trim / self.airframe.qbar(V)
-        e = theta - self.theta_hold
-        alpha_ff = self.theta_hold - gamma if self.truth.alpha_feedforward else self.theta_hold
+        e = theta - theta_ref
+        alpha_ff = theta_ref - gamma if self.truth.alpha_feedforward else theta_ref
         cmd = hold_elevator(self.airframe, V, alpha_ff, T_F) + k_q * (K_p * e + K_d * q + K_i * e_I)
         lim = self.truth.elevator_limit_rad
         return min(max(cmd, -lim), lim), abs(cmd) > lim
@@ -133,10 +135,12 @@ class LongitudinalModel:
         TRc, TFc = thrusts_from_pseudo_controls(float(u[0]), float(u[1]), alpha, g, D, L, mg)
         (r_lo, r_hi), (f_lo, f_hi) = self._T_lim
         TRc, TFc = min(max(TRc, r_lo), r_hi), min(max(TFc, f_lo), f_hi)
-        de_c, saturated = self._elevator_command(V, q, th, g, TF, e_I)
+        # the attitude reference: theta_hold, or theta_hold + dtheta when the guidance commands one (u[2])
+        th_ref = self.theta_hold + (float(u[2]) if len(u) > 2 else 0.0)
+        de_c, saturated = self._elevator_command(V, q, th, g, TF, e_I, th_ref)
         tau_R, tau_e = self.truth.rotor_time_constant_s, self.truth.elevator_time_constant_s
         return np.array([V_dot, g_dot, q_dot, q, px_dot, h_dot, (de_c - de) / tau_e,
-                         (TRc - TR) / tau_R, (TFc - TF) / tau_R, 0.0 if saturated else th - self.theta_hold])
+                         (TRc - TR) / tau_R, (TFc - TF) / tau_R, 0.0 if saturated else th - th_ref])
 
     def guidance_state(self, x):
         x = np.asarray(x, dtype=float)
