@@ -147,6 +147,15 @@ class SolverOptions:
     # (ridge path, floor and inputs switching) its QPs can need hundreds of active-set iterations.
     exact_max_iterations: int = 15
     exact_qp_max_iterations: int = 100
+    # sqp: the Gauss-Newton retry between a failed exact-Hessian pass and the IPOPT rescue. Off, a
+    # failed exact pass goes to IPOPT at once (measured on a steep envelope path: the failing GN passes
+    # took 0.8 s per tick, IPOPT then 20 ms; docs/envelope.md).
+    gn_retry: bool = True
+    # sqp: the SQP chain after an IPOPT solve starts from IPOPT's multipliers with those of inactive
+    # constraints zeroed (`SqpSolver._budget_start`) always, not only under a deadline. On the envelope
+    # model an exact-Hessian pass started from the interior multipliers fails ("Search direction
+    # becomes too small") and calls the rescue again, tick after tick.
+    zero_inactive_always: bool = False
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
     ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
@@ -504,7 +513,7 @@ class SqpSolver(NlpSolver):
             "error_on_fail": False,
         }
         self._full = [self._full_solver(f"tfnmpc_{self.name}_full", k, o.max_iterations)
-                      for k in ("exact", "gn") if k in kinds]
+                      for k in ("exact", "gn") if k in kinds and (k == "exact" or o.gn_retry or len(kinds) == 1)]
         self.fallbacks = self.rescues = 0
         # IPOPT on the same NLP: the last resort of a tick on which both SQP passes failed (measured:
         # 2 ticks in 870 on a 250 m wall, "Search_Direction_Becomes_Too_Small"), and the cold start:
@@ -537,10 +546,11 @@ class SqpSolver(NlpSolver):
     def _full_solver(self, name, kind, max_iter):
         o = self.options
         extra = {"max_iter": max_iter}
-        if kind == "exact" and "gn" in self.hessians:  # capped only when a retry exists
+        if kind == "exact" and ("gn" in self.hessians or o.ipopt_rescue):  # capped when a retry exists
             extra = {"max_iter": min(max_iter, o.exact_max_iterations),
                      "qpsol_options": {**self._common["qpsol_options"],
                                        "max_iter": o.exact_qp_max_iterations}}
+
         clock = self._deadline(f"{name}_{kind}")
         return self._bind(self._nlpsol(f"{name}_{kind}", kind, iteration_callback=clock, **extra), clock)
 
@@ -588,7 +598,7 @@ class SqpSolver(NlpSolver):
             res.time_s += spent
             res.iterations += tried
             return res
-        if deadline is not None:
+        if deadline is not None or self.options.zero_inactive_always:
             lam_x0, lam_g0 = self._budget_start(lam_x0, lam_g0)
         return self._sqp_chain(x0, p, lam_x0, lam_g0, deadline)
 
@@ -701,9 +711,14 @@ _BACKENDS = {"ipopt": IpoptSolver, "sqp": SqpSolver, "rti": RtiSolver}
 
 
 def options_from_guidance(guidance, **overrides) -> SolverOptions:
-    """SolverOptions from a GuidanceParams (tolerance, max_iterations); keyword overrides win."""
+    """SolverOptions from a GuidanceParams (tolerance, max_iterations); keyword overrides win. The
+    envelope model's sqp chain goes from a failed exact-Hessian pass to IPOPT at once and always
+    zeroes IPOPT's inactive multipliers (measured on a 65 m step on the truth model: solve p99 / max
+    0.96 / 7.9 s -> 0.13 / 0.19 s, the same flight; docs/envelope.md)."""
+    envelope = getattr(guidance, "model", "point_mass") == "envelope"
+    model = {"gn_retry": False, "zero_inactive_always": True} if envelope else {}
     return SolverOptions(**{"tolerance": guidance.tolerance, "max_iterations": guidance.max_iterations,
-                            **overrides})
+                            **model, **overrides})
 
 
 def make_solver(name: str, nlp: dict, lbx, ubx, lbg, ubg,
