@@ -1,8 +1,12 @@
 """The flyability verdict before takeoff (core/mission/verdict.py) for `mission` and `survey` (and
 `tfnmpc check`, app/check.py): one line per path or leg; a path that is unflyable even with the pitch
-free is refused (exit code 1) unless --fly-unflyable asks for a test flight anyway."""
+free is refused (exit code 1) unless --fly-unflyable asks for a test flight anyway. With --choose-heading
+(`survey`, `check --survey`) the survey's line heading is first chosen among candidates by the verdicts
+of their legs (core/mission/heading.py), with a table of the candidates."""
 
 from __future__ import annotations
+
+import argparse
 
 
 def add_verdict_argument(p) -> None:
@@ -31,3 +35,61 @@ def refused(verdicts, label: str, allow: bool) -> bool:
     if bad:
         print(f"[{label}] --fly-unflyable: flying {', '.join(bad)} although unflyable", flush=True)
     return False
+
+
+def _heading_list(text: str) -> list:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--headings takes degrees separated by commas (e.g. 0,45,90,135), got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"--headings needs at least one heading, got {text!r}")
+    return values
+
+
+def add_heading_arguments(p) -> None:
+    """--choose-heading and --headings (tfnmpc survey and tfnmpc check --survey; docs/survey.md)."""
+    p.add_argument("--choose-heading", action="store_true",
+                   help="choose the line heading by the flyability verdict of every leg: the survey's own "
+                        "heading and +45, +90, +135 deg (core/mission/heading.py)")
+    p.add_argument("--headings", type=_heading_list, default=None, metavar="DEG,DEG,...",
+                   help="candidate line headings for --choose-heading (implies it), e.g. 0,45,90,135")
+
+
+def choose_plan(plan, dem, config, headings, label: str, quiet: bool = False):
+    """The HeadingChoice among the candidates (core/mission/heading.py) with a progress display of the
+    leg verdicts on stderr (a line each off a terminal: each costs seconds); prints the candidates' table."""
+    from ..core.mission.heading import candidate_headings, choose, judge_candidates, leg_judge, plan_candidates
+    from .progress import Progress, console
+
+    candidates = plan_candidates(plan.survey, dem, candidate_headings(plan.survey, headings))
+    total = sum(len(c.plan.legs) for c in candidates if c.plan is not None)
+    with Progress(label, total, "leg verdicts", enabled=not quiet and total > 0, step=1.0 / max(total, 1)) as shown:
+        def on_leg(done, _total, candidate, k, v):
+            note = (f"heading {candidate.heading_deg:g} deg: flyable share {candidate.flyable_share:.0%}"
+                    if candidate.judged else None)
+            shown.update(done, extra=f"heading {candidate.heading_deg:g} deg leg {k + 1}: {v.level}", note=note)
+
+        choice = choose(judge_candidates(candidates, leg_judge(config, dem), on_leg), plan.survey.source)
+    for line in heading_table(choice):
+        console(f"[{label}] {line}")
+    return choice
+
+
+def heading_table(choice) -> list:
+    """Lines of the candidates' table: legs, surveyed length, the shares by verdict, the chosen one."""
+    lines = ["line heading chosen by the flyability verdict (shares of the surveyed length):",
+             "  heading   legs  surveyed km  flyable  flyable|marginal  unflyable  legs F/M/E/U"]
+    for i, c in enumerate(choice.candidates):
+        mark = "*" if i == choice.chosen else " "
+        if c.plan is None:
+            lines.append(f"{mark} {c.heading_deg:6.1f} deg  skipped: {c.skipped}")
+            continue
+        n = c.counts()
+        lines.append(f"{mark} {c.heading_deg:6.1f} deg {len(c.plan.legs):5d} {c.plan.surveyed_length_m / 1000:12.2f} "
+                     f"{c.flyable_share:8.0%} {c.flyable_or_marginal_share:17.0%} {c.unflyable_share:10.0%}  "
+                     f"{n['flyable']}/{n['marginal']}/{n['escape']}/{n['unflyable']}")
+    lines.append(f"chosen: line heading {choice.best.heading_deg:g} deg (*): the highest flyable share, then "
+                 "flyable|marginal, then the lowest unflyable share, then the fewest legs, then the earliest")
+    return lines

@@ -1,6 +1,7 @@
 """`tfnmpc survey`: fly a survey's lawnmower legs through the ROS nodes, then report per leg and in total.
 
   tfnmpc survey [--survey config/survey_field.yaml | AREA.geojson|.kml|.gpkg [--layer L] [--feature F]]
+                [--choose-heading [--headings DEG,...]] [--fly-unflyable]
                 [--plan-only] [--mode accelerated|realtime] [--params-file F]...
                 [--out out/survey] [--bag-dir bags] [--no-record] [--timeout S] [--domain-id D]
                 [--live [--live-port P]] [--quiet]
@@ -9,6 +10,13 @@
 the area is then surveyed with the documented defaults of core/mission/survey.py (`survey_for_area`: lines
 along its long axis, 100 m apart) and h_c, h_min and speed from the params files. --plan-only writes the
 planned legs and turns (survey_plan.{geojson,kml,gpx}) and stops before any node starts.
+
+Every leg's flyability verdict is printed before takeoff and an unflyable leg refuses the survey (exit 1)
+unless --fly-unflyable (app/preflight.py). --choose-heading first chooses the line heading among
+candidates (the survey's own and +45, +90, +135 deg, or --headings) by the share of the surveyed length
+on flyable legs (core/mission/heading.py), prints their table and flies the chosen plan; with
+--plan-only it writes the chosen plan and stops (refusing nothing: `tfnmpc check --survey F
+--choose-heading` exits 1 on an unflyable leg).
 
 The legs come from core/mission/survey.py (`lawnmower`). The processes are those of `tfnmpc mission`
 (app/launcher.py: recorder, terrain_server, guidance, sim), started with the survey's settings:
@@ -57,7 +65,7 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 def parse_args(argv):
     from . import launcher
-    from .preflight import add_verdict_argument
+    from .preflight import add_heading_arguments, add_verdict_argument
 
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
     p.add_argument("--survey", type=Path, default=None,
@@ -77,7 +85,9 @@ def parse_args(argv):
     p.add_argument("--out", type=Path, default=Path("out/survey"), help="report folder (default out/survey)")
     launcher.add_view_arguments(p)
     add_verdict_argument(p)
+    add_heading_arguments(p)
     args = p.parse_args(argv)
+    args.choose_heading = args.choose_heading or args.headings is not None
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
         p.error("--domain-id must be in 0..101")
     args.no_metrics = False  # the driver is the monitor; launcher._run needs it
@@ -151,8 +161,9 @@ def flight_geometry(plan, dem, track=(), datum: str = ""):
                           turns=planned_turns(plan), vertical_datum=datum, name=str(plan.survey.source))
 
 
-def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, str]:
-    """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason)."""
+def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=None) -> tuple[dict, str]:
+    """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason).
+    `heading_choice` (core/mission/heading.HeadingChoice, --choose-heading) adds its candidates."""
     from ..core.guidance.ocp import reference_altitude
     from ..core.mission.survey_metrics import (
         leg_metrics,
@@ -201,7 +212,9 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem) -> tuple[dict, 
     why = survey_failure(totals, legs, turns, config.guidance.min_clearance_m)
     report = {"survey": s.source, "legs_planned": len(plan.legs), "clearance_m": h_c,
               "min_clearance_m": config.guidance.min_clearance_m, "totals": totals, "legs": legs, "turns": turns,
-              "passed": not why, "failure": why}
+              "passed": not why, "failure": why, "line_heading_deg": s.line_heading_deg}
+    if heading_choice is not None:
+        report["heading_choice"] = heading_choice.as_dict()
     (out_dir / "survey_report.json").write_text(json.dumps(report, indent=2, default=float))
     (out_dir / "survey_report.md").write_text(report_markdown(report))
     with open(out_dir / "survey_ticks.csv", "w", newline="") as fh:
@@ -238,12 +251,33 @@ def report_markdown(report: dict) -> str:
         for tr in report["turns"]:
             lines.append(f"| {tr['after_leg'] + 1} | {tr['gap_m']:.0f} | {tr['duration_s']:.1f} | {tr['altitude_m']:.1f} | "
                          f"{tr['max_dem_m']:.1f} | {tr['clearance_m']:.1f} |")
+    if "heading_choice" in report:
+        lines += ["", heading_markdown(report["heading_choice"])]
     return "\n".join(lines) + "\n"
+
+
+def heading_markdown(choice: dict) -> str:
+    """The candidates of --choose-heading as a table (shares of the surveyed length)."""
+    lines = [f"Line heading {choice['chosen_heading_deg']:g} deg chosen by the flyability verdict "
+             f"({choice['rule']}):", "",
+             "| heading deg | legs | surveyed m | flyable | flyable or marginal | unflyable | chosen |",
+             "|---|---|---|---|---|---|---|"]
+    for c in choice["candidates"]:
+        if c["skipped"]:
+            lines.append(f"| {c['heading_deg']:g} | skipped: {c['skipped']} | | | | | |")
+            continue
+        lines.append(f"| {c['heading_deg']:g} | {c['legs']} | {c['surveyed_length_m']:.0f} | {c['flyable_share']:.0%} | "
+                     f"{c['flyable_or_marginal_share']:.0%} | {c['unflyable_share']:.0%} | {'yes' if c['chosen'] else ''} |")
+    return "\n".join(lines)
+
+
+def _named(verdicts) -> list:
+    return [(f"leg {i + 1}", v) for i, v in enumerate(verdicts)]
 
 
 def main(argv=None) -> int:
     from . import launcher
-    from .preflight import path_verdicts, refused
+    from .preflight import choose_plan, path_verdicts, refused
     from ..core.terrain.dem import DemError
     from ..core.mission.area_file import GisError
     from ..core.mission.gis_export import write_flight_files
@@ -259,17 +293,26 @@ def main(argv=None) -> int:
         config = load_config(files)
         dem, _datum = load_terrain_dem(config.terrain, config.base_dir)  # in the vehicle's vertical datum
         plan = load_plan(survey_path, dem, config, args.layer, args.feature)
+        choice = None
+        if args.choose_heading:  # before the plan is written: the chosen heading's plan is the plan
+            choice = choose_plan(plan, dem, survey_config(plan, config), args.headings, "survey", args.quiet)
+            plan = choice.best.plan
         written = write_flight_files(args.out, "survey_plan", flight_geometry(plan, dem, (), dem.vertical_datum), dem)
         print(f"[survey] {len(plan.legs)} legs planned over {survey_path} (line heading "
               f"{plan.survey.line_heading_deg:.1f} deg, spacing {plan.survey.line_spacing_m:g} m); plan in "
               f"{', '.join(str(w) for w in written)}", flush=True)
         if args.plan_only:
+            for name, v in _named(choice.best.verdicts if choice else ()):
+                print(f"[survey] verdict: {v.line(name)}", flush=True)
             return 0
         common, per_node = survey_parameters(plan, config)
         config = survey_config(plan, config)
-        tp = config.terrain
-        fits = [fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m) for leg in plan.legs]
-        verdicts = path_verdicts(config, fits, [f"leg {i + 1}" for i in range(len(fits))])
+        if choice is not None:  # judged already, on the same fits
+            fits, verdicts = list(choice.best.fits), _named(choice.best.verdicts)
+        else:
+            tp = config.terrain
+            fits = [fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m) for leg in plan.legs]
+            verdicts = path_verdicts(config, fits, [f"leg {i + 1}" for i in range(len(fits))])
     except (ConfigError, DemError, SurveyError, TerrainError, GisError) as exc:
         print(f"tfnmpc survey: error: {exc}", file=sys.stderr)
         return 2
@@ -286,7 +329,7 @@ def main(argv=None) -> int:
         from .survey_driver import leg_tracks
 
         tracks = leg_tracks(node.collector, node.leg_starts, len(plan.legs), node.modes)
-        report, why = write_report(args.out, plan, fits, tracks, config, dem)
+        report, why = write_report(args.out, plan, fits, tracks, config, dem, choice)
         print((Path(args.out) / "survey_report.md").read_text() if report else "", flush=True)
         if why:
             print(f"[survey] FAILED: {why}", flush=True)
