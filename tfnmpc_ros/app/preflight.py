@@ -59,13 +59,14 @@ def add_heading_arguments(p) -> None:
 
 def choose_plan(plan, dem, config, headings, label: str, quiet: bool = False):
     """The HeadingChoice among the candidates (core/mission/heading.py) with a progress display of the
-    leg verdicts on stderr (a line each off a terminal: each costs seconds); prints the candidates' table."""
+    leg verdicts on stderr (off a terminal a line every 10 % and one per candidate judged); prints the
+    candidates' table."""
     from ..core.mission.heading import candidate_headings, choose, judge_candidates, leg_judge, plan_candidates
     from .progress import Progress, console
 
     candidates = plan_candidates(plan.survey, dem, candidate_headings(plan.survey, headings))
     total = sum(len(c.plan.legs) for c in candidates if c.plan is not None)
-    with Progress(label, total, "leg verdicts", enabled=not quiet and total > 0, step=1.0 / max(total, 1)) as shown:
+    with Progress(label, total, "leg verdicts", enabled=not quiet and total > 0) as shown:
         def on_leg(done, _total, candidate, k, v):
             note = (f"heading {candidate.heading_deg:g} deg: flyable share {candidate.flyable_share:.0%}"
                     if candidate.judged else None)
@@ -90,6 +91,6 @@ def heading_table(choice) -> list:
         lines.append(f"{mark} {c.heading_deg:6.1f} deg {len(c.plan.legs):5d} {c.plan.surveyed_length_m / 1000:12.2f} "
                      f"{c.flyable_share:8.0%} {c.flyable_or_marginal_share:17.0%} {c.unflyable_share:10.0%}  "
                      f"{n['flyable']}/{n['marginal']}/{n['escape']}/{n['unflyable']}")
-    lines.append(f"chosen: line heading {choice.best.heading_deg:g} deg (*): the highest flyable share, then "
-                 "flyable|marginal, then the lowest unflyable share, then the fewest legs, then the earliest")
+    lines.append(f"chosen (*): line heading {choice.best.heading_deg:g} deg (the highest flyable share; on a tie "
+                 "flyable|marginal, the least unflyable, the fewest legs, the first listed)")
     return lines
