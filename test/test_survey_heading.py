@@ -186,3 +186,16 @@ def test_the_survey_report_records_the_candidates_and_their_shares():
     assert "Line heading 0 deg chosen by the flyability verdict" in md
     assert "| 90 | 2 | 800 | 50% | 50% | 0% |  |" in md and "| 0 | 2 | 800 | 100% | 100% | 0% | yes |" in md
     assert "| 45 | skipped: leg 0 (with lead_in_m = 100.0) leaves the DEM" in md
+
+
+def test_heading_options_are_checked(capsys):
+    from tfnmpc_ros.app import check, survey_mission
+
+    with pytest.raises(SystemExit) as exc:
+        check.main(["--choose-heading"])
+    assert exc.value.code == 2 and "give --survey" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        survey_mission.parse_args(["--headings", "0,east"])
+    assert exc.value.code == 2 and "degrees separated by commas" in capsys.readouterr().err
+    args = survey_mission.parse_args(["--headings", "0, 90"])
+    assert args.choose_heading and args.headings == [0.0, 90.0]
