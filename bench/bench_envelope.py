@@ -57,7 +57,8 @@ def run_path(task) -> dict:
     fit = fit_from_params(cfg.terrain, cfg.base_dir)
     floor = floor_for_fit(fit, cfg.terrain)
     env = load_config([ROOT / f for f in TRUTH + files + ["config/envelope.yaml"]])  # as a user flies it
-    env = env.replace(terrain=cfg.terrain)
+    # the attitude held: no escape (bench_escape.py flies that)
+    env = env.replace(terrain=cfg.terrain, guidance=dataclasses.replace(env.guidance, escape=False))
     out = {"name": name}
     out["point_mass"] = _metrics(run_closed_loop(cfg, fit.model, floor=floor), fit, cfg)
     out["held"] = _metrics(run_closed_loop(env, fit.model, floor=floor), fit, env)

@@ -67,7 +67,8 @@ def run_path(task) -> dict:
     fit = fit_from_params(cfg.terrain, cfg.base_dir)
     floor = floor_for_fit(fit, cfg.terrain)
     out = {"name": name, "h_min": cfg.guidance.min_clearance_m}
-    for key, change in (("held", {}), ("band5", {"pitch_band_rad": BAND_RAD}), ("escape", {"escape": True})):
+    for key, change in (("held", {"escape": False}), ("band5", {"pitch_band_rad": BAND_RAD, "escape": False}),
+                        ("escape", {"escape": True})):
         c = cfg.replace(guidance=dataclasses.replace(cfg.guidance, solver=solver, **change))
         m = metrics_for_run(run_closed_loop(c, fit.model, model=make_model(c), floor=floor), fit, c)
         out[key] = {k: m.get(k) for k in KEYS}

@@ -8,3 +8,4 @@
     guidance:
       model: envelope
       plan_tube_m: 5.0   # follow the path plan where the terrain turns harder than the preview sees
+      escape: true       # leave the held attitude (up to escape_pitch_rad) only when the band cannot keep h_min
