@@ -3,12 +3,13 @@ random paths over the bundled DEM, all on the truth model, written into docs/env
 
   python bench/bench_envelope.py [--paths 12] [--seed 7] [--length 800] [--jobs 2] [--markdown docs/envelope.md]
 
-Per path: the point-mass guidance (the default design) and the envelope guidance with the attitude held,
-both flown on the truth model; the whole-path optimum on the envelope model with the attitude held and
-with a 5 deg pitch band; the flyability verdict (core/mission/verdict.py). The campaign summary counts
-the verdicts, how often the verdict agrees with the held-attitude closed loop (flyable or marginal <=>
-the closed loop keeps h_min - 0.5 m), the flyable runs below h_min - 0.5 m, and the median ratio of the
-closed loop's RMS |h - h_r| to the optimum's on the flyable paths.
+Per path: the point-mass guidance (the default design) and the envelope guidance with the attitude
+held, with a 5° pitch band and with the escape, all flown on the truth model; the whole-path optimum
+on the envelope model with the attitude held, with the 5° band and with the pitch free within the
+escape band; the flyability verdict (core/mission/verdict.py). The campaign summary counts the
+verdicts, how often the verdict agrees with the held-attitude closed loop (flyable or marginal <=> the
+closed loop keeps h_min - 0.5 m), the flyable runs below h_min - 0.5 m, the median ratio of the closed
+loop's RMS |h - h_r| to the optimum's on the flyable paths, and the same for the 5° band and the escape.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from doc_table import write_markdown  # noqa: E402
 NAMED = {"default": [], "ridge": ["config/ridge_path.yaml"], "reversed ridge": ["config/ridge_reversed_path.yaml"]}
 TRUTH = ["config/truth_model.yaml"]
 BAND_RAD = math.radians(5.0)
+MARGIN_M = 2.0     # guidance.verdict_margin_m's default: flyable = the optimum keeps h_min + this
+V_MAX_MPS = 30.0   # vehicle.max_speed_mps's default
 
 
 def _metrics(log, fit, cfg) -> dict:
@@ -37,7 +40,7 @@ def _metrics(log, fit, cfg) -> dict:
 
     m = metrics_for_run(log, fit, cfg)
     keys = ("altitude_error_rms_m", "altitude_error_max_m", "within_2m_share", "min_clearance_m", "speed_max_mps",
-            "solve_time_p99_ms", "solve_time_max_ms", "solver_failures")
+            "solve_time_p99_ms", "solve_time_max_ms", "solver_failures", "ticks_escape", "pitch_offset_max_deg")
     return {k: m.get(k) for k in keys}
 
 
@@ -62,7 +65,11 @@ def run_path(task) -> dict:
     out = {"name": name}
     out["point_mass"] = _metrics(run_closed_loop(cfg, fit.model, floor=floor), fit, cfg)
     out["held"] = _metrics(run_closed_loop(env, fit.model, floor=floor), fit, env)
-    for key, c in (("optimum", envelope_config(cfg)), ("band5", envelope_config(cfg, BAND_RAD))):
+    for key, change in (("band5_cl", {"pitch_band_rad": BAND_RAD}), ("escape_cl", {"escape": True})):
+        c = env.replace(guidance=dataclasses.replace(env.guidance, **change))
+        out[key] = _metrics(run_closed_loop(c, fit.model, floor=floor), fit, c)
+    for key, c in (("optimum", envelope_config(cfg)), ("band5", envelope_config(cfg, BAND_RAD)),
+                   ("free", envelope_config(cfg, cfg.guidance.escape_pitch_rad))):
         log, _ = whole_path_optimum(c, fit.model, floor)
         out[key] = _metrics(log, fit, c) if bool(log.success.all()) and log.reached_end else None
     v = verdict(cfg, fit, floor)
@@ -107,6 +114,17 @@ def campaign_summary(rows) -> str:
     held_ok = sum(r["optimum"] is not None and r["optimum"]["min_clearance_m"] >= r["h_min"] for r in rows)
     p99 = max(r["held"]["solve_time_p99_ms"] for r in rows)
     fails = sum(r["held"]["solver_failures"] for r in flyable)
+    band = [r for r in rows if r["band5"] is not None and r["band5"]["min_clearance_m"] >= r["h_min"] + MARGIN_M]
+    band_below = sum(r["band5_cl"]["min_clearance_m"] < r["h_min"] - 0.5 for r in band)
+    band_rms = [r["band5_cl"]["altitude_error_rms_m"] / r["band5"]["altitude_error_rms_m"] for r in band
+                if r["band5"]["altitude_error_rms_m"] > 0]
+    band_share = [r["band5_cl"]["within_2m_share"] / r["band5"]["within_2m_share"] for r in band
+                  if r["band5"]["within_2m_share"] > 0]
+    free = [r for r in rows if r["free"] is not None and r["free"]["min_clearance_m"] >= r["h_min"]]
+    esc_below = sum(r["escape_cl"]["min_clearance_m"] < 0.0 for r in free)
+    esc_hmin = sum(r["escape_cl"]["min_clearance_m"] < r["h_min"] - 0.5 for r in free)
+    v_max = max(r["escape_cl"]["speed_max_mps"] for r in rows)
+    median = lambda v: f"{np.median(v):.2f} ({len(v)} paths)" if v else "no path"  # noqa: E731
     return "\n".join([
         "| campaign | value |", "|---|---|",
         f"| paths | {len(rows)} |",
@@ -118,6 +136,16 @@ def campaign_summary(rows) -> str:
         f"| failed solves on flyable paths (closed loop) | {fails} |",
         f"| largest solve p99, held-attitude closed loop | {p99:.1f} ms |",
         f"| paths whose optimum keeps h_min: attitude held / 5° band | {held_ok} / {band_ok} |",
+        f"| 5° band: paths whose optimum keeps h_min + {MARGIN_M:.0f} m (flyable with the band) | {len(band)} |",
+        f"| 5° band: of those, closed loops below h_min - 0.5 m | {band_below} |",
+        f"| 5° band: median RMS closed loop / optimum; median ±2 m share closed loop / optimum | "
+        f"{median(band_rms)}; {median(band_share)} |",
+        f"| escape: paths whose free-pitch optimum keeps h_min | {len(free)} |",
+        f"| escape: of those, closed loops below the terrain / below h_min - 0.5 m | {esc_below} / {esc_hmin} |",
+        f"| escape: largest V_T of every closed loop (V_max {V_MAX_MPS:.0f} m/s, soft) | {v_max:.2f} m/s |",
+        f"| escape: closed loops with escape ticks; largest pitch offset | "
+        f"{sum(r['escape_cl']['ticks_escape'] > 0 for r in rows)}; "
+        f"{max(r['escape_cl']['pitch_offset_max_deg'] for r in rows):.1f}° |",
     ])
 
 

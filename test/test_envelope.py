@@ -46,7 +46,8 @@ def test_steady_window_equals_the_truth_models_equilibrium(cfg, V):
     """Steady flight (u = 0) at V with the attitude held: the gamma window of the envelope model's own
     force map equals the one of the truth model's equilibrium (its derivative at rest, solved for the
     thrusts and the elevator independently) to 0.05 deg."""
-    model = EnvelopeInputs(cfg.vehicle, cfg.guidance, cfg.aero, cfg.truth.pitch_offset_rad)
+    held = dataclasses.replace(cfg.guidance, escape=False)  # the inputs [T_R, T_F] alone
+    model = EnvelopeInputs(cfg.vehicle, held, cfg.aero, cfg.truth.pitch_offset_rad)
 
     def envelope_margin(gamma):
         x = np.array([0.0, 0.0, V, gamma])

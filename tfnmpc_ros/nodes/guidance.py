@@ -416,9 +416,11 @@ class Guidance(Node):
             return
         result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget), s.inputs)
         d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.escaping)
-        if (change := s.after(d, result.sol, stamp * 1e-9)) is not None:
-            log = self.get_logger().error if change.entered else self.get_logger().info
-            log(("ESCAPE: " if change.entered else "back to the pitch band: ") + change.why)
+        change = s.after(d, result.sol, stamp * 1e-9)
+        if change is not None and change.entered:  # rclpy: one severity per call site
+            self.get_logger().error("ESCAPE: " + change.why)
+        elif change is not None:
+            self.get_logger().info("back to the pitch band: " + change.why)
         if d.budget_cut and not warm:  # a cold start that does not fit the budget goes on in the background
             s.reset()
             s.cold_start(loop.state, self.solve_fn)
