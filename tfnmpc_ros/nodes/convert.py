@@ -23,6 +23,8 @@ STATE_SUB_QOS, which matches reliable and best-effort publishers alike):
       x0, y0, h_0, E_0, N_0 .., datum]: model, floor, map origin, the path in the map frame and the
       vertical datum of the heights (encode_terrain_model)
   /tfnmpc/floor_path      nav_msgs/Path               transient_local 1   h_floor (z) every ds along the path
+  /tfnmpc/flyability      diagnostic_msgs/DiagnosticStatus  transient_local 1: the flyability verdict
+      (core/mission/verdict.py) of the terrain model published; STALE while it is being computed
   /tfnmpc/set_path        nav_msgs/Path               volatile depth 10   new waypoints (DEM coordinates)
   /tfnmpc/truth_state     sensor_msgs/JointState      volatile depth 10   sim, truth model only: stamp =
       that of the /tfnmpc/state it goes with; name[] = theta, q, delta_e, T_R, T_F, alpha, wind_x,
@@ -63,6 +65,7 @@ PREDICTED_PATH_TOPIC = "/tfnmpc/predicted_path"
 REFERENCE_PATH_TOPIC = "/tfnmpc/reference_path"
 TERRAIN_MODEL_TOPIC = "/tfnmpc/terrain_model"
 FLOOR_PATH_TOPIC = "/tfnmpc/floor_path"
+FLYABILITY_TOPIC = "/tfnmpc/flyability"
 SET_PATH_TOPIC = "/tfnmpc/set_path"
 TRUTH_STATE_TOPIC = "/tfnmpc/truth_state"
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -354,7 +357,7 @@ def decode_terrain_leg(msg: Float64MultiArray):
 
 
 # --- diagnostics ------------------------------------------------------------------------------
-OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+OK, WARN, ERROR, STALE = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE
 
 
 def _fmt(value) -> str:
@@ -363,13 +366,18 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def diagnostic(name: str, level, message: str, values: dict, stamp_ns: int) -> DiagnosticArray:
-    """A DiagnosticArray with one status named `name` (e.g. tfnmpc/guidance)."""
+def diagnostic_status(name: str, level, message: str, values: dict) -> DiagnosticStatus:
+    """One status named `name`, its values as strings (floats in full precision)."""
     status = DiagnosticStatus(level=level, name=name, message=message, hardware_id="tfnmpc")
     status.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in values.items()]
+    return status
+
+
+def diagnostic(name: str, level, message: str, values: dict, stamp_ns: int) -> DiagnosticArray:
+    """A DiagnosticArray with one status named `name` (e.g. tfnmpc/guidance)."""
     arr = DiagnosticArray()
     arr.header.stamp = ns_to_time(stamp_ns)
-    arr.status = [status]
+    arr.status = [diagnostic_status(name, level, message, values)]
     return arr
 
 
