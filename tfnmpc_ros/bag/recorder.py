@@ -66,6 +66,7 @@ DEFAULT_TOPICS: dict[str, str] = {
     cv.REFERENCE_PATH_TOPIC: "nav_msgs/msg/Path",
     cv.FLOOR_PATH_TOPIC: "nav_msgs/msg/Path",
     cv.TERRAIN_MODEL_TOPIC: "std_msgs/msg/Float64MultiArray",
+    cv.FLYABILITY_TOPIC: "diagnostic_msgs/msg/DiagnosticStatus",
     cv.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
     cv.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
     cv.TRUTH_STATE_TOPIC: "sensor_msgs/msg/JointState",
