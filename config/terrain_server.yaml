@@ -5,3 +5,4 @@ terrain_server:
   ros__parameters:
     node:
       diagnostics_period_s: 1.0
+      verdict: true   # the flyability verdict of each model on /tfnmpc/flyability (docs/envelope.md)
