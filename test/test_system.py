@@ -97,6 +97,16 @@ def test_launcher_runs_mission_end_to_end(tmp_path):
     assert len(bags) == 1, out[-4000:]
     assert "wrote " in out and "/tfnmpc/command: " in out  # the recorder's per-topic summary
     assert load_run(bags[0]).reached_end
+    # the terrain_server's flyability verdict is recorded, for the model flown: flyable, after pending
+    # (the pending status only if the recorder subscribed before the verdict replaced it: latched, depth 1)
+    from tfnmpc_ros.bag.report import read_messages
+    from tfnmpc_ros.nodes import convert as cv
+
+    verdicts = [s for _t, s in read_messages(bags[0], [cv.FLYABILITY_TOPIC])[cv.FLYABILITY_TOPIC]]
+    states = [cv.diagnostic_values(s)["verdict"] for s in verdicts]
+    assert states[-1] == "flyable" and set(states[:-1]) <= {"pending"}, verdicts
+    assert verdicts[-1].level == cv.OK and "path: FLYABLE" in verdicts[-1].message
+    assert float(cv.diagnostic_values(verdicts[-1])["length_m"]) == pytest.approx(300.0, abs=1.0)
     result = replay_check(bags[0], params_files=[ROOT / "config" / "vehicle.yaml"])
     assert result.complete and result.num_commands >= steps
     assert result.max_abs_diff_n <= replay_tolerance_n()  # solver tolerance x 1e4, replay_check.py
