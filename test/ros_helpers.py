@@ -21,6 +21,11 @@ os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="tfnmpc_roslog_"))
 DOMAIN_ID = 10 + os.getpid() % 40
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
 
+# terrain_server parameters for tests that do not look at the flyability verdict: it costs seconds of
+# CPU per new path shape, and in one process with a guidance it shares the whole-path solver's locks
+# (core/guidance/optimum.py) with the guidance's own path plan.
+NO_VERDICT = {"node.verdict": False}
+
 
 @contextmanager
 def ros_context(domain_id: int = DOMAIN_ID):

@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import add, ros_context, spin_until
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.core.params import SECTIONS
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.common import parameter_specs
@@ -95,7 +95,7 @@ def test_guidance_in_flight_sets_are_validated_and_applied():
 
 def test_terrain_server_h_c_in_flight_republishes_the_model():
     with ros_context() as (ctx, ex, nodes):
-        add(ex, nodes, TerrainServer(context=ctx))
+        add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         node = add(ex, nodes, Node("h_c_watch", context=ctx))
         models = []
         node.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC,

@@ -7,7 +7,7 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import add, ros_context, spin_until, wait_for_subscribers
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until, wait_for_subscribers
 from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.params import TerrainParams
 from tfnmpc_ros.core.terrain.profile import fit_from_params, fit_terrain
@@ -21,7 +21,7 @@ def test_latched_model_refit_and_bad_path():
     params = TerrainParams()
     core = fit_from_params(params)
     with ros_context() as (ctx, ex, nodes):
-        server = add(ex, nodes, TerrainServer(context=ctx))
+        server = add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         spin_until(ex, lambda: False, 0.3)  # published well before anyone subscribes
         client = add(ex, nodes, Node("late_client", context=ctx))
         models, profiles, diags = [], [], []
@@ -77,7 +77,7 @@ def test_datum_in_the_model_message_and_diagnostics(tmp_path):
     params = TerrainParams(altitude_datum="ellipsoid")
     core = fit_from_params(params)
     with ros_context() as (ctx, ex, nodes):
-        add(ex, nodes, TerrainServer(context=ctx, parameters={"terrain.altitude_datum": "ellipsoid"}))
+        add(ex, nodes, TerrainServer(context=ctx, parameters={"terrain.altitude_datum": "ellipsoid", **NO_VERDICT}))
         client = add(ex, nodes, Node("datum_client", context=ctx))
         models, diags = [], []
         client.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, models.append, cv.LATCHED_QOS)
@@ -105,7 +105,7 @@ def test_undeclared_datum_warns_and_require_datum_refuses_to_start(tmp_path):
     from tfnmpc_ros.core.params import ConfigError
 
     dem_file = str(write_dem(tmp_path / "plain.tif", "EPSG:4326"))
-    base = {"terrain.dem_file": dem_file, "terrain.waypoints": list(PATH)}
+    base = {"terrain.dem_file": dem_file, "terrain.waypoints": list(PATH), **NO_VERDICT}
     with ros_context() as (ctx, ex, nodes):
         add(ex, nodes, TerrainServer(context=ctx, parameters=base))
         client = add(ex, nodes, Node("warn_client", context=ctx))

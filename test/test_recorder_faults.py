@@ -18,7 +18,7 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import add, isolate_ros, ros_context, spin_until, wait_for
+from ros_helpers import NO_VERDICT, add, isolate_ros, ros_context, spin_until, wait_for
 from test_bag_signals import make, read_seqs, start_recorder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ def test_full_disk_in_flight_stops_recording_and_the_others_keep_flying(tmp_path
     st = {"use_sim_time": True}
     with ros_context() as (ctx, ex, nodes):
         recorder = add(ex, nodes, Recorder(context=ctx, output=str(bag)))
-        add(ex, nodes, TerrainServer(context=ctx, parameters=common))
+        add(ex, nodes, TerrainServer(context=ctx, parameters={**common, **NO_VERDICT}))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters={**common, **st}))
         sim = add(ex, nodes, Sim(context=ctx, parameters={**common, **st, "node.mode": "accelerated",
                                                          "node.start_subscribers": 2}))

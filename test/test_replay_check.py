@@ -130,7 +130,7 @@ def fly_nodes(tmp_path, name: str, on_guidance=None, on_clock=None):
 
     from rosgraph_msgs.msg import Clock
 
-    from ros_helpers import add, ros_context
+    from ros_helpers import NO_VERDICT, add, ros_context
     from tfnmpc_ros.bag.recorder import Recorder, drain
     from tfnmpc_ros.nodes import convert as cv
     from tfnmpc_ros.nodes.guidance import Guidance
@@ -144,7 +144,7 @@ def fly_nodes(tmp_path, name: str, on_guidance=None, on_clock=None):
     with ros_context() as (ctx, ex, nodes):
         recorder = add(ex, nodes, Recorder(context=ctx, output=str(bag)))
         common = {"terrain.waypoints": WAYPOINTS}
-        add(ex, nodes, TerrainServer(context=ctx, parameters=common))
+        add(ex, nodes, TerrainServer(context=ctx, parameters={**common, **NO_VERDICT}))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters={**common, "use_sim_time": True}))
         if on_guidance is not None:
             on_guidance(guidance)

@@ -4,7 +4,7 @@ within 1 s of sim time; a terrain server restart with a new path switches the mo
 import numpy as np
 import pytest
 
-from ros_helpers import add, ros_context, spin_until
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim
@@ -27,7 +27,7 @@ def sim_s(sim):
 
 def test_guidance_restart_recovers_within_1s_of_sim_time():
     with ros_context() as (ctx, ex, nodes):
-        add(ex, nodes, TerrainServer(context=ctx))
+        add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         g1 = add(ex, nodes, Guidance(context=ctx, parameters=ST))
         sim = add(ex, nodes, Sim(context=ctx, parameters=SIM))
         assert spin_until(ex, lambda: sim.started and sim_s(sim) >= 2.0, 60)
@@ -45,7 +45,7 @@ def test_guidance_restart_recovers_within_1s_of_sim_time():
 
 def test_sim_restart_recovers_within_1s_of_sim_time():
     with ros_context() as (ctx, ex, nodes):
-        add(ex, nodes, TerrainServer(context=ctx))
+        add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         g = add(ex, nodes, Guidance(context=ctx, parameters=ST))
         s1 = add(ex, nodes, Sim(context=ctx, parameters=SIM))
         assert spin_until(ex, lambda: s1.started and sim_s(s1) >= 3.0, 60)
@@ -64,7 +64,7 @@ def test_terrain_server_restart_with_new_model_switches_atomically():
     wp = Config().terrain.waypoint_array()
     other = [float(v) for v in np.concatenate([wp[0], wp[0] + 0.5 * (wp[1] - wp[0])])]  # half the path
     with ros_context() as (ctx, ex, nodes):
-        server = add(ex, nodes, TerrainServer(context=ctx))
+        server = add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         g = add(ex, nodes, Guidance(context=ctx, parameters=ST))
         used = []
         real = g.solve_fn
@@ -73,7 +73,7 @@ def test_terrain_server_restart_with_new_model_switches_atomically():
         assert spin_until(ex, lambda: sim.started and sim_s(sim) >= 2.0, 60)
         L_old = server.fit.model.length_m
         remove(ex, nodes, server)
-        server2 = add(ex, nodes, TerrainServer(context=ctx, parameters={"terrain.waypoints": other}))
+        server2 = add(ex, nodes, TerrainServer(context=ctx, parameters={"terrain.waypoints": other, **NO_VERDICT}))
         L_new = server2.fit.model.length_m
         assert spin_until(ex, lambda: used and used[-1] == L_new and sim_s(sim) >= 6.0, 60)
         k = used.index(L_new)

@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
-from ros_helpers import add, ros_context, spin_until
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.bag.reader import bag_info, read_bag
 from tfnmpc_ros.bag.recorder import Recorder, drain
 from tfnmpc_ros.bag.report import load_run
@@ -91,7 +91,7 @@ def soak(tmp_path, sim_s: float, seed: int, waypoints=None):
     st = {"use_sim_time": True}
     with ros_context() as (ctx, ex, nodes):
         recorder = add(ex, nodes, Recorder(context=ctx, output=str(bag)))
-        server = add(ex, nodes, TerrainServer(context=ctx, parameters=common))
+        server = add(ex, nodes, TerrainServer(context=ctx, parameters={**common, **NO_VERDICT}))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters={**common, **st,
                                                                     "node.history_length": 100_000}))
         # its own generator: the faults do not depend on how the callbacks interleave

@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.mission.leg import leg_in_map, map_origin, rotate
@@ -108,7 +108,7 @@ def test_sim_flies_two_legs_on_map_odometry_through_the_adapter(mode):
     /tfnmpc/set_path when the sim reports leg 0 done; the turn climbs to the entry height."""
     common = {"use_sim_time": mode == "accelerated", "terrain.waypoints": [v for p in LEG0 for v in p]}
     with ros_context() as (ctx, ex, nodes):
-        server = add(ex, nodes, TerrainServer(context=ctx, parameters=common))
+        server = add(ex, nodes, TerrainServer(context=ctx, parameters={**common, **NO_VERDICT}))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters=dict(common, **{"node.state_input": "map"})))
         sim = add(ex, nodes, Sim(context=ctx, parameters=dict(common, **{
             "node.mode": mode, "node.map_odometry": True, "node.legs": 2, "node.start_subscribers": 1})))

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_helpers import DOMAIN_ID, add, ros_context, spin_until
+from ros_helpers import DOMAIN_ID, NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.bag.replay_check import replay_tolerance_n
 from tfnmpc_ros.core.mission.metrics import metrics_for_run
 from tfnmpc_ros.core.params import Config
@@ -31,7 +31,7 @@ def fly_in_process():
     """One accelerated mission, all nodes in one executor. Returns (guidance, sim, metrics)."""
     sim_time = {"use_sim_time": True}
     with ros_context() as (ctx, ex, nodes):
-        server = add(ex, nodes, TerrainServer(context=ctx))
+        server = add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters=sim_time))
         monitor = add(ex, nodes, RunMonitor(context=ctx))
         sim = add(ex, nodes, Sim(context=ctx, parameters={**sim_time, "node.mode": "accelerated",

@@ -7,7 +7,7 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from ros_helpers import add, ros_context, spin_until
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.bag.reader import read_bag
 from tfnmpc_ros.bag.recorder import Recorder
 from tfnmpc_ros.core.vehicle.longitudinal import EXTRA_NAMES, LongitudinalModel
@@ -25,7 +25,7 @@ def test_truth_model_mission_records_extra_states(tmp_path):
     sim_time = {"use_sim_time": True}
     with ros_context() as (ctx, ex, nodes):
         recorder = add(ex, nodes, Recorder(context=ctx, output=str(bag)))
-        add(ex, nodes, TerrainServer(context=ctx))
+        add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         add(ex, nodes, Guidance(context=ctx, parameters=sim_time))
         sim = add(ex, nodes, Sim(context=ctx, parameters={
             **sim_time, "node.mode": "accelerated", "node.start_subscribers": 2,
