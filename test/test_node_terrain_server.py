@@ -191,9 +191,11 @@ def test_flyability_verdict_follows_the_model_after_it_and_updates_on_a_new_path
         assert v["min_clearance_escape_m"] == "nan" and int(v["fits"]) == 1 and float(v["time_s"]) > 0
         assert any(s.level == cv.STALE and cv.diagnostic_values(s)["verdict"] == "pending"
                    for kind, s in events[:i] if kind == "flyability")
-        assert spin_until(ex, lambda: any(cv.diagnostic_values(s).get("verdict") == "flyable"
-                                          for s in _terrain_diag(diags)), 5)
-        d = cv.diagnostic_values([s for s in _terrain_diag(diags) if cv.diagnostic_values(s)["verdict"] == "flyable"][-1])
+        def flyable_diag():
+            return [cv.diagnostic_values(s) for s in _terrain_diag(diags)
+                    if cv.diagnostic_values(s)["verdict"] == "flyable"]
+        assert spin_until(ex, flyable_diag, 5)
+        d = flyable_diag()[-1]
         assert float(d["verdict_min_clearance_m"]) == pytest.approx(core.min_clearance_m, abs=1e-6)
 
         # A new path (the first half of the default one): its model first, then pending, then its verdict.
