@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_helpers import DOMAIN_ID, add, ros_context, spin_until
+from ros_helpers import DOMAIN_ID, NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.bag.replay_check import replay_tolerance_n
 from tfnmpc_ros.core.mission.metrics import metrics_for_run
 from tfnmpc_ros.core.params import Config
@@ -31,7 +31,7 @@ def fly_in_process():
     """One accelerated mission, all nodes in one executor. Returns (guidance, sim, metrics)."""
     sim_time = {"use_sim_time": True}
     with ros_context() as (ctx, ex, nodes):
-        server = add(ex, nodes, TerrainServer(context=ctx))
+        server = add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters=sim_time))
         monitor = add(ex, nodes, RunMonitor(context=ctx))
         sim = add(ex, nodes, Sim(context=ctx, parameters={**sim_time, "node.mode": "accelerated",
@@ -97,6 +97,16 @@ def test_launcher_runs_mission_end_to_end(tmp_path):
     assert len(bags) == 1, out[-4000:]
     assert "wrote " in out and "/tfnmpc/command: " in out  # the recorder's per-topic summary
     assert load_run(bags[0]).reached_end
+    # the terrain_server's flyability verdict is recorded, for the model flown: flyable, after pending
+    # (the pending status only if the recorder subscribed before the verdict replaced it: latched, depth 1)
+    from tfnmpc_ros.bag.report import read_messages
+    from tfnmpc_ros.nodes import convert as cv
+
+    verdicts = [s for _t, s in read_messages(bags[0], [cv.FLYABILITY_TOPIC])[cv.FLYABILITY_TOPIC]]
+    states = [cv.diagnostic_values(s)["verdict"] for s in verdicts]
+    assert states[-1] == "flyable" and set(states[:-1]) <= {"pending"}, verdicts
+    assert verdicts[-1].level == cv.OK and "path: FLYABLE" in verdicts[-1].message
+    assert float(cv.diagnostic_values(verdicts[-1])["length_m"]) == pytest.approx(300.0, abs=1.0)
     result = replay_check(bags[0], params_files=[ROOT / "config" / "vehicle.yaml"])
     assert result.complete and result.num_commands >= steps
     assert result.max_abs_diff_n <= replay_tolerance_n()  # solver tolerance x 1e4, replay_check.py
