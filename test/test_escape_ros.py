@@ -11,7 +11,7 @@ from geometry_msgs.msg import QuaternionStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ros_helpers import add, ros_context, spin_until
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim
@@ -33,7 +33,7 @@ def test_escape_is_an_error_diagnostic_and_the_sim_flies_the_attitude_reference(
               "sim.model": "longitudinal"}
     sim_time = {**common, "use_sim_time": True}
     with ros_context() as (ctx, ex, nodes):
-        add(ex, nodes, TerrainServer(context=ctx, parameters=common))
+        add(ex, nodes, TerrainServer(context=ctx, parameters={**common, **NO_VERDICT}))
         guidance = add(ex, nodes, Guidance(context=ctx, parameters=sim_time))
         probe = add(ex, nodes, Node("escape_probe", context=ctx))
         diags, refs, truth = [], [], []
