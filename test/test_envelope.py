@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, fsolve
 
-from synthetic import SeriesTerrain, floor_of
+from synthetic import SeriesTerrain, floor_of, step_dem
 from tfnmpc_ros.core.guidance.model import EnvelopeInputs
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
@@ -110,11 +110,7 @@ def test_sqp_agrees_with_ipopt_on_20_states(cfg):
 
 def _wall_dem(path: Path) -> Path:
     """A projected DEM with a 160 m wall 400 m into an east-going path: no pitch clears it."""
-    x = np.arange(0.0, 2000.0, 10.0)
-    z = 100.0 + 160.0 / (1.0 + np.exp(-(x - 700.0) / 15.0))
-    elevation = np.tile(z, (40, 1))
-    np.savez(path, elevation=elevation, x0=0.0, y0=200.0, dx=10.0, dy=-10.0, crs="EPSG:32633")
-    return path
+    return step_dem(path, 160.0)
 
 
 def _wall_params(tmp_path: Path) -> Path:
@@ -154,14 +150,6 @@ def test_default_and_ridge_paths_are_flyable_and_the_reversed_ridge_is_not():
     assert levels["reversed"].level == MARGINAL, levels["reversed"].line()
 
 
-def _step_dem(path: Path, height_m: float) -> Path:
-    """A projected DEM with a `height_m` step (15 m logistic width) 400 m into an east-going path."""
-    x = np.arange(0.0, 2000.0, 10.0)
-    z = 100.0 + height_m / (1.0 + np.exp(-(x - 700.0) / 15.0))
-    np.savez(path, elevation=np.tile(z, (40, 1)), x0=0.0, y0=200.0, dx=10.0, dy=-10.0, crs="EPSG:32633")
-    return path
-
-
 def _step_flight(tmp_path: Path, escape: bool):
     """The envelope guidance on the truth model over a 65 m step: the held-attitude optimum keeps 3 m
     there (below h_min = 10 m), the free-pitch optimum 13 m (verdict ESCAPE)."""
@@ -170,7 +158,7 @@ def _step_flight(tmp_path: Path, escape: bool):
     from tfnmpc_ros.core.terrain.profile import fit_from_params
     from tfnmpc_ros.core.vehicle.simulator import make_model
 
-    dem = _step_dem(tmp_path / "step.npz", 65.0)
+    dem = step_dem(tmp_path / "step.npz", 65.0)
     c = load_config(ENVELOPE)
     c = c.replace(terrain=dataclasses.replace(c.terrain, dem_file=str(dem), waypoints=(300.0, 100.0, 1000.0, 100.0),
                                               vertical_datum="EPSG:5773"),

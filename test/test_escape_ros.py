@@ -12,22 +12,16 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ros_helpers import NO_VERDICT, add, ros_context, spin_until
+from synthetic import step_dem
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim
 from tfnmpc_ros.nodes.terrain_server import TerrainServer
 
 
-def _step_dem(path):
-    x = np.arange(0.0, 2000.0, 10.0)
-    z = 100.0 + 65.0 / (1.0 + np.exp(-(x - 700.0) / 15.0))
-    np.savez(path, elevation=np.tile(z, (40, 1)), x0=0.0, y0=200.0, dx=10.0, dy=-10.0, crs="EPSG:32633")
-    return str(path)
-
-
 @pytest.mark.timeout(300)
 def test_escape_is_an_error_diagnostic_and_the_sim_flies_the_attitude_reference(tmp_path):
-    common = {"terrain.dem_file": _step_dem(tmp_path / "step.npz"), "terrain.vertical_datum": "EPSG:5773",
+    common = {"terrain.dem_file": str(step_dem(tmp_path / "step.npz", 65.0)), "terrain.vertical_datum": "EPSG:5773",
               "terrain.waypoints": [300.0, 100.0, 1000.0, 100.0], "guidance.model": "envelope",
               "guidance.plan_tube_m": 5.0, "guidance.escape": True, "guidance.solver": "ipopt",
               "sim.model": "longitudinal"}
