@@ -188,7 +188,7 @@ def test_escape_keeps_h_min_over_a_step_the_band_cannot_clear_and_comes_back(tmp
     ref = LongitudinalModel(c).theta_hold + log.pitch_offset_rad
     assert np.max(np.abs(theta[1:] - ref[:-1])) < math.radians(3.0)
     _, _, held = _step_flight(tmp_path, escape=False)
-    assert held["min_clearance_m"] < g.min_clearance_m - 5.0, held  # measured -6 m: the band alone cannot
+    assert held["min_clearance_m"] < g.min_clearance_m - 5.0, held  # measured -4.8 m: the band alone cannot
 
 
 def test_escape_does_not_trigger_on_the_default_path():
