@@ -126,6 +126,7 @@ class RunData:
     parameter_sets: np.ndarray | None = None  # (K,) number of the in-flight parameter set in force, -1 unknown
     guidance_node: str | None = None  # the guidance node's name from its diagnostics (None: not recorded)
     parameter_events: list = field(default_factory=list)  # ParameterEventMsg in receive order
+    attitude_rad: np.ndarray | None = None  # (K,) the attitude reference theta_ref of each command (NaN: none)
     warnings: list = field(default_factory=list)
 
     @property
@@ -290,6 +291,9 @@ def _per_stamp(messages, cv):
     for _log_ns, msg in messages[cv.THRUST_TOPIC]:
         v, stamp = cv.wrench_to_vector(msg)
         thrusts[stamp].append(v)
+    for _log_ns, msg in messages.get(cv.ATTITUDE_REFERENCE_TOPIC, ()):  # (T_R, T_F) queues gain theta_ref
+        theta, stamp = cv.quaternion_to_pitch(msg)
+        thrusts[("attitude", stamp)].append(theta)
     diags: dict[int, deque] = defaultdict(deque)
     reached_end = end_stamp = guidance_node = None
     survey_legs = 0
@@ -331,8 +335,8 @@ def load_run(bag_path) -> RunData:
     from ..nodes import convert as cv
 
     bag_path = Path(bag_path)
-    topics = [cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.THRUST_TOPIC, cv.TERRAIN_MODEL_TOPIC,
-              cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC]
+    topics = [cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.THRUST_TOPIC, cv.ATTITUDE_REFERENCE_TOPIC,
+              cv.TERRAIN_MODEL_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC]
     messages = read_messages(bag_path, topics)
     state_msgs = _require(bag_path, messages, cv.STATE_TOPIC, "vehicle states")
     command_msgs = _require(bag_path, messages, cv.COMMAND_TOPIC, "guidance commands")
@@ -348,11 +352,12 @@ def load_run(bag_path) -> RunData:
 
     thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs) = _per_stamp(messages, cv)
     stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
-    modes, sets, planned = [], [], []
+    modes, sets, planned, attitudes = [], [], [], []
     missing = 0
     for log_ns, msg in command_msgs:
         u, stamp = cv.wrench_to_vector(msg)
         th = thrusts[stamp].popleft() if thrusts.get(stamp) else np.full(2, np.nan)
+        att = thrusts[("attitude", stamp)].popleft() if thrusts.get(("attitude", stamp)) else math.nan
         dv = diags[stamp].popleft() if diags.get(stamp) else {}
         x = states.get(stamp)
         if x is None:
@@ -363,6 +368,7 @@ def load_run(bag_path) -> RunData:
         xs.append(x)
         us.append(u)
         ths.append(th)
+        attitudes.append(att)
         times.append(_diag_float(dv, "solve_time_ms") * 1e-3)
         iters.append(_diag_int(dv, "iterations"))
         stats.append(dv.get("status", ""))
@@ -396,7 +402,7 @@ def load_run(bag_path) -> RunData:
                   solve_counts=np.array(counts, dtype=int), floor_slack_m=np.array(slacks, dtype=float),
                   warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
                   parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
-                  plan_in_force=np.array(planned, dtype=int),
+                  plan_in_force=np.array(planned, dtype=int), attitude_rad=np.array(attitudes, dtype=float),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
@@ -439,12 +445,19 @@ def run_metrics(run: RunData, config, h_dem) -> dict:
     """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
     from ..core.mission.metrics import compute_metrics, constrained_inputs, status_counts
 
-    u, u_lo, u_hi = constrained_inputs(config, run.x, run.u)
+    from ..core.guidance.model import has_pitch_input
+    from ..core.mission.metrics import held_pitch
+
+    pitch = None  # the pitch offsets flown, when the guidance had them and the bag has its references
+    if has_pitch_input(config.guidance) and run.attitude_rad is not None and np.isfinite(run.attitude_rad).all():
+        pitch = run.attitude_rad - held_pitch(config)
+    u, u_lo, u_hi = constrained_inputs(config, run.x, run.u, pitch)
     m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], u, reference_along(run), h_dem,
                         run.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
                         clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
-                        else np.nan_to_num(run.floor_slack_m), modes=run.modes)
+                        else np.nan_to_num(run.floor_slack_m), modes=run.modes, pitch_offset_rad=pitch,
+                        pitch_band_rad=config.guidance.pitch_band_rad)
     m.update(status_counts(run.success, run.status))
     m["reached_end"] = bool(run.reached_end) if run.reached_end is not None else \
         bool(run.x[-1, 0] >= run.terrain_models[run.model_index[-1]].length_m)

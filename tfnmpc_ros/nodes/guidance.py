@@ -79,7 +79,7 @@ from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.guidance.ocp import reference_altitude
 from ..core.params import ConfigError, param
 from ..core.terrain.profile import TerrainModel
-from ..core.vehicle.aero import calibrate
+from ..core.mission.metrics import held_pitch
 from ..core.vehicle.point_mass import thrusts
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
@@ -184,8 +184,7 @@ class Guidance(Node):
         self.cmd_pub = self.create_publisher(WrenchStamped, cv.COMMAND_TOPIC, cv.STREAM_QOS)
         self.thrust_pub = self.create_publisher(WrenchStamped, cv.THRUST_TOPIC, cv.STREAM_QOS)
         self.att_pub = self.create_publisher(QuaternionStamped, cv.ATTITUDE_REFERENCE_TOPIC, cv.STREAM_QOS)
-        c = self.config  # the held attitude theta_hold: trim pitch plus truth.pitch_offset_rad
-        self.theta_hold = calibrate(c.vehicle, c.aero).theta_trim + c.truth.pitch_offset_rad
+        self.theta_hold = held_pitch(self.config)  # the attitude the mission holds (trim + offset)
         self.pred_pub = self.create_publisher(Path, cv.PREDICTED_PATH_TOPIC, cv.STREAM_QOS)
         # the predicted path, allocated once (PathBuffer), for the grid times _pred_t
         self._pred_buf, self._pred_t, self._pred_offsets = None, None, None

@@ -159,14 +159,17 @@ def metrics_for_run(log, fit, config) -> dict:
 
     p_x = log.x[:, 0]
     h_r = reference_altitude(p_x, fit.model.length_m, config.guidance.clearance_m, fit.model.coefficients)
-    u, u_lo, u_hi = constrained_inputs(config, log.x, log.u, getattr(log, "pitch_offset_rad", None))
+    from ..guidance.model import has_pitch_input
+
+    # the pitch metrics belong to a guidance with a pitch input (the envelope model's band or escape)
+    pitch = getattr(log, "pitch_offset_rad", None) if has_pitch_input(config.guidance) else None
+    u, u_lo, u_hi = constrained_inputs(config, log.x, log.u, pitch)
     m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, dem_elevation_along(fit, p_x),
                         log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
                         clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None),
                         adjusted=getattr(log, "adjusted", None),
-                        pitch_offset_rad=getattr(log, "pitch_offset_rad", None),
-                        pitch_band_rad=config.guidance.pitch_band_rad)
+                        pitch_offset_rad=pitch, pitch_band_rad=config.guidance.pitch_band_rad)
     m.update(status_counts(log.success, log.status))
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
@@ -203,12 +206,16 @@ def thrust_shares(config, log) -> dict:
             "thrust_outside_fraction": float(np.mean(lim.excess(log.x[:n], log.u) > OUTSIDE_TOL_N))}
 
 
-def truth_metrics(log, config) -> dict:
-    """Truth-model extras: max |theta - theta_hold| (deg) and the thrust shares of `thrust_shares`."""
+def held_pitch(config) -> float:
+    """theta_hold (rad): the trim pitch plus truth.pitch_offset_rad, the attitude the mission holds."""
     from ..vehicle.aero import calibrate
 
-    theta_hold = calibrate(config.vehicle, config.aero).theta_trim + config.truth.pitch_offset_rad
-    dev = float(np.degrees(np.abs(log.extra[:, 0] - theta_hold).max()))
+    return calibrate(config.vehicle, config.aero).theta_trim + config.truth.pitch_offset_rad
+
+
+def truth_metrics(log, config) -> dict:
+    """Truth-model extras: max |theta - theta_hold| (deg) and the thrust shares of `thrust_shares`."""
+    dev = float(np.degrees(np.abs(log.extra[:, 0] - held_pitch(config)).max()))
     return {"theta_deviation_max_deg": dev, **thrust_shares(config, log)}
 
 
