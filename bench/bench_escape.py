@@ -88,8 +88,9 @@ def _cell(m) -> str:
     text = [f"{m['altitude_error_rms_m']:.2f} / {m['altitude_error_max_m']:.1f} m",
             f"±2 m {100 * m['within_2m_share']:.0f} %", f"min clr {m['min_clearance_m']:.1f} m",
             f"V max {m['speed_max_mps']:.1f}"]
-    if m.get("ticks_escape") is not None:
-        text.append(f"escape {m['ticks_escape']} ticks, pitch max {m['pitch_offset_max_deg']:.1f}°")
+    if m.get("ticks_escape") is not None:  # a closed loop; without a pitch input the attitude is held
+        pitch = m.get("pitch_offset_max_deg") or 0.0
+        text.append(f"escape {m['ticks_escape']} ticks, pitch max {pitch:.1f}°")
     if m.get("solve_time_p99_ms") is not None and np.isfinite(m["solve_time_p99_ms"]):
         text.append(f"p99 / max {m['solve_time_p99_ms']:.0f} / {m['solve_time_max_ms']:.0f} ms, "
                     f"{m['solver_failures']} failed")
