@@ -108,6 +108,32 @@ def test_sqp_agrees_with_ipopt_on_20_states(cfg):
     assert worst < 1e-4, worst
 
 
+def test_a_tick_where_qrqp_cycles_is_solved_by_the_robust_qp_pass_as_ipopt_solves_it():
+    """A tick of the reversed ridge on the truth model with the attitude held, recorded as the sqp
+    chain met it (test/data/degenerate_envelope_tick.npz: the guess, parameters and multipliers of
+    the NLP). Thrusts on their box fix a speed whose soft limit is active too; qrqp alone cycles there
+    and fails. The envelope's chain solves it in the PIQP pass, without the IPOPT rescue, with
+    IPOPT's thrusts u0 to 1e-4 N."""
+    from tfnmpc_ros.core.guidance.solvers import make_solver, options_from_guidance
+
+    c = load_config(ENVELOPE + ["config/ridge_reversed_path.yaml"])
+    guidance = dataclasses.replace(c.guidance, solver="sqp", escape=False)
+    ocp = GuidanceOCP(c.vehicle, guidance, c.aero, c.truth.pitch_offset_rad)
+    tick = np.load(ROOT / "test" / "data" / "degenerate_envelope_tick.npz")
+    args = (tick["w0"], tick["p"], tick["lam_w0"], tick["lam_g0"])
+    assert args[0].size == ocp.tr.lbw.size and args[1].size == ocp.tr.np_, "recorded tick of another OCP layout"
+    res = ocp._backend.solve(*args)
+    assert res.status == "Search_Direction_Becomes_Too_Small;robust_qp:Solve_Succeeded", res.status
+    u0 = res.x[:2].copy()
+    tr, nlp = ocp.tr, ocp._nlp_dict()
+    qrqp_only = make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
+                            options_from_guidance(guidance, robust_qpsol=None, ipopt_rescue=False))
+    assert not qrqp_only.solve(*args).success
+    ref = make_solver("ipopt", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg, options_from_guidance(guidance)).solve(*args)
+    assert ref.success, ref.status
+    assert np.abs(u0 - ref.x[:2]).max() < 1e-4, (u0, ref.x[:2])
+
+
 def _wall_dem(path: Path) -> Path:
     """A projected DEM with a 160 m wall 400 m into an east-going path: no pitch clears it."""
     return step_dem(path, 160.0)

@@ -136,6 +136,8 @@ class Transcription:
         self.N = self.dts.size
         self.nc, self.nf, self.terminal = nc, nf, terminal
         self.vehicle = vehicle
+        # the speed the envelope model plans up to (V_max less the lags' margin)
+        self.v_max = vehicle.max_speed_mps - guidance.max_speed_margin_mps
         self.t = np.concatenate([[0.0], np.cumsum(self.dts)])
         self.envelope = self.inputs.kind == "envelope"
         self.pitch = self.inputs.pitch
@@ -190,7 +192,7 @@ class Transcription:
         q, cw, vehicle = self._sym, self.cw, self.vehicle
         weights = (cw[0], cw[1], cw[2], cw[3])
         sq = [ca.sqrt(v) for v in weights]
-        V_bar, V_min, V_max = vehicle.nominal_speed_mps, vehicle.min_speed_mps, vehicle.max_speed_mps
+        V_bar, V_min, V_max = vehicle.nominal_speed_mps, vehicle.min_speed_mps, self.v_max
         self._w, self._g, J, P, r = [], [], 0, 0, []
         href, hlow, tube_gap = [reference_altitude(q["x0"][0], q["L"], q["h_c"], q["c"], ca)], [], []
         self._steps = {}
@@ -504,7 +506,7 @@ class GuidanceOCP:
             U = U_prev[idx]
         v = np.maximum(self.vehicle.min_speed_mps - X[:, 2], 0.0)
         if tr.envelope:
-            v = np.maximum(v, X[:, 2] - self.vehicle.max_speed_mps)
+            v = np.maximum(v, X[:, 2] - tr.v_max)
         s = sigma = np.zeros(tr.N)
         if self.nf:  # the slacks that make the guess feasible
             _href, hlow, gap = tr.along(p, tr.join(U, X, v, s))

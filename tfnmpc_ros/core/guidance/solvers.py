@@ -19,9 +19,11 @@ Back-ends (`guidance.solver`):
            `ipopt_warm_start=False` uses x0 only. bench/bench_solvers.py measures both in one run:
            with multipliers the median solve is 1.6-2x faster (as many or fewer iterations).
   "sqp"    fast converged solver: CasADi sqpmethod (SQP with line search) + the qrqp active-set QP
-           solver, exact Hessian of the Lagrangian with a Gauss-Newton retry if a solve fails (and
-           IPOPT from the same guess if that fails too: `ipopt_rescue`), the NLP functions compiled
-           to C. A cold start (no multipliers) is solved by IPOPT (`ipopt_cold_start`). Same answer as IPOPT to the tolerance (tests: u0 within 1e-4 N).
+           solver, exact Hessian of the Lagrangian; if a solve fails, optionally the same pass with
+           an interior-point QP solver (`robust_qpsol`), a Gauss-Newton retry (`gn_retry`), and IPOPT
+           from the same guess if those fail too (`ipopt_rescue`); the NLP functions compiled to C.
+           A cold start (no multipliers) is solved by IPOPT (`ipopt_cold_start`). Same answer as
+           IPOPT to the tolerance (tests: u0 within 1e-4 N).
   "rti"    real-time iteration: one SQP iteration per call from the caller's (shifted) guess,
            Gauss-Newton Hessian, same compiled functions and QP solver as "sqp". Safe start: the
            first call after construction or `reset()` (cold start, new terrain) runs the converged
@@ -34,7 +36,7 @@ that asks it to stop when the next iteration, predicted to last as long as the l
 call, would end past the deadline (IPOPT's own max_wall_time is fixed when the solver is built, so it
 could not follow a deadline that moves with each call; the callback makes the same check at the same
 point, once per iteration). A stage that would start with less than `min_stage_s` left is not started (its result
-is the guess, unsolved). A rescue stage (Gauss-Newton retry, IPOPT rescue, the converged solve after
+is the guess, unsolved). A rescue stage (robust QP pass, Gauss-Newton retry, IPOPT rescue, the converged solve after
 a failed RTI step, the SQP chain after a failed cold IPOPT) starts only with `min_stage_s` of the
 budget left. A solve stopped or skipped for time returns status ending in
 BUDGET_EXCEEDED, not a success; its iterate and multipliers are the solver's when it stopped (a
@@ -156,6 +158,12 @@ class SolverOptions:
     # model an exact-Hessian pass started from the interior multipliers fails ("Search direction
     # becomes too small") and calls the rescue again, tick after tick.
     zero_inactive_always: bool = False
+    # sqp: a second exact-Hessian pass with this QP solver (CasADi conic plugin name; None: none)
+    # between a failed qrqp pass and the rest of the chain. qrqp cycles at degenerate active sets
+    # (inputs on their bounds fixing a state whose soft limit is active as well: "Enforced ... Dropped
+    # ... for regularity" until its iteration limit); an interior-point QP solver is not troubled by
+    # them (docs/envelope.md).
+    robust_qpsol: str | None = None
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
     ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
@@ -514,7 +522,15 @@ class SqpSolver(NlpSolver):
         }
         self._full = [self._full_solver(f"tfnmpc_{self.name}_full", k, o.max_iterations)
                       for k in ("exact", "gn") if k in kinds and (k == "exact" or o.gn_retry or len(kinds) == 1)]
-        self.fallbacks = self.rescues = 0
+        # the exact-Hessian pass again with an interior-point QP solver, where qrqp failed
+        self._robust = None
+        if o.robust_qpsol and "exact" in kinds:
+            clock = self._deadline(f"tfnmpc_{self.name}_robust")
+            self._robust = self._bind(self._nlpsol(
+                f"tfnmpc_{self.name}_robust", "exact", iteration_callback=clock, qpsol=o.robust_qpsol,
+                max_iter=min(o.max_iterations, o.exact_max_iterations), qpsol_options={"error_on_fail": False}),
+                clock)
+        self.fallbacks = self.rescues = self.robust_passes = 0
         # IPOPT on the same NLP: the last resort of a tick on which both SQP passes failed (measured:
         # 2 ticks in 870 on a 250 m wall, "Search_Direction_Becomes_Too_Small"), and the cold start:
         # from a guess without multipliers the SQP chain needs 20-30 iterations of expensive QPs
@@ -579,7 +595,8 @@ class SqpSolver(NlpSolver):
     def _solve_full(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
         res = self._solve_stages(x0, p, lam_x0, lam_g0, deadline)
         last = str(res.status).replace(";", ":").split(":")
-        self._after_ipopt = res.success and ("cold_ipopt" in last or "ipopt_rescue" in last)
+        # an interior-point stage's multipliers (IPOPT's, the robust QP's): zero the inactive ones next
+        self._after_ipopt = res.success and bool({"cold_ipopt", "ipopt_rescue", "robust_qp"} & set(last))
         return res
 
     def _solve_stages(self, x0, p, lam_x0, lam_g0, deadline) -> SolveResult:
@@ -604,6 +621,15 @@ class SqpSolver(NlpSolver):
 
     def _sqp_chain(self, x0, p, lam_x0, lam_g0, deadline=None) -> SolveResult:
         res = self._run(self._full[0], x0, p, lam_x0, lam_g0, deadline)
+        if not res.success and self._robust is not None and not budget_exceeded(res.status):
+            if not self._time_left(self._robust, deadline):
+                return self._skipped(res)
+            self.robust_passes += 1
+            first = res
+            res = self._run(self._robust, x0, p, lam_x0, lam_g0, deadline)
+            res.iterations += first.iterations
+            res.time_s += first.time_s
+            res.status = f"{first.status};robust_qp:{res.status}"
         if not res.success and len(self._full) > 1 and not budget_exceeded(res.status):
             if not self._time_left(self._full[1], deadline):
                 return self._skipped(res)
@@ -711,12 +737,16 @@ _BACKENDS = {"ipopt": IpoptSolver, "sqp": SqpSolver, "rti": RtiSolver}
 
 
 def options_from_guidance(guidance, **overrides) -> SolverOptions:
-    """SolverOptions from a GuidanceParams (tolerance, max_iterations); keyword overrides win. The
-    envelope model's sqp chain goes from a failed exact-Hessian pass to IPOPT at once and always
-    zeroes IPOPT's inactive multipliers (measured on a 65 m step on the truth model: solve p99 / max
-    0.96 / 7.9 s -> 0.13 / 0.19 s, the same flight; docs/envelope.md)."""
+    """SolverOptions from a GuidanceParams (tolerance, max_iterations); keyword overrides win.
+
+    The envelope model's sqp chain (measured on the truth model, docs/envelope.md "Solver"): a failed
+    exact-Hessian qrqp pass goes to the same pass with PIQP, then to IPOPT, with no Gauss-Newton retry
+    (on a 65 m step the failing retries took 0.8 s a tick); the qrqp pass is capped at 8 SQP and 30 QP
+    iterations (its good solves take 3-5 and 10; its failures cycle to any limit); IPOPT's inactive
+    multipliers are always zeroed before the next SQP."""
     envelope = getattr(guidance, "model", "point_mass") == "envelope"
-    model = {"gn_retry": False, "zero_inactive_always": True} if envelope else {}
+    model = {"gn_retry": False, "zero_inactive_always": True, "robust_qpsol": "piqp",
+             "exact_max_iterations": 8, "exact_qp_max_iterations": 30} if envelope else {}
     return SolverOptions(**{"tolerance": guidance.tolerance, "max_iterations": guidance.max_iterations,
                             **model, **overrides})
 

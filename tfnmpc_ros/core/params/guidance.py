@@ -198,6 +198,12 @@ class GuidanceParams:
     escape_dwell_s: float = param(
         2.0,
         'escape: the shortest time (s) in escape before the guidance comes back to the band', lo=0.0, hi=600.0)
+    # The truth model's attitude and thrust lags add ~0.1 m/s to a plan that rides V_max (measured on
+    # the reversed ridge with the escape: 30.12 m/s); planning under it keeps the flown V_T within V_max.
+    max_speed_margin_mps: float = param(
+        0.5,
+        'envelope model: the guidance plans V_T <= vehicle.max_speed_mps - this (m/s, soft)',
+        lo=0.0, hi=50.0)
     stall_margin_rad: float = param(
         math.radians(3.0),
         'envelope model with a pitch band: |alpha| stays this far below aero.stall_alpha_rad (rad)',
