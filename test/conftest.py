@@ -11,13 +11,14 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # git), so the user's cache is not touched and a second run compiles nothing. Node processes inherit it.
 os.environ.setdefault("TFNMPC_CACHE_DIR", str(ROOT / "out" / "test_solver_cache"))
 
-# Slow tier: long soaks and the >= 10 000-case property runs. Off by default; TFNMPC_SLOW=1 turns it on
+# Slow tier: long soaks, the >= 10 000-case property runs and the longest end-to-end flights (a
+# lighter test of the same behaviour stays in the normal suite). Off by default; TFNMPC_SLOW=1 turns it on
 # (README "Tests"). Tests marked `slow` are skipped otherwise; property tests read SLOW for their size.
 SLOW = os.environ.get("TFNMPC_SLOW", "") not in ("", "0")
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "slow: long soak / property runs; run with TFNMPC_SLOW=1")
+    config.addinivalue_line("markers", "slow: long soak / property runs / longest end-to-end flights; run with TFNMPC_SLOW=1")
 
 
 def pytest_collection_modifyitems(config, items):

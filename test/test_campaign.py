@@ -234,6 +234,7 @@ def test_summary_plot_and_printed_summary(tiny):
     assert lines[head + 1].split()[:2] == ["safe", "4"] and lines[head + 2].split()[:2] == ["safe_h12", "4"]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_same_seed_gives_the_same_table_whatever_the_worker_count(tiny, tmp_path):
     f, out, _ = tiny
@@ -248,6 +249,7 @@ def test_same_seed_gives_the_same_table_whatever_the_worker_count(tiny, tmp_path
         a.column("waypoints")[0].as_py()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_dask_scheduler_gives_the_same_table_as_the_local_pool(tiny, tmp_path):
     import os

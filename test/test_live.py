@@ -173,6 +173,7 @@ async def _client(url: str, deadline: float) -> tuple[dict, dict]:
     return channels, first
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_live_view_streams_every_topic_with_the_bag_schema(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")

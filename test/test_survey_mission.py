@@ -28,6 +28,7 @@ SURVEY = """survey:
 """
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     (tmp_path / "field.yaml").write_text(SURVEY)

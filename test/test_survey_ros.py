@@ -102,7 +102,7 @@ def test_best_effort_map_odometry_drives_the_guidance(dem):
     assert len(cross) >= ticks and np.allclose(cross[:ticks], 7.0, atol=1e-6)
 
 
-@pytest.mark.parametrize("mode", ["accelerated", "realtime"])
+@pytest.mark.parametrize("mode", ["accelerated", pytest.param("realtime", marks=pytest.mark.slow)])
 def test_sim_flies_two_legs_on_map_odometry_through_the_adapter(mode):
     """terrain_server + guidance (map input) + sim (map odometry, 2 legs): leg 1 is sent through
     /tfnmpc/set_path when the sim reports leg 0 done; the turn climbs to the entry height."""

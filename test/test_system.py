@@ -45,6 +45,7 @@ def fly_in_process():
     return guidance, sim, metrics
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_in_process_loop_matches_core_and_is_deterministic():
     config = Config()

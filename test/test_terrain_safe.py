@@ -123,6 +123,7 @@ def test_floor_window_holds_the_rest_of_the_path_in_its_last_slot():
     assert table.tolist() == [99.0] * 4
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_optimum_on_the_default_path_is_within_01_m_rms_of_the_closed_loop(tmp_path):
     assert cli(["optimum", "--no-figures", "--out", str(tmp_path / "opt")]) == 0
