@@ -33,7 +33,8 @@ LAYOUT = ROOT / "config" / "foxglove_layout.json"
 # What a point-mass mission publishes, all forwarded (nodes/monitor.py FORWARDED_TOPICS; the truth
 # state only exists with the truth model).
 EXPECTED_TOPICS = {"/tfnmpc/state", "/tfnmpc/command", "/tfnmpc/thrust", "/tfnmpc/predicted_path",
-                   "/tfnmpc/reference_path", "/tfnmpc/floor_path", "/tfnmpc/terrain_model", "/diagnostics"}
+                   "/tfnmpc/reference_path", "/tfnmpc/floor_path", "/tfnmpc/terrain_model", "/diagnostics",
+                   "/tfnmpc/attitude_reference"}
 _TOKEN = re.compile(r'\.([A-Za-z_][A-Za-z0-9_]*)|\[(:|\d+)\]|\{([A-Za-z_][A-Za-z0-9_]*)=="([^"]*)"\}')
 _NUMERIC = {"double", "float", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
             "boolean", "octet"}

@@ -26,8 +26,8 @@ there. The dwell keeps a terrain edge from toggling the band every tick; should 
 keep h_min, its first solve says so and the escape starts again.
 
 One object per guidance: the closed loop (core/mission/closed_loop.py) and the guidance node
-(nodes/guidance.py through core/guidance/session.py) ask `band_rad` before each solve, tell `update`
-after the fallback's decision, and fly the good solves of an escape in the fallback's mode ESCAPE
+(nodes/guidance.py through core/guidance/session.py) ask `band_rad` before each solve, tell `after`
+the fallback's decision, and fly the good solves of an escape in the fallback's mode ESCAPE
 (counted in the run metrics; ERROR on /diagnostics).
 """
 
@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import GuidanceParams
+from .fallback import ESCAPE, NMPC
 
 RETURN_TOL_RAD = math.radians(0.5)
 RETURN_MARGIN_M = 5.0
@@ -59,12 +60,16 @@ class EscapeMonitor:
         self.trigger_m, self.dwell_s = float(guidance.escape_slack_m), float(guidance.escape_dwell_s)
         self.escaping = False
         self.since_s = -math.inf
-        self.entries = 0
 
     @property
     def band_rad(self) -> float:
         """The pitch band of the next solve."""
         return self.wide if self.escaping else self.band
+
+    def after(self, t_s: float, decision, sol) -> Transition | None:
+        """After the fallback's `decision` (fallback.Decision) of the tick whose solution is `sol`: a good
+        solve (flown in mode nmpc or escape) updates the state machine; any other tick changes nothing."""
+        return self.update(t_s, sol if decision.mode in (NMPC, ESCAPE) else None)
 
     def update(self, t_s: float, sol) -> Transition | None:
         """After a tick whose good solve is `sol` (None: no good solve, nothing changes)."""
@@ -74,7 +79,6 @@ class EscapeMonitor:
         if not self.escaping:
             if slack > self.trigger_m:
                 self.escaping, self.since_s = True, float(t_s)
-                self.entries += 1
                 return Transition(True, f"no command inside the pitch band keeps h_min: predicted floor slack "
                                         f"{slack:.2f} m > guidance.escape_slack_m = {self.trigger_m} m")
             return None

@@ -262,8 +262,8 @@ class GuidanceSession:
         pitch offset flown (the next solve's pitch-rate rows start there) and the escape (escape.py;
         `sol` the tick's solution, at time t_s): the escape's Transition, or None."""
         self.ocp.pitch_offset_flown = decision.pitch_offset_rad
+        change = self.escape.after(t_s, decision, sol)
         good = decision.mode in (NMPC, ESCAPE)
-        change = self.escape.update(t_s, sol if good else None)
         if decision.reset_warm_start:
             self.reset()
         elif good or decision.budget_cut:

@@ -32,7 +32,7 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
     machine's speed; off, it is reproducible). `solve` (default ocp.solve) is the solver call, with
     ocp.solve's signature (tests wrap it)."""
     from ..guidance.escape import EscapeMonitor
-    from ..guidance.fallback import ESCAPE, NMPC, Fallback, Solved
+    from ..guidance.fallback import Fallback, Solved
     from ..guidance.ocp import GuidanceOCP
     from ..guidance.plan import path_plan
 
@@ -53,7 +53,7 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
         if d.reset_warm_start:
             ocp.reset()
         ocp.pitch_offset_flown = d.pitch_offset_rad
-        escape.update(t, sol if d.mode in (NMPC, ESCAPE) else None)
+        escape.after(t, d, sol)
         return d.u, sol, d
 
     controller.ocp, controller.escape = ocp, escape
