@@ -435,12 +435,18 @@ class NlpSolver:
 
 class IpoptSolver(NlpSolver):
     """The reference: IPOPT through nlpsol, interpreted SX, exact Hessian. With `watch`, `self.watch`
-    is the cold solve's IterationDeadline, whose `start(listener)` reports the iterates."""
+    is the cold solve's IterationDeadline, whose `start(listener)` reports the iterates. `compiled`
+    (SqpSolver's rescue and cold start): the compiled functions of an SqpSolver, which IPOPT then
+    evaluates instead of the interpreted ones (the same iterates; measured 1.3-1.7x faster per solve
+    on the envelope OCP)."""
 
     name = "ipopt"
 
-    def __init__(self, nlp, lbx, ubx, lbg, ubg, options=None, watch: bool = False):
+    def __init__(self, nlp, lbx, ubx, lbg, ubg, options=None, watch: bool = False, compiled: dict | None = None):
         super().__init__(nlp, lbx, ubx, lbg, ubg, options)
+        self._problem, self._derivatives = self.nlp, {}
+        if compiled is not None:
+            self._problem, self._derivatives = self._compiled_problem(compiled)
         o = self.options
         ipopt = {"print_level": 0, "sb": "yes", "tol": o.tolerance, "max_iter": o.max_iterations,
                  # Bounds are honoured exactly (no relaxation), as the caller relies on u in U.
@@ -454,10 +460,27 @@ class IpoptSolver(NlpSolver):
                     "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
             self._warm = self._ipopt("tfnmpc_ipopt_warm", warm)
 
+    def _compiled_problem(self, funs: dict):
+        """The NLP and IPOPT's derivative functions (gradient, Jacobian, upper triangle of the exact
+        Hessian) on the compiled functions `funs` of an SqpSolver; lam_p is not computed (no derivative
+        of the compiled f with respect to p exists, and nothing uses it)."""
+        x, p = ca.MX.sym("x", self.nx), ca.MX.sym("p", self.np)
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self.ng)
+        f, g = funs["fg"](x, p)
+        _, grad_f, _, jac_g = funs["jac_fg"](x, p)
+        hess = funs["hess_exact"](x, p, lam_f, lam_g)
+        return {"x": x, "p": p, "f": f, "g": g}, {
+            "grad_f": ca.Function("nlp_grad_f", [x, p], [f, grad_f], ["x", "p"], ["f", "grad_f_x"]),
+            "jac_g": ca.Function("nlp_jac_g", [x, p], [g, jac_g], ["x", "p"], ["g", "jac_g_x"]),
+            "hess_lag": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess)],
+                                    ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]),
+            "calc_lam_p": False, "no_nlp_grad": True}
+
     def _ipopt(self, name: str, ipopt: dict):
         clock = self._deadline(name)
-        return self._bind(ca.nlpsol(name, "ipopt", self.nlp, {"print_time": False, "ipopt": ipopt,
-                                                              "iteration_callback": clock}), clock)
+        return self._bind(ca.nlpsol(name, "ipopt", self._problem, {"print_time": False, "ipopt": ipopt,
+                                                                   "iteration_callback": clock,
+                                                                   **self._derivatives}), clock)
 
     def bound_for(self, lam_x0, lam_g0):
         """The nlpsol a call with these multipliers runs (the warm one when both are given)."""
@@ -535,7 +558,8 @@ class SqpSolver(NlpSolver):
         # 2 ticks in 870 on a 250 m wall, "Search_Direction_Becomes_Too_Small"), and the cold start:
         # from a guess without multipliers the SQP chain needs 20-30 iterations of expensive QPs
         # (140-210 ms on the default OCP, over the 100 ms tick), IPOPT 15-30 ms.
-        self._ipopt = (IpoptSolver(nlp, lbx, ubx, lbg, ubg, self.options)
+        compiled = self._funs if self.compiled and "hess_exact" in self._funs else None
+        self._ipopt = (IpoptSolver(nlp, lbx, ubx, lbg, ubg, self.options, compiled=compiled)
                        if self.options.ipopt_rescue or self.options.ipopt_cold_start else None)
         self._after_ipopt = False      # the last result came from IPOPT (its multipliers are interior)
         self._ipopt_unfinished = False  # the last cold IPOPT solve was cut by its deadline
