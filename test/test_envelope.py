@@ -172,13 +172,13 @@ def test_default_and_ridge_paths_are_flyable_and_the_reversed_ridge_is_not():
         fit = fit_from_params(c.terrain, c.base_dir)
         levels[name] = verdict(c, fit, floor_for_fit(fit, c.terrain))
     assert levels["default"].level == FLYABLE and levels["ridge"].level == FLYABLE
-    # measured 10.9 m: above h_min (10 m) but within the verdict's margin, where the truth model dips to 7 m
+    # measured 10.7 m: above h_min (10 m) but within the verdict's margin, where the truth model dips to 7 m
     assert levels["reversed"].level == MARGINAL, levels["reversed"].line()
 
 
 def _step_flight(tmp_path: Path, escape: bool):
-    """The envelope guidance on the truth model over a 65 m step: the held-attitude optimum keeps 3 m
-    there (below h_min = 10 m), the free-pitch optimum 13 m (verdict ESCAPE)."""
+    """The envelope guidance on the truth model over a 65 m step: the held-attitude optimum keeps 1.3 m
+    there (below h_min = 10 m), the free-pitch optimum 12 m (verdict ESCAPE)."""
     from tfnmpc_ros.core.mission.metrics import metrics_for_run
     from tfnmpc_ros.core.terrain.floor import floor_for_fit
     from tfnmpc_ros.core.terrain.profile import fit_from_params
@@ -188,8 +188,7 @@ def _step_flight(tmp_path: Path, escape: bool):
     c = load_config(ENVELOPE)
     c = c.replace(terrain=dataclasses.replace(c.terrain, dem_file=str(dem), waypoints=(300.0, 100.0, 1000.0, 100.0),
                                               vertical_datum="EPSG:5773"),
-                  # IPOPT: the exact-Hessian SQP is slow on this wall (docs/envelope.md)
-                  guidance=dataclasses.replace(c.guidance, escape=escape, solver="ipopt"))
+                  guidance=dataclasses.replace(c.guidance, escape=escape, solver="sqp"))
     fit = fit_from_params(c.terrain, c.base_dir)
     log = run_closed_loop(c, fit.model, model=make_model(c), floor=floor_for_fit(fit, c.terrain))
     return c, log, metrics_for_run(log, fit, c)
@@ -200,21 +199,21 @@ def test_escape_keeps_h_min_over_a_step_the_band_cannot_clear_and_comes_back(tmp
     g = c.guidance
     assert log.reached_end and m["solver_failures"] == 0
     esc = np.array([mode == "escape" for mode in log.modes])
-    assert esc.sum() > 20, m                                   # measured 152 ticks
+    assert esc.sum() > 20, m                                   # measured 154 ticks
     first, last = np.flatnonzero(esc)[[0, -1]]
     assert first > 0 and last < len(esc) - 20                  # it starts before the step and ends after it
-    assert m["min_clearance_m"] >= g.min_clearance_m - 0.5, m  # measured 13.4 m
+    assert m["min_clearance_m"] >= g.min_clearance_m - 0.5, m  # measured 13.3 m
     d = np.abs(log.pitch_offset_rad)
     assert d.max() <= g.escape_pitch_rad + 1e-9 and d.max() > math.radians(5.0)
     assert d[last + 30:].max() <= 1e-9                         # back at the held attitude
     assert not d[~esc][:first].any()                           # in the band before the escape
     # the truth model's attitude hold followed the reference through the 10 deg excursion (measured
-    # 1.3 deg at most one tick after each command)
+    # 1.2 deg at most one tick after each command)
     theta = log.extra[:-1, 0]
     ref = LongitudinalModel(c).theta_hold + log.pitch_offset_rad
     assert np.max(np.abs(theta[1:] - ref[:-1])) < math.radians(3.0)
     _, _, held = _step_flight(tmp_path, escape=False)
-    assert held["min_clearance_m"] < g.min_clearance_m - 5.0, held  # measured -4.8 m: the band alone cannot
+    assert held["min_clearance_m"] < g.min_clearance_m - 5.0, held  # measured -7.5 m: the band alone cannot
 
 
 def test_escape_does_not_trigger_on_the_default_path():
