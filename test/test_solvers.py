@@ -207,3 +207,19 @@ def test_rti_step_output_g_is_at_the_new_iterate(standin, cache):
     g = ca.Function("g", [standin.nlp["x"], standin.nlp["p"]], [standin.nlp["g"]])
     np.testing.assert_allclose(rti._step[3]["g"], np.asarray(g(res.x, p)).ravel(), atol=1e-9)
     assert rti._infeasibility() < 1e-2
+
+
+def test_a_robust_qp_solver_missing_from_casadi_warns_once_and_the_chain_still_solves(monkeypatch):
+    """robust_qpsol names a CasADi conic plugin; a build without it must not break the guidance."""
+    import casadi as ca
+
+    monkeypatch.setattr(S, "_warned", set())
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
+    nlp = {"x": x, "p": p, "f": (x[0] - p) ** 2 + x[1] ** 2, "g": x[0] + x[1]}
+    with pytest.warns(RuntimeWarning, match="'no_such_qp' is not in this CasADi build"):
+        solver = S.SqpSolver(nlp, [-5, -5], [5, 5], [-1], [1],
+                             S.SolverOptions(robust_qpsol="no_such_qp", codegen=False))
+    res = solver.solve(np.zeros(2), [0.5])
+    assert res.success and np.allclose(res.x, [0.5, 0.0], atol=1e-6)
+    with_piqp = S.SqpSolver(nlp, [-5, -5], [5, 5], [-1], [1], S.SolverOptions(robust_qpsol="piqp", codegen=False))
+    assert with_piqp.solve(np.zeros(2), [0.5]).success

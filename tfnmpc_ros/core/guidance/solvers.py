@@ -547,7 +547,10 @@ class SqpSolver(NlpSolver):
                       for k in ("exact", "gn") if k in kinds and (k == "exact" or o.gn_retry or len(kinds) == 1)]
         # the exact-Hessian pass again with an interior-point QP solver, where qrqp failed
         self._robust = None
-        if o.robust_qpsol and "exact" in kinds:
+        if o.robust_qpsol and "exact" in kinds and not ca.has_conic(o.robust_qpsol):
+            _warn_once("robust_qpsol", f"tfnmpc solver: QP solver {o.robust_qpsol!r} is not in this CasADi "
+                                       f"build; the sqp chain goes on without its pass (slower on hard ticks)")
+        elif o.robust_qpsol and "exact" in kinds:
             clock = self._deadline(f"tfnmpc_{self.name}_robust")
             self._robust = self._bind(self._nlpsol(
                 f"tfnmpc_{self.name}_robust", "exact", iteration_callback=clock, qpsol=o.robust_qpsol,
