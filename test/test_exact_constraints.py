@@ -123,6 +123,7 @@ def test_whole_path_optimum_with_exact_constraints_keeps_thrusts_in_limits():
     assert lim.excess(paper.x[:len(paper.u)], paper.u).max() > 1.0
 
 
+@pytest.mark.slow
 def test_ridge_path_on_the_truth_model_keeps_h_min_with_exact_constraints():
     """The whole ridge path (185 m of relief) on the truth model, terrain-safe design, exact
     constraints: the minimum clearance above the true DEM stays >= h_min - 1 m (a full flight, the

@@ -157,6 +157,11 @@ def test_solve_cut_off_flies_the_shifted_solution_and_recovers(fit):
     with ros_context() as (ctx, ex, nodes):
         rig = Rig(ctx, ex, nodes, fit, **{"node.enforce_budget": "always"})
         assert spin_until(ex, lambda: not rig.g.session.cold_start_running, 60)  # the entry's cold start
+        # The path plan solves in the background on the wall clock. Put it in force before the ticks: coming
+        # in at a tick it resets the warm start (a cold start in the background, the tick flies shifted),
+        # which in the sequence below would depend on the machine's speed.
+        assert spin_until(ex, lambda: not rig.g.session.plan_pending, 60)
+        rig.g.session.poll()
         real, budgets, solutions, cut_next, fail_next = rig.g.solve_fn, [], [], [0], [0]
 
         def fn(x, terrain, budget_s=None, **kwargs):

@@ -60,7 +60,7 @@ def random_states(terrain, n, seed):
     return np.array(states)
 
 
-@pytest.mark.parametrize("terrain", [GENTLE, ROUGH], ids=["gentle", "rough"])
+@pytest.mark.parametrize("terrain", [GENTLE, pytest.param(ROUGH, marks=pytest.mark.slow)], ids=["gentle", "rough"])
 def test_u0_matches_independent_solve(terrain):
     ocp = GuidanceOCP(V, G)
     for x0 in random_states(terrain, 6, seed=1):

@@ -87,6 +87,7 @@ TEN_X = {"/tfnmpc/state": (Odometry, 0.002), "/tfnmpc/command": (Float64MultiArr
 TEN_X_S = 5.0
 
 
+@pytest.mark.slow
 def test_zero_messages_lost_at_ten_times_our_rates(ros_env, tmp_path):
     path = tmp_path / "tenx.mcap"
     topics = [PREFIX + t for t in TEN_X]
