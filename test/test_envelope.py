@@ -124,6 +124,7 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_robust_qp_pass_as_ipopt_solve
     assert args[0].size == ocp.tr.lbw.size and args[1].size == ocp.tr.np_, "recorded tick of another OCP layout"
     res = ocp._backend.solve(*args)
     assert res.status == "Search_Direction_Becomes_Too_Small;robust_qp:Solve_Succeeded", res.status
+    assert ocp._backend.robust_passes == 1 and ocp._backend.rescues == 0
     u0 = res.x[:2].copy()
     tr, nlp = ocp.tr, ocp._nlp_dict()
     qrqp_only = make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
