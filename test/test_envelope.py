@@ -108,12 +108,13 @@ def test_sqp_agrees_with_ipopt_on_20_states(cfg):
     assert worst < 1e-4, worst
 
 
-def test_a_tick_where_qrqp_cycles_is_solved_by_the_robust_qp_pass_as_ipopt_solves_it():
+def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it():
     """A tick of the reversed ridge on the truth model with the attitude held, recorded as the sqp
     chain met it (test/data/degenerate_envelope_tick.npz: the guess, parameters and multipliers of
-    the NLP). Thrusts on their box fix a speed whose soft limit is active too; qrqp alone cycles there
-    and fails. The envelope's chain solves it in the PIQP pass, without the IPOPT rescue, with
-    IPOPT's thrusts u0 to 1e-4 N."""
+    the NLP). Thrusts on their box fix a speed whose soft limit is active too: a degenerate vertex.
+    qrqp keeping every nonzero multiplier cycles there and fails; the envelope's qrqp (a smallest
+    kept multiplier) solves it in the first pass, and so does the PIQP pass behind a cycling qrqp;
+    both give IPOPT's thrusts u0 to 1e-4 N."""
     from tfnmpc_ros.core.guidance.solvers import make_solver, options_from_guidance
 
     c = load_config(ENVELOPE + ["config/ridge_reversed_path.yaml"])
@@ -123,16 +124,21 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_robust_qp_pass_as_ipopt_solve
     args = (tick["w0"], tick["p"], tick["lam_w0"], tick["lam_g0"])
     assert args[0].size == ocp.tr.lbw.size and args[1].size == ocp.tr.np_, "recorded tick of another OCP layout"
     res = ocp._backend.solve(*args)
-    assert res.status == "Search_Direction_Becomes_Too_Small;robust_qp:Solve_Succeeded", res.status
-    assert ocp._backend.robust_passes == 1 and ocp._backend.rescues == 0
-    u0 = res.x[:2].copy()
+    assert res.status == "Solve_Succeeded", res.status
+    assert ocp._backend.robust_passes == 0 and ocp._backend.rescues == 0
     tr, nlp = ocp.tr, ocp._nlp_dict()
-    qrqp_only = make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
-                            options_from_guidance(guidance, robust_qpsol=None, ipopt_rescue=False))
-    assert not qrqp_only.solve(*args).success
+    sqp = lambda **o: make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
+                                  options_from_guidance(guidance, ipopt_rescue=False, **o))
+    assert not sqp(qp_min_multiplier=0.0, robust_qpsol=None).solve(*args).success
+    piqp = sqp(qp_min_multiplier=0.0)
+    if piqp._robust is None:
+        pytest.skip("this CasADi build has no PIQP")
+    behind = piqp.solve(*args)
+    assert behind.status.endswith("robust_qp:Solve_Succeeded") and piqp.robust_passes == 1, behind.status
     ref = make_solver("ipopt", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg, options_from_guidance(guidance)).solve(*args)
     assert ref.success, ref.status
-    assert np.abs(u0 - ref.x[:2]).max() < 1e-4, (u0, ref.x[:2])
+    for x in (res.x, behind.x):
+        assert np.abs(x[:2] - ref.x[:2]).max() < 1e-4, (x[:2], ref.x[:2])
 
 
 def _wall_dem(path: Path) -> Path:
