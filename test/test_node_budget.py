@@ -7,6 +7,7 @@ or wall arrival times (time.time_ns, the node's clock without use_sim_time).
 """
 
 import dataclasses
+import gc
 import threading
 import time
 
@@ -216,6 +217,45 @@ def cpu_share(duration_s: float = 0.3) -> float:
     return (time.process_time() - c0) / (time.perf_counter() - t0)
 
 
+class StallWatch:
+    """Gaps in a 5 ms sleep loop of a thread of this process (> 0.15 s), each with the CPU time the
+    process spent meanwhile, and the longest garbage collection: a gap in which the process hardly ran
+    (CPU < half the gap) is the machine's (the process was not scheduled), one with the CPU spent is
+    this process's (a collection or a call holding the interpreter)."""
+
+    def __init__(self):
+        self.gaps, self.longest_gc_s, self._gc_t0 = [], 0.0, 0.0
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+
+    def _on_gc(self, phase, _info):
+        if phase == "start":
+            self._gc_t0 = time.perf_counter()
+        else:
+            self.longest_gc_s = max(self.longest_gc_s, time.perf_counter() - self._gc_t0)
+
+    def _watch(self):
+        last, cpu = time.perf_counter(), time.process_time()
+        while not self._done.wait(0.005):
+            now, c = time.perf_counter(), time.process_time()
+            if now - last > 0.15:
+                self.gaps.append((now - last, c - cpu))
+            last, cpu = now, c
+
+    def __enter__(self):
+        gc.callbacks.append(self._on_gc)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._done.set()
+        self._thread.join()
+        gc.callbacks.remove(self._on_gc)
+
+    def descheduled(self) -> list[tuple[float, float]]:
+        return [(gap, cpu) for gap, cpu in self.gaps if cpu < 0.5 * gap]
+
+
 # A real-time claim needs the CPU it is made for: below this share of a core (other processes on a
 # machine with few cores; 0.3-0.45 here at a load average of 4) the ticks cannot keep up whatever the
 # guidance does, and the test says so instead of failing.
@@ -240,13 +280,18 @@ def test_steep_path_every_tick_answered_within_the_budget():
                     "for a real-time measurement")
     with ros_context() as (ctx, ex, nodes):
         rt = RealTime(ctx, ex, nodes, config, fit)
-        rt.fly(6.0, follow=True)
+        with StallWatch() as watch:
+            rt.fly(6.0, follow=True)
+        if watch.descheduled():
+            pytest.skip(f"the machine did not run this process for (s, CPU s) {watch.descheduled()}: "
+                        "too loaded for a real-time measurement")
         ticks = rt.tick_diags()
         response = np.array([(stamp - int(v["stamp_ns"])) * 1e-9 for stamp, v in ticks])
         modes = [v["mode"] for _s, v in ticks]
         print(f"cpu share {share:.2f}; response s: median {np.median(response):.4f} p99 {np.percentile(response, 99):.4f} "
               f"max {response.max():.4f}; modes {({m: modes.count(m) for m in set(modes)})}; "
-              f"budget cuts {rt.g.budget_cuts}, missed ticks {rt.g.missed_ticks}, stale ticks {rt.g.stale_ticks}")
+              f"budget cuts {rt.g.budget_cuts}, missed ticks {rt.g.missed_ticks}, stale ticks {rt.g.stale_ticks}; "
+              f"process gaps (s, CPU s) {watch.gaps}, longest collection {watch.longest_gc_s:.3f} s")
         assert len(ticks) >= 50 and rt.g.missed_ticks == 0 and rt.g.stale_ticks == 0  # every tick, from a fresh state
         assert response.max() <= 0.2 and np.median(response) <= BUDGET_S, response
         assert ticks[0][1]["plan_in_force"] == "0"   # flown without the plan while it solves

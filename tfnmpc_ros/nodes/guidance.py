@@ -59,6 +59,7 @@ its own parameters), so a replay applies a recorded set at the tick it took over
 
 from __future__ import annotations
 
+import gc
 import math
 import threading
 from collections import deque
@@ -207,6 +208,11 @@ class Guidance(Node):
             post_callback=self._on_jump)
         self.create_timer(self.settings.diagnostics_period_s, self._report_waiting,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # A full collection scans every object the collector tracks, and holds every thread of the
+        # process meanwhile (0.1-0.2 s, one or two ticks, in a process holding many nodes' worth of
+        # objects). What exists after setup (the solvers, the terrain, rclpy's entities) lives as long
+        # as the node: frozen out of the collector, collections scan only what the ticks allocate.
+        gc.freeze()
         self.get_logger().info(f"guidance ready: N = {self.ocp.N}, dt = {self.ocp.dt} s, "
                                f"up to {self.ocp.nc} terrain coefficients")
 
