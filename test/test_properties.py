@@ -1,7 +1,7 @@
 """Property-based tests (hypothesis) of the fit and the guidance.
 
 Normal suite: a few hundred cases. Slow tier (TFNMPC_SLOW=1, README "Test tiers", run by .ci/run):
-10 000 cases each. Properties: only the documented errors (TerrainError / DemError for the fit) are
+10 000 cases each, 3 000 for the guidance property (an NLP solve per case). Properties: only the documented errors (TerrainError / DemError for the fit) are
 raised; the command the guidance flies (core fallback.choose_command, what the node publishes) is, whatever
 the solver did, the one its mode calls for (the solve, the previous plan or the safe command) and the mode
 the right one; the clip into the input bounds is the nearest point of the box; the safe command is its
@@ -34,7 +34,7 @@ SLOW = os.environ.get("TFNMPC_SLOW", "") not in ("", "0")
 # TFNMPC_PROPERTY_CASES=K sets every property's case count (e.g. to time a case); the tiers are below.
 _CASES = os.environ.get("TFNMPC_PROPERTY_CASES", "")
 FIT_CASES = int(_CASES or (10_000 if SLOW else 150))
-GUIDANCE_CASES = int(_CASES or (10_000 if SLOW else 60))
+GUIDANCE_CASES = int(_CASES or (3_000 if SLOW else 60))
 SAFE_CASES = int(_CASES or (10_000 if SLOW else 500))
 COMMON = dict(deadline=None, derandomize=not SLOW, suppress_health_check=[HealthCheck.too_slow])
 pytestmark = pytest.mark.timeout(3600 if SLOW else 300)
