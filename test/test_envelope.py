@@ -129,8 +129,8 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     tr, nlp = ocp.tr, ocp._nlp_dict()
     sqp = lambda **o: make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
                                   options_from_guidance(guidance, ipopt_rescue=False, **o))
-    assert not sqp(qp_min_multiplier=0.0, robust_qpsol=None).solve(*args).success
-    piqp = sqp(qp_min_multiplier=0.0)
+    assert not sqp(qp_min_multiplier=None, robust_qpsol=None).solve(*args).success
+    piqp = sqp(qp_min_multiplier=None)
     if piqp._robust is None:
         pytest.skip("this CasADi build has no PIQP")
     behind = piqp.solve(*args)

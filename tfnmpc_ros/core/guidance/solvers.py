@@ -164,11 +164,11 @@ class SolverOptions:
     # ... for regularity" until its iteration limit); an interior-point QP solver is not troubled by
     # them (docs/envelope.md).
     robust_qpsol: str | None = None
-    # sqp: qrqp's min_lam, the smallest multiplier its active set keeps (0: any nonzero one). At such a
-    # degenerate vertex the soft limit's multiplier goes to zero while qrqp holds the row: positive, it
-    # drops the row and the QP converges (measured on the recorded reversed-ridge tick: 5 SQP
-    # iterations, 3.6 ms, where min_lam = 0 cycles to the QP limit and the pass fails).
-    qp_min_multiplier: float = 0.0
+    # sqp: qrqp's min_lam, the smallest multiplier its active set keeps (None: qrqp's default). At
+    # such a degenerate vertex the soft limit's multiplier goes to zero while qrqp holds the row: a
+    # positive threshold drops the row and the QP converges (the recorded reversed-ridge tick of
+    # test_envelope.py, on which qrqp's default cycles to the QP limit and the pass fails).
+    qp_min_multiplier: float | None = None
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
     ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
@@ -543,7 +543,7 @@ class SqpSolver(NlpSolver):
             "qpsol": "qrqp",
             "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
                               "error_on_fail": False,
-                              **({"min_lam": o.qp_min_multiplier} if o.qp_min_multiplier > 0 else {})},
+                              **({} if o.qp_min_multiplier is None else {"min_lam": o.qp_min_multiplier})},
             "print_time": False, "print_header": False, "print_iteration": False,
             "print_status": False, "tol_pr": o.sqp_tolerance, "tol_du": o.sqp_tolerance,
             "jac_fg": funs["jac_fg"], "calc_lam_p": False, "no_nlp_grad": True,
@@ -779,7 +779,8 @@ def options_from_guidance(guidance, **overrides) -> SolverOptions:
     multipliers are always zeroed before the next SQP."""
     envelope = getattr(guidance, "model", "point_mass") == "envelope"
     model = {"gn_retry": False, "zero_inactive_always": True, "robust_qpsol": "piqp",
-             "exact_max_iterations": 8, "exact_qp_max_iterations": 30, "qp_min_multiplier": 1e-10} if envelope else {}
+             "exact_max_iterations": 8, "exact_qp_max_iterations": 30,
+             "qp_min_multiplier": 1e-10} if envelope else {}
     return SolverOptions(**{"tolerance": guidance.tolerance, "max_iterations": guidance.max_iterations,
                             **model, **overrides})
 
