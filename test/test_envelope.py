@@ -114,7 +114,8 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     the NLP). Thrusts on their box fix a speed whose soft limit is active too: a degenerate vertex.
     qrqp keeping every nonzero multiplier cycles there and fails; the envelope's qrqp (a smallest
     kept multiplier) solves it in the first pass, and so does the PIQP pass behind a cycling qrqp;
-    both give IPOPT's thrusts u0 to 1e-4 N."""
+    both give IPOPT's thrusts u0 to 1e-4 N. The first pass takes full steps: with sqpmethod's line
+    search (which shortens steps but never rejects one) the same pass needs more iterations."""
     from tfnmpc_ros.core.guidance.solvers import make_solver, options_from_guidance
 
     c = load_config(ENVELOPE + ["config/ridge_reversed_path.yaml"])
@@ -130,6 +131,8 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     sqp = lambda **o: make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
                                   options_from_guidance(guidance, ipopt_rescue=False, **o))
     assert not sqp(qp_min_multiplier=None, robust_qpsol=None).solve(*args).success
+    shortened = sqp(exact_max_line_search=None, robust_qpsol=None).solve(*args)
+    assert shortened.success and res.iterations < shortened.iterations, (res.iterations, shortened.iterations)
     piqp = sqp(qp_min_multiplier=None)
     if piqp._robust is None:
         pytest.skip("this CasADi build has no PIQP")

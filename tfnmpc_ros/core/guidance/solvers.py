@@ -169,6 +169,11 @@ class SolverOptions:
     # positive threshold drops the row and the QP converges (the recorded reversed-ridge tick of
     # test_envelope.py, on which qrqp's default cycles to the QP limit and the pass fails).
     qp_min_multiplier: float | None = None
+    # sqp: sqpmethod's max_iter_ls in the capped exact-Hessian qrqp pass (None: sqpmethod's own, 3;
+    # 0: full steps). sqpmethod accepts its last trial step whether or not it meets the Armijo test,
+    # so its line search never rejects a step, it only shortens it (to 0.8^2 at most); on the
+    # envelope model the shortened steps cost SQP iterations (docs/envelope.md "Solver").
+    exact_max_line_search: int | None = None
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
     ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
@@ -599,6 +604,8 @@ class SqpSolver(NlpSolver):
             extra = {"max_iter": min(max_iter, o.exact_max_iterations),
                      "qpsol_options": {**self._common["qpsol_options"],
                                        "max_iter": o.exact_qp_max_iterations}}
+            if o.exact_max_line_search is not None:
+                extra["max_iter_ls"] = o.exact_max_line_search
 
         clock = self._deadline(f"{name}_{kind}")
         return self._bind(self._nlpsol(f"{name}_{kind}", kind, iteration_callback=clock, **extra), clock)
@@ -775,12 +782,12 @@ def options_from_guidance(guidance, **overrides) -> SolverOptions:
     The envelope model's sqp chain (measured on the truth model, docs/envelope.md "Solver"): a failed
     exact-Hessian qrqp pass goes to the same pass with PIQP, then to IPOPT, with no Gauss-Newton retry
     (on a 65 m step the failing retries took 0.8 s a tick); the qrqp pass is capped at 8 SQP and 30 QP
-    iterations (its good solves take 3-5 and 10; its failures cycle to any limit); IPOPT's inactive
-    multipliers are always zeroed before the next SQP."""
+    iterations (its good solves take 3-5 and 10; its failures cycle to any limit) and takes full
+    steps; IPOPT's inactive multipliers are always zeroed before the next SQP."""
     envelope = getattr(guidance, "model", "point_mass") == "envelope"
     model = {"gn_retry": False, "zero_inactive_always": True, "robust_qpsol": "piqp",
              "exact_max_iterations": 8, "exact_qp_max_iterations": 30,
-             "qp_min_multiplier": 1e-10} if envelope else {}
+             "qp_min_multiplier": 1e-10, "exact_max_line_search": 0} if envelope else {}
     return SolverOptions(**{"tolerance": guidance.tolerance, "max_iterations": guidance.max_iterations,
                             **model, **overrides})
 
