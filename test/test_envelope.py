@@ -115,7 +115,9 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     qrqp keeping every nonzero multiplier cycles there and fails; the envelope's qrqp (a smallest
     kept multiplier) solves it in the first pass, and so does the PIQP pass behind a cycling qrqp;
     both give IPOPT's thrusts u0 to 1e-4 N. The first pass takes full steps: with sqpmethod's line
-    search (which shortens steps but never rejects one) the same pass needs more iterations."""
+    search (which shortens steps but never rejects one) the same pass needs more iterations. A QP
+    stopped at its iteration limit still gives the pass a step: with 3 QP iterations it converges
+    to the same u0."""
     from tfnmpc_ros.core.guidance.solvers import make_solver, options_from_guidance
 
     c = load_config(ENVELOPE + ["config/ridge_reversed_path.yaml"])
@@ -133,6 +135,8 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     assert not sqp(qp_min_multiplier=None, robust_qpsol=None).solve(*args).success
     shortened = sqp(exact_max_line_search=None, robust_qpsol=None).solve(*args)
     assert shortened.success and res.iterations < shortened.iterations, (res.iterations, shortened.iterations)
+    short_qps = sqp(exact_qp_max_iterations=3, robust_qpsol=None).solve(*args)
+    assert short_qps.status == "Solve_Succeeded", short_qps.status
     piqp = sqp(qp_min_multiplier=None)
     if piqp._robust is None:
         pytest.skip("this CasADi build has no PIQP")
@@ -140,7 +144,7 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     assert behind.status.endswith("robust_qp:Solve_Succeeded") and piqp.robust_passes == 1, behind.status
     ref = make_solver("ipopt", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg, options_from_guidance(guidance)).solve(*args)
     assert ref.success, ref.status
-    for x in (res.x, behind.x):
+    for x in (res.x, behind.x, short_qps.x):
         assert np.abs(x[:2] - ref.x[:2]).max() < 1e-4, (x[:2], ref.x[:2])
 
 

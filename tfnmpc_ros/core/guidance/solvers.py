@@ -781,12 +781,14 @@ def options_from_guidance(guidance, **overrides) -> SolverOptions:
 
     The envelope model's sqp chain (measured on the truth model, docs/envelope.md "Solver"): a failed
     exact-Hessian qrqp pass goes to the same pass with PIQP, then to IPOPT, with no Gauss-Newton retry
-    (on a 65 m step the failing retries took 0.8 s a tick); the qrqp pass is capped at 8 SQP and 30 QP
-    iterations (its good solves take 3-5 and 10; its failures cycle to any limit) and takes full
-    steps; IPOPT's inactive multipliers are always zeroed before the next SQP."""
+    (on a 65 m step the failing retries took 0.8 s a tick); the qrqp pass takes full steps and is
+    capped at 8 SQP iterations (its good solves take 3-5; its failures cycle to any limit) and 10 QP
+    iterations (a QP stopped there still gives a step: the pass ends only on the NLP's own KKT test,
+    and the long QPs cost more than the extra SQP iterations); IPOPT's inactive multipliers are
+    always zeroed before the next SQP."""
     envelope = getattr(guidance, "model", "point_mass") == "envelope"
     model = {"gn_retry": False, "zero_inactive_always": True, "robust_qpsol": "piqp",
-             "exact_max_iterations": 8, "exact_qp_max_iterations": 30,
+             "exact_max_iterations": 8, "exact_qp_max_iterations": 10,
              "qp_min_multiplier": 1e-10, "exact_max_line_search": 0} if envelope else {}
     return SolverOptions(**{"tolerance": guidance.tolerance, "max_iterations": guidance.max_iterations,
                             **model, **overrides})
