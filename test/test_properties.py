@@ -2,10 +2,11 @@
 
 Normal suite: a few hundred cases. Slow tier (TFNMPC_SLOW=1, README "Test tiers", run by .ci/run):
 10 000 cases each, 3 000 for the guidance property (an NLP solve per case). Properties: only the
-documented errors (TerrainError / DemError for the fit) are raised; the command the guidance flies (core fallback.choose_command, what the node publishes) is, whatever
-the solver did, the one its mode calls for (the solve, the previous plan or the safe command) and the mode
-the right one; the clip into the input bounds is the nearest point of the box; the safe command is its
-documented law clipped into its range and never pushes down below the climb angle.
+documented errors (TerrainError / DemError for the fit) are raised; the command the guidance flies
+(core fallback.choose_command, what the node publishes) is, whatever the solver did, the one its
+mode calls for (the solve, the previous plan or the safe command) and the mode the right one; the
+clip into the input bounds is the nearest point of the box; the safe command is its documented law
+clipped into its range and never pushes down below the climb angle.
 """
 
 import os
