@@ -39,6 +39,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from doc_table import write_markdown  # noqa: E402
+
 from tfnmpc_ros.app.campaign.runner import (  # noqa: E402
     CLEARANCE_TOLERANCE_M,
     deterministic_table,
@@ -46,7 +48,6 @@ from tfnmpc_ros.app.campaign.runner import (  # noqa: E402
     summarise_by_dem,
 )
 from tfnmpc_ros.app.campaign.spec import Setting, load_campaign  # noqa: E402
-from doc_table import write_markdown  # noqa: E402
 
 
 def markdown(summary: dict, runs: int, wall_s: float | None, where: str, flyable: set | None = None) -> str:

@@ -23,12 +23,12 @@ os.environ.setdefault("ROS_DOMAIN_ID", "89")
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402
+from doc_table import write_markdown  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from doc_table import write_markdown  # noqa: E402
 from tfnmpc_ros.bag import qos  # noqa: E402
 from tfnmpc_ros.bag.player import BagPlayer  # noqa: E402
 from tfnmpc_ros.bag.writer import BagWriter  # noqa: E402

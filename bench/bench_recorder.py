@@ -23,11 +23,11 @@ os.environ.setdefault("ROS_DOMAIN_ID", "88")
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402
+from doc_table import write_markdown  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 
-from doc_table import write_markdown  # noqa: E402
 from tfnmpc_ros.bag.recorder import Recorder  # noqa: E402
 
 NOMINAL_HZ = 140.0  # the mission's messages per second of flight (docstring)
@@ -127,7 +127,8 @@ def main():
     rclpy.init(context=ctx)
     results = [bench_type(ctx, kind, args.count) for kind in args.types.split(",") if kind]
     rclpy.shutdown(context=ctx)
-    lines = ["| message type | burst | baseline msg/s (counting subscription) | recorder msg/s | recorded (of the burst) | "
+    lines = ["| message type | burst | baseline msg/s (counting subscription) | recorder msg/s | "
+             "recorded (of the burst) | "
              "recorder ÷ baseline | × the mission's load |", "|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['type']} | {r['count']} | {r['baseline_rate']:.0f} | {r['recorder_rate']:.0f} | "

@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT)]
 
 from doc_table import write_markdown  # noqa: E402
+
 from tfnmpc_ros.core.params import DEFAULT_WAYPOINTS  # noqa: E402
 
 DOMAIN_ID = int(os.environ.get("TFNMPC_BENCH_DOMAIN", "87"))
@@ -69,11 +70,11 @@ class Observer:
 
     def __init__(self):
         import rclpy
+        from geometry_msgs.msg import WrenchStamped
+        from nav_msgs.msg import Odometry
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from geometry_msgs.msg import WrenchStamped
-        from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
 
         from tfnmpc_ros.nodes import convert as cv
@@ -148,7 +149,8 @@ def realtime_stats(res: dict, dt_ns: int) -> dict:
     jitter = np.abs(np.diff(arrivals) - dt_ns) * 1e-6
     ticks = np.array(sorted(states[stamp] for stamp, _arr in cmds if stamp in states), dtype=float)
     base = np.abs(np.diff(ticks) - dt_ns) * 1e-6
-    return {"commands": len(cmds), "latency_ms": {"median": pct(lat, 50), "p99": pct(lat, 99), "max": max(lat, default=np.nan)},
+    return {"commands": len(cmds),
+            "latency_ms": {"median": pct(lat, 50), "p99": pct(lat, 99), "max": max(lat, default=np.nan)},
             "jitter_ms": {"median": pct(jitter, 50), "p99": pct(jitter, 99), "max": float(jitter.max(initial=np.nan))},
             "sim_tick_jitter_ms": {"median": pct(base, 50), "p99": pct(base, 99)}}
 
@@ -166,7 +168,8 @@ def markdown(report: dict, realtime_m: float) -> str:
                   f"| guidance RSS, real time | peak {rt['guidance_rss'].get('VmHWM_kB', 0) / 1024:.0f} MiB | – |"]
     acc = report.get("accelerated")
     if acc:
-        lines += [f"| accelerated mission, whole default path | {acc['sim_s']:.1f} s of flight in {acc['flight_wall_s']:.1f}"
+        lines += [f"| accelerated mission, whole default path | {acc['sim_s']:.1f} s of flight in "
+                  f"{acc['flight_wall_s']:.1f}"
                   f" s of wall time; the whole command {acc['command_wall_s']:.1f} s with start-up | "
                   f"{acc['speedup']:.1f}× real time |",
                   f"| guidance RSS, accelerated | peak {acc['guidance_rss'].get('VmHWM_kB', 0) / 1024:.0f} MiB | – |"]
@@ -199,9 +202,11 @@ def main() -> int:
         st.update(rc=res["rc"], wall_s=res["wall_s"], guidance_rss=res["rss"])
         report["realtime"] = st
         print(f"\nrealtime mission ({args.realtime_m:.0f} m, rc {res['rc']}, {st['commands']} commands):")
-        print(f"  state->command latency  median {st['latency_ms']['median']:.2f} ms, p99 {st['latency_ms']['p99']:.2f} ms, "
+        print(f"  state->command latency  median {st['latency_ms']['median']:.2f} ms, "
+              f"p99 {st['latency_ms']['p99']:.2f} ms, "
               f"max {st['latency_ms']['max']:.2f} ms")
-        print(f"  command period jitter   median {st['jitter_ms']['median']:.3f} ms, p99 {st['jitter_ms']['p99']:.3f} ms "
+        print(f"  command period jitter   median {st['jitter_ms']['median']:.3f} ms, "
+              f"p99 {st['jitter_ms']['p99']:.3f} ms "
               f"(the sim's own 10 Hz ticks as heard: p99 {st['sim_tick_jitter_ms']['p99']:.3f} ms)")
         print(f"  guidance RSS            peak {res['rss'].get('VmHWM_kB', 0) / 1024:.0f} MiB")
     if "accelerated" in args.modes:

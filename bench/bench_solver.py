@@ -20,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from doc_table import write_markdown  # noqa: E402
+
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP  # noqa: E402
 from tfnmpc_ros.core.guidance.plan import path_plan  # noqa: E402
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402

@@ -40,15 +40,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT)]
 
 from doc_table import write_markdown  # noqa: E402
+
 from tfnmpc_ros.core.guidance import solvers as S  # noqa: E402
-from tfnmpc_ros.core.terrain.floor import floor_for_fit  # noqa: E402
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP  # noqa: E402
-from tfnmpc_ros.core.params import load_config  # noqa: E402
 from tfnmpc_ros.core.guidance.plan import path_plan  # noqa: E402
-from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator  # noqa: E402
 from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state  # noqa: E402
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402
+from tfnmpc_ros.core.params import load_config  # noqa: E402
+from tfnmpc_ros.core.terrain.floor import floor_for_fit  # noqa: E402
 from tfnmpc_ros.core.terrain.profile import fit_from_params  # noqa: E402
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator  # noqa: E402
 
 SOLVERS = ("ipopt", "sqp", "rti")
 PATHS = {"default": [], "paper_scenario": [str(ROOT / "config" / "paper_scenario.yaml")],
@@ -133,7 +134,8 @@ def markdown(rep: dict) -> dict[str, str]:
             du = f"{r['max_du_vs_ipopt_n']:.1e}" if "max_du_vs_ipopt_n" in r else "–"
             out.append(f"| {key.replace('/', ', ') if i == 0 else ''} | {name} | {r['median_ms']:.2f} | "
                        f"{r['p95_ms']:.2f} | {r['p99_ms']:.2f} | {r['max_ms']:.1f} | {r['iter_median']:.0f} / "
-                       f"{r['iter_max']} | {r['failures']} | {r['solver_time_s']:.2f} | {r['rms_h_err_m']:.3f} | {du} | "
+                       f"{r['iter_max']} | {r['failures']} | {r['solver_time_s']:.2f} | "
+                       f"{r['rms_h_err_m']:.3f} | {du} | "
                        f"{base['p99_ms'] / r['p99_ms']:.1f} | {base['median_ms'] / r['median_ms']:.1f} |")
     tables = {"bench_solvers": "\n".join(out)}
     if rep.get("run"):
@@ -194,7 +196,8 @@ def main() -> int:
             report["closed_loop"][f"{design}/{pname}"] = rows
     if not args.no_run and "default" in data:
         cfg, fit, floor = data["default"]
-        print("\nin-process closed loop of the 2.7 km default path (core/mission/closed_loop.run_closed_loop: plan, fallback; "
+        print("\nin-process closed loop of the 2.7 km default path "
+              "(core/mission/closed_loop.run_closed_loop: plan, fallback; "
               "the solver built before the clock starts)")
         for n in names:
             c = design_config(cfg, "safe", n)

@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from doc_table import write_markdown  # noqa: E402
+
 from tfnmpc_ros.core.guidance.optimum import whole_path_optimum  # noqa: E402
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402
 from tfnmpc_ros.core.mission.metrics import metrics_for_run  # noqa: E402

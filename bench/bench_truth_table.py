@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from doc_table import write_markdown  # noqa: E402
+
 from tfnmpc_ros.app.truth_table import PATHS, markdown, run_table  # noqa: E402
 
 

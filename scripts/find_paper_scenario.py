@@ -26,12 +26,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tfnmpc_ros.app.campaign.runner import random_paths  # noqa: E402
-from tfnmpc_ros.core.terrain.dem import load_dem  # noqa: E402
-from tfnmpc_ros.core.mission.metrics import metrics_for_run  # noqa: E402
-from tfnmpc_ros.core.vehicle.point_mass import input_bounds  # noqa: E402
-from tfnmpc_ros.core.params import load_config  # noqa: E402
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop  # noqa: E402
+from tfnmpc_ros.core.mission.metrics import metrics_for_run  # noqa: E402
+from tfnmpc_ros.core.params import load_config  # noqa: E402
+from tfnmpc_ros.core.terrain.dem import load_dem  # noqa: E402
 from tfnmpc_ros.core.terrain.profile import fit_terrain  # noqa: E402
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds  # noqa: E402
 
 
 def main() -> int:

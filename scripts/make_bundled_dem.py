@@ -6,8 +6,8 @@ SRTM 3-arc-second DEM around the Jacksboro fault, Tennessee (public domain). Its
 `elevation` (int16 metres, row 0 north), `xmin`, `xmax` (west/east pixel edges, degrees), `ymin`,
 `ymax` (north/south pixel edges: in this file `ymin` is the TOP latitude) and `dx`, `dy` (degrees).
 
-Output: GeoTIFF, int16, EPSG:4326+5773 (WGS 84 lon/lat, EGM96 heights), pixel size 1/1200 deg (3 arc-seconds), nodata -32768, deflate
-compression with horizontal differencing. The elevation values are copied unchanged.
+Output: GeoTIFF, int16, EPSG:4326+5773 (WGS 84 lon/lat, EGM96 heights), pixel size 1/1200 deg (3 arc-seconds),
+nodata -32768, deflate compression with horizontal differencing. The elevation values are copied unchanged.
 
 Usage: python scripts/make_bundled_dem.py [--source NPZ] [--output TIF]
 """

@@ -20,7 +20,8 @@ inputs); CRS and grid stay those of the input. Output: GeoTIFF, deflate with the
 predictor, nodata -9999 (none present).
 
 --find-paths scans straight 2.7 km lines over each crop (starts every 50 m and headings every 3 deg
-on the Arzler Alm, 150 m and 6 deg on the larger Exploradores crop; 100 m from the edges), keeps those whose DEM relief along the line is within RELIEF_BAND_M and
+on the Arzler Alm, 150 m and 6 deg on the larger Exploradores crop; 100 m from the edges),
+keeps those whose DEM relief along the line is within RELIEF_BAND_M and
 prints the one whose fitted M = n = 31 model has the smallest largest crest curvature (the easiest
 to fly), and the largest relief found on the crop.
 """

@@ -3,6 +3,7 @@
 #   scripts/tfnmpc.sh mission [options]   the paper's mission: ROS 2 nodes as processes, bag, metrics, figures
 #   scripts/tfnmpc.sh run [options]       the same closed loop without ROS (pure core)
 #   scripts/tfnmpc.sh test [pytest args]  the test suite (or the test files / ids given)
+#   scripts/tfnmpc.sh lint [ruff args]    the linter CI runs (ruff.toml)
 #   scripts/tfnmpc.sh tfnmpc ...          any `tfnmpc` subcommand (fit, solve, run, mission, ...)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
@@ -60,8 +61,9 @@ cmd="${1:-mission}"
 [ $# -gt 0 ] && shift
 case "$cmd" in
   test)    exec "$py" -m pytest -p no:cacheprovider -q "$@" ;;  # no path given: test/ (setup.cfg testpaths)
+  lint)    exec "$py" -m ruff check "$@" "$root" ;;
   run)     exec "$py" -m tfnmpc_ros.app.cli run "$@" ;;
   mission) exec "$py" -m tfnmpc_ros.app.cli mission "$@" ;;
   tfnmpc)  exec "$py" -m tfnmpc_ros.app.cli "$@" ;;
-  *) echo "usage: scripts/tfnmpc.sh {mission|run|test|tfnmpc} [args...]" >&2; exit 2 ;;
+  *) echo "usage: scripts/tfnmpc.sh {mission|run|test|lint|tfnmpc} [args...]" >&2; exit 2 ;;
 esac

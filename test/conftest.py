@@ -18,7 +18,8 @@ SLOW = os.environ.get("TFNMPC_SLOW", "") not in ("", "0")
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "slow: long soak / property runs / longest end-to-end flights; run with TFNMPC_SLOW=1")
+    config.addinivalue_line("markers", "slow: long soak / property runs / longest end-to-end flights; "
+                                       "run with TFNMPC_SLOW=1")
 
 
 def pytest_collection_modifyitems(config, items):

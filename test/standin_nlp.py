@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from tfnmpc_ros.core.vehicle.point_mass import NU, NX, f_d, input_bounds
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, reference_altitude
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
+from tfnmpc_ros.core.vehicle.point_mass import NU, NX, f_d, input_bounds
 
 
 @dataclass

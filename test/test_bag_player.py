@@ -11,13 +11,13 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from ros_helpers import isolate_ros, wait_for
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from tfnmpc_ros.bag import qos
 from tfnmpc_ros.bag.player import BagPlayer, parse_remaps, split_ros_args
 from tfnmpc_ros.bag.writer import BagWriter
-from ros_helpers import isolate_ros, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = str(60 + (os.getpid() % 10) * 3 + 2)  # see test_bag_roundtrip.py

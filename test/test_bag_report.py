@@ -21,16 +21,15 @@ from rclpy.serialization import serialize_message
 
 from tfnmpc_ros.bag.report import BagError, BagWarning, load_run, main, report
 from tfnmpc_ros.bag.writer import BagWriter
-from tfnmpc_ros.core.mission.metrics import metrics_for_run
-from tfnmpc_ros.core.vehicle.point_mass import thrusts
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.guidance.plan import path_plan
-from tfnmpc_ros.core.terrain.floor import floor_for_fit
-from tfnmpc_ros.core.terrain.profile import dem_elevation_along
-from tfnmpc_ros.core.params import load_config
-from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
-from tfnmpc_ros.core.terrain.profile import TerrainModel, fit_from_params
+from tfnmpc_ros.core.mission.metrics import metrics_for_run
+from tfnmpc_ros.core.params import load_config
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
+from tfnmpc_ros.core.terrain.profile import TerrainModel, dem_elevation_along, fit_from_params
+from tfnmpc_ros.core.vehicle.point_mass import thrusts
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 from tfnmpc_ros.nodes import convert as cv
 
 END_M = 300.0
@@ -90,7 +89,8 @@ def core_run(change_at: int | None = None) -> CoreRun:
 
 
 def write_bag(path: Path, run: CoreRun, *, perturb: tuple | None = None, drop_topics=(),
-              drop_state_at: int | None = None, drop_commands=(), answer_last_state: bool = False, chunk_size: int = 256 * 1024,
+              drop_state_at: int | None = None, drop_commands=(), answer_last_state: bool = False,
+              chunk_size: int = 256 * 1024,
               close: bool = True) -> Path:
     """The run as the nodes publish it. perturb = (tick, input index, added N) alters one command."""
     cfg, log = run.config, run.log

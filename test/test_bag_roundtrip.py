@@ -19,12 +19,12 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from ros_helpers import isolate_ros, wait_for
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS, Recorder
 from tfnmpc_ros.bag.schema import message_definition, type_hash
-from ros_helpers import isolate_ros, wait_for
 
 # Other runs of this suite may share the machine: spread domains over 60-89 by pid (one per
 # module: +0 here, +1 signals, +2 player) and put our topics under a per-process prefix so that a

@@ -2,8 +2,8 @@
 
 import pytest
 from rclpy.parameter import Parameter
-
 from ros_helpers import ros_context
+
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS, Recorder, RecorderSettings
 
 

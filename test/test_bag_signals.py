@@ -20,12 +20,12 @@ from mcap.reader import make_reader
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from ros_helpers import isolate_ros, wait_for
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from tfnmpc_ros.bag.reader import has_summary
 from tfnmpc_ros.bag.recover import recover
-from ros_helpers import isolate_ros, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = str(60 + (os.getpid() % 10) * 3 + 1)  # see test_bag_roundtrip.py

@@ -19,8 +19,8 @@ from tfnmpc_ros.app.campaign.table import (
     deterministic_table,
     read_csv,
 )
-from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.terrain.dem import load_dem
 
 ROOT = Path(__file__).resolve().parents[1]
 WINDY = ROOT / "config" / "truth_windy.yaml"

@@ -20,9 +20,8 @@ from tfnmpc_ros.app.campaign.spec import (
     spec_lines,
 )
 from tfnmpc_ros.app.campaign.table import COLUMNS
-from tfnmpc_ros.core.params import load_config
 from tfnmpc_ros.core.terrain.dem import load_dem
-from tfnmpc_ros.core.terrain.profile import HorizontalPath, fit_from_params
+from tfnmpc_ros.core.terrain.profile import HorizontalPath
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 ALPINE, PATAGONIA = "steep_gk_west.tif", "hills_utm18s.tif"

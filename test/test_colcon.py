@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from ros_helpers import DOMAIN_ID
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -90,10 +90,9 @@ def test_closed_loop_clearance_over_the_converted_dem(tmp_path):
 
 def test_projected_dem_converts_at_each_node(tmp_path):
     """A UTM DEM in EGM96 heights (EPSG:32615+5773): its nodes are put on the geoid through pyproj."""
+    import pyproj
     import rasterio
     from rasterio.transform import Affine
-
-    import pyproj
 
     e0, n0 = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32615", always_xy=True).transform(LON0, LAT0)
     with rasterio.open(tmp_path / "utm.tif", "w", driver="GTiff", width=40, height=40, count=1, dtype="float64",
@@ -130,7 +129,8 @@ def test_undeclared_dem_warns_and_require_datum_refuses(tmp_path, caplog, capsys
     assert rc == 2 and str(dem_file) in err and "terrain.require_datum is true" in err
     assert not (tmp_path / "run" / "run.csv").exists()  # refused before any flight
     # declaring it is enough
-    assert resolve(load_dem(dem_file), terrain(dem_file, require_datum=True, vertical_datum="egm96")).dem_datum == "egm96"
+    declared = terrain(dem_file, require_datum=True, vertical_datum="egm96")
+    assert resolve(load_dem(dem_file), declared).dem_datum == "egm96"
 
 
 def test_mismatches_name_both_datums(tmp_path):

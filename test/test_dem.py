@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.terrain.dem import Dem, DemError, LocalFrame, load_dem, radii_of_curvature
 from tfnmpc_ros.core.params import DEFAULT_DEM_FILE, config_dir
+from tfnmpc_ros.core.terrain.dem import Dem, DemError, LocalFrame, load_dem, radii_of_curvature
 
 # Planar test surface z = A + B (x - X_REF) + C (y - Y_REF) on a projected (metre) grid.
 A, B, C = 250.0, 0.013, -0.021

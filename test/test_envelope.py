@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.optimize import brentq, fsolve
-
 from synthetic import SeriesTerrain, floor_of, step_dem
+
 from tfnmpc_ros.core.guidance.model import EnvelopeInputs
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
@@ -130,8 +130,9 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     assert res.status == "Solve_Succeeded", res.status
     assert ocp._backend.robust_passes == 0 and ocp._backend.rescues == 0
     tr, nlp = ocp.tr, ocp._nlp_dict()
-    sqp = lambda **o: make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
-                                  options_from_guidance(guidance, ipopt_rescue=False, **o))
+    def sqp(**o):
+        return make_solver("sqp", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
+                                      options_from_guidance(guidance, ipopt_rescue=False, **o))
     assert not sqp(qp_min_multiplier=None, robust_qpsol=None).solve(*args).success
     shortened = sqp(exact_max_line_search=None, robust_qpsol=None).solve(*args)
     assert shortened.success and res.iterations < shortened.iterations, (res.iterations, shortened.iterations)
@@ -164,8 +165,9 @@ def _wall_params(tmp_path: Path) -> Path:
 
 def test_wall_is_unflyable_and_the_mission_refuses_it_before_takeoff(tmp_path):
     params = _wall_params(tmp_path)
-    run = lambda *a: subprocess.run([sys.executable, "-m", "tfnmpc_ros.app.cli", *a], cwd=tmp_path, text=True,
-                                    capture_output=True, timeout=600)
+    def run(*a):
+        return subprocess.run([sys.executable, "-m", "tfnmpc_ros.app.cli", *a], cwd=tmp_path, text=True,
+                                        capture_output=True, timeout=600)
     check = run("check", "--params", str(params))
     assert check.returncode == 1 and "path: UNFLYABLE" in check.stdout, check.stdout + check.stderr
     mission = run("mission", "--params-file", str(params), "--no-record", "--quiet", "--domain-id", "91")

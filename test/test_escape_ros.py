@@ -9,10 +9,10 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
-
 from ros_helpers import NO_VERDICT, add, ros_context, spin_until
+from sensor_msgs.msg import JointState
 from synthetic import step_dem
+
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim

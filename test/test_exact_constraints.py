@@ -5,15 +5,15 @@ import math
 
 import numpy as np
 import pytest
-
 from synthetic import SeriesTerrain, floor_of
+
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription
+from tfnmpc_ros.core.guidance.optimum import whole_path_optimum
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams, VehicleParams, load_config
 from tfnmpc_ros.core.vehicle.exact_limits import ExactThrustLimits, limits_for
 from tfnmpc_ros.core.vehicle.longitudinal import LongitudinalModel
 from tfnmpc_ros.core.vehicle.point_mass import NU, NX, input_bounds
-from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription
-from tfnmpc_ros.core.guidance.optimum import whole_path_optimum
-from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams, VehicleParams, load_config
-from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 
 TOL_N = 1e-6
 
@@ -38,7 +38,8 @@ def test_paper_constraints_are_the_default_and_the_option_is_validated():
     lo, hi = input_bounds(v)
     assert np.array_equal(paper.lbw.reshape(4, -1)[:, :NU], np.tile(lo, (4, 1)))
     assert paper.lbg.size == 4 * (NX + 1)
-    exact = Transcription(v, GuidanceParams(input_constraints="exact", solver="ipopt").paper_design(), [0.1] * 4, nc=1, nf=0,
+    exact = Transcription(v, GuidanceParams(input_constraints="exact", solver="ipopt").paper_design(), [0.1] * 4,
+                          nc=1, nf=0,
                           limits=ExactThrustLimits(v))
     assert exact.lbg.size == 4 * (NX + 1 + 2) and np.all(np.isinf(exact.lbw.reshape(4, -1)[:, :NU]))
 
@@ -128,8 +129,8 @@ def test_ridge_path_on_the_truth_model_keeps_h_min_with_exact_constraints():
     """The whole ridge path (185 m of relief) on the truth model, terrain-safe design, exact
     constraints: the minimum clearance above the true DEM stays >= h_min - 1 m (a full flight, the
     slowest test of this file: about 1-2.5 min on 2 cores)."""
-    from tfnmpc_ros.core.terrain.floor import floor_for_fit
     from tfnmpc_ros.core.mission.metrics import metrics_for_run
+    from tfnmpc_ros.core.terrain.floor import floor_for_fit
     from tfnmpc_ros.core.terrain.profile import fit_from_params
 
     cfg = _exact(load_config(["config/ridge_path.yaml", "config/truth_model.yaml"]))

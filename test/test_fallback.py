@@ -15,8 +15,8 @@ from tfnmpc_ros.core.guidance.fallback import (
     state_problem,
     usable_solution,
 )
-from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.core.params import VehicleParams
+from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 
 V = VehicleParams()
 LO, HI = input_bounds(V)
@@ -234,10 +234,11 @@ def test_core_closed_loop_never_flies_a_failed_solve(monkeypatch):
     import dataclasses
 
     from synthetic import GENTLE, floor_of
+
     from tfnmpc_ros.core.guidance import ocp as ocp_module
     from tfnmpc_ros.core.guidance.fallback import plan_input
-    from tfnmpc_ros.core.params import Config
     from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+    from tfnmpc_ros.core.params import Config
 
     solve, calls, sols = ocp_module.GuidanceOCP.solve, [0], []
 

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from ros_helpers import DOMAIN_ID
 
 ROOT = Path(__file__).resolve().parents[1]

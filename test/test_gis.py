@@ -60,7 +60,8 @@ def test_geopackage_in_a_projected_crs_is_reprojected(tmp_path):
 
 
 def test_bad_area_files_name_the_file_layer_and_feature(tmp_path):
-    two = geojson(tmp_path / "two.geojson", feature(FIELD, "north"), feature([(x, y - 0.004) for x, y in FIELD], "south"))
+    two = geojson(tmp_path / "two.geojson", feature(FIELD, "north"),
+                  feature([(x, y - 0.004) for x, y in FIELD], "south"))
     with pytest.raises(AreaFileError, match=r"two.geojson: 2 polygons \(two/north, two/south\) and no choice"):
         read_area(two, DEM)
     np.testing.assert_allclose(read_area(two, DEM, feature="south")[:, 1].min(), 36.605, atol=1e-9)
@@ -70,8 +71,8 @@ def test_bad_area_files_name_the_file_layer_and_feature(tmp_path):
     with pytest.raises(AreaFileError, match="no layer 'fields'"):
         read_area(two, DEM, layer="fields")
     bowtie = geojson(tmp_path / "bowtie.geojson", feature([FIELD[0], FIELD[2], FIELD[1], FIELD[3]], "bow"))
-    with pytest.raises(AreaFileError, match=r"bowtie.geojson: layer 'bowtie', feature 0 \('bow'\): the polygon is not simple: "
-                                            r"Self-intersection"):
+    with pytest.raises(AreaFileError, match=r"bowtie.geojson: layer 'bowtie', feature 0 \('bow'\): "
+                                            r"the polygon is not simple: Self-intersection"):
         read_area(bowtie, DEM)
     line = geojson(tmp_path / "line.geojson", feature(FIELD, "drawn", kind="LineString"))
     with pytest.raises(AreaFileError, match=r"feature 0 \('drawn'\): an open line, not a closed polygon"):

@@ -5,8 +5,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from synthetic import SeriesTerrain, floor_of
+
 from tfnmpc_ros.core.guidance.fallback import NMPC, Fallback, Solved, usable_solution
 from tfnmpc_ros.core.guidance.input_set import BoxInputSet, ExactInputSet, input_set_for
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
@@ -81,7 +81,8 @@ def test_truth_model_with_exact_constraints_has_no_false_failures(exact_cfg):
 
 
 def test_mode_counts_take_any_mode_and_are_printed():
-    counts = mode_counts(["nmpc", "plan", "shifted", "nmpc", "safe", "hover"], [True, False, False, False, False, False])
+    counts = mode_counts(["nmpc", "plan", "shifted", "nmpc", "safe", "hover"],
+                         [True, False, False, False, False, False])
     assert counts == {"ticks_nmpc": 2, "ticks_plan": 1, "ticks_safe": 1, "ticks_shifted": 1, "ticks_escape": 0,
                       "ticks_hover": 1, "ticks_adjusted": 1}
     assert mode_counts([]) == {} and mode_counts(["", ""]) == {}  # no tick's mode known
@@ -114,4 +115,5 @@ def test_monitor_counts_the_guidance_modes_at_the_command_stamps():
         c.add_mode(t, mode, adjusted=(k == 1))
     c.add_state(len(modes) * 100_000_000, [15.0, 330.0, 25.0, 0.0])
     m = c.metrics(Config())
-    assert (m["ticks_nmpc"], m["ticks_plan"], m["ticks_safe"], m["ticks_shifted"], m["ticks_adjusted"]) == (3, 1, 1, 1, 1)
+    counted = (m["ticks_nmpc"], m["ticks_plan"], m["ticks_safe"], m["ticks_shifted"], m["ticks_adjusted"])
+    assert counted == (3, 1, 1, 1, 1)

@@ -138,15 +138,16 @@ def test_map_state_is_the_inverse_of_project_and_p_x_is_scaled_to_the_fitted_len
 
 
 def test_map_origin_and_leg_in_map_on_the_bundled_dem():
-    from tfnmpc_ros.core.terrain.dem import load_dem
     from tfnmpc_ros.core.mission.leg import leg_in_map, map_origin
     from tfnmpc_ros.core.params import Config
+    from tfnmpc_ros.core.terrain.dem import load_dem
     from tfnmpc_ros.core.terrain.profile import fit_terrain
 
     dem = load_dem(Config().dem_path())
     x0, y0, h0 = map_origin(dem)
     xmin, xmax, ymin, ymax = dem.extent
-    assert (x0, y0) == (0.5 * (xmin + xmax), 0.5 * (ymin + ymax)) and h0 == pytest.approx(float(dem.elevation_at(x0, y0)))
+    assert (x0, y0) == (0.5 * (xmin + xmax), 0.5 * (ymin + ymax))
+    assert h0 == pytest.approx(float(dem.elevation_at(x0, y0)))
     with pytest.raises(LegError, match="outside the DEM"):
         map_origin(dem, (0.0, 0.0))
     tp = Config().terrain

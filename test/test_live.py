@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 from rclpy.serialization import deserialize_message
-
 from ros_helpers import DOMAIN_ID
 from test_system import SHORT_WAYPOINTS
+
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS, import_message_type
 from tfnmpc_ros.bag.schema import message_definition
 

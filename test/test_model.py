@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.vehicle.point_mass import f, f_d, input_bounds, rk4_step, thrusts
 from tfnmpc_ros.core.params import VehicleParams
+from tfnmpc_ros.core.vehicle.point_mass import f, f_d, input_bounds, rk4_step, thrusts
 
 V = VehicleParams()
 

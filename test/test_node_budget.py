@@ -17,15 +17,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
-
 from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
+from std_msgs.msg import Float64MultiArray
 from test_node_faults import CONFIG, HI, LO, Rig, assert_bounded
+
 from tfnmpc_ros.core.guidance.fallback import plan_input
+from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
 from tfnmpc_ros.core.params import load_config
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.profile import fit_from_params
-from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
 from tfnmpc_ros.core.vehicle.point_mass import f_d
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
@@ -288,7 +288,8 @@ def test_steep_path_every_tick_answered_within_the_budget():
         ticks = rt.tick_diags()
         response = np.array([(stamp - int(v["stamp_ns"])) * 1e-9 for stamp, v in ticks])
         modes = [v["mode"] for _s, v in ticks]
-        print(f"cpu share {share:.2f}; response s: median {np.median(response):.4f} p99 {np.percentile(response, 99):.4f} "
+        print(f"cpu share {share:.2f}; response s: median {np.median(response):.4f} "
+              f"p99 {np.percentile(response, 99):.4f} "
               f"max {response.max():.4f}; modes {({m: modes.count(m) for m in set(modes)})}; "
               f"budget cuts {rt.g.budget_cuts}, missed ticks {rt.g.missed_ticks}, stale ticks {rt.g.stale_ticks}; "
               f"process gaps (s, CPU s) {watch.gaps}, longest collection {watch.longest_gc_s:.3f} s")

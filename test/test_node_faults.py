@@ -10,16 +10,16 @@ from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
-from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.guidance.fallback import safe_command
-from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
-from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.profile import fit_from_params
+from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 
@@ -233,7 +233,8 @@ def test_safe_command_in_node_equals_core(fit):
         xs = []
         rig.run(0, 300_000_000, x_of=lambda t: xs.append(rig.x.copy()) or rig.x)
         assert rig.modes() == ["safe"] * 3
-        expected = safe_command(xs[10], CONFIG.vehicle, rig.g.floor_fn).u   # the state published at the last tick, 0.2 s
+        # the state published at the last tick, 0.2 s
+        expected = safe_command(xs[10], CONFIG.vehicle, rig.g.floor_fn).u
         np.testing.assert_allclose(rig.u()[-1], expected, rtol=0, atol=1e-12)
 
 

@@ -6,18 +6,18 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
+from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
-from tfnmpc_ros.core.vehicle.aero import calibrate
-from tfnmpc_ros.core.vehicle.point_mass import input_bounds
-from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
-from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.core.guidance.plan import path_plan
 from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.profile import fit_from_params
+from tfnmpc_ros.core.vehicle.aero import calibrate
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 

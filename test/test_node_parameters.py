@@ -8,9 +8,9 @@ import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.core.params import SECTIONS
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.common import parameter_specs
@@ -51,7 +51,8 @@ def test_describe_shows_every_parameter_with_default_description_range(cls, sett
             assert d.description == meta["description"]
             got = Parameter.from_parameter_msg(type("P", (), {"name": name, "value": value})()).value
             if isinstance(default, tuple):  # NaN entries (e.g. node.map_origin's "unset") compare equal
-                assert len(got) == len(default) and all(g == v or (g != g and v != v) for g, v in zip(got, default)), name
+                same = all(g == v or (g != g and v != v) for g, v in zip(got, default))
+                assert len(got) == len(default) and same, name
             else:
                 assert got == default, name
             lo, hi = meta["range"]

@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from ros_helpers import DOMAIN_ID, ros_context
+
 from tfnmpc_ros.core.params import ConfigError
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim

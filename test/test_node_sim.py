@@ -5,10 +5,10 @@ import pytest
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from ros_helpers import add, ros_context, spin_until
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import add, ros_context, spin_until
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 from tfnmpc_ros.nodes import convert as cv

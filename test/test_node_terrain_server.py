@@ -5,11 +5,11 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until, wait_for_subscribers
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import NO_VERDICT, add, ros_context, spin_until, wait_for_subscribers
-from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.params import TerrainParams
+from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.terrain.profile import fit_from_params, fit_terrain
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.terrain_server import TerrainServer
@@ -114,7 +114,8 @@ def test_undeclared_datum_warns_and_require_datum_refuses_to_start(tmp_path):
         client.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, diags.append, 10)
         assert spin_until(ex, lambda: models and _terrain_diag(diags), 10)
         status = _terrain_diag(diags)[-1]
-        assert status.level == cv.WARN and dem_file in status.message and "neither in the file nor declared" in status.message
+        assert status.level == cv.WARN and dem_file in status.message
+        assert "neither in the file nor declared" in status.message
         assert cv.diagnostic_values(status)["vertical_datum"] == "undeclared"
         assert cv.decode_terrain_datum(models[0]) == ""
         with pytest.raises(ConfigError, match="terrain.require_datum is true") as exc:

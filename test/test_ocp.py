@@ -3,11 +3,11 @@
 import casadi as ca
 import numpy as np
 import pytest
-
 from synthetic import GENTLE, ROUGH
-from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+
 from tfnmpc_ros.core.guidance.ocp import GuidanceError, GuidanceOCP
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 
 V = VehicleParams()
 G = GuidanceParams().paper_design()  # the paper's NLP, against the independent transcription

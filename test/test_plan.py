@@ -7,15 +7,15 @@ import pytest
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
-
-from ros_helpers import add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from synthetic import GENTLE, ROUGH, floor_of
-from tfnmpc_ros.core.vehicle.point_mass import NX
+
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription
-from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams
 from tfnmpc_ros.core.guidance.plan import PlanProfile, path_plan
+from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams
+from tfnmpc_ros.core.vehicle.point_mass import NX
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from test_system import SHORT_WAYPOINTS
+
 from tfnmpc_ros.app import progress as progress_mod
 from tfnmpc_ros.app.progress import Progress, console
 

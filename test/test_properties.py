@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, target
 from hypothesis import strategies as st
+from synthetic import floor_of
 
-from tfnmpc_ros.core.terrain.dem import Dem, DemError
 from tfnmpc_ros.core.guidance.fallback import (
     SafeCommandSettings,
     choose_command,
@@ -24,12 +24,12 @@ from tfnmpc_ros.core.guidance.fallback import (
     safe_command,
     usable_solution,
 )
-from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.guidance.solvers import SolverOptions
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
+from tfnmpc_ros.core.terrain.dem import Dem, DemError
 from tfnmpc_ros.core.terrain.profile import TerrainError, TerrainModel, fit_terrain
-from synthetic import floor_of
+from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 
 SLOW = os.environ.get("TFNMPC_SLOW", "") not in ("", "0")
 # TFNMPC_PROPERTY_CASES=K sets every property's case count (e.g. to time a case); the tiers are below.

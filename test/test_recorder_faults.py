@@ -15,10 +15,9 @@ import pytest
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
+from ros_helpers import NO_VERDICT, add, isolate_ros, ros_context, spin_until, wait_for
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
-
-from ros_helpers import NO_VERDICT, add, isolate_ros, ros_context, spin_until, wait_for
 from test_bag_signals import make, read_seqs, start_recorder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,12 +42,13 @@ def test_unwritable_output_is_a_one_line_error(ros_env, output):
 
 
 def test_full_disk_in_flight_stops_recording_and_the_others_keep_flying(tmp_path):
+    from test_system import SHORT_WAYPOINTS
+
     from tfnmpc_ros.bag.recorder import Recorder
     from tfnmpc_ros.bag.recover import recover
     from tfnmpc_ros.nodes.guidance import Guidance
     from tfnmpc_ros.nodes.sim import Sim
     from tfnmpc_ros.nodes.terrain_server import TerrainServer
-    from test_system import SHORT_WAYPOINTS
 
     bag = tmp_path / "full.mcap"
     common = {"terrain.waypoints": SHORT_WAYPOINTS}

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from test_bag_report import core_run, write_bag
-from tfnmpc_ros.bag.report import BagWarning
+
 from tfnmpc_ros.bag.replay_check import main, replay_check, replay_tolerance_n, reset_on_new_terrain_setting
+from tfnmpc_ros.bag.report import BagWarning
 
 
 @pytest.fixture(scope="module")
@@ -128,9 +128,9 @@ def fly_nodes(tmp_path, name: str, on_guidance=None, on_clock=None):
     on every /clock step. Returns (bag, params file of the path, guidance node)."""
     import time
 
+    from ros_helpers import NO_VERDICT, add, ros_context
     from rosgraph_msgs.msg import Clock
 
-    from ros_helpers import NO_VERDICT, add, ros_context
     from tfnmpc_ros.bag.recorder import Recorder, drain
     from tfnmpc_ros.nodes import convert as cv
     from tfnmpc_ros.nodes.guidance import Guidance
@@ -180,8 +180,8 @@ def test_bag_with_solver_faults_replays_through_the_fallback(tmp_path):
     recorded failures and must fly the same plan and safe commands, and the same cold-started solves."""
     import dataclasses
 
-    from tfnmpc_ros.bag.report import load_run
     from tfnmpc_ros.bag.replay_check import replay_run
+    from tfnmpc_ros.bag.report import load_run
     from tfnmpc_ros.core.params import load_config
 
     def inject(guidance):

@@ -3,8 +3,8 @@ within 1 s of sim time; a terrain server restart with a new path switches the mo
 
 import numpy as np
 import pytest
-
 from ros_helpers import NO_VERDICT, add, ros_context, spin_until
+
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim

@@ -2,15 +2,15 @@
 
 import numpy as np
 import pytest
-
 from synthetic import GENTLE, floor_of
-from tfnmpc_ros.core.mission.metrics import compute_metrics, format_metrics
-from tfnmpc_ros.core.vehicle.point_mass import f, input_bounds, rk4_step
+
 from tfnmpc_ros.core.guidance.ocp import reference_altitude
-from tfnmpc_ros.core.params import Config, VehicleParams
-from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.mission.metrics import compute_metrics, format_metrics
+from tfnmpc_ros.core.params import Config, VehicleParams
+from tfnmpc_ros.core.vehicle.point_mass import f, input_bounds, rk4_step
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 
 
 def test_simulator_zero_order_hold_and_substeps():
@@ -68,9 +68,9 @@ def test_closed_loop_on_steep_dem_path_holds_every_bound():
     """Across the ridges the inputs saturate for most of the flight; the bounds still hold."""
     from pathlib import Path
 
-    from tfnmpc_ros.core.terrain.floor import floor_for_fit
     from tfnmpc_ros.core.mission.metrics import metrics_for_run
     from tfnmpc_ros.core.params import load_config
+    from tfnmpc_ros.core.terrain.floor import floor_for_fit
     from tfnmpc_ros.core.terrain.profile import fit_from_params
 
     cfg = load_config([Path(__file__).resolve().parents[1] / "config" / "ridge_path.yaml"])

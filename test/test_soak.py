@@ -15,15 +15,15 @@ import pytest
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from rosgraph_msgs.msg import Clock
 
-from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.bag.reader import bag_info, read_bag
 from tfnmpc_ros.bag.recorder import Recorder, drain
 from tfnmpc_ros.bag.report import load_run
 from tfnmpc_ros.core.guidance.fallback import plan_input, safe_command
-from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim

@@ -8,12 +8,12 @@ import warnings
 
 import numpy as np
 import pytest
-
-import tfnmpc_ros.core.guidance.solvers as S
 from standin_nlp import paper_nlp, terrain_safe_nlp
 from synthetic import GENTLE, ROUGH
-from tfnmpc_ros.core.vehicle.point_mass import NU, f_d
+
+import tfnmpc_ros.core.guidance.solvers as S
 from tfnmpc_ros.core.params import ConfigError, GuidanceParams
+from tfnmpc_ros.core.vehicle.point_mass import NU, f_d
 
 
 @pytest.fixture(scope="module")

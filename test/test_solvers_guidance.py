@@ -13,15 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.terrain.floor import floor_for_fit
-from tfnmpc_ros.core.vehicle.point_mass import input_bounds
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
-from tfnmpc_ros.core.params import load_config
 from tfnmpc_ros.core.guidance.plan import path_plan
-from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
-from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.guidance.solvers import solved
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.params import load_config
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.profile import fit_from_params
+from tfnmpc_ros.core.vehicle.point_mass import input_bounds
+from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
 RIDGE = ROOT / "config" / "ridge_path.yaml"

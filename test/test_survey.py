@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.terrain.dem import Dem, load_dem
-from tfnmpc_ros.core.params import DEFAULT_DEM_FILE, config_dir
 from tfnmpc_ros.core.mission.survey import Survey, SurveyError, lawnmower, load_survey
+from tfnmpc_ros.core.params import DEFAULT_DEM_FILE, config_dir
+from tfnmpc_ros.core.terrain.dem import Dem, load_dem
 
 CENTER = (-84.17, 36.60)  # on the bundled DEM, near the default path
 

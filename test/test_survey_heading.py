@@ -30,7 +30,8 @@ SQUARE = [[800.0, 800.0], [1200.0, 800.0], [1200.0, 1200.0], [800.0, 1200.0]]
 
 def ridge_elevation():
     x = np.arange(710.0, 1351.0, 10.0)
-    s = lambda v: 1.0 / (1.0 + np.exp(-v / 15.0))
+    def s(v):
+        return 1.0 / (1.0 + np.exp(-v / 15.0))
     z = 100.0 + 160.0 * (s(x - 950.0) - s(x - 1050.0))
     return np.tile(z, (121, 1))  # y from 1600 down to 400
 
@@ -93,7 +94,8 @@ def ridge_dem_wide():
 
 def test_ties_go_to_the_fewer_legs_then_to_the_earlier_candidate():
     dem = ridge_dem_wide()
-    all_flyable = lambda leg: (None, stub_verdict(FLYABLE))
+    def all_flyable(leg):
+        return (None, stub_verdict(FLYABLE))
     oblong = [[800.0, 800.0], [1200.0, 800.0], [1200.0, 1400.0], [800.0, 1400.0]]  # 400 m east, 600 m north
     cands = judge_candidates(plan_candidates(square_survey(90.0, oblong), dem, (90.0, 0.0)), all_flyable)
     assert [len(c.plan.legs) for c in cands] == [3, 2]
@@ -158,7 +160,8 @@ def test_the_best_heading_unflyable_is_refused_before_takeoff_and_check_exits_1(
     text = capsys.readouterr()
     assert rc == 1, text.out + text.err
     assert "*   45.0 deg" in text.out and "REFUSED before takeoff: leg 1, leg 2 unflyable" in text.out
-    assert "[guidance]" not in text.out and "[sim]" not in text.out and "leg verdicts" not in text.err  # --quiet; no node
+    # --quiet; no node
+    assert "[guidance]" not in text.out and "[sim]" not in text.out and "leg verdicts" not in text.err
     assert check.main(["--params", str(params), "--survey", str(survey), "--headings", "45,90", "--quiet"]) == 1
     assert "leg 1: UNFLYABLE" in capsys.readouterr().out
     assert check.main(["--params", str(params), "--survey", str(survey), "--headings", "0,45", "--quiet"]) == 0

@@ -5,8 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.terrain.dem import load_dem
-from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.core.mission.survey_metrics import (
     LegTrack,
     leg_metrics,
@@ -14,6 +12,8 @@ from tfnmpc_ros.core.mission.survey_metrics import (
     survey_totals,
     turn_clearance,
 )
+from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.terrain.dem import load_dem
 from tfnmpc_ros.core.terrain.profile import dem_elevation_along, fit_terrain
 
 LEG = [[-84.1720, 36.6000], [-84.1686, 36.6000]]

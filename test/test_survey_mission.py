@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from ros_helpers import DOMAIN_ID
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,7 +32,8 @@ SURVEY = """survey:
 def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     (tmp_path / "field.yaml").write_text(SURVEY)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "tfnmpc_ros.app.survey_mission", "--survey", "field.yaml", "--domain-id", str(DOMAIN_ID),
+    cmd = [sys.executable, "-m", "tfnmpc_ros.app.survey_mission", "--survey", "field.yaml",
+           "--domain-id", str(DOMAIN_ID),
            "--timeout", "200"]
     t0 = time.monotonic()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=230, cwd=tmp_path)
@@ -110,7 +110,8 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     # A fresh guidance reproduces the survey's commands from its bag, legs and cold starts included;
     # the one-path report refuses the bag instead of mixing the legs.
     from tfnmpc_ros.bag.replay_check import replay_check, replay_tolerance_n
-    from tfnmpc_ros.bag.report import BagError, report as bag_report
+    from tfnmpc_ros.bag.report import BagError
+    from tfnmpc_ros.bag.report import report as bag_report
 
     result = replay_check(bag, params_files=[ROOT / "config" / "vehicle.yaml"])
     assert result.complete and result.num_commands >= steps

@@ -9,17 +9,17 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from ros_helpers import NO_VERDICT, add, ros_context, spin_until, wait_for_publishers, wait_for_subscribers
-from tfnmpc_ros.core.terrain.dem import load_dem
-from tfnmpc_ros.core.terrain.floor import floor_for_fit
-from tfnmpc_ros.core.mission.leg import leg_in_map, map_origin, rotate
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
-from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.core.guidance.plan import path_plan
 from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.mission.leg import leg_in_map, map_origin, rotate
+from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.terrain.dem import load_dem
+from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.profile import fit_terrain
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance

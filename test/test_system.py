@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from ros_helpers import DOMAIN_ID, NO_VERDICT, add, ros_context, spin_until
+
 from tfnmpc_ros.bag.replay_check import replay_tolerance_n
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.mission.metrics import metrics_for_run
 from tfnmpc_ros.core.params import Config
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
-from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.terrain.profile import fit_from_params
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.monitor import RunMonitor

@@ -9,18 +9,18 @@ import math
 import numpy as np
 import pytest
 
-from tfnmpc_ros.core.terrain.dem import Dem, DemError, load_dem, radii_of_curvature
 from tfnmpc_ros.core.params import DEFAULT_DEM_FILE, TerrainParams, config_dir
-from tfnmpc_ros.core.terrain.series import cosine_series
+from tfnmpc_ros.core.terrain.dem import Dem, DemError, load_dem, radii_of_curvature
 from tfnmpc_ros.core.terrain.profile import (
     HorizontalPath,
     TerrainError,
     TerrainModel,
-    design_matrix,
     dem_elevation_along,
+    design_matrix,
     fit_from_params,
     fit_terrain,
 )
+from tfnmpc_ros.core.terrain.series import cosine_series
 
 BUNDLED = config_dir() / DEFAULT_DEM_FILE
 # The chosen default path over the bundled DEM (lon, lat), see config/README.md.

@@ -6,14 +6,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-
 from synthetic import GENTLE, floor_of
+
 from tfnmpc_ros.app.cli import main as cli
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription, stage_cost
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.params import Config, GuidanceParams, VehicleParams, load_config
 from tfnmpc_ros.core.terrain.dem import Dem
 from tfnmpc_ros.core.terrain.floor import FloorProfile, floor_for_fit, floor_profile
-from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription, stage_cost
-from tfnmpc_ros.core.params import Config, GuidanceParams, VehicleParams, load_config
-from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.terrain.profile import HorizontalPath, dem_elevation_along, fit_from_params
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,12 +9,11 @@ import time
 
 import numpy as np
 import pytest
-
-import tfnmpc_ros.core.guidance.solvers as S
 from standin_nlp import terrain_safe_nlp
 from synthetic import GENTLE, ROUGH, floor_of
-from tfnmpc_ros.core.guidance.fallback import (NMPC, PLAN, SAFE, SHIFTED, Fallback, NotSolved, Solved,
-                                               plan_input)
+
+import tfnmpc_ros.core.guidance.solvers as S
+from tfnmpc_ros.core.guidance.fallback import NMPC, PLAN, SAFE, SHIFTED, Fallback, NotSolved, Solved, plan_input
 from tfnmpc_ros.core.guidance.tick import TickLoop
 from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams, VehicleParams
 

@@ -6,8 +6,10 @@ import math
 import numpy as np
 import pytest
 from scipy.optimize import fsolve
-
 from synthetic import GENTLE
+
+from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
+from tfnmpc_ros.core.params import AeroParams, Config, ConfigError, TruthParams, VehicleParams, load_config
 from tfnmpc_ros.core.vehicle.aero import (
     calibrate,
     exact_thrust_function,
@@ -17,9 +19,7 @@ from tfnmpc_ros.core.vehicle.aero import (
 )
 from tfnmpc_ros.core.vehicle.longitudinal import LongitudinalModel
 from tfnmpc_ros.core.vehicle.point_mass import input_bounds
-from tfnmpc_ros.core.params import AeroParams, Config, ConfigError, TruthParams, VehicleParams, load_config
 from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator, make_model
-from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.vehicle.wind import DrydenField, low_altitude_turbulence
 
 
@@ -378,7 +378,8 @@ def test_alpha_feedforward_tightens_the_pitch_hold():
         devs[ff] = np.abs(log.extra[:, 0] - LongitudinalModel(cfg).theta_hold).max()
         assert np.ptp(log.x[:, 3]) > math.radians(1.0)   # the flight path really changed: measured 1.9 deg
     # Measured: 0.0158 deg with the feedforward, 0.131 deg without (ratio 0.12).
-    assert devs[True] < math.radians(0.05) and devs[False] < math.radians(0.4), {k: math.degrees(d) for k, d in devs.items()}
+    assert devs[True] < math.radians(0.05) and devs[False] < math.radians(0.4), \
+        {k: math.degrees(d) for k, d in devs.items()}
     assert devs[True] < 0.25 * devs[False]
 
 

@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
+from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from sensor_msgs.msg import JointState
 
-from ros_helpers import NO_VERDICT, add, ros_context, spin_until
 from tfnmpc_ros.bag.reader import read_bag
 from tfnmpc_ros.bag.recorder import Recorder
-from tfnmpc_ros.core.vehicle.longitudinal import EXTRA_NAMES, LongitudinalModel
 from tfnmpc_ros.core.params import Config
+from tfnmpc_ros.core.vehicle.longitudinal import EXTRA_NAMES, LongitudinalModel
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 from tfnmpc_ros.nodes.sim import Sim

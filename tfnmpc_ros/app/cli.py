@@ -134,10 +134,10 @@ class _Profile:
 
 
 def cmd_solve(args) -> int:
-    from ..core.vehicle.point_mass import STATE_NAMES, thrusts
     from ..core.guidance.ocp import GuidanceOCP
     from ..core.guidance.plan import path_plan
     from ..core.terrain.profile import TerrainModel
+    from ..core.vehicle.point_mass import STATE_NAMES, thrusts
 
     cfg = _config(args)
     profile = _Profile(args.profile)
@@ -170,9 +170,9 @@ def cmd_solve(args) -> int:
 def run_columns(log, fit, cfg):
     """Per-tick arrays of a RunLog: h_r, true DEM elevation, thrusts (eq 24-25; with exact input
     constraints the exact thrusts at the logged state)."""
-    from ..core.vehicle.point_mass import thrusts
     from ..core.guidance.ocp import reference_altitude
     from ..core.terrain.profile import dem_elevation_along
+    from ..core.vehicle.point_mass import thrusts
 
     p_x = log.x[:, 0]
     h_r = reference_altitude(p_x, fit.model.length_m, cfg.guidance.clearance_m, fit.model.coefficients)
@@ -335,7 +335,8 @@ PASS_THROUGH = {
     "campaign": ("tfnmpc_ros.app.campaign.runner", "paths x seeds x settings from a campaign YAML (or random paths x "
                  "designs), local or on Dask: Parquet, CSV, summary, plots"),
     "truth-table": ("tfnmpc_ros.app.truth_table", "both designs x (paper, exact) constraints x (point mass, truth, "
-                    "truth in wind) on the default and ridge paths, in parallel: the results table (docs/truth-model.md) + figures"),
+                    "truth in wind) on the default and ridge paths, in parallel: the results table "
+                    "(docs/truth-model.md) + figures"),
     "check": ("tfnmpc_ros.app.check", "the flyability verdict of the path or of every survey leg, before "
               "flight (docs/envelope.md)"),
     "report": ("tfnmpc_ros.bag.report", "figures and metrics from a bag"),

@@ -165,6 +165,7 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
     """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason).
     `heading_choice` (core/mission/heading.HeadingChoice, --choose-heading) adds its candidates."""
     from ..core.guidance.ocp import reference_altitude
+    from ..core.mission.gis_export import TrackPiece, write_flight_files
     from ..core.mission.survey_metrics import (
         leg_metrics,
         survey_failure,
@@ -172,7 +173,6 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
         turn_arc,
         turn_clearance,
     )
-    from ..core.mission.gis_export import TrackPiece, write_flight_files
     from ..core.terrain.profile import dem_elevation_along
     from ..plots.figures import fig_survey_map
 
@@ -203,7 +203,8 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
                                float(tracks[k + 1].x[0, 1]), config.terrain.floor_corridor_m)
             turns.append(dict(t, after_leg=k, altitude_m=float(tracks[k + 1].x[0, 1]),
                               duration_s=float(tracks[k + 1].t_s[0] - track.t_s[-1])))
-            gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d), spacing_m=10.0)
+            gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d),
+                                    spacing_m=10.0)
             turn_paths.append(np.column_stack([gx[:, 0], gy[:, 0]]))
     if not legs:
         return {}, "no leg was flown"
@@ -233,14 +234,16 @@ def report_markdown(report: dict) -> str:
     t = report["totals"]
     lines = [f"# Survey report: {report['survey']}", "",
              f"h_c = {report['clearance_m']:g} m, h_min = {report['min_clearance_m']:g} m; "
-             f"{t['legs_completed']} of {report['legs_planned']} legs, {t['surveyed_length_m'] / 1000:.2f} km surveyed, "
-             f"{t['flight_time_s']:.0f} s on the legs. Result: " + ("passed" if report["passed"] else f"FAILED: {report['failure']}"),
+             f"{t['legs_completed']} of {report['legs_planned']} legs, "
+             f"{t['surveyed_length_m'] / 1000:.2f} km surveyed, {t['flight_time_s']:.0f} s on the legs. Result: "
+             + ("passed" if report["passed"] else f"FAILED: {report['failure']}"),
              "", "| leg | length m | surveyed m | clr err RMS m | max m | within ±1 m | ±2 m | ±2 m of h_r | "
              "min clearance m | failures | solve p99 ms |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in report["legs"]:
         lines.append(f"| {m['leg'] + 1} | {m['length_m']:.0f} | {m['surveyed_length_m']:.0f} | "
                      f"{m['surveyed_clearance_error_rms_m']:.2f} | {m['surveyed_clearance_error_max_m']:.2f} | "
-                     f"{m['within_1m_dem_share']:.1%} | {m['within_2m_dem_share']:.1%} | {m['within_2m_h_r_share']:.1%} | "
+                     f"{m['within_1m_dem_share']:.1%} | {m['within_2m_dem_share']:.1%} | "
+                     f"{m['within_2m_h_r_share']:.1%} | "
                      f"{m['min_clearance_m']:.1f} | {m.get('solver_failures', 0)} | {m['solve_time_p99_ms']:.2f} |")
     lines.append(f"| total | | {t['surveyed_length_m']:.0f} | {t['surveyed_clearance_error_rms_m']:.2f} | "
                  f"{t['surveyed_clearance_error_max_m']:.2f} | {t['within_1m_dem_share']:.1%} | "
@@ -249,7 +252,8 @@ def report_markdown(report: dict) -> str:
         lines += ["", "| turn after leg | gap m | duration s | altitude m | highest DEM m | clearance m |",
                   "|---|---|---|---|---|---|"]
         for tr in report["turns"]:
-            lines.append(f"| {tr['after_leg'] + 1} | {tr['gap_m']:.0f} | {tr['duration_s']:.1f} | {tr['altitude_m']:.1f} | "
+            lines.append(f"| {tr['after_leg'] + 1} | {tr['gap_m']:.0f} | {tr['duration_s']:.1f} | "
+                         f"{tr['altitude_m']:.1f} | "
                          f"{tr['max_dem_m']:.1f} | {tr['clearance_m']:.1f} |")
     if "heading_choice" in report:
         lines += ["", heading_markdown(report["heading_choice"])]
@@ -266,8 +270,9 @@ def heading_markdown(choice: dict) -> str:
         if c["skipped"]:
             lines.append(f"| {c['heading_deg']:g} | skipped: {c['skipped']} | | | | | |")
             continue
-        lines.append(f"| {c['heading_deg']:g} | {c['legs']} | {c['surveyed_length_m']:.0f} | {c['flyable_share']:.0%} | "
-                     f"{c['flyable_or_marginal_share']:.0%} | {c['unflyable_share']:.0%} | {'yes' if c['chosen'] else ''} |")
+        lines.append(f"| {c['heading_deg']:g} | {c['legs']} | {c['surveyed_length_m']:.0f} | "
+                     f"{c['flyable_share']:.0%} | {c['flyable_or_marginal_share']:.0%} | {c['unflyable_share']:.0%} | "
+                     f"{'yes' if c['chosen'] else ''} |")
     return "\n".join(lines)
 
 
@@ -276,13 +281,13 @@ def _named(verdicts) -> list:
 
 
 def main(argv=None) -> int:
-    from . import launcher
-    from .preflight import choose_plan, path_verdicts, refused
-    from ..core.terrain.dem import DemError
     from ..core.mission.area_file import GisError
     from ..core.mission.gis_export import write_flight_files
     from ..core.mission.survey import SurveyError
+    from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError, fit_terrain, load_terrain_dem
+    from . import launcher
+    from .preflight import choose_plan, path_verdicts, refused
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
     cfg_dir = (args.config_dir or config_dir()).resolve()

@@ -76,10 +76,10 @@ def fly(task) -> dict:
     row = {"path": path, "sim": sim, "design": design, "constraints": constraints, "error": ""}
     t0 = time.perf_counter()
     try:
-        from ..core.terrain.floor import floor_for_fit
-        from ..core.mission.metrics import metrics_for_run, thrust_shares, truth_metrics
         from ..core.guidance.optimum import whole_path_optimum
         from ..core.mission.closed_loop import run_closed_loop
+        from ..core.mission.metrics import metrics_for_run, thrust_shares, truth_metrics
+        from ..core.terrain.floor import floor_for_fit
         from ..core.terrain.profile import fit_from_params
 
         cfg = task_config(path, sim, design, constraints)

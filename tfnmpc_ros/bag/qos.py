@@ -162,8 +162,7 @@ def offer_for_replay(profiles: Iterable[Mapping], volatile_depth: int = 100) -> 
 def to_rclpy_qos(profile: Mapping):
     """rosbag2 map -> rclpy.qos.QoSProfile (zero durations mean 'rmw default')."""
     from rclpy.duration import Duration
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                           ReliabilityPolicy)
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
     p = profile_to_dict(profile)
 

@@ -44,11 +44,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from . import qos as qos_mod
-from ..nodes import convert as cv
-from .schema import SchemaError, type_hash
 from ..core.params import param
+from ..nodes import convert as cv
 from ..nodes.common import descriptor
+from . import qos as qos_mod
+from .schema import SchemaError, type_hash
 from .writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
 
 __all__ = ["DEFAULT_TOPICS", "Recorder", "drain", "import_message_type", "resolve_output",

@@ -10,7 +10,8 @@ nodes saw.
 
 `report(bag, out_dir, params_files)` writes fig2_terrain.png / fig3_tracking.png / fig4_inputs.png,
 metrics.json and flight.{geojson,kml,gpx} (the path and the flown track coloured by clearance error,
-lon/lat WGS 84; core/mission/gis_export.py) into out_dir, prints the metrics table and returns the metrics dict, computed by the
+lon/lat WGS 84; core/mission/gis_export.py) into out_dir, prints the metrics table and returns the metrics
+dict, computed by the
 one definition `core.metrics.compute_metrics` over `RunData.flown()` (the ticks up to the first state
 at or past the end of the path, as the core closed loop counts them):
   h_r    reference_altitude() with the /tfnmpc/terrain_model in force at each tick (the last model
@@ -443,10 +444,8 @@ def check_terrain(run: RunData, fit, config) -> list[str]:
 
 def run_metrics(run: RunData, config, h_dem) -> dict:
     """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
-    from ..core.mission.metrics import compute_metrics, constrained_inputs, status_counts
-
     from ..core.guidance.model import has_pitch_input
-    from ..core.mission.metrics import held_pitch
+    from ..core.mission.metrics import compute_metrics, constrained_inputs, held_pitch, status_counts
 
     pitch = None  # the pitch offsets flown, when the guidance had them and the bag has its references
     if has_pitch_input(config.guidance) and run.attitude_rad is not None and np.isfinite(run.attitude_rad).all():
@@ -467,9 +466,9 @@ def run_metrics(run: RunData, config, h_dem) -> dict:
 
 def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: bool = False) -> dict:
     """Figures (fig2/3/4 PNG), metrics.json and the printed metrics table of a bag; returns the metrics."""
-    from ..core.terrain.dem import DemError
     from ..core.mission.metrics import format_metrics
     from ..core.params import load_config
+    from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError, dem_elevation_along, fit_from_params
 
     config = load_config(list(params_files))
@@ -537,8 +536,8 @@ def flight_files(out_dir: Path, run: RunData, fit, h_dem) -> list[Path]:
 
 
 def _figures(out_dir: Path, run: RunData, fit, config, h_dem) -> list[Path]:
-    from ..plots.figures import fig_inputs, fig_tracking, run_figures
     from ..core.vehicle.point_mass import input_bounds
+    from ..plots.figures import fig_inputs, fig_tracking, run_figures
 
     h_r = reference_along(run)
     p_x, h, V_T = run.x[:, 0], run.x[:, 1], run.x[:, 2]
@@ -563,8 +562,8 @@ def build_parser(prog: str = "tfnmpc report") -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """0 on success, 1 if a bound was violated or the end was not reached, 2 on bad input."""
-    from ..core.terrain.dem import DemError
     from ..core.params import ConfigError
+    from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError
 
     args = build_parser().parse_args(argv)

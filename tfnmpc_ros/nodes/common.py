@@ -2,7 +2,8 @@
 
 Every node accepts all core sections (`vehicle.`, `guidance.`, `terrain.`, `sim.`, `aero.`,
 `truth.`) and a `node.` section with its own settings (a frozen dataclass with SECTION = "node").
-Every parameter is declared from its dataclass field (`core.params.param`): default, description, range, and read-only unless the
+Every parameter is declared from its dataclass field (`core.params.param`): default, description, range,
+and read-only unless the
 node applies changes of it in flight (`dynamic`, validated by an on-set-parameters callback). So
 `ros2 param list/describe` show all of them. Any unknown key, wrong type, out-of-range or inconsistent
 value raises ConfigError naming the parameter; as an executable the node then logs it and exits with
@@ -22,11 +23,10 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from ..core.params import SECTIONS, Config, ConfigError, section_from_flat

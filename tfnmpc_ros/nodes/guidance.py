@@ -75,12 +75,12 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from ..core.guidance.fallback import ESCAPE, NMPC, PLAN, SHIFTED, Solved
+from ..core.guidance.ocp import reference_altitude
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
-from ..core.guidance.ocp import reference_altitude
+from ..core.mission.metrics import held_pitch
 from ..core.params import ConfigError, param
 from ..core.terrain.profile import TerrainModel
-from ..core.mission.metrics import held_pitch
 from ..core.vehicle.point_mass import thrusts
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
@@ -167,7 +167,8 @@ class Guidance(Node):
         self.session = GuidanceSession(config, log=lambda level, text: getattr(logger, level)(text))
         self.loop = TickLoop(config.vehicle, config.guidance.step_s, self.settings.max_state_age_s,
                              self.settings.max_future_s)
-        self._pending_ocp = None          # (GuidanceOCP, GuidanceParams, set number) built by a set, swapped in at a tick
+        # (GuidanceOCP, GuidanceParams, set number) built by a set, swapped in at a tick
+        self._pending_ocp = None
         self._set_generation = self.parameter_set = 0  # in-flight sets accepted; the one in force
         self.solve_fn = self.session.solve_ocp  # test hook: failure injection replaces this callable
         add_dynamic_callback(self, GuidanceNodeSettings, self._on_set)
@@ -335,7 +336,8 @@ class Guidance(Node):
             self.loop.fallback.forget()  # a plan over the old terrain must not outlive it
         self.loop.new_path = self.loop.new_path or changed
         self._prime()
-        if leg is not None and (self.leg is None or not np.array_equal(leg.P, self.leg.P) or leg.kappa != self.leg.kappa):
+        if leg is not None and (self.leg is None or leg.kappa != self.leg.kappa
+                                or not np.array_equal(leg.P, self.leg.P)):
             self.leg = leg
             if self._map_raw is not None and self.settings.state_input == "map":
                 r, v, stamp = self._map_raw  # the newest measurement, measured against the new path

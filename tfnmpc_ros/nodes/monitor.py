@@ -26,8 +26,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.mission.metrics import compute_metrics, constrained_inputs, mode_counts
 from ..core.guidance.ocp import reference_altitude
+from ..core.mission.metrics import compute_metrics, constrained_inputs, mode_counts
 from . import convert as cv
 
 # Deep enough that a monitor slower than the 50 Hz state stream loses nothing.

@@ -7,7 +7,8 @@ truth.noise_* if set), and its extra states go out on /tfnmpc/truth_state with t
 Waits for /tfnmpc/terrain_model (L and h_t(0) give the paper's initial state, core
 `initial_guidance_state`, with h_c from the model) and, if node.wait_for_guidance, for a command
 publisher, node.start_subscribers matched state subscribers and as many /tfnmpc/command subscribers
-in the graph (the sim's own included; so 2 = guidance + one observer such as the mission monitor). Then it integrates with a zero-order hold of
+in the graph (the sim's own included; so 2 = guidance + one observer such as the mission monitor).
+Then it integrates with a zero-order hold of
 the last /tfnmpc/command (zero = trim before the first one; the truth model's attitude hold tracks the
 last /tfnmpc/attitude_reference, theta_hold before the first one) and publishes /tfnmpc/state every
 1 / node.publish_rate_hz seconds of sim time, stamped with the sim time of the state.
@@ -19,7 +20,8 @@ node.mode:
                /clock(t_k) and advances past t_k only after the command stamped t_k arrived, or after
                node.lockstep_timeout_s wall seconds (then it holds the previous command, warns and counts
                it). While it waits it sends the tick's state again every 0.5 wall s, so a guidance
-               restarted meanwhile gets it. Event-driven (guard condition), so it shares one SingleThreadedExecutor with others.
+               restarted meanwhile gets it. Event-driven (guard condition), so it shares one
+               SingleThreadedExecutor with others.
 Map-frame odometry (node.map_odometry): the published state also goes out on /tfnmpc/odometry as
 nav_msgs/Odometry in the map frame (REP 105), placed on the terrain model's path (core/mission/leg.py), with the
 sensor-data QoS. Survey (node.legs = K >= 1): at the end of each leg but the last, sim time stops until a
@@ -58,11 +60,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.guidance.fallback import safe_command
-from ..core.params import ConfigError, param
-from ..core.vehicle.simulator import Simulator, make_model
 from ..core.guidance.trajectory import initial_guidance_state
 from ..core.mission.survey import climb_and_hold
+from ..core.params import ConfigError, param
 from ..core.terrain.profile import TerrainModel
+from ..core.vehicle.simulator import Simulator, make_model
 from . import convert as cv
 from .common import declare_node_parameters, load_node_config, overrides, run_node
 
@@ -374,7 +376,8 @@ class Sim(Node):
         self.leg_start_ns = self.t0_ns + self._t_ns()
         self.turns.append({"after_leg": self.legs_completed, "gap_m": gap_m, "duration_s": steps * self.sim.h,
                            "altitude_m": float(x_g[1]), "speed_mps": float(x_g[2])})
-        self.get_logger().info(f"turn to leg {self.legs_completed + 1}: {gap_m:.0f} m gap in {steps * self.sim.h:.1f} s "
+        self.get_logger().info(f"turn to leg {self.legs_completed + 1}: {gap_m:.0f} m gap in "
+                               f"{steps * self.sim.h:.1f} s "
                                f"at {x_g[1]:.1f} m; start at t = {self._t_ns() * 1e-9:.2f} s")
         self._publish_diagnostics()
         if self.clock_pub is not None:  # the clock's jump first: a state ahead of the others' clock is rejected

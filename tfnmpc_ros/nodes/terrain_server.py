@@ -48,13 +48,13 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.terrain.datum import dem_in_vehicle_datum, describe
-from ..core.terrain.dem import DemError, load_dem
-from ..core.terrain.floor import floor_for_fit
 from ..core.mission.leg import LegError, leg_in_map, map_origin
 from ..core.mission.verdict import ESCAPE, FLYABLE, MARGINAL, UNFLYABLE
 from ..core.mission.verdict_worker import VerdictWorker
 from ..core.params import ConfigError, param
+from ..core.terrain.datum import dem_in_vehicle_datum, describe
+from ..core.terrain.dem import DemError, load_dem
+from ..core.terrain.floor import floor_for_fit
 from ..core.terrain.profile import TerrainError, fit_terrain
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node

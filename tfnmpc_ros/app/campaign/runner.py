@@ -31,7 +31,8 @@ columns: app/campaign/table.py), campaign_summary.png (per setting: RMS and max 
 clearance with h_min, solve time median and p99) and a printed summary per setting (with several
 DEMs also one per DEM and setting, `summarise_by_dem`). An interrupted campaign keeps its CSV lines;
 `--resume` keeps the finished runs whose inputs (config hash, path) are unchanged and flies the rest
-(a campaign.csv of another column layout, e.g. from before the dem column, is flown again). `deterministic_table(DIR/campaign.parquet)` is the table without its
+(a campaign.csv of another column layout, e.g. from before the dem column, is flown again).
+`deterministic_table(DIR/campaign.parquet)` is the table without its
 timing columns: the same for the same campaign file, whatever --jobs or --scheduler.
 
 Reproducibility: a run's result depends only on its inputs (paths and truth seeds derive from the
@@ -69,12 +70,10 @@ from .spec import (  # noqa: F401
     spec_lines,
 )
 from .table import (
-    COLUMNS,
     METRIC_COLUMNS,
     TIMING_COLUMNS,
     CsvLog,
     clean,
-    deterministic_table,
     read_csv,
     write_parquet,
 )
@@ -117,10 +116,10 @@ def _input_row(task: dict) -> dict:
 def fly(task: dict) -> dict:
     """One run (a dict of campaign_spec.expand_runs: plain data and a Config) -> its table row.
     Errors are recorded in the row, not raised: one failed run must not end the campaign."""
-    from ...core.terrain.floor import floor_for_fit
-    from ...core.mission.metrics import metrics_for_run
     from ...core.guidance.optimum import whole_path_optimum
     from ...core.mission.closed_loop import run_closed_loop
+    from ...core.mission.metrics import metrics_for_run
+    from ...core.terrain.floor import floor_for_fit
     from ...core.terrain.profile import fit_terrain
 
     row = _input_row(task)
@@ -449,9 +448,9 @@ def unsafe_settings(spec, summary: dict) -> dict:
 
 
 def main(argv=None) -> int:
-    from ...core.terrain.dem import DemError
-    from ...core.params import ConfigError, load_config
     from ...core.mission.survey import SurveyError
+    from ...core.params import ConfigError, load_config
+    from ...core.terrain.dem import DemError
     from ...core.terrain.profile import TerrainError
 
     ap = argparse.ArgumentParser(prog="tfnmpc campaign", description=__doc__.split("\n\n")[0])

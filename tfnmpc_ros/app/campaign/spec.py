@@ -381,8 +381,8 @@ def _path_args(r: _Reader, kind: str, args, base: Path, where: str) -> dict:
 
 def _survey_config(config: Config, file: str, where: str) -> Config:
     """The base parameters with the survey's h_c, h_min and speed."""
-    from ...core.terrain.dem import load_dem
     from ...core.mission.survey import load_survey
+    from ...core.terrain.dem import load_dem
 
     s = load_survey(file, load_dem(config.dem_path()))
     values = {"guidance.clearance_m": float(s.clearance_m), "guidance.min_clearance_m": float(s.min_clearance_m)}

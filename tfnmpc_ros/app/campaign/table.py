@@ -142,7 +142,8 @@ def read_csv(path: Path) -> list[dict]:
 def write_parquet(path: Path, rows: list[dict], spec: dict) -> pa.Table:
     import pyarrow.parquet as pq
 
-    table = pa.Table.from_pylist([clean(r, nan_to_none=True) for r in sorted(rows, key=lambda r: r["run"])], schema=SCHEMA)
+    ordered = sorted(rows, key=lambda r: r["run"])
+    table = pa.Table.from_pylist([clean(r, nan_to_none=True) for r in ordered], schema=SCHEMA)
     table = table.replace_schema_metadata({METADATA_KEY: json.dumps(spec, sort_keys=True).encode()})
     pq.write_table(table, path)
     return table

@@ -27,14 +27,14 @@ flown, budget_cut when the solver was stopped at the tick budget, guidance.tick_
 solvers.budget_exceeded of its status) or `NotSolved(why)` when no solve was made (no fresh state: x
 is then the held state predicted forward).
 
-  | this tick                 | last good plan at age e = t - t_good | flies            | mode    | warm start | plan kept |
-  |---------------------------|--------------------------------------|------------------|---------|------------|-----------|
-  | good solve (why is None)  | any                                  | exact(u0)        | nmpc    | kept       | this solve, at t |
-  | solve cut by the budget   | plan_input(plan, e) is not None      | exact(U_k(e))    | shifted | kept       | yes       |
-  | solve cut by the budget   | none, or used up                     | exact(safe(x))   | safe    | kept       | dropped   |
-  | failed solve              | plan_input(plan, e) is not None      | exact(U_k(e))    | plan    | reset      | yes       |
-  | failed solve              | none, or used up                     | exact(safe(x))   | safe    | reset      | dropped   |
-  | no solve (stale state)    | any                                  | exact(safe(x))   | safe    | kept       | yes       |
+  | this tick               | last good plan at age e = t - t_good | flies          | mode    | warm start | plan kept |
+  |-------------------------|--------------------------------------|----------------|---------|------------|-----------|
+  | good solve (why None)   | any                                  | exact(u0)      | nmpc    | kept       | this one  |
+  | solve cut by the budget | plan_input(plan, e) is not None      | exact(U_k(e))  | shifted | kept       | yes       |
+  | solve cut by the budget | none, or used up                     | exact(safe(x)) | safe    | kept       | dropped   |
+  | failed solve            | plan_input(plan, e) is not None      | exact(U_k(e))  | plan    | reset      | yes       |
+  | failed solve            | none, or used up                     | exact(safe(x)) | safe    | reset      | dropped   |
+  | no solve (stale state)  | any                                  | exact(safe(x)) | safe    | kept       | yes       |
 
 So from nmpc a failed solve leads to plan while the previous plan lasts (at most N periods), then to
 safe; any good solve returns to nmpc, and the solve after a failed one starts cold (the OCP's warm start
@@ -62,8 +62,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..vehicle.point_mass import input_bounds
 from ..params import VehicleParams
+from ..vehicle.point_mass import input_bounds
 from .input_set import BoxInputSet
 
 # A flown command further than this from the mode's own command (N) is an adjusted tick.

@@ -30,7 +30,6 @@ from ..params import AeroParams, GuidanceParams, VehicleParams
 from ..vehicle.aero import attitude_hold_solution, calibrate, net_forces
 from ..vehicle.point_mass import NU, input_bounds
 
-
 V_FLOOR = 5.0  # m/s: the airspeed below which the aero map is held (EnvelopeInputs.forces)
 
 

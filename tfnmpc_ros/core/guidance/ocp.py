@@ -47,12 +47,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..vehicle.exact_limits import ExactThrustLimits, limits_for
-from .input_set import input_set_for
-from .model import PointMassInputs, has_pitch_input, prediction_inputs
-from ..vehicle.point_mass import NU, NX, f_d, input_bounds
 from ..params import AeroParams, GuidanceParams, VehicleParams
 from ..terrain.series import cosine_series
+from ..vehicle.exact_limits import ExactThrustLimits, limits_for
+from ..vehicle.point_mass import NU, NX, f_d, input_bounds
+from .input_set import input_set_for
+from .model import PointMassInputs, has_pitch_input, prediction_inputs
 from .solvers import BufferedFunction, budget_exceeded, make_solver, options_from_guidance
 
 

@@ -20,14 +20,13 @@ import threading
 
 import numpy as np
 
+from ..params import Config
 from ..vehicle.exact_limits import limits_for
 from ..vehicle.point_mass import NU
 from .model import prediction_inputs
 from .ocp import BUILD_LOCK, Transcription, reference_altitude, weight_fields
-from ..params import Config
-from .trajectory import RunLog, initial_guidance_state
 from .solvers import IpoptSolver, SolverOptions
-
+from .trajectory import RunLog, initial_guidance_state
 
 _BUILT: dict = {}  # (problem key) -> (Transcription, nlpsol): a re-plan of the same path builds nothing
 _BUILT_MAX = 4

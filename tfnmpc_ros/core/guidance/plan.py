@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..vehicle.point_mass import NX
 from ..params import Config
+from ..vehicle.point_mass import NX
 
 __all__ = ["PlanProfile", "path_plan"]
 

@@ -40,7 +40,19 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..params import VehicleParams
-from .fallback import ESCAPE, NMPC, PLAN, SAFE, SHIFTED, Decision, Fallback, NotSolved, Solved, predict_state, state_problem
+from .fallback import (
+    ESCAPE,
+    NMPC,
+    PLAN,
+    SAFE,
+    SHIFTED,
+    Decision,
+    Fallback,
+    NotSolved,
+    Solved,
+    predict_state,
+    state_problem,
+)
 
 STAMP_TOL_NS = 1000
 NO_STAMP = -(1 << 62)

@@ -121,7 +121,8 @@ def _as_ring(f: AreaFeature, path) -> np.ndarray:
         raise AreaFileError(f"{f.where(path)}: the geometry is empty")
     if g.geom_type == "MultiPolygon":
         if len(g.geoms) != 1:
-            raise AreaFileError(f"{f.where(path)}: a multi-polygon of {len(g.geoms)} parts; draw the area as one polygon")
+            raise AreaFileError(f"{f.where(path)}: a multi-polygon of {len(g.geoms)} parts; "
+                                "draw the area as one polygon")
         g = g.geoms[0]
     if g.geom_type in ("LineString", "LinearRing"):
         xy = np.asarray(g.coords)[:, :2]
@@ -160,7 +161,8 @@ def _pick(features: list[AreaFeature], path, feature) -> AreaFeature:
               and len(f.geometry.coords) >= 4 and np.allclose(f.geometry.coords[0], f.geometry.coords[-1])]
     candidates = polygons or closed
     if len(candidates) > 1:
-        listed = ", ".join(f"{c.layer}/{c.name or c.index}" for c in candidates[:10]) + (", ..." if len(candidates) > 10 else "")
+        listed = ", ".join(f"{c.layer}/{c.name or c.index}" for c in candidates[:10])
+        listed += ", ..." if len(candidates) > 10 else ""
         raise AreaFileError(f"{path}: {len(candidates)} polygons ({listed}) and no choice: name one with feature: "
                             "(and layer: if needed)")
     if candidates:

@@ -14,7 +14,6 @@ from ..guidance.trajectory import RunLog, initial_guidance_state
 from ..params import Config
 from ..vehicle.simulator import Simulator, VehicleModel, make_model
 
-
 # (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, fallback.Decision): with the decision the
 # log records its mode, whether the flown u is not the solve's own u0, and its pitch offset (the
 # vehicle model's attitude reference); without it the tick's mode is not known ("") and the run has no

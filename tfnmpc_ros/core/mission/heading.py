@@ -106,7 +106,8 @@ def candidate_headings(survey: Survey, headings=None) -> tuple:
     out = []
     for h in given:
         if not (isinstance(h, (int, float)) and math.isfinite(h)):
-            raise SurveyError(f"{survey.source}: a candidate line heading must be a finite number of degrees, got {h!r}")
+            raise SurveyError(f"{survey.source}: a candidate line heading must be a finite number of degrees, "
+                              f"got {h!r}")
         h = float(h) % 360.0
         if not any(abs((h - o + 180.0) % 360.0 - 180.0) < 1e-9 for o in out):
             out.append(h)

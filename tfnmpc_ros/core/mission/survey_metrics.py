@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import compute_metrics, constrained_inputs
 from ..guidance.ocp import reference_altitude
 from ..terrain.profile import dem_elevation_along
+from .metrics import compute_metrics, constrained_inputs
 
 BANDS_M = (1.0, 2.0)
 

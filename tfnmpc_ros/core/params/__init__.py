@@ -9,8 +9,7 @@ May import: the standard library and PyYAML only. Every other package may import
 """
 
 from .base import DEFAULT_DEM_FILE, ConfigError, config_dir, describe, param, read_yaml
-from .config import (ROS_ONLY_PREFIXES, SECTIONS, Config, load_config, read_params_file,
-                     section_from_flat)
+from .config import ROS_ONLY_PREFIXES, SECTIONS, Config, load_config, read_params_file, section_from_flat
 from .guidance import GuidanceParams
 from .sim import SimParams
 from .terrain import DEFAULT_WAYPOINTS, TerrainParams

@@ -19,7 +19,6 @@ from .sim import SimParams
 from .terrain import DEFAULT_WAYPOINTS, TerrainParams
 from .vehicle import AeroParams, TruthParams, VehicleParams
 
-
 SECTIONS = {cls.SECTION: cls for cls in (VehicleParams, GuidanceParams, TerrainParams, SimParams,
                                          AeroParams, TruthParams)}
 

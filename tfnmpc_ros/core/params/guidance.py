@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from .base import ConfigError, _positive, param
@@ -239,7 +239,8 @@ class GuidanceParams:
         if not (math.isfinite(self.min_clearance_m) and self.min_clearance_m >= 0):
             raise ConfigError(f"guidance.min_clearance_m must be finite and >= 0, got {self.min_clearance_m!r}")
         for name in ("weight_speed", "weight_altitude", "weight_u1", "weight_u2", "floor_weight_l1",
-                     "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange", "plan_weight_altitude",
+                     "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange",
+                     "plan_weight_altitude",
                      "plan_weight_flight_path", "plan_weight_speed", "plan_margin_m"):
             w = getattr(self, name)
             if not (math.isfinite(w) and w >= 0):

@@ -60,7 +60,8 @@ class DatumPlan:
     warning: str = ""      # the undeclared-datum warning, '' if none
 
     def as_dict(self) -> dict:
-        return {"vertical_datum": self.model_datum or "undeclared", "dem_vertical_datum": self.dem_datum or "undeclared",
+        return {"vertical_datum": self.model_datum or "undeclared",
+                "dem_vertical_datum": self.dem_datum or "undeclared",
                 "dem_vertical_datum_from": self.dem_datum_from, "altitude_datum": self.vehicle_datum or "the DEM's",
                 "converted": self.convert, "warning": self.warning}
 
@@ -144,7 +145,8 @@ def resolve(dem: Dem, terrain) -> DatumPlan:
         warning = (f"{src}: the DEM's vertical datum is neither in the file nor declared (terrain.vertical_datum); "
                    "its heights are taken to be in the vehicle's datum ("
                    + (f"terrain.altitude_datum = {vehicle}" if vehicle else "terrain.altitude_datum is empty too")
-                   + ", no conversion). A wrong guess offsets the clearance by the geoid height (tens of metres); declare it, "
+                   + ", no conversion). A wrong guess offsets the clearance by the geoid height (tens of metres); "
+                   "declare it, "
                    "or set terrain.require_datum to refuse such a DEM")
         return DatumPlan(src, "", came_from, vehicle, vehicle, False, warning)
     if not vehicle or vehicle == dem_datum:

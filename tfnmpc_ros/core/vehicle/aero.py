@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .point_mass import _ops
 from ..params import AeroParams, ConfigError, VehicleParams
+from .point_mass import _ops
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .aero import Airframe, calibrate, exact_thrusts, net_forces
 from ..params import AeroParams, GuidanceParams, VehicleParams
+from .aero import Airframe, calibrate, exact_thrusts, net_forces
 
 
 class ExactThrustLimits:

@@ -52,8 +52,8 @@ import math
 
 import numpy as np
 
-from .aero import Airframe, attitude_hold_solution, calibrate, hold_elevator, thrusts_from_pseudo_controls
 from ..params import Config
+from .aero import Airframe, attitude_hold_solution, calibrate, hold_elevator, thrusts_from_pseudo_controls
 from .wind import StateNoise, Wind
 
 NX = 10
