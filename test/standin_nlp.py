@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, reference_altitude
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
+from tfnmpc_ros.core.guidance.transcription import reference_altitude
 from tfnmpc_ros.core.params import GuidanceParams, VehicleParams
 from tfnmpc_ros.core.vehicle.point_mass import NU, NX, f_d, input_bounds
 
@@ -207,4 +208,4 @@ def paper_nlp(vehicle: VehicleParams | None = None, guidance: GuidanceParams | N
     ocp = GuidanceOCP(vehicle, guidance)
     prob = ocp.nlp_problem()
     return Problem(prob["nlp"], prob["lbx"], prob["ubx"], prob["lbg"], prob["ubg"], ocp.N, ocp.tr.nv - NU,
-                   vehicle, tuple(ocp.tr.dts), ocp.nc, tail=tuple(ocp.tr.weight_values(guidance)))
+                   vehicle, tuple(ocp.tr.dts), ocp.nc, tail=tuple(ocp.tr.weight_values(guidance).values()))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tfnmpc_ros.app.cli import CSV_COLUMNS, main
-from tfnmpc_ros.core.guidance.solvers import solved
+from tfnmpc_ros.core.guidance.solvers import recorded_solved
 
 
 def test_fit_then_solve(tmp_path, capsys):
@@ -22,7 +22,7 @@ def test_fit_then_solve(tmp_path, capsys):
     out = tmp_path / "solve.json"
     assert main(["solve", "--profile", str(profile), "--state", "0", str(h0), "25", "0", "-o", str(out)]) == 0
     sol = json.loads(out.read_text())
-    assert sol["success"] and solved(sol["status"])
+    assert sol["success"] and recorded_solved(sol["status"])
     assert len(sol["U"]) == 20 and len(sol["X"]) == 21
     u1, u2 = sol["u0"]
     assert -22.9 - 1e-8 <= u1 <= 52.1 + 1e-8

@@ -139,10 +139,11 @@ def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it
     short_qps = sqp(exact_qp_max_iterations=3, robust_qpsol=None).solve(*args)
     assert short_qps.status == "Solve_Succeeded", short_qps.status
     piqp = sqp(qp_min_multiplier=None)
-    if piqp._robust is None:
+    if "robust_qp" not in piqp.stage_names:
         pytest.skip("this CasADi build has no PIQP")
     behind = piqp.solve(*args)
-    assert behind.status.endswith("robust_qp:Solve_Succeeded") and piqp.robust_passes == 1, behind.status
+    assert [s.name for s in behind.stages] == ["", "robust_qp"] and behind.success, behind.status
+    assert piqp.robust_passes == 1 and behind.last.solver == "sqp_piqp"
     ref = make_solver("ipopt", nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg, options_from_guidance(guidance)).solve(*args)
     assert ref.success, ref.status
     for x in (res.x, behind.x, short_qps.x):

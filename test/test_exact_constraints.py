@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from synthetic import SeriesTerrain, floor_of
 
-from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.guidance.optimum import whole_path_optimum
+from tfnmpc_ros.core.guidance.transcription import Transcription
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams, VehicleParams, load_config
 from tfnmpc_ros.core.vehicle.exact_limits import ExactThrustLimits, limits_for

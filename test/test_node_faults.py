@@ -295,7 +295,7 @@ def test_weight_change_in_flight_takes_over_at_a_tick(fit):
         assert rig.g.set_parameters([Parameter("guidance.weight_altitude", value=3.0)])[0].successful
         assert spin_until(ex, lambda: rig.g._pending_ocp is not None, 30)
         rig.run(300_000_000, 600_000_000)
-        assert rig.g.parameter_updates == 1 and rig.g.ocp.weights[1] == 3.0
+        assert rig.g.parameter_updates == 1 and rig.g.ocp.weight_values["weight_altitude"] == 3.0
         assert rig.modes() == ["nmpc"] * 6
         starts = [cv.diagnostic_values(d).get("start") for d in rig.diags if "stamp_ns" in cv.diagnostic_values(d)]
         assert starts[3] == "cold"

@@ -89,8 +89,8 @@ def test_guidance_in_flight_sets_are_validated_and_applied():
         assert r.successful, r.reason
         assert spin_until(ex, lambda: g._pending_ocp is not None and g._pending_ocp[1].weight_u1 == 0.002, 30)
         g._swap_ocp()  # what the next tick does
-        assert g.ocp.weights[1] == 2.5 and g.config.guidance.weight_altitude == 2.5
-        assert g.ocp.weights[2] == 0.002
+        assert g.ocp.weight_values["weight_altitude"] == 2.5 and g.config.guidance.weight_altitude == 2.5
+        assert g.ocp.weight_values["weight_u1"] == 0.002
         assert g.get_parameter("guidance.weight_altitude").value == 2.5
 
 

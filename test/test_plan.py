@@ -12,10 +12,9 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 from synthetic import GENTLE, ROUGH, floor_of
 
-from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.guidance.plan import PlanProfile, path_plan
 from tfnmpc_ros.core.params import Config, ConfigError, GuidanceParams
-from tfnmpc_ros.core.vehicle.point_mass import NX
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.guidance import Guidance
 
@@ -102,9 +101,7 @@ def test_terminal_target_never_below_the_floor():
     ocp = GuidanceOCP(config.vehicle, config.guidance)
     x0 = np.array([100.0, float(GENTLE.h_t(100.0)) + 30.0, 25.0, 0.0])
     p = ocp.parameters(x0, GENTLE.length_m, g.clearance_m, GENTLE.coefficients, floor, plan=low)
-    p = p[:-len(Transcription.weight_values(g, ocp.tr.tube))]  # the cost weights come last
-    p = p[:-(1 + ocp.nf)] if ocp.tr.tube else p  # then the plan tube's half-width and table
-    W, x_T = p[-3 * NX:-2 * NX], p[-2 * NX:-NX]  # sqrt(W), x_T, then the linear-growth scales
+    W, x_T = ocp.tr.layout.view(p, "sqrt_W_T"), ocp.tr.layout.view(p, "x_T")
     assert x_T[1] == pytest.approx(float(floor.at(x_T[0])) + g.min_clearance_m + g.plan_margin_m)
     np.testing.assert_allclose(W ** 2, [g.plan_weight_downrange, g.plan_weight_altitude,
                                    g.plan_weight_speed, g.plan_weight_flight_path])

@@ -219,7 +219,7 @@ def test_bag_with_an_in_flight_weight_change_replays_with_it(tmp_path):
             assert guidance.set_parameters([Parameter("guidance.weight_altitude", value=3.0)])[0].successful
 
     bag, params, g = fly_nodes(tmp_path, "weights", on_clock=on_clock)
-    assert g.parameter_updates == 1 and g.ocp.weights[1] == 3.0
+    assert g.parameter_updates == 1 and g.ocp.weight_values["weight_altitude"] == 3.0
     result = replay_check(bag, [params])
     assert result.complete and result.parameter_sets == 1
     assert result.max_abs_diff_n <= TOL, result.summary()  # measured 0.0 N

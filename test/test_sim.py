@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from synthetic import GENTLE, floor_of
 
-from tfnmpc_ros.core.guidance.ocp import reference_altitude
 from tfnmpc_ros.core.guidance.trajectory import initial_guidance_state
+from tfnmpc_ros.core.guidance.transcription import reference_altitude
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.mission.metrics import compute_metrics, format_metrics
 from tfnmpc_ros.core.params import Config, VehicleParams

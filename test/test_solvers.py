@@ -138,7 +138,7 @@ def test_codegen_cache_rebuilds_on_config_change(tmp_path):
 
 def test_interpreted_fallback_with_broken_compiler(tmp_path, monkeypatch, standin, cache):
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
-    monkeypatch.setattr(S, "_warned", set())
+    monkeypatch.setattr(S.codegen, "_warned", set())
     prob = terrain_safe_nlp(N=4, nc=4, floor_points=8)
     with pytest.warns(RuntimeWarning, match="interpreted") as record:
         sqp = build("sqp", prob, str(tmp_path / "c"))
@@ -205,7 +205,7 @@ def test_rti_step_output_g_is_at_the_new_iterate(standin, cache):
     res = rti.solve(w, p, first.lam_x.copy(), first.lam_g.copy())
     assert res.status == "rti"
     g = ca.Function("g", [standin.nlp["x"], standin.nlp["p"]], [standin.nlp["g"]])
-    np.testing.assert_allclose(rti._step[3]["g"], np.asarray(g(res.x, p)).ravel(), atol=1e-9)
+    np.testing.assert_allclose(rti._step.res["g"], np.asarray(g(res.x, p)).ravel(), atol=1e-9)
     assert rti._infeasibility() < 1e-2
 
 
@@ -213,7 +213,7 @@ def test_a_robust_qp_solver_missing_from_casadi_warns_once_and_the_chain_still_s
     """robust_qpsol names a CasADi conic plugin; a build without it must not break the guidance."""
     import casadi as ca
 
-    monkeypatch.setattr(S, "_warned", set())
+    monkeypatch.setattr(S.codegen, "_warned", set())
     x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
     nlp = {"x": x, "p": p, "f": (x[0] - p) ** 2 + x[1] ** 2, "g": x[0] + x[1]}
     with pytest.warns(RuntimeWarning, match="'no_such_qp' is not in this CasADi build"):

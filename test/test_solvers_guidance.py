@@ -15,7 +15,7 @@ import pytest
 
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.guidance.plan import path_plan
-from tfnmpc_ros.core.guidance.solvers import solved
+from tfnmpc_ros.core.guidance.solvers import recorded_solved
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.params import load_config
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
@@ -54,13 +54,15 @@ def test_default_solver_is_the_converged_sqp_and_the_paper_keeps_ipopt():
     assert load_config([str(ROOT / "config" / "paper.yaml")]).guidance.solver == "ipopt"
 
 
-def test_success_statuses_of_all_back_ends():
-    for status in ("Solve_Succeeded", "rti", "gn_retry:Solve_Succeeded", "safe_start:Solve_Succeeded",
-                   "rti_failed:qp_failed;safe_start:Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        assert solved(status), status
-    for status in ("Maximum_Iterations_Exceeded", "gn_retry:Infeasible_Problem_Detected",
+def test_recorded_success_statuses_of_all_back_ends():
+    """A status read back from a bag or a CSV (the string SolveResult.status renders) decides by its last part."""
+    for status in ("Solve_Succeeded", "rti", "Maximum_Iterations_Exceeded;gn_retry:Solve_Succeeded",
+                   "safe_start:Solve_Succeeded", "rti_failed:qp_failed;safe_start:Solve_Succeeded",
+                   "Solved_To_Acceptable_Level", "cold_ipopt:Maximum_Iterations_Exceeded;Solve_Succeeded"):
+        assert recorded_solved(status), status
+    for status in ("Maximum_Iterations_Exceeded", "X;gn_retry:Infeasible_Problem_Detected",
                    "rti_failed:error;safe_start:Maximum_Iterations_Exceeded", "", "unknown"):
-        assert not solved(status), status
+        assert not recorded_solved(status), status
 
 
 @pytest.mark.parametrize("path", ["default", pytest.param("ridge", marks=pytest.mark.slow)])
@@ -74,8 +76,8 @@ def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
     for name in ("ipopt", "sqp", "rti"):
         log = run_closed_loop(with_solver(cfg, name), fit.model, floor=floor)
         assert log.reached_end, name
-        assert log.success.all(), (name, [s for s in log.status if not solved(s)])
-        assert all(solved(s) for s in log.status), name
+        assert log.success.all(), (name, [s for s in log.status if not recorded_solved(s)])
+        assert all(recorded_solved(s) for s in log.status), name
         runs[name] = (log, rms_error(log, fit, cfg))
     rms_ref = runs["ipopt"][1]
     assert rms_ref == pytest.approx({"default": 0.0469, "ridge": 3.080}[path], rel=0.01), rms_ref
@@ -112,9 +114,9 @@ def test_converged_u0_matches_ipopt_on_20_random_states(paths):
         assert ref.success, (i, ref.status)
         sqp.reset()
         first = sqp.solve(earlier, fit.model, floor=floor, plan=plan)
-        assert first.success and first.status.startswith("cold_ipopt:"), (i, first.status)
+        assert first.success and first.stages[0].name == "cold_ipopt", (i, first.status)
         sol = sqp.solve(x0, fit.model, floor=floor, plan=plan)
-        assert sol.success and not sol.status.startswith("cold_ipopt"), (i, sol.status)
+        assert sol.success and all(s.name != "cold_ipopt" for s in sol.stages), (i, sol.status)
         iterations.append(sol.iterations)
         worst = max(worst, float(np.abs(sol.u0 - ref.u0).max()))
     assert worst < 3e-5, worst
@@ -174,7 +176,7 @@ def test_a_weight_change_reuses_the_compiled_code_and_takes_effect(paths):
     for ocp in (base, other):
         ocp.solve(earlier, fit.model, floor=floor)
         sols.append(ocp.solve(x0, fit.model, floor=floor))
-        assert sols[-1].success and not sols[-1].status.startswith("cold_ipopt"), sols[-1].status
+        assert sols[-1].success and all(s.name != "cold_ipopt" for s in sols[-1].stages), sols[-1].status
     assert ref.success
     assert np.abs(sols[0].u0 - sols[1].u0).max() > 1.0, (sols[0].u0, sols[1].u0)  # the weights matter: 8.9 N
     # measured 7e-11 N here; 1e-6 N as for the 20 random states above (3.4e-7 N at worst there)

@@ -9,7 +9,8 @@ import pytest
 from synthetic import GENTLE, floor_of
 
 from tfnmpc_ros.app.cli import main as cli
-from tfnmpc_ros.core.guidance.ocp import GuidanceOCP, Transcription, stage_cost
+from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
+from tfnmpc_ros.core.guidance.transcription import Transcription, stage_cost
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.params import Config, GuidanceParams, VehicleParams, load_config
 from tfnmpc_ros.core.terrain.dem import Dem
@@ -76,7 +77,7 @@ def test_nonuniform_grid_gives_the_same_cost_as_the_uniform_grid():
         h_c, e, dv, u = 30.0, 3.0, -1.5, np.array([2.0, -1.0])
         X = np.tile([0.0, 300.0 + h_c + e, 25.0 + dv, 0.0], (N, 1))
         w = tr.join(np.tile(u, (N, 1)), X, np.zeros(N), np.zeros(N))
-        p = np.concatenate([X[0], [2700.0, h_c], [300.0], tr.weight_values(g)])
+        p = tr.layout.pack({"x0": X[0], "L": 2700.0, "h_c": h_c, "c": [300.0], **tr.weight_values(g)})
         J = ca.Function("J", [tr.w_sym, tr.p_sym], [tr.nlp["f"]])
         costs.append(float(J(w, p)))
     per_stage = stage_cost(X[0], u, 300.0 + h_c, 25.0, (g.weight_speed, g.weight_altitude, g.weight_u1, g.weight_u2))

@@ -53,10 +53,10 @@ def test_every_back_end_stops_at_a_passed_deadline(name, standin, cache):
     x0 = [100.0, float(ROUGH.h_t(100.0)) + 30.0, 25.0, 0.0]
     p, w0 = standin.params(x0, ROUGH), standin.initial_guess(x0)
     full = solver.solve(w0, p)
-    assert full.success and not S.budget_exceeded(full.status), full.status
+    assert full.success and not full.budget_exceeded, full.status
     solver.reset()
     cut = solver.solve(w0, p, deadline=time.perf_counter() - 1.0)
-    assert S.budget_exceeded(cut.status) and not cut.success and not S.solved(cut.status), cut.status
+    assert cut.budget_exceeded and not cut.success and cut.status.endswith(S.BUDGET_EXCEEDED), cut.status
     assert cut.iterations == 0 and np.all(np.isfinite(cut.x))
     if name != "ipopt":
         assert solver.fallbacks == 0 and solver.rescues == 0  # no stage ran after the cut
@@ -73,11 +73,12 @@ def test_a_rescue_stage_without_time_left_is_skipped(standin, cache, monkeypatch
     x0 = [100.0, float(ROUGH.h_t(100.0)) + 30.0, 25.0, 0.0]
     p, w0 = standin.params(x0, ROUGH), standin.initial_guess(x0)
     res = solver.solve(w0, p)
-    assert res.status.startswith("gn_retry:") and solver.fallbacks == 1
-    monkeypatch.setattr(solver, "_time_left", lambda bound, deadline: bound is solver._full[0])
+    assert [s.name for s in res.stages] == ["", "gn_retry"] and res.success and solver.fallbacks == 1
+    assert res.stages[0].outcome is S.Outcome.FAILED and res.stages[0].status == "Maximum_Iterations_Exceeded"
+    monkeypatch.setattr(solver, "_time_left", lambda deadline: False)  # no time for a stage after the first
     res = solver.solve(w0, p, deadline=time.perf_counter() + 60.0)
-    assert res.status == f"Maximum_Iterations_Exceeded;{S.BUDGET_EXCEEDED}" and not res.success
-    assert solver.fallbacks == 1 and S.budget_exceeded(res.status)
+    assert res.status == f"Maximum_Iterations_Exceeded;gn_retry:{S.BUDGET_EXCEEDED}" and not res.success
+    assert res.stages[-1].outcome is S.Outcome.SKIPPED and res.budget_exceeded and solver.fallbacks == 1
 
 
 def test_a_stage_without_time_to_start_is_not_run(standin, cache):
@@ -87,26 +88,39 @@ def test_a_stage_without_time_to_start_is_not_run(standin, cache):
     x0 = [100.0, float(ROUGH.h_t(100.0)) + 30.0, 25.0, 0.0]
     p, w0 = standin.params(x0, ROUGH), standin.initial_guess(x0)
     res = solver.solve(w0, p, deadline=time.perf_counter() + 10.0)
-    assert res.status == S.BUDGET_EXCEEDED and res.iterations == 0 and not res.success
+    assert res.status == S.BUDGET_EXCEEDED and res.iterations == 0 and not res.success and res.budget_exceeded
     np.testing.assert_array_equal(res.x, np.clip(w0, standin.lbx, standin.ubx))
 
 
-def test_status_helpers():
-    assert S.budget_exceeded("cold_ipopt:budget_exceeded")
-    assert S.budget_exceeded("Maximum_Iterations_Exceeded;budget_exceeded")
-    assert S.budget_exceeded("rti_failed:qp_failed;budget_exceeded")
-    assert not S.budget_exceeded("Solve_Succeeded") and not S.budget_exceeded("gn_retry:Solve_Succeeded")
-    assert not S.solved("budget_exceeded")
+def test_recorded_status_helpers():
+    """Statuses read back from bags and CSVs (the strings SolveResult.status renders), older ones included."""
+    for cut in ("cold_ipopt:budget_exceeded", "Maximum_Iterations_Exceeded;budget_exceeded",
+                "rti_failed:qp_failed;budget_exceeded", "X;ipopt_rescue:budget_exceeded"):
+        assert S.recorded_budget_exceeded(cut) and not S.recorded_solved(cut), cut
+    assert not S.recorded_budget_exceeded("Solve_Succeeded")
+    assert not S.recorded_budget_exceeded("Maximum_Iterations_Exceeded;gn_retry:Solve_Succeeded")
+    assert not S.recorded_solved("budget_exceeded")
+
+
+def test_the_status_string_is_rendered_from_the_stages():
+    stages = [S.StageResult("cold_ipopt", "ipopt", S.Outcome.FAILED, "Maximum_Iterations_Exceeded", 200, 0.5),
+              S.StageResult("", "sqp_exact", S.Outcome.FAILED, "Search_Direction_Becomes_Too_Small", 8, 0.01),
+              S.StageResult("robust_qp", "sqp_piqp", S.Outcome.CUT, "User_Requested_Stop", 2, 0.03)]
+    res = S.SolveResult(np.zeros(1), 0.0, np.zeros(1), np.zeros(1), stages)
+    assert res.status == ("cold_ipopt:Maximum_Iterations_Exceeded;Search_Direction_Becomes_Too_Small;"
+                          "robust_qp:budget_exceeded")
+    assert res.budget_exceeded and not res.success and res.iterations == 210 and res.time_s == pytest.approx(0.54)
+    assert S.recorded_budget_exceeded(res.status) and res.ran("robust_qp") and not res.ran("gn_retry")
 
 
 class Sol:
-    """A solution-like object: U (N, 2), u0, success, status."""
+    """A solution-like object: U (N, 2), u0, success, status, budget_cut."""
 
-    def __init__(self, U, success=True, status="Solve_Succeeded"):
+    def __init__(self, U, success=True, status="Solve_Succeeded", budget_cut=False):
         self.U = np.asarray(U, dtype=float)
         self.u0 = self.U[0]
         self.X = np.zeros((len(self.U) + 1, 4))
-        self.success, self.status = success, status
+        self.success, self.status, self.budget_cut = success, status, budget_cut
 
 
 def test_fallback_cut_flies_the_shifted_solution_and_keeps_the_warm_start():
@@ -114,7 +128,7 @@ def test_fallback_cut_flies_the_shifted_solution_and_keeps_the_warm_start():
     x = np.array([0.0, 100.0, 25.0, 0.0])
     good = Sol(np.column_stack([np.arange(20.0), -np.arange(20.0)]))
     assert machine.tick(0.0, x, Solved.of(good, V)).mode == NMPC
-    cut = Sol(np.full((20, 2), np.nan), success=False, status="gn_retry:budget_exceeded")
+    cut = Sol(np.full((20, 2), np.nan), success=False, status="X;gn_retry:budget_exceeded", budget_cut=True)
     d = machine.tick(0.2, x, Solved.of(cut, V))
     assert d.mode == SHIFTED and d.budget_cut and not d.reset_warm_start
     np.testing.assert_array_equal(d.u, plan_input(good, 0.2, DT))  # = U_2 of the last good solution
@@ -149,10 +163,10 @@ def test_closed_loop_cut_flies_shifted_is_counted_and_recovers():
     controller = guidance_controller(config, GENTLE, floor, tick_budget=True, solve=solve)
     log = run_closed_loop(config, GENTLE, controller=controller, end_m=60.0, floor=floor)
     assert budgets and all(b == config.guidance.tick_budget_s for b in budgets)  # the budget reaches the solve
-    assert S.budget_exceeded(log.status[5]) and not log.success[5]
+    assert sols[5].budget_cut and S.recorded_budget_exceeded(log.status[5]) and not log.success[5]
     assert log.modes[:5] == [NMPC] * 5 and log.modes[5] == SHIFTED and log.modes[6:] == [NMPC] * (len(log.modes) - 6)
     np.testing.assert_allclose(log.u[5], plan_input(sols[4], DT, DT), rtol=0, atol=1e-12)
-    assert not log.status[6].startswith("cold_ipopt")  # warm start kept through the cut
+    assert all(s.name != "cold_ipopt" for s in sols[6].stages)  # warm start kept through the cut
     m = {**mode_counts(log.modes), **status_counts(log.success, log.status)}  # as metrics_for_run counts them
     assert m["ticks_shifted"] == 1 and m["budget_cuts"] == 1 and m["solver_failures"] == 0
     assert m["ticks_nmpc"] == len(log.u) - 1 and m["ticks_plan"] == m["ticks_safe"] == 0

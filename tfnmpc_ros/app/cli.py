@@ -170,7 +170,7 @@ def cmd_solve(args) -> int:
 def run_columns(log, fit, cfg):
     """Per-tick arrays of a RunLog: h_r, true DEM elevation, thrusts (eq 24-25; with exact input
     constraints the exact thrusts at the logged state)."""
-    from ..core.guidance.ocp import reference_altitude
+    from ..core.guidance.transcription import reference_altitude
     from ..core.terrain.profile import dem_elevation_along
     from ..core.vehicle.point_mass import thrusts
 

@@ -164,7 +164,7 @@ def flight_geometry(plan, dem, track=(), datum: str = ""):
 def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=None) -> tuple[dict, str]:
     """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason).
     `heading_choice` (core/mission/heading.HeadingChoice, --choose-heading) adds its candidates."""
-    from ..core.guidance.ocp import reference_altitude
+    from ..core.guidance.transcription import reference_altitude
     from ..core.mission.gis_export import TrackPiece, write_flight_files
     from ..core.mission.survey_metrics import (
         leg_metrics,

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.guidance.solvers import SUCCESS_STATUSES, solved  # noqa: F401 - SUCCESS_STATUSES is re-exported
+from ..core.guidance.solvers import SUCCESS_STATUSES, recorded_solved  # noqa: F401 - SUCCESS_STATUSES is re-exported
 
 __all__ = ["BagError", "BagWarning", "TerrainModelMsg", "RunData", "load_run", "report", "main",
            "SUCCESS_STATUSES", "TERRAIN_MATCH_TOL"]
@@ -137,7 +137,7 @@ class RunData:
 
     @property
     def success(self) -> np.ndarray:
-        return np.array([solved(s) for s in self.status], dtype=bool)
+        return np.array([recorded_solved(s) for s in self.status], dtype=bool)
 
     @property
     def p_x(self) -> np.ndarray:
@@ -413,7 +413,7 @@ def load_run(bag_path) -> RunData:
 # --- metrics and figures ----------------------------------------------------------------------
 def reference_along(run: RunData) -> np.ndarray:
     """h_r at every tick state, with the terrain model in force at that tick."""
-    from ..core.guidance.ocp import reference_altitude
+    from ..core.guidance.transcription import reference_altitude
 
     h_r = np.empty(len(run.x))
     for i, model in enumerate(run.terrain_models):

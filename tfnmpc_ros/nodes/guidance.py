@@ -75,9 +75,9 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from ..core.guidance.fallback import ESCAPE, NMPC, PLAN, SHIFTED, Solved
-from ..core.guidance.ocp import reference_altitude
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
+from ..core.guidance.transcription import reference_altitude
 from ..core.mission.metrics import held_pitch
 from ..core.params import ConfigError, param
 from ..core.terrain.profile import TerrainModel

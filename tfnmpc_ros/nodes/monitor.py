@@ -26,7 +26,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.guidance.ocp import reference_altitude
+from ..core.guidance.transcription import reference_altitude
 from ..core.mission.metrics import compute_metrics, constrained_inputs, mode_counts
 from . import convert as cv
 

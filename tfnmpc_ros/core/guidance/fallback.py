@@ -24,7 +24,7 @@ closed loop (core/mission/closed_loop.py), the guidance node (nodes/guidance.py)
 (bag/replay_check.py) all fly through it. Its input is the tick time t, the state x, and either the
 solve result (`Solved(sol, why, budget_cut)`, why = usable_solution(sol) or why the result must not be
 flown, budget_cut when the solver was stopped at the tick budget, guidance.tick_budget_s:
-solvers.budget_exceeded of its status) or `NotSolved(why)` when no solve was made (no fresh state: x
+GuidanceSolution.budget_cut) or `NotSolved(why)` when no solve was made (no fresh state: x
 is then the held state predicted forward).
 
   | this tick               | last good plan at age e = t - t_good | flies          | mode    | warm start | plan kept |
@@ -275,11 +275,9 @@ class Solved:
 
     @classmethod
     def of(cls, sol, inputs) -> "Solved":
-        """The verdict on `sol` against the OCP's input set `inputs` (usable_solution), and a budget cut
-        when its status says so."""
-        from .solvers import budget_exceeded
-
-        return cls(sol, usable_solution(sol, inputs), budget_exceeded(getattr(sol, "status", "")))
+        """The verdict on `sol` against the OCP's input set `inputs` (usable_solution), and whether the
+        tick budget cut it (GuidanceSolution.budget_cut)."""
+        return cls(sol, usable_solution(sol, inputs), bool(getattr(sol, "budget_cut", False)))
 
 
 @dataclass(frozen=True)

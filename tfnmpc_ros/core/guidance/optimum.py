@@ -3,7 +3,7 @@
 One NLP over the whole flight with the terrain fully known in advance (no receding horizon, no
 preview limit). It is the yardstick of the terrain-safe guidance: a causal guidance cannot beat it.
 
-Math names as in ocp.py. The grid is uniform, K intervals of dt = guidance.step_s, long enough to
+Math names as in transcription.py. The grid is uniform, K intervals of dt = guidance.step_s, long enough to
 reach the end of the path at V_min: K = ceil(L / (V_min dt)) + 1 (0.8 V_min with the exact input
 constraints, exact_limits.py). The cost (eq 33, summed as in
 eq 34) runs over every interval, the reference held beyond the end of the path as in the guidance;
@@ -24,9 +24,10 @@ from ..params import Config
 from ..vehicle.exact_limits import limits_for
 from ..vehicle.point_mass import NU
 from .model import prediction_inputs
-from .ocp import BUILD_LOCK, Transcription, reference_altitude, weight_fields
+from .ocp import BUILD_LOCK
 from .solvers import IpoptSolver, SolverOptions
 from .trajectory import RunLog, initial_guidance_state
+from .transcription import Transcription, reference_altitude, weight_fields
 
 _BUILT: dict = {}  # (problem key) -> (Transcription, nlpsol): a re-plan of the same path builds nothing
 _BUILT_MAX = 4
@@ -81,12 +82,12 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     nf = floor.values.size if use_floor else 0
     tr, solver = _built(config, dt, K, c.size, nf, tol, max_iterations, watch=on_iteration is not None)
     x0 = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
-    p = [x0, [L, g.clearance_m], c]
+    values = {"x0": x0, "L": L, "h_c": g.clearance_m, "c": c, **tr.weight_values(g)}
     if use_floor:
-        p += [[0.0, floor.spacing_m, g.min_clearance_m], floor.values]
+        values.update(f0=0.0, ds=floor.spacing_m, h_min=g.min_clearance_m, F=floor.values)
     if tr.pitch:
-        p.append([0.0])  # the flight starts at the held attitude
-    p = np.concatenate(p + [Transcription.weight_values(g)])
+        values["dtheta_prev"] = 0.0  # the flight starts at the held attitude
+    p = tr.layout.pack(values)
     # Initial guess: fly at V_bar on the reference, lifted onto the floor where it lies below.
     t = tr.t[1:]
     p_x = x0[0] + config.vehicle.nominal_speed_mps * t
@@ -106,6 +107,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
                 solver.watch.start(None)
         V, Xs, _v, s = tr.split(res.x.copy())  # the solver's arrays are reused by the next (re-)plan
         U = tr.forces(x0, V, Xs)
+        dtheta = V[:, NU].copy() if tr.pitch else None
         res = dataclasses.replace(res, x=None, lam_x=None, lam_g=None)
     X_all = np.vstack([x0, Xs])
     reached = np.flatnonzero(X_all[:, 0] >= L)
@@ -113,4 +115,5 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     return RunLog(t=tr.t[:end + 1].copy(), x=X_all[:end + 1], u=U[:end].reshape(-1, NU),
                   solve_time_s=np.full(end, np.nan), iterations=np.full(end, res.iterations),
                   success=np.full(end, res.success), floor_slack_m=s[:end].copy(), status=[res.status] * end,
-                  reached_end=bool(reached.size)), res.time_s
+                  reached_end=bool(reached.size),
+                  pitch_offset_rad=None if dtheta is None else dtheta[:end]), res.time_s

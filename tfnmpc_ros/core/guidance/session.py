@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -51,6 +52,15 @@ def _quiet(_level: str, _text: str) -> None:
     return None
 
 
+@dataclass
+class _ColdStart:
+    """A cold start solving in a worker thread (`GuidanceSession.cold_start`)."""
+
+    thread: threading.Thread
+    generation: int               # the session's warm-start generation it was started for
+    result: dict                  # "sol" or "error", set by the thread
+
+
 class GuidanceSession:
     def __init__(self, config: Config, log: Log | None = None, background_plan: bool = False):
         self.config = config
@@ -68,7 +78,7 @@ class GuidanceSession:
         self.path_plan = None            # core.guidance.plan.PlanProfile (guidance.plan_enabled)
         self.warm = False
         self.parameter_updates = 0
-        self._cold = None                 # (thread, generation, result box) of a cold start in the background
+        self._cold: _ColdStart | None = None  # a cold start in the background
         self._generation = 0              # bumped when the OCP's warm start is dropped or the OCP replaced
 
     def build(self, guidance: GuidanceParams) -> GuidanceOCP:
@@ -137,7 +147,7 @@ class GuidanceSession:
         """End the background plan worker (a plan being solved is dropped) and wait for a cold start in
         the background (an interpreter that exits under a thread inside CasADi aborts)."""
         if self._cold is not None:
-            self._cold[0].join()
+            self._cold.thread.join()
             self._cold = None
         if self._worker is not None:
             self._worker.close()
@@ -222,26 +232,25 @@ class GuidanceSession:
         is warm, solve this tick as usual) or "failed" (a failed solve, or one that outlived its OCP's
         warm start: reset, new terrain, parameters taken over; the next tick solves cold again)."""
         if self._cold is None:
-            box: dict = {}
-
-            def work():
+            def work(box: dict):
                 try:
                     box["sol"] = self.solve(x, solve_fn)
                 except Exception as exc:  # noqa: BLE001 - a failed cold start is retried
                     box["error"] = exc
 
-            thread = threading.Thread(target=work, name="guidance_cold_start")  # close() joins it
-            self._cold = (thread, self._generation, box)
+            result: dict = {}
+            thread = threading.Thread(target=work, args=(result,), name="guidance_cold_start")  # close() joins it
+            self._cold = _ColdStart(thread, self._generation, result)
             thread.start()
             return "started"
-        thread, generation, box = self._cold
-        if thread.is_alive():
+        cold = self._cold
+        if cold.thread.is_alive():
             return "running"
         self._cold = None
-        if generation != self._generation:
+        if cold.generation != self._generation:
             self.ocp.reset()  # solved for a warm start that is gone: drop what it left
             return "failed"
-        sol = box.get("sol")
+        sol = cold.result.get("sol")
         if sol is None or not getattr(sol, "success", False):
             self.reset()
             return "failed"
@@ -255,7 +264,7 @@ class GuidanceSession:
 
     @property
     def cold_start_running(self) -> bool:
-        return self._cold is not None and self._cold[0].is_alive()
+        return self._cold is not None and self._cold.thread.is_alive()
 
     def after(self, decision, sol=None, t_s: float = 0.0):
         """The fallback's verdict of this tick (core/guidance/fallback.Decision) on the warm start, the

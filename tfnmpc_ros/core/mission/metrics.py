@@ -46,10 +46,10 @@ def mode_counts(modes, adjusted=None) -> dict:
 
 def status_counts(success, status) -> dict:
     """{solver_failures, budget_cuts}: solves that did not succeed (`success` false), apart those cut off
-    by the tick budget (their `status`, core/guidance/solvers.py budget_exceeded)."""
-    from ..guidance.solvers import budget_exceeded
+    by the tick budget (their recorded `status` strings, core/guidance/solvers/result.py)."""
+    from ..guidance.solvers import recorded_budget_exceeded
 
-    cuts = int(sum(1 for s in status if budget_exceeded(s)))
+    cuts = int(sum(1 for s in status if recorded_budget_exceeded(s)))
     return {"solver_failures": int(np.sum(~np.asarray(success, dtype=bool))) - cuts, "budget_cuts": cuts}
 
 
@@ -154,7 +154,7 @@ def metrics_for_run(log, fit, config) -> dict:
     With guidance.input_constraints = "exact" the bound metrics (on bound, violation) are those of
     the thrusts T(x, u) at the logged state against Table 1's limits, not of u against eq (26)-(27).
     With state noise the guidance saw another state, so its thrusts can differ from these."""
-    from ..guidance.ocp import reference_altitude
+    from ..guidance.transcription import reference_altitude
     from ..terrain.profile import dem_elevation_along
 
     p_x = log.x[:, 0]

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..guidance.ocp import reference_altitude
+from ..guidance.transcription import reference_altitude
 from ..terrain.profile import dem_elevation_along
 from .metrics import compute_metrics, constrained_inputs
 

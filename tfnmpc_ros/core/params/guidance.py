@@ -16,7 +16,7 @@ class GuidanceParams:
     Time grid of the horizon: `fine_steps` intervals of `step_s` (the command period), then
     `horizon_steps - fine_steps` intervals of `coarse_step_s`. `fine_steps = horizon_steps` is the
     paper's uniform grid. The clearance floor (h >= h_floor + min_clearance_m on every predicted state)
-    and the V_T >= V_min bound are soft: exact penalties on slack variables (ocp.py).
+    and the V_T >= V_min bound are soft: exact penalties on slack variables (transcription.py).
     """
 
     SECTION = "guidance"
@@ -109,7 +109,7 @@ class GuidanceParams:
     plan_scale_flight_path_rad: float = param(
         0.05, 'deviation of gamma_N beyond which its terminal cost grows linearly (rad)', lo=0.0, hi=10.0,
         dynamic=True)
-    # Tube around the plan (ocp.py): the predicted altitudes stay within plan_tube_m of the plan's at
+    # Tube around the plan (transcription.py): the predicted altitudes stay within plan_tube_m of the plan's at
     # the same downrange, soft. Where the terrain turns harder than the preview can see, the plan knows
     # when to climb or push over; where h_r and the plan agree the tube is never active. Off (0) by
     # default: on the point mass it made the SQP fail on states far from the plan (ridge path);
@@ -142,13 +142,13 @@ class GuidanceParams:
         63,
         'cosine-coefficient slots of the NLP minus one (fits up to this order n)',
         lo=0, hi=1000)
-    # core/guidance/solvers.py. sqp's C code is compiled on first use and cached (docs/design-and-equations.md).
+    # core/guidance/solvers/. sqp's C code is compiled on first use and cached (docs/design-and-equations.md).
     solver: str = param("sqp", 'NLP solver: sqp (converged SQP on compiled C code), rti (one SQP '
                         'iteration per tick, converged safe start) or ipopt (the reference)')
     tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0)
     max_iterations: int = param(200, 'iteration limit of IPOPT (max_iter) and of the SQP', lo=1, hi=100000)
     # Well under the 0.1 s command period: the rest of the period carries the message hops, the
-    # executor's other callbacks and one QP solve past the deadline (solvers.py "Tick budget").
+    # executor's other callbacks and one QP solve past the deadline (solvers/ "Tick budget").
     tick_budget_s: float = param(
         0.06,
         'wall-time budget of one tick\'s solve (s), 0 < budget < step_s: a solve still running at the '
@@ -213,7 +213,7 @@ class GuidanceParams:
         'a path is flyable when its held-attitude optimum keeps h_min plus this (m): what the truth '
         'model and the receding horizon lose against the optimum', lo=0.0, hi=1000.0)
 
-    SOLVERS = ("ipopt", "sqp", "rti")  # core/guidance/solvers.py back-ends
+    SOLVERS = ("ipopt", "sqp", "rti")  # core/guidance/solvers/ back-ends
     INPUT_CONSTRAINTS = ("paper", "exact")
     MODELS = ("point_mass", "envelope")
 

@@ -2,7 +2,7 @@
 
 The cosine series of section 2.2 smooths the terrain and misses ridge tops between its samples, so
 the guidance is held off the ground by a floor taken from the DEM itself. The constraint of the
-terrain-safe OCP is h_k >= h_floor(p_x,k) + h_min on every predicted state (ocp.py).
+terrain-safe OCP is h_k >= h_floor(p_x,k) + h_min on every predicted state (transcription.py).
 
 Math names:
   ds        floor spacing (m): sample i sits at downrange p_i = i ds, i = 0 .. K-1, p_{K-1} >= L

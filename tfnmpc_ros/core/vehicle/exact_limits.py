@@ -8,7 +8,7 @@ thrusts that eq (14)-(15) need at the predicted state:
 
 with alpha = theta_hold - gamma_k, D and L from the aero model at V_T,k (elevator trimmed for
 M_y = 0), and the m g sin gamma, m g cos gamma terms kept. These are four inequalities per stage of
-the transcription (ocp.Transcription); for a fixed state the set of admissible u is a rectangle
+the transcription (transcription.Transcription); for a fixed state the set of admissible u is a rectangle
 rotated by alpha, never empty, so hard thrust constraints keep the NLP feasible (the V_min and floor
 constraints stay soft).
 
