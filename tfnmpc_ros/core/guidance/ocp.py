@@ -152,13 +152,17 @@ class GuidanceOCP:
         self._backend.reset()
 
     def parameters(self, x0, length_m: float, clearance_m: float, coefficients, floor=None,
-                   min_clearance_m: float | None = None, plan=None) -> np.ndarray:
-        """The parameter vector p of one solve, filled by name (transcription.py's layout)."""
+                   min_clearance_m: float | None = None, plan=None, ground=None) -> np.ndarray:
+        """The parameter vector p of one solve, filled by name (transcription.py's layout). `ground`: the
+        offset of the ground from the terrain model ahead (an object with `offset_at(p_x)` in m, e.g. a
+        terrain estimate), added to h_r on the floor window; None: no offset."""
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         values = {"x0": x0, **self._terrain_values(x0, length_m, clearance_m, coefficients), **self.weight_values}
         h_min = self.guidance.min_clearance_m if min_clearance_m is None else float(min_clearance_m)
         if self.nf:
             values.update(self._floor_values(x0, floor, h_min))
+            p_x = values["f0"] + floor.spacing_m * np.arange(self.nf)
+            values["G"] = np.zeros(self.nf) if ground is None else ground.offset_at(p_x)
         if self.tr.pitch:
             values["dtheta_prev"] = self.pitch_offset_flown
         if self.tr.terminal:
@@ -247,13 +251,15 @@ class GuidanceOCP:
         return tr.join(U, X, v, s, sigma)
 
     def solve(self, x0, terrain, clearance_m: float | None = None, floor=None,
-              min_clearance_m: float | None = None, plan=None, budget_s: float | None = None) -> GuidanceSolution:
+              min_clearance_m: float | None = None, plan=None, budget_s: float | None = None,
+              ground=None) -> GuidanceSolution:
         """Solve eq (34) from state x0 over `terrain` (any object with length_m and coefficients).
 
         `floor` is the clearance floor (floor.FloorProfile) of the path; required when the guidance
         was built with guidance.floor_enabled, ignored otherwise. `plan` (plan.PlanProfile) is the
         target of the terminal cost when guidance.plan_enabled; without one (or if its solve failed)
-        that cost is off. `budget_s` (wall s from this call, e.g. guidance.tick_budget_s; None: no
+        that cost is off. `ground` (see `parameters`) shifts h_r ahead by the ground's offset from the
+        terrain model. `budget_s` (wall s from this call, e.g. guidance.tick_budget_s; None: no
         time limit) stops the solver at that deadline (solvers/ "Tick budget"): the solution then
         has budget_cut True and success False, and its iterate and multipliers stay the warm start of
         the next solve (the next tick continues from where this one stopped).
@@ -261,7 +267,7 @@ class GuidanceOCP:
         deadline = None if budget_s is None else time.perf_counter() + budget_s
         h_c = self.guidance.clearance_m if clearance_m is None else clearance_m
         p = self.parameters(x0, float(terrain.length_m), h_c, terrain.coefficients, floor, min_clearance_m,
-                            plan)
+                            plan, ground)
         x0 = self.tr.layout.view(p, "x0")
         tr = self.tr
         guess = np.clip(self._initial_guess(x0, p), self.lbw, self.ubw)  # the band may have narrowed

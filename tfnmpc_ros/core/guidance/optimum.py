@@ -84,7 +84,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     x0 = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
     values = {"x0": x0, "L": L, "h_c": g.clearance_m, "c": c, **tr.weight_values(g)}
     if use_floor:
-        values.update(f0=0.0, ds=floor.spacing_m, h_min=g.min_clearance_m, F=floor.values)
+        values.update(f0=0.0, ds=floor.spacing_m, h_min=g.min_clearance_m, F=floor.values, G=np.zeros(nf))
     if tr.pitch:
         values["dtheta_prev"] = 0.0  # the flight starts at the held attitude
     p = tr.layout.pack(values)

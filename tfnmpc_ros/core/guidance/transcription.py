@@ -14,12 +14,12 @@ Math names:
 
 Transcription: multiple shooting. Decision variables w = [u_0, x_1, v_1, (s_1), u_1, x_2, ...]; x_0 is
 the measured state (a parameter). The parameters p, by name in this order (`Transcription.layout`,
-layout.py: the one definition the build and the fill share): x0, L, h_c, c (c_0 .. c_nmax), with a
-floor f0, ds, h_min, F, with a pitch input dtheta_prev, with the path plan sqrt_W_T, x_T, delta_T,
-with the plan tube tube_m, H_plan, then one entry per cost weight (`weight_names`: w_V, w_h, w_u1,
-w_u2, rho_1 and rho_2 of the floor and of the speed, ...): terrain, floor and weights are
-parameters, so a re-fit, a new path or a new weight never rebuilds the solver's code; fits of lower
-order are zero-padded.
+layout.py: the one definition the build and the fill share): x0, L, h_c, c (c_0 .. c_nmax); with a
+floor f0, ds, h_min, F and G (the ground's offset from the terrain model, added to h_r); with a pitch
+input dtheta_prev; with the path plan sqrt_W_T, x_T, delta_T; with the plan tube tube_m, H_plan; then
+one entry per cost weight (`weight_names`: w_V, w_h, w_u1, w_u2, rho_1 and rho_2 of the floor and of
+the speed, ...): terrain, floor and weights are parameters, so a re-fit, a new path or a new weight
+never rebuilds the solver's code; fits of lower order are zero-padded.
 
 Time grid: the paper uses N = 20 intervals of 0.1 s (a 2 s preview). The terrain-safe design keeps N
 but lets later intervals be longer (guidance.fine_steps, guidance.coarse_step_s), so the vehicle, whose
@@ -145,7 +145,7 @@ class Transcription:
         lay, nf = ParameterLayout(), self.nf
         names = [("x0", NX), ("L", 1), ("h_c", 1), ("c", self.nc)]
         if nf:
-            names += [("f0", 1), ("ds", 1), ("h_min", 1), ("F", nf)]
+            names += [("f0", 1), ("ds", 1), ("h_min", 1), ("F", nf), ("G", nf)]
             self._table = ca.interpolant("floor_table", "linear", [np.arange(nf, dtype=float)], 1)
         if self.pitch:
             names.append(("dtheta_prev", 1))  # the pitch offset flown now
@@ -161,6 +161,14 @@ class Transcription:
         """{weight name: value} of `guidance` for this OCP's cost-weight parameters."""
         return {name: float(getattr(guidance, name)) for name in self.weight_names}
 
+    def _reference(self, p_x):
+        """h_r at p_x: the terrain model plus h_c (eq 32 through reference_altitude), plus the ground
+        offset G on the floor window where there is a floor (the terrain estimator's correction of the
+        DEM ahead; zeros without one, which leave h_r exactly the terrain model's)."""
+        q = self._sym
+        h_r = reference_altitude(p_x, q["L"], q["h_c"], q["c"], ca)
+        return h_r + self._on_table(q["G"], p_x) if self.nf else h_r
+
     def _on_table(self, values, p_x):
         """The floor-window table `values` (F or H) at downrange p_x (linear, held at its ends)."""
         q = self._sym
@@ -174,7 +182,7 @@ class Transcription:
         sq = [ca.sqrt(v) for v in weights]
         V_bar, V_min, V_max = vehicle.nominal_speed_mps, vehicle.min_speed_mps, self.v_max
         self._w, self._g, J, P, r = [], [], 0, 0, []
-        href, hlow, tube_gap = [reference_altitude(q["x0"][0], q["L"], q["h_c"], q["c"], ca)], [], []
+        href, hlow, tube_gap = [self._reference(q["x0"][0])], [], []
         self._steps = {}
         x_k, dtheta_prev = q["x0"], q.get("dtheta_prev")
         for k in range(self.N):
@@ -195,7 +203,7 @@ class Transcription:
             if self.envelope:  # the upper speed limit, soft with the same slack (both cannot be active)
                 self._g.append(V_max - x_next[2] + s_v)
             P += weight * slack_penalty(s_v, q["speed_weight_l1"], q["speed_weight_l2"])
-            href.append(reference_altitude(x_next[0], q["L"], q["h_c"], q["c"], ca))
+            href.append(self._reference(x_next[0]))
             if self.nf:
                 s_next = ca.SX.sym(f"s{k + 1}")
                 self._w.append(s_next)
