@@ -71,8 +71,8 @@ def test_truth_model_with_exact_constraints_has_no_false_failures(exact_cfg):
     log = run_closed_loop(cfg, TERRAIN, end_m=150.0, floor=floor_of(TERRAIN))
     assert log.reached_end and len(log.modes) == len(log.u)
     counts = mode_counts(log.modes, log.adjusted)
-    assert counts == {"ticks_nmpc": len(log.u), "ticks_plan": 0, "ticks_shifted": 0, "ticks_safe": 0,
-                      "ticks_escape": 0, "ticks_adjusted": 0}, counts
+    assert counts == {"ticks_nmpc": len(log.u), "ticks_plan": 0, "ticks_shifted": 0, "ticks_track": 0,
+                      "ticks_safe": 0, "ticks_escape": 0, "ticks_adjusted": 0}, counts
     lo, hi = input_bounds(cfg.vehicle)
     outside = np.any((log.u > hi + 1e-6) | (log.u < lo - 1e-6), axis=1)
     assert outside.sum() >= 3, outside.sum()       # flown outside the paper's box, as the OCP allows
@@ -83,8 +83,8 @@ def test_truth_model_with_exact_constraints_has_no_false_failures(exact_cfg):
 def test_mode_counts_take_any_mode_and_are_printed():
     counts = mode_counts(["nmpc", "plan", "shifted", "nmpc", "safe", "hover"],
                          [True, False, False, False, False, False])
-    assert counts == {"ticks_nmpc": 2, "ticks_plan": 1, "ticks_safe": 1, "ticks_shifted": 1, "ticks_escape": 0,
-                      "ticks_hover": 1, "ticks_adjusted": 1}
+    assert counts == {"ticks_nmpc": 2, "ticks_plan": 1, "ticks_safe": 1, "ticks_shifted": 1, "ticks_track": 0,
+                      "ticks_escape": 0, "ticks_hover": 1, "ticks_adjusted": 1}
     assert mode_counts([]) == {} and mode_counts(["", ""]) == {}  # no tick's mode known
     text = format_metrics(counts)
     assert "ticks flown: previous plan" in text and "ticks in mode hover" in text

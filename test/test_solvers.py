@@ -111,10 +111,11 @@ def test_rti_terrain_change_mid_flight_stays_within_bounds(standin, cache):
         lam = standin.shift_multipliers(res.lam_x, res.lam_g)
         x = np.asarray(f_d(x, u, standin.vehicle, standin.dts[0])).reshape(-1)
     assert statuses[0].startswith("safe_start") and statuses[20].startswith("safe_start")
-    assert statuses[1] == "rti"
-    # Other safe starts only where a step was judged failed (replaced in the same tick).
-    assert all(s == "rti" or s.startswith("rti_failed:") for k, s in enumerate(statuses) if k not in (0, 20))
-    assert statuses.count("rti") >= 0.8 * (len(statuses) - 2), statuses
+    accepted = [s.endswith("rti") and "safe_start" not in s for s in statuses]  # the RTI steps' own tick
+    assert accepted[1]
+    # Other safe starts only where the steps were judged failed (replaced in the same tick).
+    assert all(a or "rti_failed:" in s for k, (a, s) in enumerate(zip(accepted, statuses)) if k not in (0, 20))
+    assert sum(accepted) >= 0.8 * (len(statuses) - 2), statuses
     # The vehicle follows the new terrain: tracking error bounded after the switch.
     assert abs(x[1] - (float(ROUGH.h_t(x[0])) + 30.0)) < 30.0
 
@@ -188,7 +189,7 @@ def test_rti_failed_step_is_replaced_by_a_safe_start(standin, cache):
     w, lam = standin.shift(first.x, x0), standin.shift_multipliers(first.lam_x, first.lam_g)
     x1 = np.asarray(f_d(x0, first.x[:NU], standin.vehicle, standin.dts[0])).reshape(-1)
     res = rti.solve(w, standin.params(x1, ROUGH), *lam)
-    assert res.success and res.status.startswith("rti_failed:") and ";safe_start:" in res.status
+    assert res.success and "rti_failed:" in res.status and ";safe_start:" in res.status
     assert rti.safe_starts == 2
     ref = build("sqp", standin, cache).solve(w, standin.params(x1, ROUGH), *lam)
     np.testing.assert_allclose(res.x[:NU], ref.x[:NU], atol=1e-6)
@@ -203,7 +204,7 @@ def test_rti_step_output_g_is_at_the_new_iterate(standin, cache):
     first = rti.solve(standin.initial_guess(x0), p)
     w = first.x.copy() + 0.01
     res = rti.solve(w, p, first.lam_x.copy(), first.lam_g.copy())
-    assert res.status == "rti"
+    assert res.success and res.last.name == "" and res.status.endswith("rti"), res.status
     g = ca.Function("g", [standin.nlp["x"], standin.nlp["p"]], [standin.nlp["g"]])
     np.testing.assert_allclose(rti._step.res["g"], np.asarray(g(res.x, p)).ravel(), atol=1e-9)
     assert rti._infeasibility() < 1e-2

@@ -15,7 +15,7 @@ import pytest
 
 from tfnmpc_ros.core.guidance.ocp import GuidanceOCP
 from tfnmpc_ros.core.guidance.plan import path_plan
-from tfnmpc_ros.core.guidance.solvers import recorded_solved
+from tfnmpc_ros.core.guidance.solvers import options_from_guidance, recorded_solved
 from tfnmpc_ros.core.mission.closed_loop import run_closed_loop
 from tfnmpc_ros.core.params import load_config
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
@@ -83,11 +83,13 @@ def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
     assert rms_ref == pytest.approx({"default": 0.0469, "ridge": 3.080}[path], rel=0.01), rms_ref
     assert abs(runs["sqp"][1] - rms_ref) <= 1e-7 * rms_ref, (runs["sqp"][1], rms_ref)
     assert abs(runs["rti"][1] - rms_ref) <= 8e-4 * rms_ref, (runs["rti"][1], rms_ref)
-    # RTI really runs one iteration per tick: safe starts only at the start (and after a failed step)
+    # RTI really runs its steps per tick (at most rti_max_steps): safe starts only at the start (and after
+    # failed steps)
     rti_status = runs["rti"][0].status
     assert rti_status[0].startswith("safe_start:")
-    others = [k for k, s in enumerate(rti_status) if s != "rti"]
+    others = [k for k, s in enumerate(rti_status) if not s.endswith("rti") or "safe_start" in s]
     assert len(others) <= 5, others
+    assert runs["rti"][0].iterations[1:].max() <= options_from_guidance(cfg.guidance).rti_max_steps
 
 
 def test_converged_u0_matches_ipopt_on_20_random_states(paths):
@@ -153,7 +155,7 @@ def test_rti_terrain_change_mid_flight_stays_within_bounds(paths):
     assert statuses[0].startswith("safe_start:") and statuses[30].startswith("safe_start:")
     # Measured: RTI on every other tick (198 of 200), lowest clearance 25.6 m above the floor, RMS error
     # against the new model 1.92 m over ticks 60-199 (2 s after the change on).
-    others = [k for k, s in enumerate(statuses) if s != "rti"]
+    others = [k for k, s in enumerate(statuses) if not s.endswith("rti") or "safe_start" in s]
     assert len(others) <= 4, others
     assert min(clearance) > cfg.guidance.min_clearance_m - 0.5, min(clearance)
     assert np.sqrt(np.mean(np.square(err[60:]))) < 4.0, err

@@ -59,6 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.guidance.solvers import recorded_budget_exceeded
 from .report import BagError, BagWarning, load_run
 
 __all__ = ["ReplayResult", "replay_check", "replay_run", "reset_on_new_terrain_setting", "main"]
@@ -238,22 +239,24 @@ class _Replay:
         self.session.take_over(self.session.build(guidance), guidance)
         self.in_force = number
 
-    def tick(self, x, stamp: int, recorded_mode: str, plan_in_force: int = -1):
+    def tick(self, x, stamp: int, recorded_mode: str, plan_in_force: int = -1, recorded_status: str = ""):
         """One solve tick: the node's solve, its verdict (a recorded failure or budget cut is followed),
         the fallback. plan_in_force 0: the node solved this tick without its path plan."""
         s, loop = self.session, self.loop
         loop.state, loop.state_ns = np.asarray(x, dtype=float), int(stamp)
+        loop.fallback.path_plan = s.path_plan if s.plan_in_force else None
         result = loop.solve(lambda x_: s.solve(x_, use_plan=plan_in_force != 0), s.inputs)
+        cut = recorded_mode == "shifted" or (recorded_mode == "track" and recorded_budget_exceeded(recorded_status))
         if result.why is not None:
             self.failures += 1
-        elif recorded_mode == "shifted":
+        elif cut:
             self.followed += 1
             result = dataclasses.replace(result, why="the node's solve was cut off by its tick budget here "
                                                      "(recorded)", budget_cut=True)
-        elif recorded_mode in ("plan", "safe"):
+        elif recorded_mode in ("plan", "safe", "track"):
             self.followed += 1
             result = dataclasses.replace(result, why="the node's solve failed here (recorded)")
-        d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.escaping)
+        d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.leaves_band(result.sol))
         s.after(d, result.sol, loop.state_ns * 1e-9)
         return d
 
@@ -272,7 +275,8 @@ def replay_run(run, config, reset_on_new_terrain: bool = True, apply_parameter_s
     for k in range(K):
         replay.terrain(run.terrain_models[run.model_index[k]])
         replay.parameters(int(sets_rec[k]))
-        d = replay.tick(run.x[k], run.stamps_ns[k], modes_rec[k], int(planned_rec[k]))
+        d = replay.tick(run.x[k], run.stamps_ns[k], modes_rec[k], int(planned_rec[k]),
+                        run.status[k] if k < len(run.status) else "")
         replayed[k] = d.u
         modes.append(d.mode)
     diffs = _abs_diff(replayed, run.u)

@@ -74,7 +74,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..core.guidance.fallback import ESCAPE, NMPC, PLAN, SHIFTED, Solved
+from ..core.guidance.fallback import ESCAPE, NMPC, PLAN, SAFE, SHIFTED, TRACK, Solved
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.guidance.transcription import reference_altitude
@@ -404,6 +404,7 @@ class Guidance(Node):
         if self._pending_ocp is not None:
             self._swap_ocp()
         s, loop = self.session, self.loop
+        loop.fallback.path_plan = s.path_plan if s.plan_in_force else None  # TRACK's plan
         budget = self._budget_s(tick)
         if s.poll() and budget is not None and s.warm:
             # A path plan finished in the background comes into force: the terminal cost switches on, and
@@ -422,7 +423,7 @@ class Guidance(Node):
                                     stamp, tick)
             return
         result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget), s.inputs)
-        d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.escaping)
+        d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.leaves_band(result.sol))
         change = s.after(d, result.sol, stamp * 1e-9)
         if change is not None and change.entered:  # rclpy: one severity per call site
             self.get_logger().error("ESCAPE: " + change.why)
@@ -459,20 +460,24 @@ class Guidance(Node):
             # Not a failure: the solve ran out of time; its iterate is the next solve's warm start.
             cut = f"solve cut off at the tick budget ({budget * 1e3:.0f} ms left, {result.sol.iterations} iterations)"
             self.get_logger().warning(f"{cut}; budget cuts: {self.budget_cuts}", throttle_duration_sec=2.0)
-            if d.mode == SHIFTED:
-                self._diag(cv.WARN, f"{cut}; flying the previous solution shifted in time "
-                                    f"({d.plan_age_s:.2f} s old)", self._counters(values))
-            else:
-                self._report_safe(d, stamp, f"{cut}; no previous solution left", values)
+            self._report_fallback(d, stamp, cut, values, "no previous solution left")
             return
         # Failed: never flown (the fallback flies the last good plan, then the safe command; cold start next).
         self.get_logger().error(f"solve failed ({d.reason}); not flown (failures: {self.failures})",
                                 throttle_duration_sec=2.0)
-        if d.mode == PLAN:
-            self._diag(cv.WARN, f"solve failed ({d.reason}); flying the previous plan ({d.plan_age_s:.2f} s old)",
-                       self._counters(values))
+        self._report_fallback(d, stamp, f"solve failed ({d.reason})", values, "no plan left")
+
+    def _report_fallback(self, d, stamp: int, why: str, values: dict, none_left: str) -> None:
+        """The diagnostic of a tick flown by the fallback (core/guidance/fallback.py): the previous solution
+        or plan (WARN), the path plan tracked (WARN), or the safe command (ERROR, `none_left` says why)."""
+        if d.mode in (SHIFTED, PLAN):
+            what = "the previous solution shifted in time" if d.mode == SHIFTED else "the previous plan"
+            self._diag(cv.WARN, f"{why}; flying {what} ({d.plan_age_s:.2f} s old)", self._counters(values))
+        elif d.mode == TRACK:
+            self._diag(cv.WARN, f"{why}; flying the path plan with feedback (it keeps the larger predicted "
+                                "floor margin)", self._counters(values))
         else:
-            self._report_safe(d, stamp, f"solve failed ({d.reason}); no plan left", values)
+            self._report_safe(d, stamp, f"{why}; {none_left}", values)
 
     def _prime(self) -> None:
         """Bounded ticks, cold OCP, a new terrain model: the cold start from the path's nominal entry
@@ -488,15 +493,15 @@ class Guidance(Node):
     def _fly_without_solve(self, why: str, status: str, stamp: int, tick) -> None:
         """A bounded tick without a solve (the cold start solves in the background, or no time is left):
         like a budget cut, the previous solution shifted in time while it lasts, else the safe command."""
+        self.loop.fallback.path_plan = self.session.path_plan if self.session.plan_in_force else None
         d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.session.inputs)
         values = solve_values(None, stamp, tick.state_age_s, self.session.warm, self.solves, self.leg_state)
         values.update(plan_in_force=int(self.session.plan_in_force), status=status)
         self._publish(d, stamp)
-        if d.mode == SHIFTED:
-            self._diag(cv.WARN, f"{why}; flying the previous solution shifted in time ({d.plan_age_s:.2f} s old)",
-                       self._counters(values))
-        else:
+        if d.mode == SAFE:
             self._report_safe(d, stamp, why, values)
+        else:
+            self._report_fallback(d, stamp, why, values, "")
 
     def _budget_s(self, tick) -> float | None:
         """The wall time this tick's solve may take (None: unbounded). On the wall clock the solve runs

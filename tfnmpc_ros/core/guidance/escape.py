@@ -66,6 +66,14 @@ class EscapeMonitor:
         """The pitch band of the next solve."""
         return self.wide if self.escaping else self.band
 
+    def leaves_band(self, sol) -> bool:
+        """Whether this tick's solve `sol` (None: none) is flown as an escape: solved in the escape band,
+        or its first offset beyond the band where an escape plan opened it (ocp.py)."""
+        if self.escaping:
+            return True
+        dtheta = getattr(sol, "pitch_offset_rad", None)
+        return dtheta is not None and abs(float(dtheta[0])) > self.band + RETURN_TOL_RAD
+
     def after(self, t_s: float, decision, sol) -> Transition | None:
         """After the fallback's `decision` (fallback.Decision) of the tick whose solution is `sol`: a good
         solve (flown in mode nmpc or escape) updates the state machine; any other tick changes nothing."""

@@ -31,10 +31,19 @@ is then the held state predicted forward).
   |-------------------------|--------------------------------------|----------------|---------|------------|-----------|
   | good solve (why None)   | any                                  | exact(u0)      | nmpc    | kept       | this one  |
   | solve cut by the budget | plan_input(plan, e) is not None      | exact(U_k(e))  | shifted | kept       | yes       |
+  |                         |   ... and tracking is safer          | exact(track(x))| track   | kept       | yes       |
   | solve cut by the budget | none, or used up                     | exact(safe(x)) | safe    | kept       | dropped   |
+  |                         |   ... and tracking is safer          | exact(track(x))| track   | kept       | dropped   |
   | failed solve            | plan_input(plan, e) is not None      | exact(U_k(e))  | plan    | reset      | yes       |
+  |                         |   ... and tracking is safer          | exact(track(x))| track   | reset      | yes       |
   | failed solve            | none, or used up                     | exact(safe(x)) | safe    | reset      | dropped   |
+  |                         |   ... and tracking is safer          | exact(track(x))| track   | reset      | dropped   |
   | no solve (stale state)  | any                                  | exact(safe(x)) | safe    | kept       | yes       |
+
+track(x) flies the path plan in force (`Fallback.path_plan`, set by its owner) with feedback
+(plan_tracking.py); "tracking is safer": flown ahead with the prediction model for TRACK_LOOKAHEAD_S, it
+keeps a larger margin above the floor (terrain floor + h_min) than the mode it replaces (shifted or
+plan, then safe; or safe). Without a converged path plan or a floor there is no tracking.
 
 So from nmpc a failed solve leads to plan while the previous plan lasts (at most N periods), then to
 safe; any good solve returns to nmpc, and the solve after a failed one starts cold (the OCP's warm start
@@ -65,6 +74,7 @@ import numpy as np
 from ..params import VehicleParams
 from ..vehicle.point_mass import input_bounds
 from .input_set import BoxInputSet
+from .plan_tracking import safer, track_command
 
 # A flown command further than this from the mode's own command (N) is an adjusted tick.
 ADJUST_TOL_N = 1e-9
@@ -260,8 +270,10 @@ def choose_command(sol, why: str | None, plan, plan_age_s: float, x, vehicle: Ve
     return d.u, d.mode
 
 
-NMPC, PLAN, SHIFTED, SAFE, ESCAPE = "nmpc", "plan", "shifted", "safe", "escape"
-MODES = (NMPC, PLAN, SHIFTED, SAFE, ESCAPE)
+NMPC, PLAN, SHIFTED, TRACK, SAFE, ESCAPE = "nmpc", "plan", "shifted", "track", "safe", "escape"
+MODES = (NMPC, PLAN, SHIFTED, TRACK, SAFE, ESCAPE)
+# The look-ahead over which TRACK is compared with the other fallback (s).
+TRACK_LOOKAHEAD_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -292,7 +304,7 @@ class Decision:
     """What `Fallback.tick` decided for one tick."""
 
     u: np.ndarray                # (2,) the command flown (N), exact for the vehicle (see the module doc)
-    mode: str                    # NMPC, PLAN, SHIFTED, SAFE or ESCAPE (a good solve in the escape band)
+    mode: str                    # NMPC, PLAN, SHIFTED, TRACK, SAFE or ESCAPE (a good solve in the escape band)
     reset_warm_start: bool       # the OCP must forget its warm start (after a failed solve)
     reason: str | None           # why not the NMPC (the failed solve's or the missing solve's why)
     plan_age_s: float = 0.0      # age of the plan flown (PLAN and SHIFTED modes)
@@ -321,6 +333,7 @@ class Fallback:
         self.inputs = BoxInputSet(vehicle) if inputs is None else inputs
         self.plan = None   # the last good solution, or None
         self.plan_t = 0    # the time of its state
+        self.path_plan = None  # the path plan in force (plan.PlanProfile), set by the owner: TRACK's plan
         self.pitch_flown = 0.0  # dtheta of the last command flown (the safe command keeps the attitude)
 
     def forget(self) -> None:
@@ -346,14 +359,36 @@ class Fallback:
         cut = bool(result.budget_cut)
         age = (t - self.plan_t) * self.time_scale if self.plan is not None else 0.0
         u = plan_input(self.plan, age, self.dt) if self.plan is not None else None
+        if u is None:
+            self.plan = None
+        if self._track_safer(x, floor_fn, age if u is not None else None):
+            u_track, dtheta = track_command(x, self.path_plan, self.vehicle)
+            d = Decision(u_track, TRACK, not cut, result.why, budget_cut=cut, pitch_offset_rad=dtheta)
+            return self._exact(d, at, inputs)
         if u is not None:
             d = Decision(u, SHIFTED if cut else PLAN, not cut, result.why, plan_age_s=age, budget_cut=cut,
                          pitch_offset_rad=pitch_offset(self.plan, age, self.dt))
             return self._exact(d, at, inputs)
-        self.plan = None
         cmd = safe_command(x, self.vehicle, floor_fn)
         d = Decision(cmd.u, SAFE, not cut, result.why, safe=cmd, budget_cut=cut, pitch_offset_rad=hold)
         return self._exact(d, at, inputs)
+
+    def _track_safer(self, x, floor_fn, age) -> bool:
+        """Whether tracking the path plan keeps a larger floor margin over the look-ahead than the other
+        candidate: the previous solution shifted in time from `age` (then the safe command), or without
+        one (age None) the safe command (plan_tracking.py). False without a converged plan or a floor."""
+        plan = self.path_plan
+        if plan is None or not plan.success or floor_fn is None:
+            return False
+
+        def other(t_s, xx):
+            u = plan_input(self.plan, age + t_s, self.dt) if age is not None else None
+            return u if u is not None else safe_command(xx, self.vehicle, floor_fn).u
+
+        def track(_t_s, xx):
+            return track_command(xx, plan, self.vehicle)[0]
+
+        return safer(x, (other, track), floor_fn, self.vehicle, self.dt, TRACK_LOOKAHEAD_S) == 1
 
     def _exact(self, d: Decision, x, inputs) -> Decision:
         own = np.asarray(d.u, dtype=float)

@@ -10,6 +10,7 @@ solver did (its stages, success, whether the tick budget cut it).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -18,12 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import AeroParams, GuidanceParams, VehicleParams
+from ..params.solver import WORK_COSTS
 from ..vehicle.exact_limits import ExactThrustLimits, limits_for
 from ..vehicle.point_mass import NU, NX, f_d, input_bounds
 from .input_set import input_set_for
 from .model import prediction_inputs
 from .solvers import make_solver, options_from_guidance
-from .transcription import Transcription
+from .solvers.deadline import Deadline, WorkClock
+from .transcription import Transcription, reference_altitude
 
 
 class GuidanceError(ValueError):
@@ -48,6 +51,7 @@ class GuidanceSolution:
     thrust: np.ndarray | None = None            # (N, 2) [T_R, T_F] of the envelope model (N)
     pitch_offset_rad: np.ndarray | None = None  # (N,) dtheta of the envelope model with a pitch band
     budget_cut: bool = False  # stopped at the tick budget: not a failure, out of time (solvers/result.py)
+    work_s: float = math.nan  # the emulated work time of the solve, under an emulated budget (s)
     stages: tuple = ()        # solvers.StageResult of every stage the solver ran
 
 
@@ -102,24 +106,40 @@ class GuidanceOCP:
         self.pitch_offset_flown = 0.0
         self.lbw, self.ubw = tr.lbw, tr.ubw
         self.pitch_band_rad = math.nan  # the box of the inputs until set_pitch_band narrows it
+        self.stage_bands = None          # (N,) |dtheta_k| bound of each stage in the solver's bounds
         if tr.pitch:
             self.set_pitch_band(guidance.pitch_band_rad)
         self.reset()
 
     def set_pitch_band(self, band_rad: float) -> None:
         """|dtheta| <= band_rad from the next solve on (numbers only: the solver's bounds; the escape
-        widens the band to guidance.escape_pitch_rad and narrows it back, core/guidance/escape.py)."""
+        widens the band to guidance.escape_pitch_rad and narrows it back, core/guidance/escape.py). An
+        escape plan opens the band further ahead where it leaves it (`solve`)."""
         if not self.tr.pitch:
             return
         # never narrower than the flown offset less one period's rate: the pitch-rate rows of the next
         # solve must be satisfiable (with room), so after an escape the offset comes back near the rate limit
         reach = abs(self.pitch_offset_flown) - 0.9 * self.guidance.pitch_rate_radps * self.dt
-        band_rad = max(float(band_rad), reach)
-        if band_rad == self.pitch_band_rad:
+        self.pitch_band_rad = min(max(float(band_rad), reach), float(self.inputs.hi[NU]))
+        self._set_stage_bands(np.full(self.N, self.pitch_band_rad))
+
+    def _set_stage_bands(self, bands: np.ndarray) -> None:
+        if self.stage_bands is not None and np.array_equal(bands, self.stage_bands):
             return
-        self.lbw, self.ubw = self.tr.pitch_bounds(band_rad)
-        self.pitch_band_rad = float(self.ubw[NU])
+        self.lbw, self.ubw = self.tr.pitch_bounds(bands)
+        self.stage_bands = self.ubw[np.arange(self.N) * self.tr.nv + NU].copy()
         self._backend.set_bounds(self.lbw, self.ubw)
+
+    def _plan_bands(self, x0, guess, plan) -> None:
+        """Where an escape plan leaves the band near a stage's downrange (from the guess), that stage's
+        band opens to what the plan needs (plan.PlanProfile.pitch_band), on top of set_pitch_band's."""
+        if not (self.tr.pitch and plan is not None and plan.success and plan.pitch_offset_rad is not None):
+            return
+        _V, X, _v, _s = self.tr.split(guess)
+        p_x = np.concatenate([[x0[0]], X[:-1, 0]])  # v_k flies the interval from x_k
+        g = self.guidance
+        need = plan.pitch_band(p_x, g.pitch_band_rad, g.escape_plan_lead_m, g.escape_plan_margin_rad)
+        self._set_stage_bands(np.maximum(need, self.pitch_band_rad))
 
     def _shift_operator(self):
         """The warm start's shift by one command period, made once: (S, beyond, idx) with
@@ -167,8 +187,8 @@ class GuidanceOCP:
             values["dtheta_prev"] = self.pitch_offset_flown
         if self.tr.terminal:
             values.update(self._plan_values(x0, plan, floor, h_min))
-        if self.tr.tube:
-            values.update(self._tube_values(plan, values["f0"], floor, h_min))
+        if self.tr.follow:
+            values.update(self._follow_values(plan, values, floor, h_min))
         return self.tr.layout.pack(values)
 
     def _terrain_values(self, x0, length_m: float, clearance_m: float, coefficients) -> dict:
@@ -215,16 +235,22 @@ class GuidanceOCP:
             x_T[1] = max(x_T[1], float(floor.at(x_T[0])) + h_min + g.plan_margin_m)
         return {"sqrt_W_T": np.sqrt(W), "x_T": x_T, "delta_T": delta}
 
-    def _tube_values(self, plan, f0: float, floor, h_min: float) -> dict:
-        """The tube's half-width and H: the plan's altitude at the floor window's samples, never below the
-        floor's h_min + plan_margin (the tube must not fight the floor). Without a converged plan the
-        tube is off (a half-width no state reaches)."""
-        p_x = f0 + floor.spacing_m * np.arange(self.nf)
+    def _follow_values(self, plan, values: dict, floor, h_min: float) -> dict:
+        """On the floor window's samples: H, the plan's altitude, never below the floor's h_min +
+        plan_margin (neither the tube nor the stage reference may fight the floor); A, the stage
+        reference's weight on H: 0 where |H - h_r| <= plan_follow_from_m (h_r is followed), rising to 1
+        at plan_follow_full_m (the plan knows h_r cannot be followed there); the tube's half-width.
+        Without a converged plan A = 0 and the tube is off (a half-width no state reaches)."""
+        g, n = self.guidance, self.nf
+        p_x = values["f0"] + floor.spacing_m * np.arange(n)
         if plan is None or not plan.success:
-            return {"tube_m": TUBE_OFF_M, "H_plan": np.zeros(self.nf)}
+            return {"H_plan": np.zeros(n), "A_plan": np.zeros(n), **({"tube_m": TUBE_OFF_M} if self.tr.tube else {})}
         H = np.interp(p_x, plan.x[:, 0], plan.x[:, 1])
-        H = np.maximum(H, floor.at(p_x) + h_min + self.guidance.plan_margin_m)
-        return {"tube_m": self.guidance.plan_tube_m, "H_plan": H}
+        H = np.maximum(H, floor.at(p_x) + h_min + g.plan_margin_m)
+        h_r = reference_altitude(p_x, values["L"], values["h_c"], values["c"]) + values["G"]
+        span = max(g.plan_follow_full_m - g.plan_follow_from_m, 1e-9)
+        A = np.clip((np.abs(H - h_r) - g.plan_follow_from_m) / span, 0.0, 1.0)
+        return {"H_plan": H, "A_plan": A, **({"tube_m": g.plan_tube_m} if self.tr.tube else {})}
 
     def _initial_guess(self, x0: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Previous solution shifted by one command period in time; cold start: coast at trim."""
@@ -252,25 +278,32 @@ class GuidanceOCP:
 
     def solve(self, x0, terrain, clearance_m: float | None = None, floor=None,
               min_clearance_m: float | None = None, plan=None, budget_s: float | None = None,
-              ground=None) -> GuidanceSolution:
+              ground=None, emulate: bool = False) -> GuidanceSolution:
         """Solve eq (34) from state x0 over `terrain` (any object with length_m and coefficients).
 
         `floor` is the clearance floor (floor.FloorProfile) of the path; required when the guidance
         was built with guidance.floor_enabled, ignored otherwise. `plan` (plan.PlanProfile) is the
         target of the terminal cost when guidance.plan_enabled; without one (or if its solve failed)
         that cost is off. `ground` (see `parameters`) shifts h_r ahead by the ground's offset from the
-        terrain model. `budget_s` (wall s from this call, e.g. guidance.tick_budget_s; None: no
-        time limit) stops the solver at that deadline (solvers/ "Tick budget"): the solution then
+        terrain model. `budget_s` (s from this call, e.g. guidance.tick_budget_s; None: no time limit)
+        stops the solver at that deadline (solvers/ "Tick budget"), of wall time, or with `emulate` of
+        emulated work time (solvers/deadline.py WorkClock: reproducible on any machine): the solution then
         has budget_cut True and success False, and its iterate and multipliers stay the warm start of
         the next solve (the next tick continues from where this one stopped).
         """
-        deadline = None if budget_s is None else time.perf_counter() + budget_s
+        deadline = None if budget_s is None else (
+            Deadline(budget_s, WorkClock(WORK_COSTS[self.guidance.model])) if emulate
+            else Deadline(time.perf_counter() + budget_s))
         h_c = self.guidance.clearance_m if clearance_m is None else clearance_m
         p = self.parameters(x0, float(terrain.length_m), h_c, terrain.coefficients, floor, min_clearance_m,
                             plan, ground)
         x0 = self.tr.layout.view(p, "x0")
         tr = self.tr
-        guess = np.clip(self._initial_guess(x0, p), self.lbw, self.ubw)  # the band may have narrowed
+        guess = self._initial_guess(x0, p)
+        if tr.pitch:
+            self._set_stage_bands(np.full(self.N, self.pitch_band_rad))
+            self._plan_bands(x0, guess, plan)
+        guess = np.clip(guess, self.lbw, self.ubw)  # the band may have narrowed
         # The previous multipliers, unshifted (a one-stage shift puts them at the wrong scale at the
         # fine/coarse junction of the grid; solvers/), warm start IPOPT and the SQP active set.
         res = self._backend.solve(guess, p, self._lam_prev[0], self._lam_prev[1], deadline)
@@ -288,7 +321,10 @@ class GuidanceOCP:
             self._w_prev, self._x0_prev = w, x0.copy()
         else:
             self.reset()
-        return self._solution(w, x0, p, res)
+        sol = self._solution(w, x0, p, res)
+        if deadline is not None and deadline.clock is not None:
+            sol = dataclasses.replace(sol, work_s=deadline.clock.now())
+        return sol
 
     def _solution(self, w, x0, p, res) -> GuidanceSolution:
         """The solution of iterate w from x0 with parameters p; `res` the back-end's SolveResult."""

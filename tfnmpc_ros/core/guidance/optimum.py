@@ -37,18 +37,19 @@ _SOLVE_LOCK = threading.Lock()
 
 
 def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_iterations: int,
-           watch: bool = False):
+           watch: bool = False, excess: bool = False):
     """The NLP and its IPOPT solver, built once per problem shape and settings. h_c, h_min, the
     weights, the terrain, the floor and x0 are parameters, so they are not part of the key."""
     # h_c, h_min and the cost weights are NLP parameters: not part of the problem's shape
     g = dataclasses.replace(config.guidance, clearance_m=1.0, min_clearance_m=0.0,
-                            **{name: 1.0 for name in weight_fields(True)})
-    key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations, watch)
+                            **{name: 1.0 for name in weight_fields(True, pitch_excess=True)})
+    key = (config.vehicle, g, config.aero, config.truth.pitch_offset_rad, dt, K, nc, nf, tol, max_iterations, watch,
+           excess)
     with BUILD_LOCK:  # CasADi construction is not thread-safe (ocp.py)
         if key not in _BUILT:
             limits = limits_for(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
             inputs = prediction_inputs(config.vehicle, g, config.aero, config.truth.pitch_offset_rad)
-            tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits, inputs=inputs)
+            tr = Transcription(config.vehicle, g, [dt] * K, nc, nf, limits, inputs=inputs, pitch_excess=excess)
             solver = IpoptSolver(tr.nlp, tr.lbw, tr.ubw, tr.lbg, tr.ubg,
                                  SolverOptions(tolerance=tol, max_iterations=max_iterations, ipopt_warm_start=False),
                                  watch=watch)
@@ -60,13 +61,20 @@ def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_
 
 def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterations: int = 3000,
                        step_s: float | None = None, tol: float = 1e-8,
-                       on_iteration=None) -> tuple[RunLog, float]:
+                       on_iteration=None, escape_band_rad: float | None = None) -> tuple[RunLog, float]:
     """Solve the whole flight offline: (RunLog like `run_closed_loop`, solver wall time in s).
 
     `step_s` (default guidance.step_s) is the interval of the grid; the path plan (plan.py) uses a
-    coarse one. `on_iteration(iteration, objective)` is called at each IPOPT iterate (progress)."""
-    # The escape is a closed-loop decision: the optimum (and the path plan) keep to the pitch band.
-    config = config.replace(guidance=dataclasses.replace(config.guidance, escape=False))
+    coarse one. `on_iteration(iteration, objective)` is called at each IPOPT iterate (progress).
+    The optimum keeps to the pitch band guidance.pitch_band_rad; with `escape_band_rad` (the envelope
+    model) the pitch is free within that wider band, and |dtheta| beyond the pitch band costs
+    guidance.plan_pitch_excess_weight per rad (L1): the escape plan, which leaves the band only where
+    the floor needs it and only as far (plan.py)."""
+    band = config.guidance.pitch_band_rad
+    excess = escape_band_rad is not None
+    # The escape is a closed-loop decision: the optimum (and the path plan) keep to their band.
+    config = config.replace(guidance=dataclasses.replace(
+        config.guidance, escape=False, pitch_band_rad=float(escape_band_rad) if excess else band))
     g = config.guidance
     dt = g.step_s if step_s is None else float(step_s)
     L = float(terrain.length_m)
@@ -80,13 +88,16 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     if g.floor_enabled and floor is None:
         raise ValueError("the whole-path optimum with guidance.floor_enabled needs the floor profile")
     nf = floor.values.size if use_floor else 0
-    tr, solver = _built(config, dt, K, c.size, nf, tol, max_iterations, watch=on_iteration is not None)
+    tr, solver = _built(config, dt, K, c.size, nf, tol, max_iterations, watch=on_iteration is not None,
+                        excess=excess)
     x0 = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
     values = {"x0": x0, "L": L, "h_c": g.clearance_m, "c": c, **tr.weight_values(g)}
     if use_floor:
         values.update(f0=0.0, ds=floor.spacing_m, h_min=g.min_clearance_m, F=floor.values, G=np.zeros(nf))
     if tr.pitch:
         values["dtheta_prev"] = 0.0  # the flight starts at the held attitude
+    if tr.excess:
+        values["pitch_band_p"] = band
     p = tr.layout.pack(values)
     # Initial guess: fly at V_bar on the reference, lifted onto the floor where it lies below.
     t = tr.t[1:]

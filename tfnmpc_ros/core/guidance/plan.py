@@ -12,6 +12,14 @@ Math names: t_P, X_P the plan's times and states [p_x, h, V_T, gamma]; x_T the t
 The target is taken from where the vehicle is, not from the clock: x_T is the plan's state one
 preview T after the plan passed the vehicle's downrange p_x,0. A vehicle that runs early or late
 (wind, a late start) so meets the plan's shape at the right place, with the plan's timing from there.
+
+The escape plan (envelope model with guidance.escape): where the plan with the attitude held cannot
+keep its floor (h_min + plan_margin_m), the plan is solved again with the pitch free within
+guidance.escape_pitch_rad, |dtheta| beyond the pitch band b costing guidance.plan_pitch_excess_weight
+per rad (L1) and its floor penalties ESCAPE_FLOOR_SCALE times the guidance's (so it keeps its floor
+exactly where the pitch can): it says where, and how far, the pitch must leave the band. Its pitch
+offsets dtheta_P (one per interval) open the receding horizon's band ahead (`PlanProfile.pitch_band`,
+ocp.py), before the terrain is inside the preview.
 """
 
 from __future__ import annotations
@@ -27,6 +35,14 @@ from ..vehicle.point_mass import NX
 
 __all__ = ["PlanProfile", "path_plan"]
 
+# The escape plan's floor penalties against the guidance's: the floor dominates any tracking gain.
+ESCAPE_FLOOR_SCALE = 100.0
+# A plan with the attitude held whose floor slack exceeds this (m) is followed by the escape plan.
+ESCAPE_SLACK_M = 0.1
+# The escape plan leaves the band where its |dtheta| exceeds the band by more than this (rad): the
+# interior-point solve leaves round-off offsets elsewhere.
+PITCH_TOL_RAD = 1e-3
+
 
 @dataclass(frozen=True, eq=False)
 class PlanProfile:
@@ -37,6 +53,10 @@ class PlanProfile:
     length_m: float
     success: bool = True     # the plan's solver converged; the guidance ignores a plan that did not
     status: str = ""
+    pitch_offset_rad: np.ndarray | None = None  # (K-1,) dtheta_P on each interval; None: attitude held
+    u: np.ndarray | None = None   # (K-1, 2) the net forces [u1, u2] (N) of each interval
+    escape: bool = False     # the escape plan (module docstring)
+    floor_slack_max_m: float = 0.0  # the largest floor slack of the plan's solve
 
     def __post_init__(self) -> None:
         t = np.array(self.t, dtype=float).reshape(-1)
@@ -50,6 +70,40 @@ class PlanProfile:
         for name, a in (("t", t), ("x", x)):
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+        for name, cols in (("pitch_offset_rad", 1), ("u", 2)):
+            a = getattr(self, name)
+            if a is None:
+                continue
+            a = np.array(a, dtype=float).reshape(t.size - 1, cols) if np.size(a) == (t.size - 1) * cols else None
+            if a is None or not np.all(np.isfinite(a)):
+                raise ValueError(f"plan {name}: need {t.size - 1} finite rows of {cols}")
+            a = a.reshape(-1) if cols == 1 else a
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    def at(self, p_x: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """The plan at downrange p_x: its state (linear), the forces and pitch offset of the interval
+        there (held; past the end, the last ones; zeros where the plan has none)."""
+        X = self.x
+        x = np.array([np.interp(p_x, X[:, 0], X[:, i]) for i in range(NX)])
+        k = int(np.clip(np.searchsorted(X[:, 0], p_x, side="right") - 1, 0, X.shape[0] - 2))
+        u = np.zeros(2) if self.u is None else self.u[k].copy()
+        dtheta = 0.0 if self.pitch_offset_rad is None else float(self.pitch_offset_rad[k])
+        return x, u, dtheta
+
+    def pitch_band(self, p_x, band_rad: float, lead_m: float, margin_rad: float) -> np.ndarray:
+        """The pitch band at each downrange of `p_x`: band_rad, or where the plan's |dtheta| leaves it
+        within [p - lead_m, p + lead_m], that |dtheta| plus margin_rad (the receding horizon may reach
+        what the plan needs a little early, and a little further)."""
+        p_x = np.asarray(p_x, dtype=float)
+        if self.pitch_offset_rad is None:
+            return np.full(p_x.shape, float(band_rad))
+        need = np.abs(self.pitch_offset_rad)
+        starts = self.x[:-1, 0]
+        lo = np.searchsorted(starts, p_x - lead_m, side="left")
+        hi = np.searchsorted(starts, p_x + lead_m, side="right")
+        peak = np.array([need[max(a - 1, 0):max(b, a)].max(initial=0.0) for a, b in zip(lo, hi)])
+        return np.where(peak > band_rad + PITCH_TOL_RAD, np.maximum(peak + margin_rad, band_rad), band_rad)
 
     def state_at(self, tau) -> np.ndarray:
         """X_P at plan time tau (linear; beyond the end, straight on at the final state)."""
@@ -79,8 +133,34 @@ def path_plan(config: Config, terrain, floor=None, clearance_m: float | None = N
     config = config.replace(guidance=dataclasses.replace(
         g, clearance_m=h_c, min_clearance_m=g.min_clearance_m + g.plan_margin_m))
     x0 = np.array([0.0, float(terrain.h_t(0.0)) + h_c, config.vehicle.nominal_speed_mps, 0.0])
-    log, _ = whole_path_optimum(config, terrain, floor if g.floor_enabled else None, x0=x0,
-                                step_s=g.plan_step_s, tol=1e-6, max_iterations=g.plan_max_iterations)
+    floor = floor if g.floor_enabled else None
+    log, _ = whole_path_optimum(config, terrain, floor, x0=x0, step_s=g.plan_step_s, tol=1e-6,
+                                max_iterations=g.plan_max_iterations)
+    plan = _profile(log, terrain)
+    held_fails = not plan.success or plan.floor_slack_max_m > ESCAPE_SLACK_M
+    if g.escape and g.escape_plan and floor is not None and held_fails:
+        escape = _escape_plan(config, terrain, floor, x0)
+        if escape.success:
+            return escape
+    return plan
+
+
+def _escape_plan(config: Config, terrain, floor, x0) -> "PlanProfile":
+    """The escape plan (module docstring) from x0."""
+    from .optimum import whole_path_optimum
+
+    g = config.guidance
+    config = config.replace(guidance=dataclasses.replace(
+        g, floor_weight_l1=ESCAPE_FLOOR_SCALE * g.floor_weight_l1,
+        floor_weight_l2=ESCAPE_FLOOR_SCALE * g.floor_weight_l2))
+    log, _ = whole_path_optimum(config, terrain, floor, x0=x0, step_s=g.plan_step_s, tol=1e-6,
+                                max_iterations=g.plan_max_iterations, escape_band_rad=g.escape_pitch_rad)
+    return _profile(log, terrain, escape=True)
+
+
+def _profile(log, terrain, escape: bool = False) -> "PlanProfile":
+    """The PlanProfile of a whole-path optimum's RunLog (its forward part; not a success if it turned
+    back), with its largest floor slack."""
     p_x = log.x[:, 0]
     keep = np.concatenate([[True], np.diff(p_x) > 1e-9])  # V_T > 0; guard against round-off
     success, status = bool(log.success.all()), log.status[0] if log.status else ""
@@ -90,8 +170,12 @@ def path_plan(config: Config, terrain, floor=None, clearance_m: float | None = N
         # guidance node does the same when planning raises); the forward part is kept for the record.
         keep = np.concatenate([[True], p_x[1:] > np.maximum.accumulate(p_x)[:-1]])
         success, status = False, f"the plan's downrange decreases ({status})"
+    starts = np.flatnonzero(keep)[:-1]  # each kept interval's inputs: those of the interval leaving its start
+    pitch, u, slack = (getattr(log, name, None) for name in ("pitch_offset_rad", "u", "floor_slack_m"))
     return PlanProfile(t=log.t[keep], x=log.x[keep], length_m=float(terrain.length_m), success=success,
-                       status=status)
+                       status=status, pitch_offset_rad=None if pitch is None else np.asarray(pitch)[starts],
+                       u=None if u is None else np.asarray(u)[starts], escape=escape,
+                       floor_slack_max_m=0.0 if slack is None else float(np.max(slack, initial=0.0)))
 
 
 def solve_plan(config: Config, terrain, floor=None, clearance_m: float | None = None) -> tuple:

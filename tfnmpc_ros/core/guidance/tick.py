@@ -46,6 +46,7 @@ from .fallback import (
     PLAN,
     SAFE,
     SHIFTED,
+    TRACK,
     Decision,
     Fallback,
     NotSolved,
@@ -74,6 +75,7 @@ class TickCounters:
     budget_cuts: int = 0         # solves cut off by the tick budget (never flown)
     plan_commands: int = 0
     shifted_commands: int = 0    # the previous solution shifted in time, after a budget cut
+    track_commands: int = 0      # the path plan tracked with feedback, after a cut or failed solve
     safe_commands: int = 0
     escape_commands: int = 0     # good solves flown in the escape band (core/guidance/escape.py)
     adjusted_commands: int = 0   # good solves flown with another u0 (make_exact moved it > ADJUST_TOL_N)
@@ -243,6 +245,7 @@ class TickLoop:
         c.budget_cuts += d.budget_cut
         c.plan_commands += d.mode == PLAN
         c.shifted_commands += d.mode == SHIFTED
+        c.track_commands += d.mode == TRACK
         c.safe_commands += d.mode == SAFE
         c.adjusted_commands += d.mode in (NMPC, ESCAPE) and d.adjusted
         c.escape_commands += d.mode == ESCAPE

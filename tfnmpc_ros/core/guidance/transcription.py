@@ -91,10 +91,12 @@ WEIGHT_FIELDS = ("weight_speed", "weight_altitude", "weight_u1", "weight_u2", "f
                  "floor_weight_l2", "speed_weight_l1", "speed_weight_l2")
 
 
-def weight_fields(pitch: bool = False, tube: bool = False) -> tuple[str, ...]:
-    """The weight parameters of an OCP with or without a pitch-offset input and a plan tube."""
+def weight_fields(pitch: bool = False, tube: bool = False, pitch_excess: bool = False) -> tuple[str, ...]:
+    """The weight parameters of an OCP with or without a pitch-offset input, a plan tube and the
+    escape plan's penalty on the pitch beyond the band."""
     return (WEIGHT_FIELDS + (("weight_pitch",) if pitch else ())
-            + (("plan_tube_weight_l1", "plan_tube_weight_l2") if tube else ()))
+            + (("plan_tube_weight_l1", "plan_tube_weight_l2") if tube else ())
+            + (("plan_pitch_excess_weight",) if pitch_excess else ()))
 
 
 class Transcription:
@@ -102,7 +104,10 @@ class Transcription:
     guidance and the whole-path optimum. `nc` series slots, `nf` floor-table slots (0: no floor)."""
 
     def __init__(self, vehicle: VehicleParams, guidance: GuidanceParams, dts, nc: int, nf: int,
-                 limits=None, terminal: bool = False, inputs=None):
+                 limits=None, terminal: bool = False, inputs=None, pitch_excess: bool = False):
+        """`pitch_excess` (a pitch input needed): the escape plan's exact penalty on |dtheta| beyond
+        the band b_p (parameter pitch_band_p): where the plan leaves the band, it does so only as far
+        as the floor needs (plan.py)."""
         self.limits = limits    # exact_limits.ExactThrustLimits, or None for the paper's u box
         # the OCP's own inputs v per stage and the forces u(x, v) they give (model.py)
         self.inputs = inputs or PointMassInputs(vehicle, exact=limits is not None)
@@ -116,15 +121,20 @@ class Transcription:
         self.t = np.concatenate([[0.0], np.cumsum(self.dts)])
         self.envelope = self.inputs.kind == "envelope"
         self.pitch = self.inputs.pitch
-        # the tube around the path plan needs the plan and the floor table; plan_tube_m = 0: no tube
-        self.tube = bool(terminal and nf and guidance.plan_tube_m > 0)
-        # variables per stage: v, x, speed slack, (floor slack s), (tube slack)
-        self.nv = self.nu + NX + 1 + (1 if nf else 0) + (1 if self.tube else 0)
-        # soft rows per stage: V_min, (V_max: the envelope model), (floor), (tube: below, above)
-        self.ns = 1 + (1 if self.envelope else 0) + (1 if nf else 0) + (2 if self.tube else 0)
+        # the plan's altitude on the floor window (the stage reference and the tube follow it) needs the
+        # plan and the floor table; the tube: plan_tube_m > 0
+        self.follow = bool(terminal and nf)
+        self.tube = bool(self.follow and guidance.plan_tube_m > 0)
+        self.excess = bool(pitch_excess and self.pitch)
+        # variables per stage: v, x, speed slack, (floor slack s), (tube slack), (pitch excess tau)
+        self.nv = self.nu + NX + 1 + (1 if nf else 0) + (1 if self.tube else 0) + (1 if self.excess else 0)
+        # soft rows per stage: V_min, (V_max: the envelope model), (floor), (tube: below, above),
+        # (pitch excess: tau - dtheta + b_p, tau + dtheta + b_p)
+        self.ns = (1 + (1 if self.envelope else 0) + (1 if nf else 0) + (2 if self.tube else 0)
+                   + (2 if self.excess else 0))
         # The cost weights are parameters too (weight_names), so changing one in flight needs no new
         # solver code (no recompile of the C back-ends).
-        self.weight_names = weight_fields(self.pitch, self.tube)
+        self.weight_names = weight_fields(self.pitch, self.tube, self.excess)
         self.layout = self._parameters()
         x_N, J, P, r = self._stages()
         if terminal:
@@ -151,8 +161,12 @@ class Transcription:
             names.append(("dtheta_prev", 1))  # the pitch offset flown now
         if self.terminal:  # the terminal cost towards the path plan: sqrt(W), x_T, delta
             names += [("sqrt_W_T", NX), ("x_T", NX), ("delta_T", NX)]
-        if self.tube:  # half-width (m) and the plan's altitude on the floor table's samples
-            names += [("tube_m", 1), ("H_plan", nf)]
+        if self.follow:  # the plan's altitude and the stage reference's weight on it, on the floor window
+            names += [("H_plan", nf), ("A_plan", nf)]
+        if self.tube:  # the tube's half-width (m)
+            names.append(("tube_m", 1))
+        if self.excess:  # the band the escape plan's pitch is free in
+            names.append(("pitch_band_p", 1))
         names += [(w, 1) for w in self.weight_names]
         self._sym = {name: lay.add(name, size) for name, size in names}
         return lay
@@ -168,6 +182,14 @@ class Transcription:
         q = self._sym
         h_r = reference_altitude(p_x, q["L"], q["h_c"], q["c"], ca)
         return h_r + self._on_table(q["G"], p_x) if self.nf else h_r
+
+    def _stage_reference(self, p_x, h_r):
+        """The altitude the stage cost tracks: h_r, moved towards the plan's altitude H by the weight A in
+        [0, 1] (both tables on the floor window; A = 0 where the plan and h_r agree, so h_r exactly)."""
+        if not self.follow:
+            return h_r
+        q = self._sym
+        return h_r + self._on_table(q["A_plan"], p_x) * (self._on_table(q["H_plan"], p_x) - h_r)
 
     def _on_table(self, values, p_x):
         """The floor-window table `values` (F or H) at downrange p_x (linear, held at its ends)."""
@@ -189,8 +211,9 @@ class Transcription:
             v_k = ca.SX.sym(f"u{k}", self.nu)
             u_k = ca.vertcat(*self.inputs.forces(x_k, v_k))
             weight = self.dts[k] / self.dts[0]
-            J += weight * stage_cost(x_k, u_k, href[-1], V_bar, weights)
-            r += [math.sqrt(weight) * v for v in (sq[0] * (x_k[2] - V_bar), sq[1] * (x_k[1] - href[-1]),
+            h_ref = self._stage_reference(x_k[0], href[-1])
+            J += weight * stage_cost(x_k, u_k, h_ref, V_bar, weights)
+            r += [math.sqrt(weight) * v for v in (sq[0] * (x_k[2] - V_bar), sq[1] * (x_k[1] - h_ref),
                                                    sq[2] * u_k[0], sq[3] * u_k[1])]
             if self.pitch:
                 J += weight * q["weight_pitch"] * v_k[2] ** 2
@@ -217,6 +240,11 @@ class Transcription:
                 self._g += [e + q["tube_m"] + sigma, q["tube_m"] - e + sigma]
                 tube_gap.append(ca.fabs(e) - q["tube_m"])
                 P += weight * slack_penalty(sigma, q["plan_tube_weight_l1"], q["plan_tube_weight_l2"])
+            if self.excess:  # tau >= |dtheta_k| - b_p: the pitch beyond the band, L1-penalised
+                tau = ca.SX.sym(f"tau{k}")
+                self._w.append(tau)
+                self._g += [tau - v_k[2] + q["pitch_band_p"], tau + v_k[2] + q["pitch_band_p"]]
+                P += weight * q["plan_pitch_excess_weight"] * tau
             if self.limits is not None:
                 # T_lo <= T(x_k, u_k) <= T_hi replaces eq (20)-(27) (exact_limits.py)
                 self._g.append(ca.vertcat(*self.limits.thrusts(x_k, u_k)))
@@ -262,11 +290,12 @@ class Transcription:
         hi = np.concatenate([self.inputs.hi, np.full(NX, np.inf), np.full(self.nv - self.nu - NX, np.inf)])
         self.lbw, self.ubw = np.tile(lo, self.N), np.tile(hi, self.N)
 
-    def pitch_bounds(self, band_rad: float) -> tuple[np.ndarray, np.ndarray]:
-        """(lbw, ubw) with |dtheta_k| <= band_rad (at most the box the inputs were built with)."""
+    def pitch_bounds(self, band_rad) -> tuple[np.ndarray, np.ndarray]:
+        """(lbw, ubw) with |dtheta_k| <= band_rad (one value, or one per stage; at most the box the
+        inputs were built with)."""
         lbw, ubw = self.lbw.copy(), self.ubw.copy()
         if self.pitch:
-            b = min(max(float(band_rad), 0.0), float(self.inputs.hi[NU]))
+            b = np.clip(np.broadcast_to(np.asarray(band_rad, dtype=float), (self.N,)), 0.0, float(self.inputs.hi[NU]))
             idx = np.arange(self.N) * self.nv + NU
             lbw[idx], ubw[idx] = -b, b
         return lbw, ubw
@@ -291,12 +320,14 @@ class Transcription:
         """(N, 2) the forces u_k of the inputs V (N, nu) at the states [x0, X_1 .. X_{N-1}]."""
         return self.inputs.forces_along(np.vstack([x0, X[:-1]]), V)
 
-    def join(self, U, X, v, s, sigma=None) -> np.ndarray:
+    def join(self, U, X, v, s, sigma=None, tau=None) -> np.ndarray:
         cols = [U, X, np.asarray(v).reshape(-1, 1)]
         if self.nf:
             cols.append(np.asarray(s).reshape(-1, 1))
         if self.tube:
             cols.append(np.zeros((self.N, 1)) if sigma is None else np.asarray(sigma).reshape(-1, 1))
+        if self.excess:
+            cols.append(np.zeros((self.N, 1)) if tau is None else np.asarray(tau).reshape(-1, 1))
         return np.hstack(cols).reshape(-1)
 
     def coast_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

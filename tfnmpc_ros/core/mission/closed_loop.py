@@ -21,14 +21,29 @@ from ..vehicle.simulator import Simulator, VehicleModel, make_model
 Controller = Callable[[float, np.ndarray], tuple]
 
 
-def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool = False,
-                        solve=None) -> Controller:
+# The closed loop's tick budget (`tick_budget`): off (unbounded solves, reproducible), wall (each solve
+# stops at guidance.tick_budget_s of wall time, as the node does on the wall clock: the run depends on
+# the machine and its load) or emulated (the same budget of emulated work time, solvers/deadline.py
+# WorkClock: what the node flies on the calibrated machine, reproducible anywhere).
+TICK_BUDGETS = ("off", "wall", "emulated")
+
+
+def budget_mode(tick_budget) -> str:
+    """One of TICK_BUDGETS from a `tick_budget` argument (False / True are off / wall)."""
+    mode = ("wall" if tick_budget else "off") if isinstance(tick_budget, bool) else tick_budget
+    if mode not in TICK_BUDGETS:
+        raise ValueError(f"tick_budget must be one of {TICK_BUDGETS} (or a bool), got {tick_budget!r}")
+    return mode
+
+
+def guidance_controller(config: Config, terrain, floor=None, tick_budget=False, solve=None) -> Controller:
     """The guidance node's controller without ROS: a fresh GuidanceOCP built from `config`, the path plan
     of `terrain` and the fallback state machine (core/guidance/fallback.py `Fallback`), judging and flying
     by the OCP's own input set: a failed solve is never flown; the last good solution's plan is, while
-    it lasts, then the safe command, and the next solve cold starts. `tick_budget` stops each solve at
-    guidance.tick_budget_s of wall time as the node does on the wall clock (then a run depends on the
-    machine's speed; off, it is reproducible). `solve` (default ocp.solve) is the solver call, with
+    it lasts, then the safe command, and the next solve cold starts. `tick_budget` (TICK_BUDGETS) bounds
+    each solve as the node does; bounded, the OCP is first solved from the path's nominal entry without
+    a budget, as the node does in the background before the first state (its solution is never flown:
+    it is the warm start of the first tick). `solve` (default ocp.solve) is the solver call, with
     ocp.solve's signature (tests wrap it)."""
     from ..guidance.escape import EscapeMonitor
     from ..guidance.fallback import Fallback, Solved
@@ -41,14 +56,20 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
     h_min = config.guidance.min_clearance_m
     floor_fn = (lambda p_x: floor.at(p_x) + h_min) if floor is not None else None
     fallback = Fallback(config.vehicle, config.guidance.step_s, inputs=ocp.input_set)
-    budget = {"budget_s": config.guidance.tick_budget_s} if tick_budget else {}
+    fallback.path_plan = plan if plan is not None and plan.success else None
+    mode = budget_mode(tick_budget)
+    budget = {} if mode == "off" else {"budget_s": config.guidance.tick_budget_s, "emulate": mode == "emulated"}
     escape = EscapeMonitor(config.guidance)
+    if mode != "off":
+        entry = np.array([0.0, float(terrain.h_t(0.0)) + config.guidance.clearance_m,
+                          config.vehicle.nominal_speed_mps, 0.0])
+        ocp.set_pitch_band(escape.band_rad)
+        ocp.solve(entry, terrain, floor=floor, plan=plan)
 
     def controller(t, x_g):
-        escaping = escape.escaping
         ocp.set_pitch_band(escape.band_rad)
         sol = solve(x_g, terrain, floor=floor, plan=plan, **budget)
-        d = fallback.tick(t, x_g, Solved.of(sol, ocp.input_set), floor_fn, escape=escaping)
+        d = fallback.tick(t, x_g, Solved.of(sol, ocp.input_set), floor_fn, escape=escape.leaves_band(sol))
         if d.reset_warm_start:
             ocp.reset()
         ocp.pitch_offset_flown = d.pitch_offset_rad
@@ -61,7 +82,7 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
 
 def run_closed_loop(config: Config, terrain, controller: Controller | None = None,
                     model: VehicleModel | None = None, x0=None, end_m: float | None = None,
-                    floor=None, tick_budget: bool = False,
+                    floor=None, tick_budget=False,
                     on_step: Callable[[float, np.ndarray], None] | None = None) -> RunLog:
     """Fly from x0 (default: paper's initial state) until p_x reaches the end of the path.
 

@@ -241,6 +241,7 @@ _LABELS = [
     ("ticks_nmpc", "ticks flown: NMPC", "", "{}"),
     ("ticks_plan", "ticks flown: previous plan", "", "{}"),
     ("ticks_shifted", "ticks flown: shifted solution", "", "{}"),
+    ("ticks_track", "ticks flown: path plan tracked", "", "{}"),
     ("ticks_safe", "ticks flown: safe command", "", "{}"),
     ("ticks_escape", "ticks flown: escape", "", "{}"),
     ("pitch_offset_max_deg", "largest pitch offset", "deg", "{:.2f}"),

@@ -114,6 +114,15 @@ class GuidanceParams:
     # when to climb or push over; where h_r and the plan agree the tube is never active. Off (0) by
     # default: on the point mass it made the SQP fail on states far from the plan (ridge path);
     # config/envelope.yaml turns it on (docs/envelope.md).
+    # Stage reference (transcription.py): where the plan's altitude H is more than plan_follow_from_m
+    # from h_r, the plan knows h_r cannot be followed (a climb must start early, a valley is too narrow
+    # to dive into): the stage cost tracks h_r + A (H - h_r), A rising from 0 to 1 at plan_follow_full_m.
+    plan_follow_from_m: float = param(
+        1e6, "stage reference: the plan's altitude is tracked where it is more than this from h_r (m); "
+        "1e6: never", lo=0.0, hi=1e6)
+    plan_follow_full_m: float = param(
+        2e6, "stage reference: the plan's altitude alone is tracked where it is this far from h_r (m)",
+        lo=0.0, hi=2e6)
     plan_tube_m: float = param(
         0.0, 'half-width of the soft tube around the path plan\'s altitude (m); 0 = no tube', lo=0.0, hi=1e6)
     plan_tube_weight_l1: float = param(
@@ -177,6 +186,11 @@ class GuidanceParams:
         1000.0,
         'envelope model: cost weight on dtheta^2 (per rad^2), stage cost, so the attitude leaves the '
         'hold only when the altitude error is worth it', lo=0.0, hi=1e9, dynamic=True)
+    plan_pitch_excess_weight: float = param(
+        1e4,
+        'escape plan (the path plan with the escape): exact-penalty weight on |dtheta| beyond the pitch '
+        'band (per rad, per stage like the stage cost): the plan leaves the band only where the floor '
+        'needs it', lo=0.0, hi=1e9)
     pitch_rate_radps: float = param(
         0.1,
         'envelope model: largest rate of the commanded pitch offset (rad/s), what the attitude hold '
@@ -195,6 +209,20 @@ class GuidanceParams:
         0.5,
         'escape: a solve in the band whose predicted floor slack exceeds this (m) starts the escape',
         lo=0.0, hi=1000.0)
+    escape_plan: bool = param(
+        True,
+        'with the escape: where the plan with the attitude held cannot keep its floor, follow the escape plan '
+        '(the path plan with the pitch free within escape_pitch_rad), whose pitch opens the band ahead '
+        '(core/guidance/plan.py); off: the escape only reacts to a solve in the band that predicts floor slack')
+    escape_plan_lead_m: float = param(
+        50.0,
+        'escape plan: a stage of the receding horizon may leave the pitch band as far as the plan does '
+        'within this distance of its downrange (m), so the band opens before the plan needs it',
+        lo=0.0, hi=10000.0)
+    escape_plan_margin_rad: float = param(
+        math.radians(1.0),
+        'escape plan: where the plan leaves the pitch band, the receding horizon may pitch this much further '
+        '(rad)', lo=0.0, hi=0.5)
     escape_dwell_s: float = param(
         2.0,
         'escape: the shortest time (s) in escape before the guidance comes back to the band', lo=0.0, hi=600.0)

@@ -9,7 +9,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .deadline import IterationDeadline
+from .deadline import Deadline, IterationDeadline, as_deadline
 from .options import SolverOptions
 from .result import BUDGET_EXCEEDED, Outcome, SolveResult, StageResult, unsolved
 
@@ -52,9 +52,10 @@ class NlpSolver:
             raise ValueError(f"bound vector has {a.size} entries, expected {n}")
         return a
 
-    def _deadline(self, name: str) -> IterationDeadline:
-        """A deadline callback for the nlpsol `name` (kept alive with the solver: CasADi holds a pointer)."""
-        return IterationDeadline(f"{name}_deadline", self.nx, self.ng, self.np)
+    def _deadline(self, name: str, kind: str) -> IterationDeadline:
+        """A deadline callback for the nlpsol `name`, whose iterations are of work kind `kind` (kept alive
+        with the solver: CasADi holds a pointer)."""
+        return IterationDeadline(f"{name}_deadline", self.nx, self.ng, self.np, kind)
 
     def _bind(self, fun: ca.Function, clock: IterationDeadline | None = None) -> Bound:
         buf, call = fun.buffer()
@@ -76,10 +77,10 @@ class NlpSolver:
         for bound in self._bound:
             bound.args["lbx"][:], bound.args["ubx"][:] = self.lbx, self.ubx
 
-    def _time_left(self, deadline: float | None) -> bool:
+    def _time_left(self, deadline: Deadline | None) -> bool:
         """Whether another stage may start before `deadline`: options.min_stage_s left (the stage itself
         stops once its next iteration would not fit)."""
-        return deadline is None or deadline - time.perf_counter() >= self.options.min_stage_s
+        return deadline is None or deadline.left() >= self.options.min_stage_s
 
     @staticmethod
     def _load(args, x0, p, lam_x0, lam_g0):
@@ -104,18 +105,19 @@ class NlpSolver:
              solver: str = "") -> SolveResult:
         """One stage: the nlpsol of `bound` from (x0, multipliers) with parameters p, until `deadline`."""
         args, res, clock = bound.args, bound.res, bound.clock
+        deadline = as_deadline(deadline)
         self._load(args, x0, p, lam_x0, lam_g0)
-        if deadline is not None and deadline - time.perf_counter() < self.options.min_stage_s:
+        if deadline is not None and deadline.left() < self.options.min_stage_s:
             # No time even to start (the solver's set-up alone takes ms): the guess, unsolved.
             np.clip(args["x0"], self.lbx, self.ubx, out=res["x"])
             res["lam_x"][:], res["lam_g"][:] = args["lam_x0"], args["lam_g0"]
             return unsolved(res["x"], res["lam_x"], res["lam_g"], name, solver)
         if clock is not None:
             clock.arm(deadline)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         bound.call()
         stats = bound.buf.stats()
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
         status = str(stats.get("return_status", "unknown"))
         ok = bool(stats.get("success", False)) and bool(np.isfinite(res["x"]).all())
         outcome = Outcome.SOLVED if ok else Outcome.FAILED
@@ -125,5 +127,5 @@ class NlpSolver:
             clock.arm(None)
         # Iterates are inside the bounds up to the QP/IPOPT round-off; make it exact for consumers.
         np.clip(res["x"], self.lbx, self.ubx, out=res["x"])
-        stage = StageResult(name, solver, outcome, status, int(stats.get("iter_count", -1)), dt)
+        stage = StageResult(name, solver, outcome, status, int(stats.get("iter_count", -1)), dt, cpu)
         return SolveResult(res["x"], float(res["f"][0]), res["lam_x"], res["lam_g"], [stage])

@@ -52,7 +52,7 @@ class IpoptSolver(NlpSolver):
             "calc_lam_p": False, "no_nlp_grad": True}
 
     def _ipopt(self, name: str, ipopt: dict):
-        clock = self._deadline(name)
+        clock = self._deadline(name, "ipopt")
         return self._bind(ca.nlpsol(name, "ipopt", self._problem, {"print_time": False, "ipopt": ipopt,
                                                                    "iteration_callback": clock,
                                                                    **self._derivatives}), clock)

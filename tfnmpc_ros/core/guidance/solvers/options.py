@@ -35,6 +35,9 @@ class SolverOptions:
     qp_min_multiplier: float | None = _PM.qp_min_multiplier
     exact_max_line_search: int | None = _PM.exact_max_line_search
     rti_max_infeasibility: float = 1.0  # an RTI step ending more infeasible than this is a failure
+    rti_max_steps: int = _PM.rti_max_steps
+    rti_qp_max_iterations: int = _PM.rti_qp_max_iterations
+    rti_converge: bool = _PM.rti_converge
     ipopt_rescue: bool = True           # sqp / RTI safe start: IPOPT when both SQP passes failed
     ipopt_cold_start: bool = True       # sqp / RTI safe start without multipliers: IPOPT first
     min_stage_s: float = 0.002          # with a deadline: a rescue stage needs this much time left (s)
@@ -45,4 +48,5 @@ def options_from_guidance(guidance, **overrides) -> SolverOptions:
     prediction model (core/params/solver.py SQP_CHAINS); keyword overrides win."""
     chain = SQP_CHAINS[getattr(guidance, "model", "point_mass")]
     return SolverOptions(**{"tolerance": guidance.tolerance, "max_iterations": guidance.max_iterations,
-                            **dataclasses.asdict(chain), **overrides})
+                            **dataclasses.asdict(chain),
+                            **overrides})

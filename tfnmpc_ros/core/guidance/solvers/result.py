@@ -50,7 +50,8 @@ class StageResult:
     outcome: Outcome
     status: str
     iterations: int = 0
-    time_s: float = 0.0
+    time_s: float = 0.0      # wall time
+    cpu_s: float = 0.0       # this process's CPU time (the calibration of the emulated budget reads it)
 
     def label(self) -> str:
         status = BUDGET_EXCEEDED if self.outcome in (Outcome.CUT, Outcome.SKIPPED) else self.status

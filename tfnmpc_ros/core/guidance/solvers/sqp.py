@@ -26,6 +26,7 @@ import numpy as np
 
 from .base import NlpSolver
 from .codegen import compile_functions, warn_once
+from .deadline import as_deadline
 from .ipopt import IpoptSolver
 from .result import Outcome, SolveResult
 
@@ -115,7 +116,7 @@ class SqpSolver(NlpSolver):
         o = self.options
         full = [self._full_solver(f"tfnmpc_{self.name}_full", k, o.max_iterations)
                 for k in ("exact", "gn") if k in kinds and (k == "exact" or o.gn_retry or len(kinds) == 1)]
-        first_solver = "sqp_exact" if kinds[0] == "exact" else "sqp_gn"
+        first_solver = "sqp_" + kinds[0]
         chain = [Pass("", first_solver, self._runner(full[0], "", first_solver))]
         robust = self._robust_pass(kinds)
         if robust is not None:
@@ -135,7 +136,7 @@ class SqpSolver(NlpSolver):
             warn_once("robust_qpsol", f"tfnmpc solver: QP solver {o.robust_qpsol!r} is not in this CasADi "
                                       f"build; the sqp chain goes on without its pass (slower on hard ticks)")
             return None
-        clock = self._deadline(f"tfnmpc_{self.name}_robust")
+        clock = self._deadline(f"tfnmpc_{self.name}_robust", "sqp_" + o.robust_qpsol)
         bound = self._bind(self._nlpsol(
             f"tfnmpc_{self.name}_robust", "exact", iteration_callback=clock, qpsol=o.robust_qpsol,
             max_iter=min(o.max_iterations, o.exact_max_iterations), qpsol_options={"error_on_fail": False}),
@@ -185,7 +186,7 @@ class SqpSolver(NlpSolver):
                                        "max_iter": o.exact_qp_max_iterations}}
             if o.exact_max_line_search is not None:
                 extra["max_iter_ls"] = o.exact_max_line_search
-        clock = self._deadline(f"{name}_{kind}")
+        clock = self._deadline(f"{name}_{kind}", "sqp_" + kind)
         return self._bind(self._nlpsol(f"{name}_{kind}", kind, iteration_callback=clock, **extra), clock)
 
     def _nlpsol(self, name, hessian, **extra) -> ca.Function:
@@ -248,4 +249,4 @@ class SqpSolver(NlpSolver):
         return res
 
     def solve(self, x0, p, lam_x0=None, lam_g0=None, deadline=None) -> SolveResult:
-        return self._solve_full(x0, p, lam_x0, lam_g0, deadline)
+        return self._solve_full(x0, p, lam_x0, lam_g0, as_deadline(deadline))
