@@ -30,10 +30,10 @@ GENTLE = SeriesTerrain(2700.0, np.array([300.0, -10.0, 4.0, 2.0]))
 ROUGH = SeriesTerrain(2700.0, np.array([350.0, -40.0, 25.0, -15.0, 10.0, 8.0, -6.0]))
 
 
-def step_dem(path, height_m: float):
-    """A projected .npz DEM (EPSG:32633, 10 m cells) with a `height_m` step of 15 m logistic width at
-    x = 700 m across its whole width; paths from x = 300 m east meet it 400 m in."""
+def step_dem(path, height_m: float, at_m: float = 700.0):
+    """A projected .npz DEM (EPSG:32633, 10 m cells, 2 km east) with a `height_m` step of 15 m logistic
+    width at x = at_m across its whole width; paths from x = 300 m east meet it at_m - 300 m in."""
     x = np.arange(0.0, 2000.0, 10.0)
-    z = 100.0 + height_m / (1.0 + np.exp(-(x - 700.0) / 15.0))
+    z = 100.0 + height_m / (1.0 + np.exp(-(x - at_m) / 15.0))
     np.savez(path, elevation=np.tile(z, (40, 1)), x0=0.0, y0=200.0, dx=10.0, dy=-10.0, crs="EPSG:32633")
     return path

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.mission.closed_loop import TICK_BUDGETS
 from ..core.params import Config, ConfigError, load_config
 
 CSV_COLUMNS = ["t_s", "p_x_m", "h_m", "V_T_mps", "gamma_rad", "h_r_m", "h_dem_m", "u1_n", "u2_n",
@@ -254,7 +255,7 @@ def cmd_run(args) -> int:
     _terrain_banner(fit, cfg)
     p_x0 = float(initial_guidance_state(cfg, fit.model)[0])
     with Progress("run", fit.model.length_m - p_x0, "m", enabled=not args.quiet) as progress:
-        log = run_closed_loop(cfg, fit.model, floor=_floor(cfg, fit),
+        log = run_closed_loop(cfg, fit.model, floor=_floor(cfg, fit), tick_budget=args.tick_budget,
                               on_step=lambda t, x: progress.update(float(x[0]) - p_x0, sim_s=t))
     return write_outputs(Path(args.out), log, fit, cfg, "closed-loop", not args.no_figures)
 
@@ -314,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--model", choices=("point_mass", "longitudinal"),
                    help="vehicle model flown (overrides sim.model; default point_mass)")
+    p.add_argument("--tick-budget", choices=TICK_BUDGETS, default="off",
+                   help="bound each solve by guidance.tick_budget_s as the node does: emulated (on the calibrated "
+                        "work clock, reproducible) or wall (this machine's wall clock); default off")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("optimum", help="the whole flight as one NLP (terrain known): CSV, metrics, figures")

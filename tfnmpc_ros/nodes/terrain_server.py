@@ -200,7 +200,8 @@ class TerrainServer(Node):
         return VERDICT_LEVELS[v.level], v.line("path"), {
             "verdict": v.level, "min_clearance_m": v.min_clearance_m,
             "min_clearance_escape_m": v.min_clearance_escape_m, "min_clearance_floor_m": v.min_clearance_floor_m,
-            "margin_m": v.margin_m, "speed_max_mps": v.speed_max_mps, "time_s": r.time_s}
+            "margin_m": v.margin_m, "speed_max_mps": v.speed_max_mps, "time_s": r.time_s,
+            "held_status": v.held_status, "escape_status": v.escape_status}
 
     def _publish_flyability(self) -> None:
         level, message, values = self._verdict_view()

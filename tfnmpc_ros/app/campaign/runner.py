@@ -107,6 +107,7 @@ def _input_row(task: dict) -> dict:
     cfg, wp = task["config"], np.asarray(task["waypoints"], dtype=float)
     return {"run": task["run"], "path": task["path"], "replicate": task["replicate"], "seed": task["seed"],
             "setting": task["setting"], "design": task["design"], "dem": task["dem"], "overrides": task["overrides"],
+            "tick_budget": task.get("tick_budget", "off"),
             "config_sha": task["config_sha"], "model": cfg.sim.model,
             "input_constraints": cfg.guidance.input_constraints, "h_c_m": cfg.guidance.clearance_m,
             "h_min_m": cfg.guidance.min_clearance_m, "waypoints": wp.tolist(), "x0": wp[0, 0], "y0": wp[0, 1],
@@ -131,19 +132,33 @@ def fly(task: dict) -> dict:
                           tp.order, tp.check_spacing_m)
         row.update(length_m=fit.model.length_m, relief_m=float(np.ptp(fit.dense_dem_m)), fit_rms_m=fit.rms_error_m)
         floor = floor_for_fit(fit, tp)
-        if task["design"] == "optimum":
-            log, row["optimum_solve_s"] = whole_path_optimum(cfg, fit.model,
-                                                             floor if cfg.guidance.floor_enabled else None)
+        if task["design"] == "verdict":
+            row.update(_verdict_row(cfg, fit, floor))
         else:
-            # The paper design flies without a floor (its fallback has none either), as before settings.
-            use_floor = task["design"] != "paper" or cfg.guidance.floor_enabled
-            log = run_closed_loop(cfg, fit.model, floor=floor if use_floor else None)
-        m = metrics_for_run(log, fit, cfg)
-        row.update({k: m.get(k) for k in METRIC_COLUMNS + TIMING_COLUMNS if k in m})
+            if task["design"] == "optimum":
+                log, row["optimum_solve_s"] = whole_path_optimum(cfg, fit.model,
+                                                                 floor if cfg.guidance.floor_enabled else None)
+            else:
+                # The paper design flies without a floor (its fallback has none either), as before settings.
+                use_floor = task["design"] != "paper" or cfg.guidance.floor_enabled
+                log = run_closed_loop(cfg, fit.model, floor=floor if use_floor else None,
+                                      tick_budget=task.get("tick_budget", "off"))
+            m = metrics_for_run(log, fit, cfg)
+            row.update({k: m.get(k) for k in METRIC_COLUMNS + TIMING_COLUMNS if k in m})
     except Exception as exc:  # noqa: BLE001
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_s"] = time.perf_counter() - t0
     return row
+
+
+def _verdict_row(cfg, fit, floor) -> dict:
+    """The verdict columns of a run of design verdict (core/mission/verdict.py)."""
+    from ...core.mission.verdict import verdict
+
+    v = verdict(cfg, fit, floor)
+    return {"verdict": v.level, "verdict_clearance_held_m": v.min_clearance_m,
+            "verdict_clearance_escape_m": v.min_clearance_escape_m,
+            "verdict_status": v.held_status or v.escape_status}
 
 
 def _lost_row(task: dict, exc: BaseException) -> dict:

@@ -15,10 +15,12 @@ A campaign file has one mapping `campaign:` (every error names the file and the 
       survey: survey_field.yaml          # the lawnmower legs of a survey file (core/mission/survey.py)
       waypoints: [[[x, y], [x, y], ...], ...]   # explicit polylines in DEM coordinates
     seeds: 2               # wind/noise replicates per path: a count, or an explicit list of truth.seed values
-    settings:              # named guidance settings (names unique; design: paper, terrain_safe or optimum)
+    settings:              # named guidance settings (names unique; design: paper, terrain_safe, optimum or
+                           # verdict; tick_budget: off or emulated)
       - {name: paper, design: paper}
       - {name: terrain_safe}                                        # design defaults to terrain_safe
       - {name: h_min_15, overrides: {guidance.min_clearance_m: 15.0}}
+      - {name: bounded, tick_budget: emulated}
     require_clearance: [terrain_safe]   # optional: settings that must keep h_min - 0.5 m on every
                            # (flyable) path for exit code 0; default: the settings of design terrain_safe
 
@@ -55,8 +57,11 @@ An explicit list gives those truth.seed values on every path. The seeds matter o
 sim.model: longitudinal and wind or noise; the whole-path optimum (design optimum) ignores them.
 
 Settings. design paper is the base parameters with `guidance.paper_design()` (config/paper.yaml),
-terrain_safe the base parameters, optimum the whole-path optimum (core/guidance/optimum.py) on them; then the
-overrides, dotted `section.field: value` with the type rules of params files (a float is written 15.0).
+terrain_safe the base parameters, optimum the whole-path optimum (core/guidance/optimum.py) on them,
+verdict the flyability verdict of the path (core/mission/verdict.py: no flight, its row holds the verdict
+and the optima's clearances); then the overrides, dotted `section.field: value` with the type rules of
+params files (a float is written 15.0).
+tick_budget emulated flies the closed loop with the node's tick budget on the emulated work clock.
 truth.seed, terrain.waypoints and terrain.dem_file cannot be overridden: the seeds, paths and DEMs set them.
 """
 
@@ -75,7 +80,11 @@ import numpy as np
 
 from ...core.params import SECTIONS, Config, ConfigError, load_config, read_yaml, section_from_flat
 
-DESIGNS = ("paper", "terrain_safe", "optimum")
+DESIGNS = ("paper", "terrain_safe", "optimum", "verdict")
+# A setting's tick budget (core/mission/closed_loop.py TICK_BUDGETS): off, or emulated (the node's
+# budget on the calibrated work clock: reproducible, what the node flies in real time). The wall clock is
+# not offered: a campaign's rows must not depend on its workers' load.
+CAMPAIGN_TICK_BUDGETS = ("off", "emulated")
 PATH_KINDS = ("random", "grid", "survey", "waypoints")
 # Set per run by the campaign itself; a setting overriding them would be silently overwritten.
 RESERVED = {"truth.seed": "seeds", "terrain.waypoints": "paths", "terrain.dem_file": "dems (or the params)"}
@@ -88,6 +97,7 @@ class Setting:
     name: str
     design: str = "terrain_safe"
     overrides: tuple = ()          # ((dotted key, value), ...) in file order
+    tick_budget: str = "off"       # CAMPAIGN_TICK_BUDGETS
 
     def overrides_text(self) -> str:
         return json.dumps(dict(self.overrides), sort_keys=True)
@@ -135,8 +145,8 @@ class CampaignSpec:
         d = {"source": self.source, "seed": self.seed, "params": [str(p) for p in self.params_files],
              "paths": {self.paths_kind: self.paths_args} if self.paths_kind else {},
              "seeds": self.seeds if isinstance(self.seeds, int) else list(self.seeds),
-             "settings": [{"name": s.name, "design": s.design, "overrides": dict(s.overrides)}
-                          for s in self.settings],
+             "settings": [{"name": s.name, "design": s.design, "overrides": dict(s.overrides),
+                           "tick_budget": s.tick_budget} for s in self.settings],
              "require_clearance": list(self.require_clearance)}
         if self.dems:
             d["dems"] = [{"file": e.name, "key": e.key, "paths": {e.paths_kind: e.paths_args}} for e in self.dems]
@@ -392,7 +402,7 @@ def _survey_config(config: Config, file: str, where: str) -> Config:
 
 
 def _setting(r: _Reader, s, where: str, config: Config) -> Setting:
-    s = r.mapping(s, where, {"name", "design", "overrides"}, required=("name",))
+    s = r.mapping(s, where, {"name", "design", "overrides", "tick_budget"}, required=("name",))
     name = s["name"]
     if not isinstance(name, str) or not _NAME.match(name):
         r.fail(f"{where}.name", f"must be a name of letters, digits and _.+- , got {name!r}")
@@ -410,7 +420,10 @@ def _setting(r: _Reader, s, where: str, config: Config) -> Setting:
             r.fail(f"{where}.overrides.{key}", f"unknown parameter (sections: {', '.join(SECTIONS)})")
         if key in RESERVED:
             r.fail(f"{where}.overrides.{key}", f"is set by campaign.{RESERVED[key]}, not by a setting")
-    setting = Setting(name=name, design=design, overrides=tuple(flat.items()))
+    tick_budget = s.get("tick_budget", "off")
+    if tick_budget not in CAMPAIGN_TICK_BUDGETS:
+        r.fail(f"{where}.tick_budget", f"must be one of {', '.join(CAMPAIGN_TICK_BUDGETS)}, got {tick_budget!r}")
+    setting = Setting(name=name, design=design, overrides=tuple(flat.items()), tick_budget=tick_budget)
     prefix = f"{r.source}: {where}.overrides"
     try:
         apply_setting(config, setting, prefix)  # types, names, cross-field rules: now, not in a worker
@@ -559,7 +572,7 @@ def expand_groups(spec: CampaignSpec, groups: list[PathGroup]) -> list[dict]:
                     cfg = group_configs[s.name]
                     cfg = cfg.replace(truth=dataclasses.replace(cfg.truth, seed=seed))
                     tasks.append({"run": (path * n_rep + j) * n_set + k, "path": path, "replicate": j, "seed": seed,
-                                  "setting": s.name, "design": s.design, "dem": g.dem,
+                                  "setting": s.name, "design": s.design, "dem": g.dem, "tick_budget": s.tick_budget,
                                   "overrides": s.overrides_text(), "waypoints": np.asarray(line, dtype=float),
                                   "config": cfg, "config_sha": config_digest(cfg)})
             path += 1

@@ -3,12 +3,14 @@ Parquet written at the end (pyarrow).
 
 Columns (in this order):
   inputs    run, path, replicate, seed (the run's truth.seed), setting, design, dem (the DEM as named in
-            campaign.dems, else the params' terrain.dem_file), overrides (JSON),
+            campaign.dems, else the params' terrain.dem_file), overrides (JSON), tick_budget,
             config_sha (hash of every parameter the run flew, campaign_spec.config_digest), model
             (sim.model), input_constraints, h_c_m, h_min_m, waypoints, x0, y0, x1, y1 (first and last
             waypoint), vertices, length_m, relief_m (DEM max - min along the path), fit_rms_m (fit
             error against the DEM)
-  metrics   every value of core/metrics.metrics_for_run (METRIC_COLUMNS)
+  metrics   every value of core/metrics.metrics_for_run (METRIC_COLUMNS; work_time_*: the emulated
+            work time per tick under an emulated tick budget)
+  verdict   verdict, verdict_clearance_held_m, verdict_clearance_escape_m, verdict_status (design verdict)
   timing    solve_time_median_ms, solve_time_p99_ms, solve_time_max_ms, optimum_solve_s, wall_s
   error     "" or the exception of a failed run
 Everything but the timing columns is a function of the campaign file and the code only: that is the
@@ -29,13 +31,15 @@ import pyarrow as pa
 
 INPUT_TYPES = {
     "run": pa.int64(), "path": pa.int64(), "replicate": pa.int64(), "seed": pa.int64(), "setting": pa.string(),
-    "design": pa.string(), "dem": pa.string(), "overrides": pa.string(), "config_sha": pa.string(),
+    "design": pa.string(), "dem": pa.string(), "overrides": pa.string(), "tick_budget": pa.string(),
+    "config_sha": pa.string(),
     "model": pa.string(), "input_constraints": pa.string(), "h_c_m": pa.float64(), "h_min_m": pa.float64(),
     "waypoints": pa.list_(pa.list_(pa.float64(), 2)), "x0": pa.float64(), "y0": pa.float64(), "x1": pa.float64(),
     "y1": pa.float64(), "vertices": pa.int64(), "length_m": pa.float64(), "relief_m": pa.float64(),
     "fit_rms_m": pa.float64(),
 }
-_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures")
+_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures", "budget_cuts", "ticks_escape", "ticks_track",
+                "ticks_shifted", "ticks_plan", "ticks_safe")
 _BOOL_METRICS = ("below_terrain", "bound_violated", "reached_end")
 METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if name in _BOOL_METRICS
                        else pa.float64()) for name in (
@@ -43,12 +47,18 @@ METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if nam
     "below_terrain", "clearance_error_rms_m", "floor_slack_max_m", "within_2m_share", "speed_min_mps",
     "speed_max_mps", "on_bound_fraction", "on_bound_fraction_u1", "on_bound_fraction_u2", "max_input_violation_n",
     "max_speed_violation_mps", "bound_violated", "solver_failures", "steps", "distance_m", "flight_time_s",
-    "reached_end")}
+    "reached_end", "budget_cuts", "ticks_escape", "ticks_track", "ticks_shifted", "ticks_plan", "ticks_safe",
+    "pitch_offset_max_deg", "work_time_p99_ms", "work_time_max_ms")}
+# The verdict of a run of design verdict (its other metric columns are empty): level, the clearances of the
+# held-attitude and pitch-free optima, and the solver status of one that failed.
+VERDICT_TYPES = {"verdict": pa.string(), "verdict_clearance_held_m": pa.float64(),
+                 "verdict_clearance_escape_m": pa.float64(), "verdict_status": pa.string()}
 TIMING_TYPES = {"solve_time_median_ms": pa.float64(), "solve_time_p99_ms": pa.float64(),
                 "solve_time_max_ms": pa.float64(), "optimum_solve_s": pa.float64(), "wall_s": pa.float64()}
-TYPES = {**INPUT_TYPES, **METRIC_TYPES, **TIMING_TYPES, "error": pa.string()}
+TYPES = {**INPUT_TYPES, **METRIC_TYPES, **VERDICT_TYPES, **TIMING_TYPES, "error": pa.string()}
 COLUMNS = list(TYPES)
 METRIC_COLUMNS = list(METRIC_TYPES)
+VERDICT_COLUMNS = list(VERDICT_TYPES)
 TIMING_COLUMNS = list(TIMING_TYPES)
 SCHEMA = pa.schema([pa.field(name, t) for name, t in TYPES.items()])
 METADATA_KEY = b"tfnmpc.campaign"

@@ -68,11 +68,12 @@ class EscapeMonitor:
 
     def leaves_band(self, sol) -> bool:
         """Whether this tick's solve `sol` (None: none) is flown as an escape: solved in the escape band,
-        or its first offset beyond the band where an escape plan opened it (ocp.py)."""
+        or planning offsets beyond the band where an escape plan opened it (ocp.py): the guidance is
+        then leaving the held attitude, now or within its preview."""
         if self.escaping:
             return True
         dtheta = getattr(sol, "pitch_offset_rad", None)
-        return dtheta is not None and abs(float(dtheta[0])) > self.band + RETURN_TOL_RAD
+        return dtheta is not None and float(np.max(np.abs(dtheta))) > self.band + RETURN_TOL_RAD
 
     def after(self, t_s: float, decision, sol) -> Transition | None:
         """After the fallback's `decision` (fallback.Decision) of the tick whose solution is `sol`: a good

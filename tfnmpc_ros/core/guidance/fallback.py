@@ -42,8 +42,9 @@ is then the held state predicted forward).
 
 track(x) flies the path plan in force (`Fallback.path_plan`, set by its owner) with feedback
 (plan_tracking.py); "tracking is safer": flown ahead with the prediction model for TRACK_LOOKAHEAD_S, it
-keeps a larger margin above the floor (terrain floor + h_min) than the mode it replaces (shifted or
-plan, then safe; or safe). Without a converged path plan or a floor there is no tracking.
+keeps a margin above the floor (terrain floor + h_min) larger by more than TRACK_GAIN_M than the mode it
+replaces (shifted or plan, then safe; or safe). Without a converged path plan or a floor there is no
+tracking.
 
 So from nmpc a failed solve leads to plan while the previous plan lasts (at most N periods), then to
 safe; any good solve returns to nmpc, and the solve after a failed one starts cold (the OCP's warm start
@@ -74,7 +75,7 @@ import numpy as np
 from ..params import VehicleParams
 from ..vehicle.point_mass import input_bounds
 from .input_set import BoxInputSet
-from .plan_tracking import safer, track_command
+from .plan_tracking import floor_margin, track_command
 
 # A flown command further than this from the mode's own command (N) is an adjusted tick.
 ADJUST_TOL_N = 1e-9
@@ -272,8 +273,11 @@ def choose_command(sol, why: str | None, plan, plan_age_s: float, x, vehicle: Ve
 
 NMPC, PLAN, SHIFTED, TRACK, SAFE, ESCAPE = "nmpc", "plan", "shifted", "track", "safe", "escape"
 MODES = (NMPC, PLAN, SHIFTED, TRACK, SAFE, ESCAPE)
-# The look-ahead over which TRACK is compared with the other fallback (s).
+# The look-ahead over which TRACK is compared with the other fallback (s), and how much larger its
+# predicted floor margin must be (m): the previous solution (an optimum of the OCP) is kept unless
+# tracking the plan is clearly safer.
 TRACK_LOOKAHEAD_S = 5.0
+TRACK_GAIN_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -361,7 +365,7 @@ class Fallback:
         u = plan_input(self.plan, age, self.dt) if self.plan is not None else None
         if u is None:
             self.plan = None
-        if self._track_safer(x, floor_fn, age if u is not None else None):
+        if self._track_safer(x, floor_fn, age if u is not None else None, inputs):
             u_track, dtheta = track_command(x, self.path_plan, self.vehicle)
             d = Decision(u_track, TRACK, not cut, result.why, budget_cut=cut, pitch_offset_rad=dtheta)
             return self._exact(d, at, inputs)
@@ -373,22 +377,26 @@ class Fallback:
         d = Decision(cmd.u, SAFE, not cut, result.why, safe=cmd, budget_cut=cut, pitch_offset_rad=hold)
         return self._exact(d, at, inputs)
 
-    def _track_safer(self, x, floor_fn, age) -> bool:
-        """Whether tracking the path plan keeps a larger floor margin over the look-ahead than the other
-        candidate: the previous solution shifted in time from `age` (then the safe command), or without
-        one (age None) the safe command (plan_tracking.py). False without a converged plan or a floor."""
+    def _track_safer(self, x, floor_fn, age, inputs) -> bool:
+        """Whether tracking the path plan keeps a floor margin over the look-ahead larger by more than
+        TRACK_GAIN_M than the other candidate: the previous solution shifted in time from `age` (then the
+        safe command), or without one (age None) the safe command (plan_tracking.py). False without a
+        converged plan or a floor."""
         plan = self.path_plan
         if plan is None or not plan.success or floor_fn is None:
             return False
 
         def other(t_s, xx):
             u = plan_input(self.plan, age + t_s, self.dt) if age is not None else None
-            return u if u is not None else safe_command(xx, self.vehicle, floor_fn).u
+            if u is None:
+                return inputs.make_exact(xx, safe_command(xx, self.vehicle, floor_fn).u, self.pitch_flown)
+            return inputs.make_exact(xx, u, pitch_offset(self.plan, age + t_s, self.dt))
 
         def track(_t_s, xx):
-            return track_command(xx, plan, self.vehicle)[0]
+            return inputs.make_exact(xx, *track_command(xx, plan, self.vehicle))
 
-        return safer(x, (other, track), floor_fn, self.vehicle, self.dt, TRACK_LOOKAHEAD_S) == 1
+        margins = [floor_margin(x, c, floor_fn, self.vehicle, self.dt, TRACK_LOOKAHEAD_S) for c in (other, track)]
+        return margins[1] > margins[0] + TRACK_GAIN_M
 
     def _exact(self, d: Decision, x, inputs) -> Decision:
         own = np.asarray(d.u, dtype=float)

@@ -11,9 +11,9 @@ plan's state there, the same loops as the safe command (fallback.py):
 and the plan's pitch offset dtheta_P. The plan is a function of downrange, so a vehicle early, late,
 high or low is led back onto it.
 
-Which is safer (`safer`): each candidate is flown ahead with the prediction model (eq 29; RK4 steps of
-dt) for `horizon_s`, and the one whose predicted trajectory keeps the larger margin above the floor
-function (terrain floor + h_min) is flown; a tie keeps the first candidate.
+Which is safer (`floor_margin`): each candidate is flown ahead with the prediction model (eq 29; RK4
+steps of dt, each command made exact for the OCP's input set) for the look-ahead, and the smallest
+margin of its predicted trajectory above the floor function (terrain floor + h_min) is compared.
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ class TrackingSettings:
     gamma_max_rad: float = 0.1       # largest path-angle correction
     tau_V_s: float = 2.0             # speed hold
     tau_gamma_s: float = 1.0         # path-angle hold
-    horizon_s: float = 5.0           # the look-ahead of `safer`
 
 
 def track_command(x, plan, vehicle: VehicleParams, settings: TrackingSettings = TrackingSettings()):
@@ -61,7 +60,3 @@ def floor_margin(x, command: Callable[[float, np.ndarray], np.ndarray], floor_fn
     return worst
 
 
-def safer(x, candidates, floor_fn, vehicle: VehicleParams, dt: float, horizon_s: float) -> int:
-    """The index of the candidate command law (t, x) -> u whose prediction keeps the larger floor margin."""
-    margins = [floor_margin(x, c, floor_fn, vehicle, dt, horizon_s) for c in candidates]
-    return int(np.argmax(margins))

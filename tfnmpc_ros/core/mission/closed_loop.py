@@ -106,7 +106,7 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     extras = [] if extra_of is None else [extra_of(x)]
     max_steps = int(math.ceil(config.sim.max_time_s / dt))
     ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
-    slacks, modes, adjusted, pitch = [], [], [], []
+    slacks, modes, adjusted, pitch, works = [], [], [], [], []
     for k in range(max_steps):
         if xs[-1][0] >= end_m:
             break
@@ -120,6 +120,7 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
             extras.append(extra_of(x))
         us.append(np.asarray(u, dtype=float))
         times.append(getattr(info, "solve_time_s", float("nan")))
+        works.append(getattr(info, "work_s", float("nan")))
         iters.append(getattr(info, "iterations", -1))
         oks.append(bool(getattr(info, "success", True)))
         status.append(str(getattr(info, "status", "")))
@@ -132,4 +133,4 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
                   solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
                   floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
                   extra=np.array(extras) if extra_of is not None else None, modes=modes,
-                  adjusted=np.array(adjusted, dtype=bool), pitch_offset_rad=np.array(pitch))
+                  adjusted=np.array(adjusted, dtype=bool), pitch_offset_rad=np.array(pitch), work_s=np.array(works))

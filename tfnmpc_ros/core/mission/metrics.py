@@ -171,6 +171,11 @@ def metrics_for_run(log, fit, config) -> dict:
                         adjusted=getattr(log, "adjusted", None),
                         pitch_offset_rad=pitch, pitch_band_rad=config.guidance.pitch_band_rad)
     m.update(status_counts(log.success, log.status))
+    work = getattr(log, "work_s", None)
+    work = np.asarray([] if work is None else work, dtype=float)
+    work = work[np.isfinite(work)]
+    if work.size:  # an emulated tick budget: the work each tick did on the calibrated clock
+        m["work_time_p99_ms"], m["work_time_max_ms"] = _pct(work, 99) * 1e3, float(work.max()) * 1e3
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
     return m
@@ -248,6 +253,8 @@ _LABELS = [
     ("ticks_adjusted", "NMPC ticks with u0 adjusted", "", "{}"),
     ("solve_time_median_ms", "solve time median", "ms", "{:.2f}"),
     ("solve_time_p99_ms", "solve time p99", "ms", "{:.2f}"),
+    ("work_time_p99_ms", "emulated tick work p99", "ms", "{:.2f}"),
+    ("work_time_max_ms", "emulated tick work max", "ms", "{:.2f}"),
     ("reached_end", "reached end of path", "", "{}"),
 ]
 

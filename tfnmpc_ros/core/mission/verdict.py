@@ -10,8 +10,13 @@ pitch free within guidance.escape_pitch_rad (the stall margin on alpha kept), de
   flyable     c_held >= h_min + verdict_margin_m   (the margin covers what the truth model's lags and
                                                     the receding horizon lose against the optimum)
   marginal    h_min <= c_held < h_min + verdict_margin_m
-  escape      c_held < h_min <= c_escape: flyable only by leaving the held attitude
-  unflyable   c_escape < h_min: not even with the pitch free
+  escape      c_held < h_min, c_escape >= h_min + escape_margin_m: flyable only by leaving the held
+              attitude (escape_margin_m: what the closed loop with the escape loses, from campaigns)
+  unflyable   c_escape < h_min + escape_margin_m: not even with the pitch free
+
+An optimum that does not converge (or does not reach the end of the path) says nothing about the path:
+it counts as not keeping its clearance, and the verdict line reports its solver status instead of a
+number.
 
 `mission` and `survey` refuse an unflyable path before the vehicle starts (a flag flies it anyway, for
 a test flight). For a path that is not flyable with the attitude held, `suggest` tries a small grid
@@ -36,12 +41,15 @@ PITCH_BAND_GRID_RAD = tuple(math.radians(d) for d in (2.0, 5.0, 10.0))
 @dataclass(frozen=True)
 class Verdict:
     level: str                      # FLYABLE, MARGINAL, ESCAPE or UNFLYABLE
-    min_clearance_m: float          # c_held: the held-attitude optimum's smallest clearance above the DEM
-    min_clearance_escape_m: float   # c_escape (nan when not computed: c_held already flyable)
+    min_clearance_m: float          # c_held: the held-attitude optimum's smallest clearance above the DEM (nan: failed)
+    min_clearance_escape_m: float   # c_escape (nan when not computed, c_held already flyable, or failed)
     min_clearance_floor_m: float    # h_min
     margin_m: float
     speed_max_mps: float            # the held-attitude optimum's largest V_T
     suggestions: tuple = ()         # ("h_c", value) / ("pitch_band_rad", value) that make it flyable
+    held_status: str = ""           # the held-attitude optimum's solver status when it failed ("": solved)
+    escape_status: str = ""         # the pitch-free optimum's, likewise
+    escape_margin_m: float = 0.0    # guidance.escape_margin_m: an escape path's pitch-free optimum keeps h_min + this
 
     @property
     def refused(self) -> bool:
@@ -49,11 +57,16 @@ class Verdict:
         return self.level == UNFLYABLE
 
     def line(self, name: str = "path") -> str:
-        held = f"held-attitude optimum keeps {self.min_clearance_m:.1f} m (h_min {self.min_clearance_floor_m:.0f} m"
-        held += f" + margin {self.margin_m:.0f} m)"
+        floor = f"(h_min {self.min_clearance_floor_m:.0f} m + margin {self.margin_m:.0f} m)"
+        held = (f"held-attitude optimum failed ({self.held_status}) {floor}" if self.held_status
+                else f"held-attitude optimum keeps {self.min_clearance_m:.1f} m {floor}")
         text = f"{name}: {self.level.upper()}: {held}"
-        if math.isfinite(self.min_clearance_escape_m):
+        if self.escape_status:
+            text += f"; with the pitch free the optimum failed ({self.escape_status})"
+        elif math.isfinite(self.min_clearance_escape_m):
             text += f"; with the pitch free {self.min_clearance_escape_m:.1f} m"
+            if self.escape_margin_m > 0:
+                text += f" (escape needs h_min + {self.escape_margin_m:g} m)"
         for key, value in self.suggestions:
             text += (f"; flyable with h_c = {value:.0f} m" if key == "h_c"
                      else f"; flyable with a pitch band of {math.degrees(value):.0f} deg")
@@ -68,8 +81,10 @@ def envelope_config(config: Config, pitch_band_rad: float = 0.0, clearance_m: fl
     return config.replace(guidance=g)
 
 
-def optimum_clearance(config: Config, fit, floor) -> tuple[float, float]:
-    """(smallest clearance above the DEM, largest V_T) of the whole-path optimum of `config`."""
+def optimum_clearance(config: Config, fit, floor) -> tuple[float, float, str]:
+    """(smallest clearance above the DEM, largest V_T, "") of the whole-path optimum of `config`; (nan, nan,
+    its solver status) when it did not converge or did not reach the end: nothing then says the path can
+    be flown."""
     from ..guidance.optimum import whole_path_optimum
 
     g = config.guidance
@@ -77,26 +92,27 @@ def optimum_clearance(config: Config, fit, floor) -> tuple[float, float]:
     log, _ = whole_path_optimum(config, fit.model, floor if g.floor_enabled else None, step_s=g.plan_step_s,
                                 tol=1e-6, max_iterations=g.plan_max_iterations)
     if not bool(log.success.all()) or not log.reached_end:
-        return -math.inf, math.nan  # no optimum reaches the end: nothing says this path can be flown
+        status = log.status[0] if log.status else "no optimum"
+        return math.nan, math.nan, status if log.reached_end else f"{status}, end of path not reached"
     clearance = log.x[:, 1] - dem_elevation_along(fit, log.x[:, 0])
-    return float(clearance.min()), float(log.x[:, 2].max())
+    return float(clearance.min()), float(log.x[:, 2].max()), ""
 
 
 def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
     """The flyability of the path of `fit` (module docstring)."""
     g = config.guidance
     h_min, margin = g.min_clearance_m, g.verdict_margin_m
-    held, v_max = optimum_clearance(envelope_config(config), fit, floor)
-    escape = math.nan
-    if held >= h_min + margin:
+    held, v_max, held_status = optimum_clearance(envelope_config(config), fit, floor)
+    escape, escape_status = math.nan, ""
+    if not held_status and held >= h_min + margin:
         level = FLYABLE
-    elif held >= h_min:
+    elif not held_status and held >= h_min:
         level = MARGINAL
     else:
-        escape, _ = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
-        level = ESCAPE if escape >= h_min else UNFLYABLE
+        escape, _, escape_status = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
+        level = ESCAPE if not escape_status and escape >= h_min + g.escape_margin_m else UNFLYABLE
     found = _suggestions(config, fit, floor, h_min + margin) if suggest and level != FLYABLE else ()
-    return Verdict(level, held, escape, h_min, margin, v_max, found)
+    return Verdict(level, held, escape, h_min, margin, v_max, found, held_status, escape_status, g.escape_margin_m)
 
 
 def _suggestions(config: Config, fit, floor, need_m: float) -> tuple:

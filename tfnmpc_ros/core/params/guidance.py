@@ -118,10 +118,10 @@ class GuidanceParams:
     # from h_r, the plan knows h_r cannot be followed (a climb must start early, a valley is too narrow
     # to dive into): the stage cost tracks h_r + A (H - h_r), A rising from 0 to 1 at plan_follow_full_m.
     plan_follow_from_m: float = param(
-        1e6, "stage reference: the plan's altitude is tracked where it is more than this from h_r (m); "
+        2.0, "stage reference: the plan's altitude is tracked where it is more than this from h_r (m); "
         "1e6: never", lo=0.0, hi=1e6)
     plan_follow_full_m: float = param(
-        2e6, "stage reference: the plan's altitude alone is tracked where it is this far from h_r (m)",
+        5.0, "stage reference: the plan's altitude alone is tracked where it is this far from h_r (m)",
         lo=0.0, hi=2e6)
     plan_tube_m: float = param(
         0.0, 'half-width of the soft tube around the path plan\'s altitude (m); 0 = no tube', lo=0.0, hi=1e6)
@@ -152,8 +152,9 @@ class GuidanceParams:
         'cosine-coefficient slots of the NLP minus one (fits up to this order n)',
         lo=0, hi=1000)
     # core/guidance/solvers/. sqp's C code is compiled on first use and cached (docs/design-and-equations.md).
-    solver: str = param("sqp", 'NLP solver: sqp (converged SQP on compiled C code), rti (one SQP '
-                        'iteration per tick, converged safe start) or ipopt (the reference)')
+    solver: str = param("rti", 'NLP solver: rti (real-time iteration: a few SQP steps per tick at most, '
+                        'bounded; converged safe start), sqp (converged SQP on compiled C code) or ipopt (the '
+                        'reference)')
     tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0)
     max_iterations: int = param(200, 'iteration limit of IPOPT (max_iter) and of the SQP', lo=1, hi=100000)
     # Well under the 0.1 s command period: the rest of the period carries the message hops, the
@@ -236,6 +237,11 @@ class GuidanceParams:
         math.radians(3.0),
         'envelope model with a pitch band: |alpha| stays this far below aero.stall_alpha_rad (rad)',
         lo=0.0, hi=0.5)
+    escape_margin_m: float = param(
+        0.0,
+        'a path that needs the escape is accepted (verdict escape) when its pitch-free optimum keeps h_min plus '
+        'this (m): what the closed loop with the escape loses against that optimum (measured on the steep-DEM '
+        'campaigns); less is unflyable', lo=0.0, hi=1000.0)
     verdict_margin_m: float = param(
         2.0,
         'a path is flyable when its held-attitude optimum keeps h_min plus this (m): what the truth '
@@ -273,6 +279,9 @@ class GuidanceParams:
             w = getattr(self, name)
             if not (math.isfinite(w) and w >= 0):
                 raise ConfigError(f"guidance.{name} must be finite and >= 0, got {w!r}")
+        if not self.plan_follow_full_m > self.plan_follow_from_m:
+            raise ConfigError(f"guidance.plan_follow_full_m ({self.plan_follow_full_m}) must be > "
+                              f"guidance.plan_follow_from_m ({self.plan_follow_from_m})")
         if self.solver not in self.SOLVERS:
             raise ConfigError(f"guidance.solver must be one of {self.SOLVERS}, got {self.solver!r}")
         if self.input_constraints == "exact" and self.solver != "ipopt":

@@ -71,13 +71,14 @@ SQP_CHAINS = {"point_mass": POINT_MASS_SQP, "envelope": ENVELOPE_SQP}
 
 # The emulated tick budget (core/guidance/solvers/deadline.py WorkClock): the cost (s) of one iteration
 # of each kind of solver work on each model's OCP (N = 20), a high percentile (p95) of the CPU time per
-# iteration measured on this machine by `bench/bench_budget.py --calibrate` (docs/envelope.md "Bounded
-# ticks"), so that a run under the emulated budget cuts where the node on this machine would, or
-# earlier. Kinds: an RTI step with qrqp / PIQP, an SQP iteration of the exact, Gauss-Newton and PIQP
-# passes, an IPOPT iteration.
+# iteration measured on this machine (2-core AMD EPYC VM, 2026-12-23) by `bench/bench_work_costs.py`
+# (docs/envelope.md "Bounded ticks"), so that a run under the emulated budget cuts where the node on this
+# machine would, or earlier. Kinds: an RTI step with qrqp / PIQP, an SQP iteration of the exact,
+# Gauss-Newton and PIQP passes, an IPOPT iteration. The point mass has no PIQP pass: its entries are the
+# envelope's (a larger OCP, so an upper bound); the envelope has no Gauss-Newton pass: its exact pass's.
 WORK_COSTS = {
-    "point_mass": {"rti": 2.0e-3, "rti_piqp": 4.0e-3, "sqp_exact": 2.0e-3, "sqp_gn": 2.0e-3, "sqp_piqp": 4.0e-3,
-                   "ipopt": 3.0e-3},
-    "envelope": {"rti": 3.0e-3, "rti_piqp": 6.0e-3, "sqp_exact": 3.0e-3, "sqp_gn": 3.0e-3, "sqp_piqp": 6.0e-3,
-                 "ipopt": 4.0e-3},
+    "point_mass": {"rti": 0.40e-3, "rti_piqp": 1.8e-3, "sqp_exact": 0.68e-3, "sqp_gn": 0.76e-3, "sqp_piqp": 3.2e-3,
+                   "ipopt": 1.23e-3},
+    "envelope": {"rti": 2.53e-3, "rti_piqp": 1.78e-3, "sqp_exact": 1.13e-3, "sqp_gn": 1.13e-3, "sqp_piqp": 3.20e-3,
+                 "ipopt": 3.23e-3},
 }
