@@ -66,9 +66,10 @@ def test_terrain_model_change_mid_bag(tmp_path):
     a, b = changed.log.u[60:], core_run().log.u[60:]
     n = min(len(a), len(b))
     assert np.max(np.abs(a[:n] - b[:n])) > 1e3 * TOL
-    # Keeping the warm start only changes where IPOPT starts: the optimum agrees within the tolerance.
+    # Keeping the warm start changes where the solver starts: the real-time iteration (the default) reaches
+    # the new optimum over a few ticks instead, which moves the commands by its accuracy (measured 2.2e-4 N)
     kept = replay_check(path, reset_on_new_terrain=False)
-    assert kept.terrain_resets == 0 and kept.max_abs_diff_n <= TOL
+    assert kept.terrain_resets == 0 and TOL < kept.max_abs_diff_n <= 1e-3, kept.max_abs_diff_n
 
 
 def test_a_bag_without_a_floor_under_a_floor_design_is_an_input_error(run, tmp_path, capsys):

@@ -41,8 +41,9 @@ def test_closed_loop_gentle_terrain_tracks():
     lo, hi = input_bounds(cfg.vehicle)
     m = compute_metrics(log.x[:, 0], log.x[:, 1], log.x[:, 2], log.u, h_r, GENTLE.h_t(log.x[:, 0]),
                         log.solve_time_s, lo, hi, 22.0)
-    # measured RMS 1.1e-4 m (max 7.9e-4 m): the gentle series is inside what the vehicle can follow
-    assert m["altitude_error_rms_m"] < 5e-4 and m["altitude_error_max_m"] < 3e-3, m["altitude_error_rms_m"]
+    # measured RMS 2.4e-3 m (max 2.2e-2 m) with the default real-time iteration (1.1e-4 / 7.9e-4 m converged,
+    # guidance.solver = sqp): the gentle series is inside what the vehicle can follow
+    assert m["altitude_error_rms_m"] < 8e-3 and m["altitude_error_max_m"] < 6e-2, m["altitude_error_rms_m"]
     assert not m["bound_violated"]
     assert m["max_input_violation_n"] <= 1e-6 and m["max_speed_violation_mps"] <= 1e-6
     assert log.success.all()

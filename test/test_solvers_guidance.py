@@ -47,9 +47,9 @@ def rms_error(log, fit, cfg) -> float:
     return float(np.sqrt(np.mean(e ** 2)))
 
 
-def test_default_solver_is_the_converged_sqp_and_the_paper_keeps_ipopt():
+def test_default_solver_is_the_real_time_iteration_and_the_paper_keeps_ipopt():
     cfg = load_config()
-    assert cfg.guidance.solver == "sqp"
+    assert cfg.guidance.solver == "rti"
     assert cfg.guidance.paper_design().solver == "ipopt"
     assert load_config([str(ROOT / "config" / "paper.yaml")]).guidance.solver == "ipopt"
 

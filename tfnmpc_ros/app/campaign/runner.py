@@ -61,6 +61,7 @@ import numpy as np
 
 from .spec import (  # noqa: F401
     DESIGNS,
+    FLAG_DESIGNS,
     expand_groups,
     expand_runs,
     flag_spec,
@@ -71,6 +72,7 @@ from .spec import (  # noqa: F401
 )
 from .table import (
     METRIC_COLUMNS,
+    OPTIONAL_METRIC_COLUMNS,
     TIMING_COLUMNS,
     CsvLog,
     clean,
@@ -144,7 +146,7 @@ def fly(task: dict) -> dict:
                 log = run_closed_loop(cfg, fit.model, floor=floor if use_floor else None,
                                       tick_budget=task.get("tick_budget", "off"))
             m = metrics_for_run(log, fit, cfg)
-            row.update({k: m.get(k) for k in METRIC_COLUMNS + TIMING_COLUMNS if k in m})
+            row.update({k: m.get(k) for k in METRIC_COLUMNS + OPTIONAL_METRIC_COLUMNS + TIMING_COLUMNS if k in m})
     except Exception as exc:  # noqa: BLE001
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_s"] = time.perf_counter() - t0
@@ -271,7 +273,7 @@ def summarise(rows: list[dict], h_min: float) -> tuple[str, dict]:
     def unsafe(r):
         return float(r["min_clearance_m"]) < floor_of(r) - CLEARANCE_TOLERANCE_M
 
-    ok = [r for r in rows if not r["error"]]
+    ok = [r for r in rows if not r["error"] and r["design"] != "verdict"]  # a verdict row flies nothing
     optimum = [r for r in ok if r["design"] == "optimum"]
     # A path is flyable when the whole-path optimum keeps h_min - tolerance on it: no guidance can do
     # better with these limits, so the clearance target counts on those paths.
@@ -476,7 +478,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, help="without --campaign: seed of the path generator (default 1)")
     ap.add_argument("--length-m", type=float, help="without --campaign: path length (default 2700.0 m)")
     ap.add_argument("--margin-m", type=float, help="without --campaign: distance kept from the DEM edge (100.0 m)")
-    ap.add_argument("--designs", nargs="+", choices=DESIGNS, help="without --campaign: designs flown (all)")
+    ap.add_argument("--designs", nargs="+", choices=DESIGNS,
+                    help=f"without --campaign: designs flown (default: {' '.join(FLAG_DESIGNS)})")
     ap.add_argument("--jobs", type=int, help="local worker processes (default: the cores)")
     ap.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786 (instead of --jobs)")
     ap.add_argument("--out", default="out/campaign", help="output folder (default out/campaign)")
@@ -505,7 +508,7 @@ def main(argv=None) -> int:
                 raise ConfigError(f"--paths must be >= 1 (got {paths}), --length-m > 0 (got {length}) and "
                                   f"--margin-m >= 0 (got {margin})")
             spec = flag_spec(load_config(args.params), paths, 1 if args.seed is None else args.seed, length,
-                             margin, tuple(args.designs or DESIGNS), args.params)
+                             margin, tuple(args.designs or FLAG_DESIGNS), args.params)
         rows, summary = run_campaign(spec, Path(args.out), args.jobs, args.scheduler, resume=args.resume,
                                      plot=not args.no_plot, progress=not args.quiet)
     except (ConfigError, DemError, TerrainError, SurveyError, ValueError) as exc:

@@ -81,6 +81,8 @@ import numpy as np
 from ...core.params import SECTIONS, Config, ConfigError, load_config, read_yaml, section_from_flat
 
 DESIGNS = ("paper", "terrain_safe", "optimum", "verdict")
+# The designs `tfnmpc campaign` flies without a campaign file (the flights; no verdict rows).
+FLAG_DESIGNS = ("paper", "terrain_safe", "optimum")
 # A setting's tick budget (core/mission/closed_loop.py TICK_BUDGETS): off, or emulated (the node's
 # budget on the calibrated work clock: reproducible, what the node flies in real time). The wall clock is
 # not offered: a campaign's rows must not depend on its workers' load.

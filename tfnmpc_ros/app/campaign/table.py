@@ -38,8 +38,7 @@ INPUT_TYPES = {
     "y1": pa.float64(), "vertices": pa.int64(), "length_m": pa.float64(), "relief_m": pa.float64(),
     "fit_rms_m": pa.float64(),
 }
-_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures", "budget_cuts", "ticks_escape", "ticks_track",
-                "ticks_shifted", "ticks_plan", "ticks_safe")
+_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures", "budget_cuts")
 _BOOL_METRICS = ("below_terrain", "bound_violated", "reached_end")
 METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if name in _BOOL_METRICS
                        else pa.float64()) for name in (
@@ -47,17 +46,23 @@ METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if nam
     "below_terrain", "clearance_error_rms_m", "floor_slack_max_m", "within_2m_share", "speed_min_mps",
     "speed_max_mps", "on_bound_fraction", "on_bound_fraction_u1", "on_bound_fraction_u2", "max_input_violation_n",
     "max_speed_violation_mps", "bound_violated", "solver_failures", "steps", "distance_m", "flight_time_s",
-    "reached_end", "budget_cuts", "ticks_escape", "ticks_track", "ticks_shifted", "ticks_plan", "ticks_safe",
-    "pitch_offset_max_deg", "work_time_p99_ms", "work_time_max_ms")}
+    "reached_end", "budget_cuts")}
+# Metrics only some runs have (the fallback's modes: closed loops; a pitch input; an emulated tick
+# budget): null elsewhere.
+OPTIONAL_METRIC_TYPES = {**{f"ticks_{m}": pa.int64() for m in ("escape", "track", "shifted", "plan", "safe")},
+                         **{name: pa.float64() for name in ("pitch_offset_max_deg", "work_time_p99_ms",
+                                                            "work_time_max_ms")}}
 # The verdict of a run of design verdict (its other metric columns are empty): level, the clearances of the
 # held-attitude and pitch-free optima, and the solver status of one that failed.
 VERDICT_TYPES = {"verdict": pa.string(), "verdict_clearance_held_m": pa.float64(),
                  "verdict_clearance_escape_m": pa.float64(), "verdict_status": pa.string()}
 TIMING_TYPES = {"solve_time_median_ms": pa.float64(), "solve_time_p99_ms": pa.float64(),
                 "solve_time_max_ms": pa.float64(), "optimum_solve_s": pa.float64(), "wall_s": pa.float64()}
-TYPES = {**INPUT_TYPES, **METRIC_TYPES, **VERDICT_TYPES, **TIMING_TYPES, "error": pa.string()}
+TYPES = {**INPUT_TYPES, **METRIC_TYPES, **OPTIONAL_METRIC_TYPES, **VERDICT_TYPES, **TIMING_TYPES,
+         "error": pa.string()}
 COLUMNS = list(TYPES)
 METRIC_COLUMNS = list(METRIC_TYPES)
+OPTIONAL_METRIC_COLUMNS = list(OPTIONAL_METRIC_TYPES)
 VERDICT_COLUMNS = list(VERDICT_TYPES)
 TIMING_COLUMNS = list(TIMING_TYPES)
 SCHEMA = pa.schema([pa.field(name, t) for name, t in TYPES.items()])
@@ -105,7 +110,7 @@ def clean(row: dict, nan_to_none: bool = False) -> dict:
             v = None
         if v is not None and TYPES[name] == pa.float64() and not isinstance(v, bool):
             v = float(v)
-        if name in ("error", "dem") and v is None:  # always text: a row from before the dem column has ""
+        if TYPES[name] == pa.string() and v is None:  # text: missing is "" (a CSV cannot tell them apart)
             v = ""
         out[name] = v
     return out
