@@ -188,7 +188,7 @@ class GuidanceParams:
         'envelope model: cost weight on dtheta^2 (per rad^2), stage cost, so the attitude leaves the '
         'hold only when the altitude error is worth it', lo=0.0, hi=1e9, dynamic=True)
     plan_pitch_excess_weight: float = param(
-        1e4,
+        1000.0,
         'escape plan (the path plan with the escape): exact-penalty weight on |dtheta| beyond the pitch '
         'band (per rad, per stage like the stage cost): the plan leaves the band only where the floor '
         'needs it', lo=0.0, hi=1e9)
