@@ -1,16 +1,15 @@
 """The guidance on steep terrain: config/campaign_steep.yaml (30 random 2.7 km lines on each of the bundled
 DEM and the two steep public DEMs of ../shared/dems x the point mass's paper design, default design and
 optimum, the real airframe's envelope guidance with the attitude held and with the escape under the
-node's emulated tick budget, its optima held and pitch free, and the verdict), one table per DEM and the
-targets over all of them.
+node's emulated tick budget, and the verdict with its optima held and pitch free), one table per DEM
+and the targets over all of them.
 
     python bench/bench_steep.py [--campaign config/campaign_steep.yaml] [--jobs J] [--out out/bench_steep]
                                 [--resume] [--paths K] [--markdown docs/envelope.md]
 
 Per DEM: the verdict counts (and those of the verdict's earlier rule, escape whenever the pitch-free
-optimum keeps h_min), then per setting: median RMS |h - h_r| and ±2 m share (flyable and escape paths
-apart, against their yardsticks: the held optimum on flyable paths, the pitch-free optimum on escape
-paths), the worst minimum clearance, the runs below h_min - 0.5 m and below the terrain among the paths
+optimum keeps h_min), then per setting: median RMS |h - h_r| and ±2 m share, the worst minimum
+clearance, the runs below h_min - 0.5 m and below the terrain among the paths
 whose verdict is not unflyable, failed solves, budget cuts, the largest emulated tick and the solve
 time p99 (worst run). --markdown writes the blocks bench_steep (the targets) and bench_steep_dems.
 Exit code 0 when every run finished.
@@ -71,8 +70,13 @@ def verdict_counts(paths: dict, h_min: float) -> tuple[dict, dict]:
 
 
 def _ratio(runs_list, setting: str, yardstick: str, key: str = "altitude_error_rms_m") -> float:
-    vals = [_f(r[setting][key]) / _f(r[yardstick][key]) for r in runs_list
-            if setting in r and yardstick in r and _f(r[yardstick][key]) > 0]
+    """Median over the paths of setting's RMS / the yardstick's: a setting's row, or a column of the verdict
+    row (verdict_rms_held_m, verdict_rms_escape_m: the verdict's optima)."""
+    def ref(r):
+        return _f(r["verdict"][yardstick]) if yardstick.startswith("verdict_") else _f(r[yardstick][key])
+
+    vals = [_f(r[setting][key]) / ref(r) for r in runs_list
+            if setting in r and (yardstick in r or "verdict" in r) and ref(r) > 0]
     return float(np.median(vals)) if vals else math.nan
 
 
@@ -86,16 +90,22 @@ def targets(paths: dict, h_min: float) -> dict:
     every = [r for r in paths.values() if "verdict" in r and "envelope_escape" in r]
     agree = sum(1 for r in every if (r["verdict"]["verdict"] != "unflyable")
                 == (_f(r["envelope_escape"]["min_clearance_m"]) >= h_min - tol))
-    yard = [r for r in paths.values() if "optimum_pitch_free" in r
-            and _f(r["optimum_pitch_free"]["min_clearance_m"]) >= h_min + YARDSTICK_MARGIN_M]
+    # the pitch-free optimum keeps h_min + 5 m: where the verdict computed it, its clearance; on a flyable or
+    # marginal path the held optimum's (the pitch-free one keeps at least as much)
+    def free_clearance(r):
+        v = r["verdict"]
+        c = _f(v["verdict_clearance_escape_m"])
+        return c if math.isfinite(c) else _f(v["verdict_clearance_held_m"])
+
+    yard = [r for r in paths.values() if "verdict" in r and free_clearance(r) >= h_min + YARDSTICK_MARGIN_M]
     env = [r[s] for r in paths.values() for s in ("envelope_held", "envelope_escape") if s in r]
     return {
         "paths": len(paths), "accepted": len(accepted),
         "below_h_min_accepted": sum(1 for r in loop if _f(r["min_clearance_m"]) < h_min - tol),
         "below_terrain_accepted": sum(1 for r in loop if bool(r["below_terrain"])),
         "agree": agree, "judged": len(every),
-        "rms_flyable_vs_held_optimum": _ratio(flyable, "envelope_escape", "optimum_held"),
-        "rms_escape_vs_free_optimum": _ratio(escape, "envelope_escape", "optimum_pitch_free"),
+        "rms_flyable_vs_held_optimum": _ratio(flyable, "envelope_escape", "verdict_rms_held_m"),
+        "rms_escape_vs_free_optimum": _ratio(escape, "envelope_escape", "verdict_rms_escape_m"),
         "failed_solves_envelope": int(sum(_f(r["solver_failures"]) for r in env)),
         "yardstick_paths": len(yard),
         "yardstick_refused": sum(1 for r in yard if r.get("verdict", {}).get("verdict") == "unflyable"),
@@ -115,8 +125,8 @@ def setting_table(paths: dict, h_min: float) -> str:
     lines = [f"| setting | median RMS (m) | median ±2 m | worst min clearance (m) | below h_min − {tol} m "
              "(not unflyable) | below terrain (not unflyable) | failed solves | budget cuts | "
              "largest emulated tick (ms) | worst solve p99 (ms) |", "|---|---|---|---|---|---|---|---|---|---|"]
-    names = [s for s in ("paper", "default", "optimum", "envelope_held", "envelope_escape", "optimum_held",
-                         "optimum_pitch_free") if any(s in r for r in paths.values())]
+    names = [s for s in ("paper", "default", "optimum", "envelope_held", "envelope_escape")
+             if any(s in r for r in paths.values())]
     for s in names:
         runs = [r[s] for r in paths.values() if s in r]
         ok = [r[s] for r in paths.values() if s in r and r.get("verdict", {}).get("verdict") != "unflyable"]
@@ -165,8 +175,9 @@ def main() -> int:
     ap.add_argument("--markdown", metavar="FILE")
     args = ap.parse_args()
     spec = load_campaign(args.campaign)
-    if args.paths is not None:
-        spec = dataclasses.replace(spec, paths_args={**spec.paths_args, "count": args.paths})
+    if args.paths is not None:  # the first K lines of every DEM (the generator draws them in order)
+        spec = dataclasses.replace(spec, paths_args={**spec.paths_args, "count": args.paths}, dems=tuple(
+            dataclasses.replace(e, paths_args={**e.paths_args, "count": args.paths}) for e in spec.dems))
     t0 = time.perf_counter()
     rows, _ = run_campaign(spec, Path(args.out) / "campaign", args.jobs, quiet=False, resume=args.resume, plot=False)
     wall = time.perf_counter() - t0

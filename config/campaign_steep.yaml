@@ -1,11 +1,11 @@
 # bench/bench_steep.py: the guidance on steep terrain. 30 random 2.7 km lines on each of the bundled DEM
 # and the two steep public DEMs beside this repository (../shared/dems: an Alpine 10 m DEM and an ASTER
-# 30 m DEM of a Patagonian glacier; sources and licences in their README) x 8 settings, still air:
+# 30 m DEM of a Patagonian glacier; sources and licences in their README) x 6 settings, still air:
 #   - the point mass: the paper's design, the default design and the whole-path optimum;
 #   - the real airframe (the truth model with config/envelope.yaml): the envelope guidance with the
-#     attitude held and with the escape, both with the node's tick budget emulated, and the whole-path
-#     optima with the attitude held and with the pitch free;
-#   - the flyability verdict of each path.
+#     attitude held and with the escape, both with the node's tick budget emulated;
+#   - the flyability verdict of each path, with its whole-path optima (attitude held, pitch free) on the
+#     path plan's 1 s grid: the real airframe's yardsticks.
 # Tables: docs/envelope.md ("Steep terrain") and docs/campaigns.md.
 #   .venv/bin/python bench/bench_steep.py --markdown docs/envelope.md
 #   bash scripts/tfnmpc.sh tfnmpc campaign --campaign config/campaign_steep.yaml --out out/campaign_steep
@@ -28,11 +28,5 @@ campaign:
     - name: envelope_escape
       tick_budget: emulated
       overrides: {sim.model: longitudinal, guidance.model: envelope, guidance.plan_tube_m: 5.0, guidance.escape: true}
-    - name: optimum_held
-      design: optimum
-      overrides: {guidance.model: envelope, guidance.solver: ipopt}
-    - name: optimum_pitch_free
-      design: optimum
-      overrides: {guidance.model: envelope, guidance.solver: ipopt, guidance.pitch_band_rad: 0.17453292519943295}
-    - {name: verdict, design: verdict}
+    - {name: verdict, design: verdict}   # with the optima held and pitch free (plan grid): the yardsticks
   require_clearance: []

@@ -159,8 +159,8 @@ def _verdict_row(cfg, fit, floor) -> dict:
 
     v = verdict(cfg, fit, floor)
     return {"verdict": v.level, "verdict_clearance_held_m": v.min_clearance_m,
-            "verdict_clearance_escape_m": v.min_clearance_escape_m,
-            "verdict_status": v.held_status or v.escape_status}
+            "verdict_clearance_escape_m": v.min_clearance_escape_m, "verdict_rms_held_m": v.rms_held_m,
+            "verdict_rms_escape_m": v.rms_escape_m, "verdict_status": v.held_status or v.escape_status}
 
 
 def _lost_row(task: dict, exc: BaseException) -> dict:

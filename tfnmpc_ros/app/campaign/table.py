@@ -10,7 +10,8 @@ Columns (in this order):
             error against the DEM)
   metrics   every value of core/metrics.metrics_for_run (METRIC_COLUMNS; work_time_*: the emulated
             work time per tick under an emulated tick budget)
-  verdict   verdict, verdict_clearance_held_m, verdict_clearance_escape_m, verdict_status (design verdict)
+  verdict   verdict, verdict_clearance_held_m, verdict_clearance_escape_m, verdict_rms_held_m,
+            verdict_rms_escape_m (the optima's RMS |h - h_r|), verdict_status (design verdict)
   timing    solve_time_median_ms, solve_time_p99_ms, solve_time_max_ms, optimum_solve_s, wall_s
   error     "" or the exception of a failed run
 Everything but the timing columns is a function of the campaign file and the code only: that is the
@@ -55,7 +56,8 @@ OPTIONAL_METRIC_TYPES = {**{f"ticks_{m}": pa.int64() for m in ("escape", "track"
 # The verdict of a run of design verdict (its other metric columns are empty): level, the clearances of the
 # held-attitude and pitch-free optima, and the solver status of one that failed.
 VERDICT_TYPES = {"verdict": pa.string(), "verdict_clearance_held_m": pa.float64(),
-                 "verdict_clearance_escape_m": pa.float64(), "verdict_status": pa.string()}
+                 "verdict_clearance_escape_m": pa.float64(), "verdict_rms_held_m": pa.float64(),
+                 "verdict_rms_escape_m": pa.float64(), "verdict_status": pa.string()}
 TIMING_TYPES = {"solve_time_median_ms": pa.float64(), "solve_time_p99_ms": pa.float64(),
                 "solve_time_max_ms": pa.float64(), "optimum_solve_s": pa.float64(), "wall_s": pa.float64()}
 TYPES = {**INPUT_TYPES, **METRIC_TYPES, **OPTIONAL_METRIC_TYPES, **VERDICT_TYPES, **TIMING_TYPES,

@@ -30,6 +30,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..params import Config
 from ..terrain.profile import dem_elevation_along
 
@@ -50,6 +52,8 @@ class Verdict:
     held_status: str = ""           # the held-attitude optimum's solver status when it failed ("": solved)
     escape_status: str = ""         # the pitch-free optimum's, likewise
     escape_margin_m: float = 0.0    # guidance.escape_margin_m: an escape path's pitch-free optimum keeps h_min + this
+    rms_held_m: float = math.nan    # RMS |h - h_r| of the held-attitude optimum (the closed loop's yardstick)
+    rms_escape_m: float = math.nan  # RMS |h - h_r| of the pitch-free optimum (nan when not computed)
 
     @property
     def refused(self) -> bool:
@@ -81,11 +85,21 @@ def envelope_config(config: Config, pitch_band_rad: float = 0.0, clearance_m: fl
     return config.replace(guidance=g)
 
 
-def optimum_clearance(config: Config, fit, floor) -> tuple[float, float, str]:
-    """(smallest clearance above the DEM, largest V_T, "") of the whole-path optimum of `config`; (nan, nan,
-    its solver status) when it did not converge or did not reach the end: nothing then says the path can
-    be flown."""
+@dataclass(frozen=True)
+class Optimum:
+    """What the verdict reads of one whole-path optimum (nan and its solver status when it failed)."""
+
+    clearance_m: float   # its smallest clearance above the DEM
+    speed_max_mps: float
+    rms_m: float         # RMS |h - h_r| along it
+    status: str = ""     # "" when it converged and reached the end of the path
+
+
+def optimum_clearance(config: Config, fit, floor) -> Optimum:
+    """The whole-path optimum of `config` (module docstring); failed when it did not converge or did not
+    reach the end: nothing then says the path can be flown."""
     from ..guidance.optimum import whole_path_optimum
+    from ..guidance.transcription import reference_altitude
 
     g = config.guidance
     # on the path plan's grid (plan.py): the same coarse optimum the guidance plans with, seconds to solve
@@ -93,26 +107,29 @@ def optimum_clearance(config: Config, fit, floor) -> tuple[float, float, str]:
                                 tol=1e-6, max_iterations=g.plan_max_iterations)
     if not bool(log.success.all()) or not log.reached_end:
         status = log.status[0] if log.status else "no optimum"
-        return math.nan, math.nan, status if log.reached_end else f"{status}, end of path not reached"
+        status = status if log.reached_end else f"{status}, end of path not reached"
+        return Optimum(math.nan, math.nan, math.nan, status)
     clearance = log.x[:, 1] - dem_elevation_along(fit, log.x[:, 0])
-    return float(clearance.min()), float(log.x[:, 2].max()), ""
+    h_r = reference_altitude(log.x[:, 0], fit.model.length_m, g.clearance_m, fit.model.coefficients)
+    return Optimum(float(clearance.min()), float(log.x[:, 2].max()), float(np.sqrt(np.mean((log.x[:, 1] - h_r) ** 2))))
 
 
 def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
     """The flyability of the path of `fit` (module docstring)."""
     g = config.guidance
     h_min, margin = g.min_clearance_m, g.verdict_margin_m
-    held, v_max, held_status = optimum_clearance(envelope_config(config), fit, floor)
-    escape, escape_status = math.nan, ""
-    if not held_status and held >= h_min + margin:
+    held = optimum_clearance(envelope_config(config), fit, floor)
+    escape = Optimum(math.nan, math.nan, math.nan)
+    if not held.status and held.clearance_m >= h_min + margin:
         level = FLYABLE
-    elif not held_status and held >= h_min:
+    elif not held.status and held.clearance_m >= h_min:
         level = MARGINAL
     else:
-        escape, _, escape_status = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
-        level = ESCAPE if not escape_status and escape >= h_min + g.escape_margin_m else UNFLYABLE
+        escape = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
+        level = ESCAPE if not escape.status and escape.clearance_m >= h_min + g.escape_margin_m else UNFLYABLE
     found = _suggestions(config, fit, floor, h_min + margin) if suggest and level != FLYABLE else ()
-    return Verdict(level, held, escape, h_min, margin, v_max, found, held_status, escape_status, g.escape_margin_m)
+    return Verdict(level, held.clearance_m, escape.clearance_m, h_min, margin, held.speed_max_mps, found, held.status,
+                   escape.status, g.escape_margin_m, held.rms_m, escape.rms_m)
 
 
 def _suggestions(config: Config, fit, floor, need_m: float) -> tuple:
@@ -120,11 +137,11 @@ def _suggestions(config: Config, fit, floor, need_m: float) -> tuple:
     out = []
     for h_c in (v for v in CLEARANCE_GRID_M if v > config.guidance.clearance_m):
         # the floor belongs to the DEM, not to h_c; the clearance kept above it is what is judged
-        if optimum_clearance(envelope_config(config, clearance_m=h_c), fit, floor)[0] >= need_m:
+        if optimum_clearance(envelope_config(config, clearance_m=h_c), fit, floor).clearance_m >= need_m:
             out.append(("h_c", h_c))
             break
     for band in PITCH_BAND_GRID_RAD:
-        if optimum_clearance(envelope_config(config, band), fit, floor)[0] >= need_m:
+        if optimum_clearance(envelope_config(config, band), fit, floor).clearance_m >= need_m:
             out.append(("pitch_band_rad", band))
             break
     return tuple(out)
