@@ -74,7 +74,9 @@ def test_concave_area_gives_two_legs_on_a_line(dem):
 @pytest.mark.parametrize("change, match", [
     (dict(spacing=0.0), "line_spacing_m must be > 0"),
     (dict(spacing=-5.0), "line_spacing_m must be > 0"),
-    (dict(width=30.0), "less than one line_spacing_m"),
+    (dict(extra="  swath_m: 0\n"), "swath_m must be > 0"),
+    (dict(extra="  min_coverage: 1.5\n"), r"min_coverage must be a share in \[0, 1\]"),
+    (dict(extra="  size_lead_in: maybe\n"), "size_lead_in must be true or false"),
     (dict(width=0.0), "width_m must be > 0"),
     (dict(extra="  turn: teleport\n"), "turn must be one of"),
     (dict(extra="  spacing: 3\n"), r"unknown field\(s\) \['spacing'\]"),

@@ -3,8 +3,10 @@
 
 The synthetic field: a 160 m ridge running north-south (its contours along y), 100 m wide, across a
 400 m square. North-south legs run along the contours on the flat either side of it; every other
-heading crosses the ridge, which not even a free pitch clears. The DEM ends 10 m short of the lead-in
-of east-west legs, so that heading has no plan."""
+heading crosses the ridge, which not even a free pitch clears. The DEM leaves 10 m beyond the lead-in
+of east-west legs, too little for the diagonal legs, whose swaths reach past the square's corners
+(their lead-ins start 132 m west of it): that heading has no plan. The sensor's swath equals the
+spacing, so the north-south and east-west lines cover the square."""
 
 import json
 import math
@@ -29,7 +31,7 @@ SQUARE = [[800.0, 800.0], [1200.0, 800.0], [1200.0, 1200.0], [800.0, 1200.0]]
 
 
 def ridge_elevation():
-    x = np.arange(710.0, 1351.0, 10.0)
+    x = np.arange(690.0, 1351.0, 10.0)
     def s(v):
         return 1.0 / (1.0 + np.exp(-v / 15.0))
     z = 100.0 + 160.0 * (s(x - 950.0) - s(x - 1050.0))
@@ -37,12 +39,12 @@ def ridge_elevation():
 
 
 def ridge_dem():
-    return Dem(ridge_elevation(), 710.0, 1600.0, 10.0, -10.0, "EPSG:32633", False, "ridge")
+    return Dem(ridge_elevation(), 690.0, 1600.0, 10.0, -10.0, "EPSG:32633", False, "ridge")
 
 
 def square_survey(heading=0.0, area=SQUARE):
     return Survey(area=np.array(area), line_heading_deg=heading, line_spacing_m=200.0, lead_in_m=100.0,
-                  source="field.yaml: survey")
+                  swath_m=200.0, source="field.yaml: survey")
 
 
 def stub_verdict(level):
@@ -57,28 +59,29 @@ def test_the_along_contour_heading_is_chosen_and_the_heading_off_the_dem_skipped
     by = {c.heading_deg: c for c in choice.candidates}
     assert choice.best.heading_deg == 0.0  # listed last: chosen by its shares, not its place
     assert by[0.0].flyable_share == 1.0 and by[0.0].unflyable_share == 0.0
-    assert by[45.0].flyable_share == 0.0 and by[45.0].flyable_or_marginal_share == 0.0
-    assert [v.level for v in by[45.0].verdicts] == [UNFLYABLE, UNFLYABLE]
-    assert by[90.0].plan is None and "leaves the DEM" in by[90.0].skipped and "lead_in_m" in by[90.0].skipped
-    assert not by[90.0].skipped.startswith("field.yaml")  # the table names the survey once
+    assert by[90.0].flyable_share == 0.0 and by[90.0].flyable_or_marginal_share == 0.0
+    assert [v.level for v in by[90.0].verdicts] == [UNFLYABLE, UNFLYABLE]
+    assert by[45.0].plan is None and "leaves the DEM" in by[45.0].skipped and "lead_in_m" in by[45.0].skipped
+    assert not by[45.0].skipped.startswith("field.yaml")  # the table names the survey once
     # legs along the contours: constant x, on the flat either side of the ridge
     xs = sorted(float(leg.waypoints[0, 0]) for leg in choice.best.plan.legs)
     assert xs == pytest.approx([900.0, 1100.0]) and all(np.ptp(leg.waypoints[:, 0]) < 1e-6
                                                         for leg in choice.best.plan.legs)
     assert len(choice.best.fits) == 2 and choice.best.plan.survey.line_heading_deg == 0.0
     assert [s[0] for s in seen] == [1, 2, 3, 4] and {s[1] for s in seen} == {4}
-    assert [s[2] for s in seen] == [45.0, 45.0, 0.0, 0.0]  # in the order given; the skipped one costs none
+    assert [s[2] for s in seen] == [90.0, 90.0, 0.0, 0.0]  # in the order given; the skipped one costs none
     json.dumps(choice.as_dict())  # the report stores it
 
 
 def test_shares_weigh_the_surveyed_length_and_escape_counts_as_not_flyable():
-    # a trapezoid: the legs differ in length, so a share by leg count would differ from one by length
-    trapezoid = [[800.0, 800.0], [1200.0, 800.0], [1200.0, 1200.0], [1000.0, 1200.0]]
-    (c,) = plan_candidates(square_survey(90.0, trapezoid), ridge_dem_wide(), (0.0,))
+    # a triangle: the legs differ in length (200 m and 400 m, each covering its swath of the slanted side),
+    # so a share by leg count would differ from one by length
+    triangle = [[800.0, 800.0], [1200.0, 800.0], [1200.0, 1200.0]]
+    (c,) = plan_candidates(square_survey(90.0, triangle), ridge_dem_wide(), (0.0,))
     levels = iter([FLYABLE, MARGINAL])
     (judged,) = judge_candidates([c], lambda leg: (None, stub_verdict(next(levels))))
     surveyed = [leg.length_m - leg.surveyed_from_m for leg in judged.plan.legs]
-    assert surveyed[0] < surveyed[1]  # the western leg is cut short by the slanted side
+    assert surveyed == pytest.approx([200.0, 400.0])  # the western leg is cut short by the slanted side
     assert judged.flyable_share == pytest.approx(surveyed[0] / sum(surveyed)) and judged.flyable_share < 0.5
     assert judged.flyable_or_marginal_share == pytest.approx(1.0)
     levels = iter([ESCAPE, FLYABLE])
@@ -121,15 +124,15 @@ def test_candidate_headings_default_dedupe_and_errors():
 
 @pytest.fixture()
 def field(tmp_path):
-    np.savez(tmp_path / "ridge.npz", elevation=ridge_elevation(), x0=710.0, y0=1600.0, dx=10.0, dy=-10.0,
+    np.savez(tmp_path / "ridge.npz", elevation=ridge_elevation(), x0=690.0, y0=1600.0, dx=10.0, dy=-10.0,
              crs="EPSG:32633")
     params = tmp_path / "ridge.yaml"
     params.write_text("/**:\n  ros__parameters:\n    terrain:\n"
                       f"      dem_file: {tmp_path / 'ridge.npz'}\n      waypoints: [900.0, 700.0, 900.0, 1300.0]\n"
                       "      vertical_datum: EPSG:5773\n")
     survey = tmp_path / "field.yaml"
-    survey.write_text("survey:\n  area: {polygon: " + json.dumps(SQUARE) + "}\n  line_heading_deg: 45\n"
-                      "  line_spacing_m: 200\n  lead_in_m: 100\n")
+    survey.write_text("survey:\n  area: {polygon: " + json.dumps(SQUARE) + "}\n  line_heading_deg: 90\n"
+                      "  line_spacing_m: 200\n  swath_m: 200\n  lead_in_m: 100\n")
     return tmp_path, params, survey
 
 
@@ -138,16 +141,16 @@ def test_survey_plan_only_prints_the_table_and_writes_the_chosen_plan(field, cap
 
     tmp, params, survey = field
     out = tmp / "out"
-    rc = survey_mission.main(["--survey", str(survey), "--params-file", str(params), "--headings", "45,0,90",
+    rc = survey_mission.main(["--survey", str(survey), "--params-file", str(params), "--headings", "90,0,45",
                               "--plan-only", "--out", str(out)])
     text = capsys.readouterr()
     assert rc == 0, text.out + text.err
     assert "[survey] *    0.0 deg     2" in text.out and "100%" in text.out
-    assert "90.0 deg  skipped: leg 0 (with lead_in_m = 100.0) leaves the DEM" in text.out
+    assert "45.0 deg  skipped: leg 0 (with lead_in_m = 100) leaves the DEM" in text.out
     assert "line heading 0.0 deg" in text.out and "leg verdicts" in text.err  # the progress on stderr
     legs = [np.array(f["geometry"]["coordinates"])[:, :2] for f in
             json.loads((out / "survey_plan.geojson").read_text())["features"] if f["properties"]["kind"] == "leg"]
-    assert len(legs) == 2  # the chosen heading's plan: north-south lines (lon/lat), not the YAML's 45 deg
+    assert len(legs) == 2  # the chosen heading's plan: north-south lines (lon/lat), not the YAML's 90 deg
     assert all(np.ptp(leg[:, 0]) < 0.05 * np.ptp(leg[:, 1]) for leg in legs)
 
 
@@ -159,7 +162,7 @@ def test_the_best_heading_unflyable_is_refused_before_takeoff_and_check_exits_1(
                               "--headings", "45,90", "--no-record", "--quiet", "--out", str(tmp / "out")])
     text = capsys.readouterr()
     assert rc == 1, text.out + text.err
-    assert "*   45.0 deg" in text.out and "REFUSED before takeoff: leg 1, leg 2 unflyable" in text.out
+    assert "*   90.0 deg" in text.out and "REFUSED before takeoff: leg 1, leg 2 unflyable" in text.out
     # --quiet; no node
     assert "[guidance]" not in text.out and "[sim]" not in text.out and "leg verdicts" not in text.err
     assert check.main(["--params", str(params), "--survey", str(survey), "--headings", "45,90", "--quiet"]) == 1

@@ -9,6 +9,10 @@ with several, `feature` (its name, i.e. the KML Placemark name or a `name` field
 in the layer) a feature of a layer with several. A closed line (first vertex = last) counts as a
 polygon. Errors name the file, and the layer and feature: an empty geometry, an open line, a polygon
 that crosses itself or has holes, several polygons and no choice, or no polygon at all.
+
+`read_area_parts` also takes a multi-polygon (one feature of several parts, e.g. the gaps a survey left,
+core/mission/refly.py) as an area of several parts, and returns the feature's attributes with it (a
+re-fly file carries its survey settings there).
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import numpy as np
 
 from ..terrain.dem import Dem
 
-__all__ = ["AREA_SUFFIXES", "GisError", "AreaFileError", "AreaFeature", "read_area", "dem_crs", "to_lonlat"]
+__all__ = ["AREA_SUFFIXES", "GisError", "AreaFileError", "AreaFeature", "read_area", "read_area_parts", "dem_crs",
+           "to_lonlat"]
 
 AREA_SUFFIXES = (".geojson", ".json", ".kml", ".gpkg")
 _NAME_FIELDS = ("name", "Name", "NAME", "title")
@@ -41,6 +46,7 @@ class AreaFeature:
     name: str
     geometry: object  # shapely geometry, or None
     crs: str | None   # the CRS its layer declares
+    properties: dict = None  # the feature's attributes (field name -> value)
 
     def where(self, path) -> str:
         return f"{path}: layer {self.layer!r}, feature {self.index}" + (f" ({self.name!r})" if self.name else "")
@@ -96,10 +102,12 @@ def _features(path: Path, layer) -> list[AreaFeature]:
             meta, _fids, geometry, fields = pyogrio.raw.read(path, layer=name)
         except (DataSourceError, DataLayerError) as exc:
             raise AreaFileError(f"{path}: layer {name!r}: cannot read it: {exc}") from None
-        labels = _labels(list(meta["fields"]), fields, len(geometry))
+        names = [str(f) for f in meta["fields"]]
+        labels = _labels(names, fields, len(geometry))
         for i, wkb in enumerate(geometry):
             g = None if wkb is None else shapely.from_wkb(wkb)
-            out.append(AreaFeature(name, i, labels[i], g, meta.get("crs")))
+            props = {key: values[i] for key, values in zip(names, fields)}
+            out.append(AreaFeature(name, i, labels[i], g, meta.get("crs"), props))
     return out
 
 
@@ -111,19 +119,24 @@ def _labels(field_names, fields, count) -> list[str]:
     return [""] * count
 
 
-def _as_ring(f: AreaFeature, path) -> np.ndarray:
-    """(K, 2) vertices of a feature's polygon (closing vertex dropped); AreaFileError naming it otherwise."""
+def _as_rings(f: AreaFeature, path, multi: bool) -> list:
+    """The (K, 2) vertices of a feature's polygon, or of each part of a multi-polygon when `multi`."""
+    g = f.geometry
+    if g is not None and g.geom_type == "MultiPolygon" and (multi or len(g.geoms) == 1):
+        return [_as_ring(f, path, part) for part in g.geoms]
+    return [_as_ring(f, path, g)]
+
+
+def _as_ring(f: AreaFeature, path, g) -> np.ndarray:
+    """(K, 2) vertices of a feature's polygon g (closing vertex dropped); AreaFileError naming it otherwise."""
     import shapely
     import shapely.validation
 
-    g = f.geometry
     if g is None or g.is_empty:
         raise AreaFileError(f"{f.where(path)}: the geometry is empty")
     if g.geom_type == "MultiPolygon":
-        if len(g.geoms) != 1:
-            raise AreaFileError(f"{f.where(path)}: a multi-polygon of {len(g.geoms)} parts; "
-                                "draw the area as one polygon")
-        g = g.geoms[0]
+        raise AreaFileError(f"{f.where(path)}: a multi-polygon of {len(g.geoms)} parts; "
+                            "draw the area as one polygon")
     if g.geom_type in ("LineString", "LinearRing"):
         xy = np.asarray(g.coords)[:, :2]
         if len(xy) < 4 or not np.allclose(xy[0], xy[-1]):
@@ -177,13 +190,23 @@ def _no_polygon(features, path):
 
 def read_area(path, dem: Dem, layer=None, feature=None) -> np.ndarray:
     """(K, 2) vertices of the file's survey polygon in the DEM's CRS (module docstring)."""
+    return _read(path, dem, layer, feature, multi=False)[0][0]
+
+
+def read_area_parts(path, dem: Dem, layer=None, feature=None) -> tuple[list, dict]:
+    """([(K_i, 2) vertices of each part in the DEM's CRS], the feature's attributes): a polygon or a
+    multi-polygon (module docstring)."""
+    return _read(path, dem, layer, feature, multi=True)
+
+
+def _read(path, dem: Dem, layer, feature, multi: bool) -> tuple[list, dict]:
     import pyproj
 
     path = Path(path)
     if not path.is_file():
         raise AreaFileError(f"{path}: survey area file not found")
     chosen = _pick(_features(path, layer), path, feature)
-    xy = _as_ring(chosen, path)
+    rings = _as_rings(chosen, path, multi)
     file_crs = chosen.crs
     if file_crs is None:
         raise AreaFileError(f"{chosen.where(path)}: the file declares no CRS; save it with one (e.g. EPSG:4326)")
@@ -191,8 +214,11 @@ def read_area(path, dem: Dem, layer=None, feature=None) -> np.ndarray:
     if target is None:
         raise AreaFileError(f"{path}: the DEM {dem.source} has no CRS to reproject the area into")
     t = pyproj.Transformer.from_crs(pyproj.CRS.from_user_input(file_crs), target, always_xy=True)
-    x, y = t.transform(xy[:, 0], xy[:, 1])
-    out = np.column_stack([x, y])
-    if not np.all(np.isfinite(out)):
-        raise AreaFileError(f"{chosen.where(path)}: the area does not reproject into the DEM's CRS ({dem.crs})")
-    return out
+    out = []
+    for xy in rings:
+        x, y = t.transform(xy[:, 0], xy[:, 1])
+        ring = np.column_stack([x, y])
+        if not np.all(np.isfinite(ring)):
+            raise AreaFileError(f"{chosen.where(path)}: the area does not reproject into the DEM's CRS ({dem.crs})")
+        out.append(ring)
+    return out, dict(chosen.properties or {})

@@ -20,8 +20,24 @@ A survey YAML document (`load_survey`) has one mapping `survey:` with
   line_heading_deg, line_spacing_m, clearance_m, min_clearance_m, speed_mps
   turn:             climb_and_hold (the only transition: climb to the next leg's entry height, hold)
   lead_in_m:        straight run before each leg's first surveyed metre (default 100), so the
-                    guidance is settled when the sensor's stretch begins
+                    guidance is settled when the sensor's stretch begins; the shortest one: with
+                    size_lead_in (default true) `tfnmpc survey` lengthens it leg by leg, up to
+                    max_lead_in_m (default 800), until the whole-path optimum on the model flown is within
+                    the tolerance at the area's edge (core/mission/lead_in.py)
+  swath_m:          the sensor's swath, the width across the track it sees (default 150)
+  height_tolerance_m, pitch_band_deg:  the sensor's data are valid where its height above the ground is
+                    within height_tolerance_m of h_c (default 2) and the pitch within pitch_band_deg of
+                    the held attitude (default 2; core/mission/coverage.py)
+  min_coverage:     the share of the area that must be covered by valid data for the survey to pass
+                    (default 0.95)
 Every error names the file and the field.
+
+Lines and legs with a swath S (core/mission/swath.py): enough lines that the outermost lie at most
+S / 2 inside the area's edges, and each leg's surveyed stretch grown (or a leg added) until the swaths
+cover the area, as far as the bands of the lines reach.
+
+An area of several parts (`area_parts`, from a multi-polygon, e.g. the gaps of a re-fly): the lines
+run over all of them, and `area` is their convex hull (the frame, the DEM check and the line extent).
 
 An area file alone (`survey_for_area`, `tfnmpc survey --survey field.kml`) is surveyed with the
 documented defaults: lines along the area's long axis (the long side of its minimum rotated
@@ -43,6 +59,11 @@ from ..terrain.dem import Dem, LocalFrame
 TURNS = ("climb_and_hold",)
 MAX_LEGS = 500
 DEFAULT_LINE_SPACING_M = 100.0
+DEFAULT_SWATH_M = 150.0
+# the survey fields that take a number (load_survey), and those that are true/false
+NUMBER_FIELDS = ("line_heading_deg", "line_spacing_m", "clearance_m", "min_clearance_m", "speed_mps", "lead_in_m",
+                 "swath_m", "height_tolerance_m", "pitch_band_deg", "min_coverage", "max_lead_in_m")
+FLAG_FIELDS = ("size_lead_in",)
 
 
 class SurveyError(ValueError):
@@ -60,19 +81,35 @@ class Survey:
     turn: str = "climb_and_hold"
     lead_in_m: float = 100.0
     source: str = "survey"
+    swath_m: float = DEFAULT_SWATH_M
+    height_tolerance_m: float = 2.0
+    pitch_band_deg: float = 2.0
+    min_coverage: float = 0.95
+    size_lead_in: bool = True
+    max_lead_in_m: float = 800.0
+    area_parts: tuple = ()           # (K_i, 2) polygons in DEM coordinates; () = `area` alone
+
+    @property
+    def rings(self) -> list:
+        """The area's polygons (DEM coordinates): `area_parts`, or `area` alone."""
+        return list(self.area_parts) if self.area_parts else [self.area]
 
     def __post_init__(self) -> None:
         s = self.source
-        A = np.asarray(self.area, dtype=float)
-        if A.ndim != 2 or A.shape[1] != 2 or A.shape[0] < 3:
-            raise SurveyError(f"{s}: area needs >= 3 vertices [x, y], got shape {A.shape}")
-        if not np.all(np.isfinite(A)):
-            raise SurveyError(f"{s}: area vertices must be finite, got {A.tolist()}")
-        for name, lo in (("line_spacing_m", 0.0), ("clearance_m", 0.0), ("speed_mps", 0.0)):
+        A = _vertices(self.area, s, "area")
+        parts = tuple(_vertices(p, s, f"area part {i}") for i, p in enumerate(self.area_parts))
+        for name, lo in (("line_spacing_m", 0.0), ("clearance_m", 0.0), ("speed_mps", 0.0), ("swath_m", 0.0),
+                         ("height_tolerance_m", 0.0)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
                 raise SurveyError(f"{s}: {name} must be > {lo:g}, got {v!r}")
-        for name in ("min_clearance_m", "lead_in_m"):
+        if not (isinstance(self.min_coverage, (int, float)) and 0.0 <= self.min_coverage <= 1.0):
+            raise SurveyError(f"{s}: min_coverage must be a share in [0, 1], got {self.min_coverage!r}")
+        if not isinstance(self.size_lead_in, bool):
+            raise SurveyError(f"{s}: size_lead_in must be true or false, got {self.size_lead_in!r}")
+        if not self.max_lead_in_m >= self.lead_in_m:
+            raise SurveyError(f"{s}: max_lead_in_m ({self.max_lead_in_m!r}) must be >= lead_in_m ({self.lead_in_m})")
+        for name in ("min_clearance_m", "lead_in_m", "pitch_band_deg"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SurveyError(f"{s}: {name} must be >= 0, got {v!r}")
@@ -80,11 +117,22 @@ class Survey:
             raise SurveyError(f"{s}: line_heading_deg must be finite, got {self.line_heading_deg!r}")
         if self.turn not in TURNS:
             raise SurveyError(f"{s}: turn must be one of {TURNS}, got {self.turn!r}")
-        crossing = _self_intersection(A)
-        if crossing is not None:
-            i, j = crossing
-            raise SurveyError(f"{s}: area polygon intersects itself (edge {i} crosses edge {j})")
+        for name, ring in [("area polygon", A)] + [(f"area part {i}", p) for i, p in enumerate(parts)]:
+            crossing = _self_intersection(ring)
+            if crossing is not None:
+                i, j = crossing
+                raise SurveyError(f"{s}: {name} intersects itself (edge {i} crosses edge {j})")
         object.__setattr__(self, "area", A)
+        object.__setattr__(self, "area_parts", parts)
+
+
+def _vertices(area, source: str, what: str) -> np.ndarray:
+    A = np.asarray(area, dtype=float)
+    if A.ndim != 2 or A.shape[1] != 2 or A.shape[0] < 3:
+        raise SurveyError(f"{source}: {what} needs >= 3 vertices [x, y], got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise SurveyError(f"{source}: {what} vertices must be finite, got {A.tolist()}")
+    return A
 
 
 @dataclass(frozen=True)
@@ -160,46 +208,73 @@ def rectangle(center, width_m: float, length_m: float, heading_deg: float, frame
 
 def lawnmower(survey: Survey, dem: Dem) -> SurveyPlan:
     """The legs of module docstring over `dem`; checks that the area and every leg lie on the DEM."""
+    from . import swath
+
     s = survey.source
     xmin, xmax, ymin, ymax = dem.extent
-    A = survey.area
-    outside = np.flatnonzero((A[:, 0] < xmin) | (A[:, 0] > xmax) | (A[:, 1] < ymin) | (A[:, 1] > ymax))
-    if outside.size:
-        raise SurveyError(f"{s}: area vertex {int(outside[0])} {A[outside[0]].tolist()} is outside the DEM "
-                          f"{dem.source} ({dem._describe_extent()})")
-    cx, cy = A.mean(axis=0)
+    for ring in survey.rings:
+        outside = np.flatnonzero((ring[:, 0] < xmin) | (ring[:, 0] > xmax) | (ring[:, 1] < ymin) | (ring[:, 1] > ymax))
+        if outside.size:
+            raise SurveyError(f"{s}: area vertex {int(outside[0])} {ring[outside[0]].tolist()} is outside the DEM "
+                              f"{dem.source} ({dem._describe_extent()})")
+    cx, cy = survey.area.mean(axis=0)
     frame = dem.local_frame(cx, cy)
-    e, nn = frame.forward(A[:, 0], A[:, 1])
-    P = np.column_stack([e, nn])
-    psi = math.radians(survey.line_heading_deg)
-    t, n = np.array([math.sin(psi), math.cos(psi)]), np.array([math.cos(psi), -math.sin(psi)])
-    u, w = P @ t, P @ n
+    t, n = swath.axes(survey.line_heading_deg)
+    rings_uw = []
+    for ring in survey.rings:
+        P = np.column_stack(frame.forward(ring[:, 0], ring[:, 1]))
+        rings_uw.append(np.column_stack([P @ t, P @ n]))
+    w_all = np.concatenate([r[:, 1] for r in rings_uw])
     d = survey.line_spacing_m
-    count = int(math.floor((w.max() - w.min()) / d))
-    if count < 1:
-        raise SurveyError(f"{s}: the area is {w.max() - w.min():.1f} m wide across the line heading, less "
+    lines = swath.line_offsets(w_all.min(), w_all.max(), d, survey.swath_m)
+    if lines.size < 1:
+        raise SurveyError(f"{s}: the area is {w_all.max() - w_all.min():.1f} m wide across the line heading, less "
                           f"than one line_spacing_m = {d} m: no leg fits")
-    if count > MAX_LEGS:
-        raise SurveyError(f"{s}: {count} legs at line_spacing_m = {d} m (more than {MAX_LEGS})")
+    if lines.size > MAX_LEGS:
+        raise SurveyError(f"{s}: {lines.size} legs at line_spacing_m = {d} m (more than {MAX_LEGS})")
+    intervals = [swath._merged([iv for r in rings_uw for iv in _intervals(r[:, 0], r[:, 1], w_k)]) for w_k in lines]
+    intervals = swath.cover_ends(rings_uw, lines, intervals, survey.swath_m, d)
     legs = []
-    offset = 0.5 * ((w.max() - w.min()) - (count - 1) * d)  # centre the lines in the area
-    for k in range(count):
-        w_k = w.min() + offset + k * d
-        for a, b in _intervals(u, w, w_k):
+    for w_k, line in zip(lines, intervals):
+        for a, b in line:
             if len(legs) % 2:
                 a, b = b, a  # boustrophedon: every other leg flown back
-            direction = 1.0 if b > a else -1.0
-            start_u = a - direction * survey.lead_in_m
-            ends = np.array([start_u * t + w_k * n, b * t + w_k * n])
-            x, y = frame.inverse(ends[:, 0], ends[:, 1])
-            wp = np.column_stack([x, y])
-            bad = np.flatnonzero((wp[:, 0] < xmin) | (wp[:, 0] > xmax) | (wp[:, 1] < ymin) | (wp[:, 1] > ymax))
-            if bad.size:
-                raise SurveyError(f"{s}: leg {len(legs)} (with lead_in_m = {survey.lead_in_m}) leaves the DEM at "
-                                  f"{wp[bad[0]].tolist()}")
-            legs.append(SurveyLeg(index=len(legs), waypoints=wp, vertices_m=ends,
-                                  surveyed_from_m=survey.lead_in_m, length_m=abs(b - a) + survey.lead_in_m))
+            legs.append(make_leg(len(legs), a * t + w_k * n, b * t + w_k * n, survey.lead_in_m, frame, dem, s))
+    if len(legs) > MAX_LEGS:
+        raise SurveyError(f"{s}: {len(legs)} legs at line_spacing_m = {d} m (more than {MAX_LEGS})")
     return SurveyPlan(survey=survey, frame=frame, legs=legs)
+
+
+def make_leg(index: int, surveyed_start_en, end_en, lead_in_m: float, frame: LocalFrame, dem: Dem,
+             source: str = "survey") -> SurveyLeg:
+    """The straight leg whose surveyed stretch runs from surveyed_start_en to end_en (local frame) after a
+    lead-in of lead_in_m; SurveyError when it leaves the DEM."""
+    a, b = np.asarray(surveyed_start_en, dtype=float), np.asarray(end_en, dtype=float)
+    stretch = float(np.hypot(*(b - a)))
+    direction = (b - a) / stretch if stretch > 0 else np.array([1.0, 0.0])
+    ends = np.array([a - lead_in_m * direction, b])
+    x, y = frame.inverse(ends[:, 0], ends[:, 1])
+    wp = np.column_stack([x, y])
+    xmin, xmax, ymin, ymax = dem.extent
+    bad = np.flatnonzero((wp[:, 0] < xmin) | (wp[:, 0] > xmax) | (wp[:, 1] < ymin) | (wp[:, 1] > ymax))
+    if bad.size:
+        raise SurveyError(f"{source}: leg {index} (with lead_in_m = {lead_in_m:g}) leaves the DEM at "
+                          f"{wp[bad[0]].tolist()}")
+    return SurveyLeg(index=index, waypoints=wp, vertices_m=ends, surveyed_from_m=float(lead_in_m),
+                     length_m=stretch + float(lead_in_m))
+
+
+def surveyed_stretch_en(leg: SurveyLeg) -> np.ndarray:
+    """(2, 2): the start and end of a leg's surveyed stretch in the survey's local frame."""
+    P = np.asarray(leg.vertices_m, dtype=float)
+    d = P[1] - P[0]
+    return np.array([P[0] + leg.surveyed_from_m * d / np.hypot(*d), P[1]])
+
+
+def with_lead_in(plan: SurveyPlan, index: int, lead_in_m: float, dem: Dem) -> SurveyLeg:
+    """Leg `index` of `plan` with another lead-in (the surveyed stretch unchanged)."""
+    a, b = surveyed_stretch_en(plan.legs[index])
+    return make_leg(index, a, b, lead_in_m, plan.frame, dem, plan.survey.source)
 
 
 def _intervals(u: np.ndarray, w: np.ndarray, w_k: float) -> list[tuple[float, float]]:
@@ -224,8 +299,7 @@ def load_survey(path, dem: Dem) -> Survey:
         raise SurveyError(f"{path}: needs a mapping 'survey:' at the top")
     s = dict(doc["survey"])
     src = f"{path}: survey"
-    known = {"area", "area_file", "layer", "feature", "coordinates", "line_heading_deg", "line_spacing_m",
-             "clearance_m", "min_clearance_m", "speed_mps", "turn", "lead_in_m"}
+    known = {"area", "area_file", "layer", "feature", "coordinates", "turn", *NUMBER_FIELDS, *FLAG_FIELDS}
     unknown = sorted(set(s) - known)
     if unknown:
         raise SurveyError(f"{src}: unknown field(s) {unknown} (known: {sorted(known)})")
@@ -246,15 +320,9 @@ def load_survey(path, dem: Dem) -> Survey:
         raise SurveyError(f"{src}.coordinates = lonlat needs a geographic DEM; {dem.source} is projected "
                           f"({dem.crs}): give the area in the DEM's CRS")
     area = s.pop("area")
-    numbers = {}
-    for name in ("line_heading_deg", "line_spacing_m", "clearance_m", "min_clearance_m", "speed_mps", "lead_in_m"):
-        if name in s:
-            try:
-                numbers[name] = float(s.pop(name))
-            except (TypeError, ValueError):
-                raise SurveyError(f"{src}.{name} must be a number, got {doc['survey'][name]!r}") from None
-    if isinstance(area, np.ndarray):  # from area_file
-        return Survey(area=area, source=src, **numbers, **s)
+    numbers = survey_settings(s, src)
+    if isinstance(area, list):  # from area_file: its polygon(s)
+        return Survey(area=_hull(area), area_parts=tuple(area) if len(area) > 1 else (), source=src, **numbers, **s)
     if not isinstance(area, dict) or len(area) != 1 or next(iter(area)) not in ("polygon", "rectangle"):
         raise SurveyError(f"{src}.area must be {{polygon: [[x, y], ...]}} or {{rectangle: {{center, width_m, "
                           f"length_m}}}}, got {area!r}")
@@ -274,15 +342,48 @@ def load_survey(path, dem: Dem) -> Survey:
     return Survey(area=vertices, source=src, **numbers, **s)
 
 
-def _area_from_file(survey_path: Path, name, layer, feature, dem: Dem, src: str) -> np.ndarray:
-    from .area_file import AreaFileError, read_area
+def survey_settings(s: dict, src: str) -> dict:
+    """Pop the numbers and flags of NUMBER_FIELDS / FLAG_FIELDS out of the mapping `s`, checked."""
+    out = {}
+    for name in NUMBER_FIELDS:
+        if name in s:
+            value = s.pop(name)
+            try:
+                if isinstance(value, bool):
+                    raise TypeError
+                out[name] = float(value)
+            except (TypeError, ValueError):
+                raise SurveyError(f"{src}.{name} must be a number, got {value!r}") from None
+    for name in FLAG_FIELDS:
+        if name in s:
+            value = s.pop(name)
+            if isinstance(value, str) and value.lower() in ("true", "false"):
+                value = value.lower() == "true"
+            if not isinstance(value, (bool, np.bool_)):
+                raise SurveyError(f"{src}.{name} must be true or false, got {value!r}")
+            out[name] = bool(value)
+    return out
+
+
+def _hull(rings: list) -> np.ndarray:
+    """The one ring of a one-part area; the convex hull of the vertices of several."""
+    if len(rings) == 1:
+        return rings[0]
+    import shapely
+
+    hull = shapely.MultiPoint(np.vstack(rings)).convex_hull
+    return np.asarray(hull.exterior.coords)[:-1]
+
+
+def _area_from_file(survey_path: Path, name, layer, feature, dem: Dem, src: str) -> list:
+    from .area_file import AreaFileError, read_area_parts
 
     if not isinstance(name, str) or not name:
         raise SurveyError(f"{src}.area_file must be a file name, got {name!r}")
     file = Path(name).expanduser()
     file = file if file.is_absolute() else survey_path.resolve().parent / file
     try:
-        return read_area(file, dem, layer=layer, feature=feature)
+        return read_area_parts(file, dem, layer=layer, feature=feature)[0]
     except AreaFileError as exc:
         raise SurveyError(f"{src}.area_file: {exc}") from None
 
@@ -300,16 +401,28 @@ def long_axis_heading_deg(area: np.ndarray, frame: LocalFrame) -> float:
 
 
 def survey_for_area(path, dem: Dem, config, layer=None, feature=None) -> Survey:
-    """A Survey of the polygon in an area file (GeoJSON, KML, GeoPackage) with the documented defaults
-    (module docstring) and h_c, h_min and speed from `config` (core.params.Config)."""
-    from .area_file import AreaFileError, read_area
+    """A Survey of the polygon (or multi-polygon) in an area file (GeoJSON, KML, GeoPackage) with the
+    documented defaults (module docstring) and h_c, h_min and speed from `config` (core.params.Config).
+    Attributes of the feature named as survey fields (NUMBER_FIELDS, FLAG_FIELDS: a re-fly file's,
+    core/mission/refly.py) override the defaults."""
+    from .area_file import AreaFileError, read_area_parts
 
     try:
-        area = read_area(path, dem, layer=layer, feature=feature)
+        rings, props = read_area_parts(path, dem, layer=layer, feature=feature)
     except AreaFileError as exc:
         raise SurveyError(str(exc)) from None
+    src = f"{path}: survey"
+    settings = survey_settings({k: v for k, v in props.items() if v is not None}, f"{path}: feature attribute")
+    area = _hull(rings)
     cx, cy = area.mean(axis=0)
-    heading = long_axis_heading_deg(area, dem.local_frame(cx, cy))
-    return Survey(area=area, line_heading_deg=heading, line_spacing_m=DEFAULT_LINE_SPACING_M,
-                  clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
-                  speed_mps=config.vehicle.nominal_speed_mps, source=f"{path}: survey")
+    base = dict(line_heading_deg=long_axis_heading_deg(area, dem.local_frame(cx, cy)),
+                line_spacing_m=DEFAULT_LINE_SPACING_M, clearance_m=config.guidance.clearance_m,
+                min_clearance_m=config.guidance.min_clearance_m, speed_mps=config.vehicle.nominal_speed_mps)
+    return Survey(area=area, area_parts=tuple(rings) if len(rings) > 1 else (), source=src,
+                  **dict(base, **settings))
+
+
+def display_name(survey: Survey) -> str:
+    """The survey's name for a GIS document: its file's name without the folders."""
+    text = survey.source[:-len(": survey")] if survey.source.endswith(": survey") else survey.source
+    return Path(text).name or text
