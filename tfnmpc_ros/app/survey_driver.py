@@ -1,6 +1,7 @@
 """The survey driver: an in-process RunMonitor node that sends each next leg on /tfnmpc/set_path when the
 sim reports the previous one done, prints the progress of each leg and its metrics when it ends, and
-cuts the monitor's samples into one track per leg (app/survey_mission.py runs it)."""
+cuts the monitor's samples into one track per leg (app/survey_mission.py runs it). It also keeps the
+truth model's pitch (/tfnmpc/truth_state) by stamp: the sensor's attitude, for the coverage."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ import time
 import numpy as np
 from nav_msgs.msg import Path as PathMsg
 from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
 
 from ..core.mission.survey_metrics import LegTrack, leg_metrics
 from ..nodes import convert as cv
-from ..nodes.monitor import RunMonitor
+from ..nodes.monitor import _DEEP_QOS, RunMonitor
 from .progress import console
 
 PROGRESS_STEPS = 4  # progress lines per leg
@@ -32,6 +34,8 @@ class SurveyDriver(RunMonitor):
         self.progress: dict[int, int] = {}
         self.rejected = 0
         self.modes: dict[int, str] = {}
+        self.pitch: dict[int, float] = {}  # stamp -> theta of the truth model (rad)
+        self.create_subscription(JointState, cv.TRUTH_STATE_TOPIC, self._on_truth, _DEEP_QOS)
         self.abort_reason: str | None = None
         self.t0 = time.monotonic()
         self.create_timer(0.1, self._send_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -77,6 +81,11 @@ class SurveyDriver(RunMonitor):
                 self.sent.add(done)
                 self.pending = done
 
+    def _on_truth(self, msg) -> None:
+        values, stamp = cv.msg_to_truth_state(msg)
+        if "theta" in values:
+            self.pitch[int(stamp)] = float(values["theta"])
+
     def _on_state(self, msg) -> None:
         super()._on_state(msg)
         k = max(self.leg_starts)
@@ -104,9 +113,12 @@ class SurveyDriver(RunMonitor):
                   f"+-2 m {m['within_2m_dem_share']:.1%}, min clearance {m['min_clearance_m']:.1f} m")
 
 
-def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | None = None):
+def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | None = None,
+               pitch: dict | None = None):
     """Split the monitor's samples (at the command stamps) into one core LegTrack per leg (None for a
-    leg not flown); `modes` {stamp: guidance mode} marks the fallback commands."""
+    leg not flown); `modes` {stamp: guidance mode} marks the fallback commands, `pitch` {stamp: theta}
+    gives the pitch at the ticks (interpolated between the stamps it has; none: not recorded)."""
+    known = np.array(sorted(pitch), dtype=np.int64) if pitch else None
     out = []
     for k in range(count):
         start = leg_starts.get(k)
@@ -119,7 +131,10 @@ def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | 
             out.append(None)
             continue
         fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in stamps[:-1]], dtype=bool)
-        out.append(LegTrack(t_s=stamps.astype(float) * 1e-9, x=x, u=u, solve_time_s=st, fallback=fb))
+        theta = None
+        if known is not None:
+            theta = np.interp(stamps.astype(float), known.astype(float), [pitch[int(t)] for t in known])
+        out.append(LegTrack(t_s=stamps.astype(float) * 1e-9, x=x, u=u, solve_time_s=st, fallback=fb, pitch_rad=theta))
     return out
 
 

@@ -73,7 +73,9 @@ def parse_args(argv):
     p.add_argument("--layer", default=None, help="layer of the area file holding the polygon (name or index)")
     p.add_argument("--feature", default=None, help="the polygon's feature in the area file (name or index)")
     p.add_argument("--plan-only", action="store_true",
-                   help="write the planned legs and turns (survey_plan.geojson/.kml/.gpx) and stop")
+                   help="write the plan (survey_plan.geojson/.kml/.gpx/.md/.json, survey_plan_map.png) and stop")
+    p.add_argument("--allow-gaps", action="store_true",
+                   help="plan or fly a plan whose swaths leave part of the area uncovered (refused otherwise)")
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
@@ -143,111 +145,173 @@ def load_plan(survey_path: Path, dem, config, layer=None, feature=None):
 
 def planned_turns(plan) -> list:
     """The turn arcs between consecutive legs (DEM coordinates)."""
-    from ..core.mission.survey_metrics import turn_arc
+    from ..core.mission.plan_summary import planned_turns as arcs
 
-    out = []
-    for leg, nxt in zip(plan.legs, plan.legs[1:]):
-        d = np.diff(np.asarray(leg.vertices_m, dtype=float), axis=0)[-1]
-        gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d), spacing_m=10.0)
-        out.append(np.column_stack([gx[:, 0], gy[:, 0]]))
-    return out
+    return arcs(plan)
 
 
-def flight_geometry(plan, dem, track=(), datum: str = ""):
+def flight_geometry(plan, dem, track=(), datum: str = "", gaps=(), description: str = ""):
     from ..core.mission.gis_export import FlightGeometry
+    from ..core.mission.survey import display_name
 
     return FlightGeometry(legs=[leg.waypoints for leg in plan.legs],
                           surveyed_from_m=[leg.surveyed_from_m for leg in plan.legs], track=list(track),
-                          turns=planned_turns(plan), vertical_datum=datum, name=str(plan.survey.source))
+                          turns=planned_turns(plan), vertical_datum=datum, name=display_name(plan.survey),
+                          area=plan.survey.rings, gaps=list(gaps), description=description)
 
 
-def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=None) -> tuple[dict, str]:
-    """survey_report.{json,md}, survey_ticks.csv, survey_map.png; returns (report, failure reason).
-    `heading_choice` (core/mission/heading.HeadingChoice, --choose-heading) adds its candidates."""
+TICK_COLUMNS = ["leg", "t_s", "lon_deg", "lat_deg", "east_m", "north_m", "p_x_m", "h_m", "V_T_mps", "gamma_rad",
+                "h_r_m", "h_dem_m", "clearance_error_m", "pitch_offset_rad", "valid", "u1_n", "u2_n", "solve_time_ms"]
+
+
+def _leg_ticks(k, track, fit, sensor, rule, h_c: float, to_lonlat) -> list:
+    """The rows of survey_ticks.csv of leg k (TICK_COLUMNS; legs numbered from 1 as in the report)."""
     from ..core.guidance.ocp import reference_altitude
-    from ..core.mission.gis_export import TrackPiece, write_flight_files
-    from ..core.mission.survey_metrics import (
-        leg_metrics,
-        survey_failure,
-        survey_totals,
-        turn_arc,
-        turn_clearance,
-    )
     from ..core.terrain.profile import dem_elevation_along
-    from ..plots.figures import fig_survey_map
+
+    p_x = track.x[:, 0]
+    pts = fit.path.point_at(np.clip(p_x, 0.0, fit.model.length_m))
+    lon, lat = (np.ravel(v) for v in to_lonlat(pts[:, 0], pts[:, 1]))
+    h_dem = dem_elevation_along(fit, p_x)
+    h_r = reference_altitude(p_x, fit.model.length_m, h_c, fit.model.coefficients)
+    valid = rule.valid(sensor.height_above_ground_m, sensor.pitch_offset_rad)
+    rows = []
+    for i in range(len(p_x)):
+        u = track.u[i] if i < len(track.u) else (math.nan, math.nan)
+        st = track.solve_time_s[i] * 1e3 if i < len(track.solve_time_s) else math.nan
+        rows.append([k + 1, track.t_s[i], f"{lon[i]:.8f}", f"{lat[i]:.8f}", *sensor.east_north_m[i], *track.x[i],
+                     h_r[i], h_dem[i], track.x[i, 1] - h_dem[i] - h_c, sensor.pitch_offset_rad[i], int(valid[i]),
+                     u[0], u[1], st])
+    return rows
+
+
+def _turn(plan, dem, config, k, leg, track, nxt_track) -> tuple[dict, np.ndarray]:
+    from ..core.mission.survey_metrics import turn_arc, turn_clearance
+
+    nxt = plan.legs[k + 1]
+    d = np.diff(np.asarray(leg.vertices_m, dtype=float), axis=0)[-1]
+    t = turn_clearance(dem, plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d),
+                       float(nxt_track.x[0, 1]), config.terrain.floor_corridor_m)
+    gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d), spacing_m=10.0)
+    return (dict(t, after_leg=k, altitude_m=float(nxt_track.x[0, 1]),
+                 duration_s=float(nxt_track.t_s[0] - track.t_s[-1])), np.column_stack([gx[:, 0], gy[:, 0]]))
+
+
+def _optimum_out_of_tolerance(config, rule, fit, leg, track) -> float:
+    """The whole-path optimum's out-of-tolerance length over the leg's surveyed stretch, from the state the
+    leg was flown from (core/mission/lead_in.forecast_leg)."""
+    from ..core.mission.lead_in import forecast_leg
+
+    x0 = np.array(track.x[0], dtype=float)
+    x0[0] = 0.0
+    return forecast_leg(config, rule, fit, leg.index, leg.surveyed_from_m, x0).out_of_tolerance_m
+
+
+def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=None, theta_hold: float = 0.0,
+                 start_utc_s: float | None = None, quiet: bool = True) -> tuple[dict, str]:
+    """survey_report.{json,md}, survey_ticks.csv, survey_map.png, survey_flight.*, the coverage files
+    (app/survey_outputs.py); returns (report, failure reason). `heading_choice` (core/mission/heading
+    .HeadingChoice, --choose-heading) adds its candidates; `theta_hold` is the held pitch the recorded
+    pitch is measured from; `start_utc_s` the wall-clock time of sim time 0 for the GPX's times."""
+    from ..core.mission.area_file import to_lonlat
+    from ..core.mission.coverage import SensorRule
+    from ..core.mission.gis_export import TrackPiece, write_flight_files
+    from ..core.mission.survey_metrics import leg_metrics, survey_failure, survey_totals
+    from ..plots.survey_maps import Basemap, fig_survey_map
+    from .survey_outputs import coverage_outputs, sensor_tracks
 
     out_dir.mkdir(parents=True, exist_ok=True)
     s, h_c = plan.survey, plan.survey.clearance_m
+    rule, f = SensorRule.of(s), to_lonlat(dem)
+    flown = [t for t in tracks if t is not None]
+    sensor = sensor_tracks(plan, fits, tracks, theta_hold)
     legs, turns, map_legs, turn_paths, rows, pieces = [], [], [], [], [], []
-    for k, (leg, fit, track) in enumerate(zip(plan.legs, fits, tracks)):
-        if track is None:
-            break
+    for k, (leg, fit, track, seen) in enumerate(zip(plan.legs, fits, flown, sensor)):
         m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config)
-        legs.append(dict(m, leg=k))
-        p_x = track.x[:, 0]
-        pts = fit.path.point_at(np.clip(p_x, 0.0, fit.model.length_m))
-        h_dem = dem_elevation_along(fit, p_x)
-        err = track.x[:, 1] - h_dem - h_c
+        oot = rule.out_of_tolerance_m(track.x[:, 0], seen.height_above_ground_m, seen.pitch_offset_rad,
+                                      leg.surveyed_from_m, fit.model.length_m)
+        legs.append(dict(m, leg=k + 1, lead_in_m=leg.surveyed_from_m, out_of_tolerance_m=oot,
+                         optimum_out_of_tolerance_m=_optimum_out_of_tolerance(config, rule, fit, leg, track)))
+        pts = fit.path.point_at(np.clip(track.x[:, 0], 0.0, fit.model.length_m))
+        err = seen.height_above_ground_m - h_c
         map_legs.append((pts, err, str(k + 1)))
-        pieces.append(TrackPiece(leg=k, points=pts, clearance_error_m=err, altitude_m=track.x[:, 1]))
-        en = np.column_stack(plan.frame.forward(pts[:, 0], pts[:, 1]))
-        h_r = reference_altitude(p_x, fit.model.length_m, h_c, fit.model.coefficients)
-        for i in range(len(p_x)):
-            u = track.u[i] if i < len(track.u) else (math.nan, math.nan)
-            st = track.solve_time_s[i] * 1e3 if i < len(track.solve_time_s) else math.nan
-            rows.append([k, track.t_s[i], *track.x[i], h_r[i], h_dem[i], err[i], en[i, 0], en[i, 1], u[0], u[1], st])
-        if k + 1 < len(tracks) and tracks[k + 1] is not None:
-            nxt = plan.legs[k + 1]
-            d = np.diff(np.asarray(leg.vertices_m, dtype=float), axis=0)[-1]
-            t = turn_clearance(dem, plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d),
-                               float(tracks[k + 1].x[0, 1]), config.terrain.floor_corridor_m)
-            turns.append(dict(t, after_leg=k, altitude_m=float(tracks[k + 1].x[0, 1]),
-                              duration_s=float(tracks[k + 1].t_s[0] - track.t_s[-1])))
-            gx, gy, _gap = turn_arc(plan.frame, leg.waypoints[-1], nxt.waypoints[0], d / np.linalg.norm(d),
-                                    spacing_m=10.0)
-            turn_paths.append(np.column_stack([gx[:, 0], gy[:, 0]]))
+        utc = None if start_utc_s is None else track.t_s + (0.0 if track.t_s[0] > 946684800.0 else start_utc_s)
+        pieces.append(TrackPiece(leg=k, points=pts, clearance_error_m=err, altitude_m=track.x[:, 1], time_utc_s=utc))
+        rows += _leg_ticks(k, track, fit, seen, rule, h_c, f)
+        if k + 1 < len(flown):
+            turn, path = _turn(plan, dem, config, k, leg, track, flown[k + 1])
+            turns.append(turn)
+            turn_paths.append(path)
     if not legs:
         return {}, "no leg was flown"
+    coverage, gap_rings = coverage_outputs(out_dir, plan, sensor, dem, config, quiet)
     totals = survey_totals(legs, turns)
     totals["legs"] = len(plan.legs)
+    totals["out_of_tolerance_m"] = float(sum(m["out_of_tolerance_m"] for m in legs))
+    totals["optimum_out_of_tolerance_m"] = float(sum(m["optimum_out_of_tolerance_m"] for m in legs))
     why = survey_failure(totals, legs, turns, config.guidance.min_clearance_m)
+    if not why and not coverage["covered_share"] >= s.min_coverage:
+        why = (f"valid sensor data cover {coverage['covered_share']:.1%} of the area, less than survey.min_coverage "
+               f"= {s.min_coverage:.0%}")
     report = {"survey": s.source, "legs_planned": len(plan.legs), "clearance_m": h_c,
-              "min_clearance_m": config.guidance.min_clearance_m, "totals": totals, "legs": legs, "turns": turns,
-              "passed": not why, "failure": why, "line_heading_deg": s.line_heading_deg}
+              "min_clearance_m": config.guidance.min_clearance_m, "coverage": coverage, "totals": totals, "legs": legs,
+              "turns": turns, "passed": not why, "failure": why, "line_heading_deg": s.line_heading_deg,
+              "local_frame": {"lon0_deg": plan.frame.lon0_deg, "lat0_deg": plan.frame.lat0_deg,
+                              "geographic": plan.frame.geographic}}
     if heading_choice is not None:
         report["heading_choice"] = heading_choice.as_dict()
     (out_dir / "survey_report.json").write_text(json.dumps(report, indent=2, default=float))
     (out_dir / "survey_report.md").write_text(report_markdown(report))
     with open(out_dir / "survey_ticks.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["leg", "t_s", "p_x_m", "h_m", "V_T_mps", "gamma_rad", "h_r_m", "h_dem_m", "clearance_error_m",
-                    "east_m", "north_m", "u1_n", "u2_n", "solve_time_ms"])
+        w.writerow(TICK_COLUMNS)
         w.writerows(rows)
-    write_flight_files(out_dir, "survey_flight", flight_geometry(plan, dem, pieces, dem.vertical_datum), dem)
-    fig_survey_map(out_dir / "survey_map.png", dem, plan.frame, s.area, map_legs, turn_paths,
-                   title=f"Survey: {len(legs)} legs, h_c = {h_c:g} m; within +-1 m of h_c "
-                         f"{totals['within_1m_dem_share']:.0%}, +-2 m {totals['within_2m_dem_share']:.0%}")
+    note = f"valid sensor data cover {coverage['covered_share']:.1%} of the area ({coverage['gaps']} gap(s))"
+    write_flight_files(out_dir, "survey_flight", flight_geometry(plan, dem, pieces, dem.vertical_datum, gap_rings,
+                                                                 note), dem)
+    base = Basemap(dem, plan.frame, f, s.rings + [leg.waypoints for leg in plan.legs])
+    fig_survey_map(out_dir / "survey_map.png", base, s.rings, map_legs, turn_paths,
+                   title=f"Survey: {len(legs)} legs, h_c = {h_c:g} m; coverage {coverage['covered_share']:.1%}, "
+                         f"within +-1 m of h_c {totals['within_1m_dem_share']:.0%}, "
+                         f"+-2 m {totals['within_2m_dem_share']:.0%}")
     return report, why
 
 
 def report_markdown(report: dict) -> str:
     t = report["totals"]
-    lines = [f"# Survey report: {report['survey']}", "",
+    c = report.get("coverage")
+    head = (f"Coverage: valid sensor data over **{c['covered_share']:.1%}** of the area (survey.min_coverage "
+            f"{c['min_coverage']:.0%}); {c['gaps']} gap(s), {c['uncovered_m2']:.0f} m2 uncovered "
+            f"(cells of {c['cell_m']:.1f} m)." if c else "")
+    if c and "parent" in c:
+        p = c["parent"]
+        head += (f" The area this re-fly completes: {p['covered_share_before']:.1%} covered before, "
+                 f"{p['covered_share_after']:.1%} after.")
+    if c and "refly" in c and "legs" in c["refly"]:
+        r = c["refly"]
+        head += (f" Re-fly: {r['legs']} legs at line heading {r['line_heading_deg']:g} deg over the gaps "
+                 "(`tfnmpc survey --survey gaps.geojson`).")
+    lines = [f"# Survey report: {report['survey']}", "", head, "",
              f"h_c = {report['clearance_m']:g} m, h_min = {report['min_clearance_m']:g} m; "
              f"{t['legs_completed']} of {report['legs_planned']} legs, "
              f"{t['surveyed_length_m'] / 1000:.2f} km surveyed, {t['flight_time_s']:.0f} s on the legs. Result: "
              + ("passed" if report["passed"] else f"FAILED: {report['failure']}"),
-             "", "| leg | length m | surveyed m | clr err RMS m | max m | within ±1 m | ±2 m | ±2 m of h_r | "
-             "min clearance m | failures | solve p99 ms |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "", "| leg | length m | surveyed m | lead-in m | clr err RMS m | max m | within ±1 m | ±2 m | "
+             "±2 m of h_r | out of tolerance m | optimum's m | min clearance m | failures | solve p99 ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in report["legs"]:
-        lines.append(f"| {m['leg'] + 1} | {m['length_m']:.0f} | {m['surveyed_length_m']:.0f} | "
+        lines.append(f"| {m['leg']} | {m['length_m']:.0f} | {m['surveyed_length_m']:.0f} | "
+                     f"{m.get('lead_in_m', math.nan):.0f} | "
                      f"{m['surveyed_clearance_error_rms_m']:.2f} | {m['surveyed_clearance_error_max_m']:.2f} | "
                      f"{m['within_1m_dem_share']:.1%} | {m['within_2m_dem_share']:.1%} | "
-                     f"{m['within_2m_h_r_share']:.1%} | "
+                     f"{m['within_2m_h_r_share']:.1%} | {m.get('out_of_tolerance_m', math.nan):.0f} | "
+                     f"{m.get('optimum_out_of_tolerance_m', math.nan):.0f} | "
                      f"{m['min_clearance_m']:.1f} | {m.get('solver_failures', 0)} | {m['solve_time_p99_ms']:.2f} |")
-    lines.append(f"| total | | {t['surveyed_length_m']:.0f} | {t['surveyed_clearance_error_rms_m']:.2f} | "
+    lines.append(f"| total | | {t['surveyed_length_m']:.0f} | | {t['surveyed_clearance_error_rms_m']:.2f} | "
                  f"{t['surveyed_clearance_error_max_m']:.2f} | {t['within_1m_dem_share']:.1%} | "
-                 f"{t['within_2m_dem_share']:.1%} | {t['within_2m_h_r_share']:.1%} | {t['min_clearance_m']:.1f} | | |")
+                 f"{t['within_2m_dem_share']:.1%} | {t['within_2m_h_r_share']:.1%} | "
+                 f"{t.get('out_of_tolerance_m', math.nan):.0f} | {t.get('optimum_out_of_tolerance_m', math.nan):.0f} | "
+                 f"{t['min_clearance_m']:.1f} | | |")
     if report["turns"]:
         lines += ["", "| turn after leg | gap m | duration s | altitude m | highest DEM m | clearance m |",
                   "|---|---|---|---|---|---|"]
@@ -276,18 +340,62 @@ def heading_markdown(choice: dict) -> str:
     return "\n".join(lines)
 
 
-def _named(verdicts) -> list:
-    return [(f"leg {i + 1}", v) for i, v in enumerate(verdicts)]
+def _verdicts(config, fits, plan, sized, choice) -> list:
+    """[(name, Verdict)] of the sized legs: those --choose-heading judged on the same fit are reused."""
+    from .preflight import path_verdicts
+
+    names = [f"leg {i + 1}" for i in range(len(fits))]
+    same = [choice is not None and a.surveyed_from_m == b.surveyed_from_m for a, b in zip(plan.legs, sized.legs)]
+    todo = [i for i in range(len(fits)) if not same[i]]
+    judged = dict(zip(todo, (v for _n, v in path_verdicts(config, [fits[i] for i in todo], [names[i] for i in todo]))))
+    return [(names[i], choice.best.verdicts[i] if same[i] else judged[i]) for i in range(len(fits))]
+
+
+def prepare(args, survey_path: Path, config, dem):
+    """(plan sized, fits, verdicts, heading choice, plan coverage) before flight, the plan files written and
+    the summary printed (app/survey_outputs.py)."""
+    from ..core.mission.gis_export import write_flight_files
+    from ..core.mission.lead_in import size_lead_ins
+    from ..core.mission.plan_summary import plan_coverage
+    from .preflight import choose_plan
+    from .progress import console
+    from .survey_outputs import gap_lines, plan_outputs, plan_table
+
+    plan = load_plan(survey_path, dem, config, args.layer, args.feature)
+    choice = None
+    if args.choose_heading:  # before the plan is written: the chosen heading's plan is the plan
+        choice = choose_plan(plan, dem, survey_config(plan, config), args.headings, "survey", args.quiet)
+        plan = choice.best.plan
+    config = survey_config(plan, config)
+
+    def on_leg(k, f):
+        if not args.quiet and len(f.tried_m) > 1:
+            tried = ", ".join(f"{a:g} m: {b:.0f} m" for a, b in f.tried_m)
+            console(f"[survey] leg {k + 1}: lead-in {f.lead_in_m:g} m (the optimum's out-of-tolerance start at the "
+                    f"area's edge with lead-in {tried})")
+
+    sized, forecasts = size_lead_ins(plan, dem, config, on_leg)
+    fits = [f.fit for f in forecasts]
+    verdicts = _verdicts(config, fits, plan, sized, choice)
+    coverage = plan_coverage(sized)
+    doc = plan_outputs(args.out, sized, forecasts, [v for _n, v in verdicts], coverage, dem)
+    written = write_flight_files(args.out, "survey_plan", flight_geometry(sized, dem, (), dem.vertical_datum), dem)
+    print(f"[survey] {len(sized.legs)} legs planned over {survey_path} (line heading "
+          f"{sized.survey.line_heading_deg:.1f} deg, spacing {sized.survey.line_spacing_m:g} m, swath "
+          f"{sized.survey.swath_m:g} m); plan in {', '.join(str(w) for w in written)}, "
+          f"{Path(args.out) / 'survey_plan.md'}, {Path(args.out) / 'survey_plan_map.png'}", flush=True)
+    for line in plan_table(doc) + gap_lines(coverage, sized, dem):
+        print(f"[survey] {line}", flush=True)
+    return sized, fits, verdicts, choice, coverage
 
 
 def main(argv=None) -> int:
     from ..core.mission.area_file import GisError
-    from ..core.mission.gis_export import write_flight_files
     from ..core.mission.survey import SurveyError
     from ..core.terrain.dem import DemError
-    from ..core.terrain.profile import TerrainError, fit_terrain, load_terrain_dem
+    from ..core.terrain.profile import TerrainError, load_terrain_dem
     from . import launcher
-    from .preflight import choose_plan, path_verdicts, refused
+    from .preflight import refused
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
     cfg_dir = (args.config_dir or config_dir()).resolve()
@@ -297,30 +405,21 @@ def main(argv=None) -> int:
                                               if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
         config = load_config(files)
         dem, _datum = load_terrain_dem(config.terrain, config.base_dir)  # in the vehicle's vertical datum
-        plan = load_plan(survey_path, dem, config, args.layer, args.feature)
-        choice = None
-        if args.choose_heading:  # before the plan is written: the chosen heading's plan is the plan
-            choice = choose_plan(plan, dem, survey_config(plan, config), args.headings, "survey", args.quiet)
-            plan = choice.best.plan
-        written = write_flight_files(args.out, "survey_plan", flight_geometry(plan, dem, (), dem.vertical_datum), dem)
-        print(f"[survey] {len(plan.legs)} legs planned over {survey_path} (line heading "
-              f"{plan.survey.line_heading_deg:.1f} deg, spacing {plan.survey.line_spacing_m:g} m); plan in "
-              f"{', '.join(str(w) for w in written)}", flush=True)
-        if args.plan_only:
-            for name, v in _named(choice.best.verdicts if choice else ()):
-                print(f"[survey] verdict: {v.line(name)}", flush=True)
-            return 0
+        plan, fits, verdicts, choice, coverage = prepare(args, survey_path, config, dem)
         common, per_node = survey_parameters(plan, config)
         config = survey_config(plan, config)
-        if choice is not None:  # judged already, on the same fits
-            fits, verdicts = list(choice.best.fits), _named(choice.best.verdicts)
-        else:
-            tp = config.terrain
-            fits = [fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m) for leg in plan.legs]
-            verdicts = path_verdicts(config, fits, [f"leg {i + 1}" for i in range(len(fits))])
     except (ConfigError, DemError, SurveyError, TerrainError, GisError) as exc:
         print(f"tfnmpc survey: error: {exc}", file=sys.stderr)
         return 2
+    if not coverage.complete and not args.allow_gaps:
+        print(f"[survey] REFUSED: the plan leaves {coverage.uncovered_m2:.0f} m2 of the area outside every swath "
+              "(above; a smaller line_spacing_m or a wider swath_m covers it, --allow-gaps flies it anyway)",
+              flush=True)
+        return 1
+    if args.plan_only:
+        for name, v in verdicts:
+            print(f"[survey] verdict: {v.line(name)}", flush=True)
+        return 0
     if refused(verdicts, "survey", args.fly_unflyable):
         return 1
     bag, recorder = None, []
@@ -329,12 +428,15 @@ def main(argv=None) -> int:
         bag.parent.mkdir(parents=True, exist_ok=True)
         recorder = [("recorder", "tfnmpc_ros.bag.recorder", ["-p", f"output:={bag}"])]
     processes = recorder + launcher.PROCESSES
+    start_utc_s = time.time()
 
     def on_monitor(node) -> bool:
         from .survey_driver import leg_tracks
+        from .survey_outputs import theta_hold_rad
 
-        tracks = leg_tracks(node.collector, node.leg_starts, len(plan.legs), node.modes)
-        report, why = write_report(args.out, plan, fits, tracks, config, dem, choice)
+        tracks = leg_tracks(node.collector, node.leg_starts, len(plan.legs), node.modes, node.pitch)
+        report, why = write_report(args.out, plan, fits, tracks, config, dem, choice, theta_hold_rad(config),
+                                   start_utc_s, args.quiet)
         print((Path(args.out) / "survey_report.md").read_text() if report else "", flush=True)
         if why:
             print(f"[survey] FAILED: {why}", flush=True)

@@ -30,6 +30,8 @@ A survey YAML document (`load_survey`) has one mapping `survey:` with
                     the held attitude (default 2; core/mission/coverage.py)
   min_coverage:     the share of the area that must be covered by valid data for the survey to pass
                     (default 0.95)
+  parent_coverage:  a re-fly's: the coverage raster (GeoTIFF) of the survey whose gaps it flies; the
+                    report adds the re-fly to it (relative to the YAML's folder)
 Every error names the file and the field.
 
 Lines and legs with a swath S (core/mission/swath.py): enough lines that the outermost lie at most
@@ -64,6 +66,7 @@ DEFAULT_SWATH_M = 150.0
 NUMBER_FIELDS = ("line_heading_deg", "line_spacing_m", "clearance_m", "min_clearance_m", "speed_mps", "lead_in_m",
                  "swath_m", "height_tolerance_m", "pitch_band_deg", "min_coverage", "max_lead_in_m")
 FLAG_FIELDS = ("size_lead_in",)
+TEXT_FIELDS = ("parent_coverage",)
 
 
 class SurveyError(ValueError):
@@ -88,6 +91,7 @@ class Survey:
     size_lead_in: bool = True
     max_lead_in_m: float = 800.0
     area_parts: tuple = ()           # (K_i, 2) polygons in DEM coordinates; () = `area` alone
+    parent_coverage: str = ""        # a re-fly's: the coverage raster of the survey it completes
 
     @property
     def rings(self) -> list:
@@ -299,7 +303,8 @@ def load_survey(path, dem: Dem) -> Survey:
         raise SurveyError(f"{path}: needs a mapping 'survey:' at the top")
     s = dict(doc["survey"])
     src = f"{path}: survey"
-    known = {"area", "area_file", "layer", "feature", "coordinates", "turn", *NUMBER_FIELDS, *FLAG_FIELDS}
+    known = {"area", "area_file", "layer", "feature", "coordinates", "turn", *NUMBER_FIELDS, *FLAG_FIELDS,
+             *TEXT_FIELDS}
     unknown = sorted(set(s) - known)
     if unknown:
         raise SurveyError(f"{src}: unknown field(s) {unknown} (known: {sorted(known)})")
@@ -320,9 +325,9 @@ def load_survey(path, dem: Dem) -> Survey:
         raise SurveyError(f"{src}.coordinates = lonlat needs a geographic DEM; {dem.source} is projected "
                           f"({dem.crs}): give the area in the DEM's CRS")
     area = s.pop("area")
-    numbers = survey_settings(s, src)
+    numbers = survey_settings(s, src, path.resolve().parent)
     if isinstance(area, list):  # from area_file: its polygon(s)
-        return Survey(area=_hull(area), area_parts=tuple(area) if len(area) > 1 else (), source=src, **numbers, **s)
+        return Survey(area=hull_of(area), area_parts=tuple(area) if len(area) > 1 else (), source=src, **numbers, **s)
     if not isinstance(area, dict) or len(area) != 1 or next(iter(area)) not in ("polygon", "rectangle"):
         raise SurveyError(f"{src}.area must be {{polygon: [[x, y], ...]}} or {{rectangle: {{center, width_m, "
                           f"length_m}}}}, got {area!r}")
@@ -342,9 +347,17 @@ def load_survey(path, dem: Dem) -> Survey:
     return Survey(area=vertices, source=src, **numbers, **s)
 
 
-def survey_settings(s: dict, src: str) -> dict:
-    """Pop the numbers and flags of NUMBER_FIELDS / FLAG_FIELDS out of the mapping `s`, checked."""
+def survey_settings(s: dict, src: str, folder: Path) -> dict:
+    """Pop the settings of NUMBER_FIELDS, FLAG_FIELDS and TEXT_FIELDS out of the mapping `s`, checked; a
+    parent_coverage file relative to `folder`."""
     out = {}
+    if s.get("parent_coverage"):
+        name = s.pop("parent_coverage")
+        if not isinstance(name, str):
+            raise SurveyError(f"{src}.parent_coverage must be a file name, got {name!r}")
+        file = Path(name).expanduser()
+        out["parent_coverage"] = str(file if file.is_absolute() else folder / file)
+    s.pop("parent_coverage", None)
     for name in NUMBER_FIELDS:
         if name in s:
             value = s.pop(name)
@@ -359,13 +372,15 @@ def survey_settings(s: dict, src: str) -> dict:
             value = s.pop(name)
             if isinstance(value, str) and value.lower() in ("true", "false"):
                 value = value.lower() == "true"
+            if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value in (0, 1):
+                value = bool(value)  # a GIS attribute of integer type
             if not isinstance(value, (bool, np.bool_)):
                 raise SurveyError(f"{src}.{name} must be true or false, got {value!r}")
             out[name] = bool(value)
     return out
 
 
-def _hull(rings: list) -> np.ndarray:
+def hull_of(rings: list) -> np.ndarray:
     """The one ring of a one-part area; the convex hull of the vertices of several."""
     if len(rings) == 1:
         return rings[0]
@@ -412,8 +427,10 @@ def survey_for_area(path, dem: Dem, config, layer=None, feature=None) -> Survey:
     except AreaFileError as exc:
         raise SurveyError(str(exc)) from None
     src = f"{path}: survey"
-    settings = survey_settings({k: v for k, v in props.items() if v is not None}, f"{path}: feature attribute")
-    area = _hull(rings)
+    known = (*NUMBER_FIELDS, *FLAG_FIELDS, *TEXT_FIELDS)
+    settings = survey_settings({k: v for k, v in props.items() if v is not None and k in known},
+                               f"{path}: feature attribute", Path(path).resolve().parent)
+    area = hull_of(rings)
     cx, cy = area.mean(axis=0)
     base = dict(line_heading_deg=long_axis_heading_deg(area, dem.local_frame(cx, cy)),
                 line_spacing_m=DEFAULT_LINE_SPACING_M, clearance_m=config.guidance.clearance_m,

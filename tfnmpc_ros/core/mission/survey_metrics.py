@@ -39,6 +39,7 @@ class LegTrack:
     u: np.ndarray             # (K, 2) commands
     solve_time_s: np.ndarray  # (K,) NaN where unknown
     fallback: np.ndarray | None = None  # (K,) the command came from a fallback (a failed solve), if known
+    pitch_rad: np.ndarray | None = None  # (K+1,) the vehicle's pitch theta at the ticks, if recorded (truth model)
 
 
 def _surveyed_lengths(p_x: np.ndarray, s_0: float, L: float) -> np.ndarray:

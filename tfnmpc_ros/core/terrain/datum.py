@@ -32,7 +32,8 @@ from .dem import Dem, DemError
 from .geoid import GeoidError, egm96_height_m
 
 __all__ = ["ELLIPSOID", "EGM96", "DatumError", "DatumPlan", "crs_datum", "setting_datum", "describe",
-           "resolve", "to_datum", "dem_in_vehicle_datum", "DATUM_CODES", "datum_code", "datum_of_code"]
+           "resolve", "to_datum", "dem_in_vehicle_datum", "DATUM_CODES", "datum_code", "datum_of_code",
+           "egm96_heights"]
 
 ELLIPSOID, EGM96 = "ellipsoid", "egm96"
 _EPSG_OF = {EGM96: 5773, ELLIPSOID: 4979}
@@ -207,3 +208,13 @@ def datum_of_code(code: float) -> str:
         if c == code:
             return name
     return "other"
+
+
+def egm96_heights(heights_m, lat_deg, lon_deg, datum: str):
+    """Point heights in `datum` (egm96 or ellipsoid) as heights above the EGM96 geoid (H = h - N), the
+    heights KML and GPX viewers take; None for a datum no grid converts (undeclared or another one)."""
+    if datum == EGM96:
+        return np.asarray(heights_m, dtype=float)
+    if datum == ELLIPSOID:
+        return np.asarray(heights_m, dtype=float) - egm96_height_m(lat_deg, lon_deg)
+    return None
