@@ -29,8 +29,9 @@ The covered share is the share of the in-area cells that are valid; the uncovere
 of in-area cells not valid times the cell's area (so it is exact to one cell). Legs are straight
 lines (the survey's); a track is measured against the line from its first to its last sample.
 
-The gaps (`gap_polygons`): the in-area cells not valid, as polygons (the union of their cells, cut to
-the area, holes filled: a re-fly covers them whole).
+The gaps (`gap_polygons`): the in-area cells not valid, as polygons: the union of their squares grown
+by half a cell (so that a gap along the area's edge reaches it), cut to the area, holes filled (a
+re-fly covers them whole).
 """
 
 from __future__ import annotations
@@ -112,9 +113,9 @@ class CoverageGrid:
 
     @property
     def transform(self):
-        from rasterio.transform import from_origin
+        from affine import Affine  # rasterio's
 
-        return from_origin(self.x0, self.y0, self.dx, self.dy)
+        return Affine(self.dx, 0.0, self.x0, 0.0, -self.dy, self.y0)
 
 
 def area_grid(dem: Dem, frame: LocalFrame, rings_dem, cell_m: float, margin_m: float) -> CoverageGrid:
@@ -213,15 +214,15 @@ def gap_polygons(grid: CoverageGrid, maps: CoverageMaps, rings_en) -> list:
     if not mask.any():
         return []
     area = area_polygon_en(rings_en)
-    out = []
+    half = 0.5 * math.sqrt(grid.cell_area_m2)
+    cells = []
     for geom, _value in rasterio.features.shapes(mask, mask=mask.astype(bool), transform=grid.transform,
                                                  connectivity=4):
         ring = np.asarray(geom["coordinates"][0], dtype=float)
         e, n = grid.frame.forward(ring[:, 0], ring[:, 1])
-        cut = shapely.Polygon(np.column_stack([e, n])).intersection(area)
-        for part in getattr(cut, "geoms", [cut]):
-            if part.geom_type == "Polygon" and part.area > 0:
-                out.append(shapely.Polygon(part.exterior))
+        cells.append(shapely.Polygon(np.column_stack([e, n])).buffer(half, join_style="mitre"))
+    cut = shapely.union_all(cells).intersection(area)
+    out = [shapely.Polygon(p.exterior) for p in getattr(cut, "geoms", [cut]) if p.geom_type == "Polygon" and p.area > 0]
     return sorted(out, key=lambda p: -p.area)
 
 
