@@ -24,20 +24,38 @@ def flight_config(*extra):
 
 def test_the_real_airframe_gets_the_lead_ins_it_needs_at_the_area_s_edge():
     """With its attitude held the airframe cannot come within the tolerance of h_c over the first 100 m of
-    legs 1, 3 and 7 of the bundled field (measured: the optimum is out of it over 212 m, 238 m and 43 m
-    of the area); 150 m lead-ins start them where it can."""
+    legs 1, 3 and 7 of the bundled field (flown: out of it over 193 m, 258 m and 50 m of the area). Sized
+    from the optimum, every leg starts where it can, whatever speed the turn before it keeps."""
+    from tfnmpc_ros.core.mission.coverage import SensorRule
+    from tfnmpc_ros.core.mission.lead_in import forecast_leg, start_speeds
+
     config = flight_config("truth_model.yaml", "envelope.yaml")
     dem, _ = load_terrain_dem(config.terrain, config.base_dir)
     plan = load_plan(FIELD, dem, config)
     config = survey_config(plan, config)
     sized, forecasts = size_lead_ins(plan, dem, config)
     lead_ins = [leg.surveyed_from_m for leg in sized.legs]
-    assert lead_ins == [150.0, 100.0, 150.0, 100.0, 100.0, 100.0, 150.0]
+    assert lead_ins[0] == 150.0 and lead_ins[2] >= 150.0 and lead_ins[6] >= 150.0 and max(lead_ins) <= 800.0
     for k in (0, 2, 6):
         (first, run), (_longest, zero) = forecasts[k].tried_m[0], forecasts[k].tried_m[-1]
-        assert first == 100.0 and run > 20.0 and zero == 0.0, forecasts[k].tried_m
+        assert first == 100.0 and run > 40.0 and zero == 0.0, forecasts[k].tried_m
+    # leg 1 starts from the sim's initial state: 212 m of its first 100 m-lead-in stretch out of tolerance
     assert forecasts[0].tried_m[0][1] == pytest.approx(212.0, abs=30.0)
-    assert all(f.out_of_tolerance_m == 0.0 and f.in_tolerance_share == 1.0 for f in forecasts)
+    assert all(f.start_run_m == 0.0 and f.out_of_tolerance_m == 0.0 and f.in_tolerance_share == 1.0
+               for f in forecasts)
+    # leg 3 with a 150 m lead-in is fine at the forecast speed but not at the fastest planned (a descent
+    # ends leg 2 at 29.5 m/s in flight): the sizing takes the worst
+    assert start_speeds(config, forecasts[2].x0)[1:] == (22.0, 29.5)
+    from tfnmpc_ros.core.mission.survey import with_lead_in
+    from tfnmpc_ros.core.terrain.profile import fit_terrain
+
+    tp = config.terrain
+    leg = with_lead_in(sized, 2, 150.0, dem)
+    fit = fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m)
+    x0 = forecasts[2].x0.copy()
+    x0[1] = max(x0[1], fit.model.h_t(0.0) + 30.0)
+    fast = forecast_leg(config, SensorRule.of(plan.survey), fit, 2, 150.0, np.array([0.0, x0[1], 29.5, 0.0]))
+    assert fast.start_run_m > 100.0
     for a, b in zip(plan.legs, sized.legs):  # the surveyed stretch is the same, the start moves back
         np.testing.assert_allclose(a.waypoints[1], b.waypoints[1], atol=1e-12)
         assert b.length_m - b.surveyed_from_m == pytest.approx(a.length_m - a.surveyed_from_m)
@@ -51,7 +69,8 @@ def test_the_real_airframe_gets_the_lead_ins_it_needs_at_the_area_s_edge():
 
 def test_plan_only_prints_the_summary_and_refuses_a_plan_with_gaps(tmp_path, capsys):
     narrow = tmp_path / "narrow.yaml"
-    narrow.write_text(FIELD.read_text().replace("lead_in_m: 100.0", "lead_in_m: 100.0\n  swath_m: 60.0"))
+    narrow.write_text(FIELD.read_text().replace("lead_in_m: 100.0", "lead_in_m: 100.0\n  swath_m: 60.0\n"
+                                                                    "  size_lead_in: false"))
     out = tmp_path / "out"
     rc = survey_mission.main(["--survey", str(narrow), "--plan-only", "--out", str(out), "--quiet"])
     text = capsys.readouterr().out
@@ -73,9 +92,12 @@ def test_plan_only_prints_the_summary_and_refuses_a_plan_with_gaps(tmp_path, cap
     doc = json.loads((out / "survey_plan.json").read_text())
     assert [m["leg"] for m in doc["legs"]] == list(range(1, 8)) and {m["verdict"] for m in doc["legs"]} == {"flyable"}
     t = doc["totals"]
-    # 7 legs of 1.3 km and 6 half circles from a leg's end to the next one's lead-in start (100 m across
-    # and 100 m along: 141 m across the circle): 9.1 km + 6 * pi * 70.7 m
-    assert t["distance_m"] == pytest.approx(9100.0 + 6 * np.pi * 50.0 * 2 ** 0.5, rel=1e-3)
+    # 7 legs of 1.2 km and their lead-ins, and 6 half circles from a leg's end to the next one's lead-in
+    # start (100 m across, the lead-in along)
+    lead_ins = [m["lead_in_m"] for m in doc["legs"]]
+    turns = sum(0.5 * np.pi * np.hypot(100.0, a) for a in lead_ins[1:])
+    assert t["turns_m"] == pytest.approx(turns, rel=2e-3)
+    assert t["distance_m"] == pytest.approx(7 * 1200.0 + sum(lead_ins) + turns, rel=2e-3)
     assert t["flight_time_s"] == pytest.approx(t["distance_m"] / 25.0, rel=0.05)
     assert t["expected_coverage"] == 1.0 and t["plan_coverage"] == 1.0
     md = (out / "survey_plan.md").read_text()

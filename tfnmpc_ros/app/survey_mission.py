@@ -1,15 +1,21 @@
 """`tfnmpc survey`: fly a survey's lawnmower legs through the ROS nodes, then report per leg and in total.
 
   tfnmpc survey [--survey config/survey_field.yaml | AREA.geojson|.kml|.gpkg [--layer L] [--feature F]]
-                [--choose-heading [--headings DEG,...]] [--fly-unflyable]
+                [--choose-heading [--headings DEG,...]] [--fly-unflyable] [--allow-gaps]
                 [--plan-only] [--mode accelerated|realtime] [--params-file F]...
                 [--out out/survey] [--bag-dir bags] [--no-record] [--timeout S] [--domain-id D]
                 [--live [--live-port P]] [--quiet]
 
 --survey takes a survey YAML or an area file directly (GeoJSON, KML, GeoPackage; core/mission/area_file.py):
 the area is then surveyed with the documented defaults of core/mission/survey.py (`survey_for_area`: lines
-along its long axis, 100 m apart) and h_c, h_min and speed from the params files. --plan-only writes the
-planned legs and turns (survey_plan.{geojson,kml,gpx}) and stops before any node starts.
+along its long axis, 100 m apart; settings in the feature's attributes override them, as a re-fly file's
+do) and h_c, h_min and speed from the params files.
+
+Before takeoff the legs' lead-ins are sized from the whole-path optimum on the model flown
+(core/mission/lead_in.py), the plan's swaths are checked against the area (core/mission/swath.py) and
+the plan summary is printed and written (app/survey_outputs.py: survey_plan.{json,md}, survey_plan_map.png,
+survey_plan.{geojson,kml,gpx}). A plan whose swaths leave part of the area uncovered is refused (exit 1,
+with where and how much) unless --allow-gaps. --plan-only stops there, before any node starts.
 
 Every leg's flyability verdict is printed before takeoff and an unflyable leg refuses the survey (exit 1)
 unless --fly-unflyable (app/preflight.py). --choose-heading first chooses the line heading among
@@ -33,14 +39,16 @@ It prints a line per leg started, progress every 25 % of a leg, and the leg's me
 the distance flown over all legs, sim time, real-time factor and ETA go to stderr (app/progress.py,
 `--quiet`: none). `--live` streams the flight to Foxglove as `tfnmpc mission --live` does (app/live.py).
 
-Output in --out: survey_report.json (per-leg and total metrics, turns), survey_report.md (the same as
-tables), survey_ticks.csv (one row per guidance tick: leg, t_s, p_x_m, h_m, V_T_mps, gamma_rad,
-h_r_m, h_dem_m, clearance_error_m, east_m, north_m, u1_n, u2_n, solve_time_ms), survey_map.png
-(core/mission/survey_metrics.py has the definitions), survey_flight.{geojson,kml,gpx} (the planned legs,
-the flown track with its clearance error, the turns; lon/lat WGS 84, core/mission/gis_export.py),
-survey_plan.{geojson,kml,gpx} (the plan alone), and the bag under --bag-dir. Exit code 0 when every leg
-was flown to its end and no leg or turn went below h_min (core/survey_metrics.survey_failure), 1
-otherwise, 2 for a bad survey or configuration, 130 when interrupted.
+Output in --out: survey_report.json (the coverage, per-leg and total metrics, turns), survey_report.md
+(the same as tables, the coverage first), survey_ticks.csv (one row per guidance tick: TICK_COLUMNS, legs
+numbered from 1 as in the report, lon/lat WGS 84 and east/north metres of the report's local_frame),
+survey_map.png (core/mission/survey_metrics.py has the definitions), survey_flight.{geojson,kml,gpx}
+(the area, the planned legs, the flown track with its clearance error, the turns, the coverage gaps;
+core/mission/gis_export.py), the coverage raster, gaps and re-fly plan (app/survey_outputs.py), the
+plan files, and the bag under --bag-dir. Exit code 0 when every leg was flown to its end, no leg or turn
+went below h_min (core/survey_metrics.survey_failure) and valid sensor data cover at least
+survey.min_coverage of the area; 1 otherwise (or refused before takeoff), 2 for a bad survey or
+configuration, 130 when interrupted.
 """
 
 from __future__ import annotations

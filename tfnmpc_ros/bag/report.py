@@ -525,8 +525,13 @@ def flight_files(out_dir: Path, run: RunData, fit, h_dem) -> list[Path]:
 
     pts = fit.path.point_at(np.clip(run.x[:, 0], 0.0, fit.model.length_m))
     err = run.x[:, 1] - h_dem - run.terrain.clearance_m
+    # GPX times: sim time from the first command's wall-clock (bag log) time, as a survey's (in
+    # accelerated mode the times are simulated, on the wall clock's date)
+    start = float(run.command_log_ns[0]) * 1e-9 if len(run.command_log_ns) else None
+    utc = None if start is None else start + run.t_s
     geom = FlightGeometry(legs=[fit.path.waypoints], surveyed_from_m=[0.0],
-                          track=[TrackPiece(leg=0, points=pts, clearance_error_m=err, altitude_m=run.x[:, 1])],
+                          track=[TrackPiece(leg=0, points=pts, clearance_error_m=err, altitude_m=run.x[:, 1],
+                                            time_utc_s=utc)],
                           vertical_datum=fit.dem.vertical_datum, name=str(run.path.name))
     try:
         return write_flight_files(out_dir, "flight", geom, fit.dem)

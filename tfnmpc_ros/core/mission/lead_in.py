@@ -12,7 +12,11 @@ any guidance can do there, so it sizes the lead-in:
                    altitude profile follows from where the lead-in starts)
   start run        the length of the surveyed stretch, counted from the area's edge, that the optimum
                    flies in tick intervals not valid under the survey's rule tightened by SIZING_MARGIN_M
-                   (what the truth model's lags lose against the optimum)
+                   (what the truth model's lags lose against the optimum). After a turn it is the worst
+                   of the starts at the forecast speed, at V_min and at the fastest the guidance plans
+                   (vehicle.max_speed_mps - guidance.max_speed_margin_mps): the speed a leg ends at
+                   depends on the terrain and the wind at its end (a descent ends it fast), the turn
+                   keeps it, and a fast start cannot lose height as a slow one can
 
 Sizing (`size_lead_ins`, survey.size_lead_in): for each leg in order, the candidate lead-ins are the
 survey's lead_in_m and the LEAD_IN_STEPS_M above it up to survey.max_lead_in_m; the first whose start run
@@ -36,7 +40,7 @@ import numpy as np
 from .coverage import SensorRule
 from .survey import SurveyError, SurveyPlan, climb_and_hold, surveyed_stretch_en, with_lead_in
 
-SIZING_MARGIN_M = 0.5
+SIZING_MARGIN_M = 1.0
 LEAD_IN_STEPS_M = (50.0, 100.0, 150.0, 200.0, 300.0, 400.0, 600.0, 800.0, 1000.0, 1500.0, 2000.0)
 
 
@@ -109,6 +113,27 @@ def forecast_leg(config, rule: SensorRule, fit, index: int, lead_in_m: float, x0
                        fit=fit)
 
 
+def start_speeds(config, x0) -> tuple:
+    """The start speeds a leg after a turn is sized for (module docstring), the forecast one first."""
+    v = config.vehicle
+    top = v.max_speed_mps - config.guidance.max_speed_margin_mps
+    return tuple(dict.fromkeys([float(x0[2]), float(v.min_speed_mps), float(top)]))
+
+
+def _sized_forecast(config, rule, fit, k: int, lead_in: float, x0) -> LegForecast:
+    """The forecast from x0, its start run the worst over start_speeds (the first leg: x0 only)."""
+    import dataclasses
+
+    f = forecast_leg(config, rule, fit, k, lead_in, x0)
+    if k == 0 or not math.isfinite(f.start_run_m):
+        return f
+    worst = f.start_run_m
+    for V in start_speeds(config, x0)[1:]:
+        other = forecast_leg(config, rule, fit, k, lead_in, np.array([x0[0], x0[1], V, x0[3]]))
+        worst = max(worst, other.start_run_m)
+    return dataclasses.replace(f, start_run_m=worst)
+
+
 def _candidates(survey) -> list:
     first = float(survey.lead_in_m)
     return [first] + [m for m in LEAD_IN_STEPS_M if first < m <= survey.max_lead_in_m]
@@ -146,7 +171,8 @@ def size_lead_ins(plan: SurveyPlan, dem, config, on_leg=None) -> tuple[SurveyPla
                 break  # longer ones leave the DEM too
             fit = fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m)
             x0, gap, turn_s = _start_state(config, work, fit, k, previous, leg)
-            f = dataclasses.replace(forecast_leg(config, rule, fit, k, lead_in, x0), turn_gap_m=gap, turn_time_s=turn_s)
+            f = dataclasses.replace(_sized_forecast(config, rule, fit, k, lead_in, x0), turn_gap_m=gap,
+                                    turn_time_s=turn_s)
             tried.append((lead_in, f.start_run_m))
             if best is None or f.start_run_m < best[1].start_run_m - 1e-6:
                 best = (leg, f)
