@@ -49,7 +49,8 @@ def test_rectangle_gives_parallel_alternating_legs_at_the_spacing(tmp_path, dem,
         d = leg.vertices_m[1] - leg.vertices_m[0]
         assert abs(float(d @ n)) < 1e-6  # along the heading
         assert float(d @ t) * (1 if k % 2 == 0 else -1) > 0  # boustrophedon
-        assert leg.length_m == pytest.approx(800.0 + 100.0, abs=1e-6)
+        assert leg.length_m == pytest.approx(800.0 + 100.0 + 50.0, abs=1e-6)  # lead-in and lead-out
+        assert leg.surveyed_m == pytest.approx(800.0, abs=1e-6)
         assert np.linalg.norm(d) == pytest.approx(leg.length_m, abs=1e-6)
     assert plan.surveyed_length_m == pytest.approx(8 * 800.0, abs=1e-5)
     # the waypoints are DEM coordinates on the DEM
@@ -116,3 +117,12 @@ def test_climb_and_hold_turn_climbs_to_the_entry_height_and_never_descends():
     np.testing.assert_array_equal(x0, [0.0, 395.0, 25.0, 0.0])  # climbs to the entry height, level
     _g, _d, x0 = climb_and_hold([600.0, 0.0], [600.0, 100.0], [1300.0, 410.0, 26.0, 0.0], 395.0)
     np.testing.assert_array_equal(x0, [0.0, 410.0, 26.0, 0.0])  # holds a higher altitude
+
+
+def test_a_vertex_repeated_in_the_drawing_is_dropped_not_called_a_self_intersection():
+    ring = [[0.0, 0.0], [100.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0], [0.0, 0.0]]
+    s = Survey(area=ring, line_heading_deg=90.0, line_spacing_m=50.0)
+    assert s.area.tolist() == [[0.0, 0.0], [100.0, 0.0], [100.0, 100.0], [0.0, 100.0]]
+    with pytest.raises(SurveyError, match="intersects itself"):
+        Survey(area=[[0.0, 0.0], [100.0, 100.0], [100.0, 0.0], [0.0, 100.0]], line_heading_deg=90.0,
+               line_spacing_m=50.0)

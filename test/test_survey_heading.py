@@ -80,7 +80,7 @@ def test_shares_weigh_the_surveyed_length_and_escape_counts_as_not_flyable():
     (c,) = plan_candidates(square_survey(90.0, triangle), ridge_dem_wide(), (0.0,))
     levels = iter([FLYABLE, MARGINAL])
     (judged,) = judge_candidates([c], lambda leg: (None, stub_verdict(next(levels))))
-    surveyed = [leg.length_m - leg.surveyed_from_m for leg in judged.plan.legs]
+    surveyed = [leg.surveyed_m for leg in judged.plan.legs]
     assert surveyed == pytest.approx([200.0, 400.0])  # the western leg is cut short by the slanted side
     assert judged.flyable_share == pytest.approx(surveyed[0] / sum(surveyed)) and judged.flyable_share < 0.5
     assert judged.flyable_or_marginal_share == pytest.approx(1.0)
@@ -146,7 +146,7 @@ def test_survey_plan_only_prints_the_table_and_writes_the_chosen_plan(field, cap
     text = capsys.readouterr()
     assert rc == 0, text.out + text.err
     assert "[survey] *    0.0 deg     2" in text.out and "100%" in text.out
-    assert "45.0 deg  skipped: leg 0 (with lead_in_m = 100) leaves the DEM" in text.out
+    assert "45.0 deg  skipped: leg 0 (with lead_in_m = 100, lead_out_m = 50) leaves the DEM" in text.out
     assert "line heading 0.0 deg" in text.out and "leg verdicts" in text.err  # the progress on stderr
     legs = [np.array(f["geometry"]["coordinates"])[:, :2] for f in
             json.loads((out / "survey_plan.geojson").read_text())["features"] if f["properties"]["kind"] == "leg"]

@@ -73,7 +73,8 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
             inside = (np.abs(err[:-1]) <= band) & (np.abs(err[1:]) <= band)
             assert leg[f"within_{band}m_dem_share"] == pytest.approx(np.sum(w * inside) / np.sum(w), abs=1e-9)
     for turn in report["turns"]:
-        assert turn["gap_m"] == pytest.approx((80.0 ** 2 + 50.0 ** 2) ** 0.5, rel=0.01)  # spacing and lead-in
+        # the spacing across; along, the next leg's lead-in less this one's lead-out (both 50 m)
+        assert turn["gap_m"] == pytest.approx(80.0, rel=0.01)
         # flown level at the next leg's start altitude: measured 29.28-29.84 m above the highest DEM
         assert turn["clearance_m"] >= 10.0 and turn["clearance_m"] == pytest.approx(30.0, abs=1.5)
     for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png", "survey_flight.kml", "survey_flight.gpx",

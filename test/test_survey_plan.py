@@ -92,14 +92,15 @@ def test_plan_only_prints_the_summary_and_refuses_a_plan_with_gaps(tmp_path, cap
     doc = json.loads((out / "survey_plan.json").read_text())
     assert [m["leg"] for m in doc["legs"]] == list(range(1, 8)) and {m["verdict"] for m in doc["legs"]} == {"flyable"}
     t = doc["totals"]
-    # 7 legs of 1.2 km and their lead-ins, and 6 half circles from a leg's end to the next one's lead-in
-    # start (100 m across, the lead-in along)
+    # 7 legs of 1.2 km with their lead-ins and 50 m lead-outs, and 6 half circles from a leg's end to the
+    # next one's lead-in start on the same side of the area (100 m across, lead-in - lead-out along)
     lead_ins = [m["lead_in_m"] for m in doc["legs"]]
-    turns = sum(0.5 * np.pi * np.hypot(100.0, a) for a in lead_ins[1:])
+    assert {m["lead_out_m"] for m in doc["legs"]} == {50.0}
+    turns = sum(0.5 * np.pi * np.hypot(100.0, a - 50.0) for a in lead_ins[1:])
     assert t["turns_m"] == pytest.approx(turns, rel=2e-3)
-    assert t["distance_m"] == pytest.approx(7 * 1200.0 + sum(lead_ins) + turns, rel=2e-3)
+    assert t["distance_m"] == pytest.approx(7 * 1250.0 + sum(lead_ins) + turns, rel=2e-3)
     assert t["flight_time_s"] == pytest.approx(t["distance_m"] / 25.0, rel=0.05)
     assert t["expected_coverage"] == 1.0 and t["plan_coverage"] == 1.0
     md = (out / "survey_plan.md").read_text()
-    assert "| 1 | 1300 | 1200 | 100 |" in md and "flyable | 100.0% | 0 |" in md
+    assert "| 1 | 1350 | 1200 | 100 |" in md and "flyable | 100.0% | 0 |" in md
     assert (out / "survey_plan_map.png").stat().st_size > 50_000

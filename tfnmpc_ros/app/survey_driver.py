@@ -142,4 +142,6 @@ def leg_metrics_from(collector, leg_starts, k, plan, fits, config, modes=None) -
     track = leg_tracks(collector, leg_starts, len(plan.legs), modes)[k]
     if track is None:
         raise ValueError(f"no samples of leg {k}")
-    return leg_metrics(track, fits[k], plan.legs[k].surveyed_from_m, plan.survey.clearance_m, config)
+    leg = plan.legs[k]
+    return leg_metrics(track, fits[k], leg.surveyed_from_m, plan.survey.clearance_m, config,
+                       fits[k].model.length_m - leg.lead_out_m)

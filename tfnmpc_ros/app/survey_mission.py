@@ -112,6 +112,13 @@ def survey_parameters(plan, config) -> tuple[dict, dict]:
               "terrain.waypoints": [float(v) for v in plan.legs[0].waypoints.reshape(-1)]}
     if s.speed_mps != config.vehicle.nominal_speed_mps:
         common.update({"vehicle.nominal_speed_mps": float(s.speed_mps), "sim.initial_speed_mps": float(s.speed_mps)})
+    # sim.max_time_s is the whole survey's safety stop: at least twice the plan at its speed (a headwind, a
+    # slow climb) and a minute
+    gaps = [np.linalg.norm(a.vertices_m[-1] - b.vertices_m[0]) for a, b in zip(plan.legs, plan.legs[1:])]
+    distance = sum(leg.length_m for leg in plan.legs) + 0.5 * math.pi * sum(gaps)
+    planned_s = 2.0 * distance / s.speed_mps + 60.0
+    if planned_s > config.sim.max_time_s:
+        common["sim.max_time_s"] = float(math.ceil(planned_s))
     per_node = {"guidance": {"node.state_input": "map"},
                 "sim": {"node.map_odometry": True, "node.legs": len(plan.legs)}}
     return common, per_node
@@ -212,7 +219,7 @@ def _optimum_out_of_tolerance(config, rule, fit, leg, track) -> float:
 
     x0 = np.array(track.x[0], dtype=float)
     x0[0] = 0.0
-    return forecast_leg(config, rule, fit, leg.index, leg.surveyed_from_m, x0).out_of_tolerance_m
+    return forecast_leg(config, rule, fit, leg.index, leg.surveyed_from_m, x0, leg.lead_out_m).out_of_tolerance_m
 
 
 def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=None, theta_hold: float = 0.0,
@@ -235,10 +242,12 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
     sensor = sensor_tracks(plan, fits, tracks, theta_hold)
     legs, turns, map_legs, turn_paths, rows, pieces = [], [], [], [], [], []
     for k, (leg, fit, track, seen) in enumerate(zip(plan.legs, fits, flown, sensor)):
-        m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config)
+        end = fit.model.length_m - leg.lead_out_m
+        m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config, end)
         oot = rule.out_of_tolerance_m(track.x[:, 0], seen.height_above_ground_m, seen.pitch_offset_rad,
-                                      leg.surveyed_from_m, fit.model.length_m)
-        legs.append(dict(m, leg=k + 1, lead_in_m=leg.surveyed_from_m, out_of_tolerance_m=oot,
+                                      leg.surveyed_from_m, end)
+        legs.append(dict(m, leg=k + 1, lead_in_m=leg.surveyed_from_m, lead_out_m=leg.lead_out_m,
+                         out_of_tolerance_m=oot,
                          optimum_out_of_tolerance_m=_optimum_out_of_tolerance(config, rule, fit, leg, track)))
         pts = fit.path.point_at(np.clip(track.x[:, 0], 0.0, fit.model.length_m))
         err = seen.height_above_ground_m - h_c

@@ -222,7 +222,9 @@ def gap_polygons(grid: CoverageGrid, maps: CoverageMaps, rings_en) -> list:
         e, n = grid.frame.forward(ring[:, 0], ring[:, 1])
         cells.append(shapely.Polygon(np.column_stack([e, n])).buffer(half, join_style="mitre"))
     cut = shapely.union_all(cells).intersection(area)
-    out = [shapely.Polygon(p.exterior) for p in getattr(cut, "geoms", [cut]) if p.geom_type == "Polygon" and p.area > 0]
+    # cell corners leave collinear and near-coincident vertices: simplified at 1 cm, far below a cell
+    out = [shapely.Polygon(p.exterior).simplify(0.01, preserve_topology=True) for p in getattr(cut, "geoms", [cut])
+           if p.geom_type == "Polygon" and p.area > 0]
     return sorted(out, key=lambda p: -p.area)
 
 

@@ -53,8 +53,7 @@ class HeadingCandidate:
         if not self.judged:
             return math.nan
         total = self.plan.surveyed_length_m
-        length = sum(leg.length_m - leg.surveyed_from_m for leg, v in zip(self.plan.legs, self.verdicts)
-                     if v.level in levels)
+        length = sum(leg.surveyed_m for leg, v in zip(self.plan.legs, self.verdicts) if v.level in levels)
         return float(length / total) if total > 0 else 0.0
 
     @property

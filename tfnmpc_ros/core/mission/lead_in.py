@@ -83,8 +83,10 @@ def optimum_log(config, fit, x0):
     return log if bool(np.all(log.success)) else None
 
 
-def forecast_leg(config, rule: SensorRule, fit, index: int, lead_in_m: float, x0) -> LegForecast:
-    """The optimum on one leg (module docstring) and what it gives the sensor."""
+def forecast_leg(config, rule: SensorRule, fit, index: int, lead_in_m: float, x0,
+                 lead_out_m: float = 0.0) -> LegForecast:
+    """The optimum on one leg (module docstring) and what it gives the sensor over its surveyed stretch
+    [lead_in_m, L - lead_out_m]."""
     from ..terrain.profile import dem_elevation_along
 
     log = optimum_log(config, fit, x0)
@@ -92,7 +94,7 @@ def forecast_leg(config, rule: SensorRule, fit, index: int, lead_in_m: float, x0
         return LegForecast(index, lead_in_m, np.asarray(x0, float), math.inf, math.nan, math.nan, math.nan,
                            reached_end=False, fit=fit)
     p_x, h = log.x[:, 0], log.x[:, 1]
-    L = fit.model.length_m
+    L = fit.model.length_m - lead_out_m  # the surveyed stretch's end
     h_dem = dem_elevation_along(fit, p_x)
     z = h - h_dem
     zero = np.zeros_like(z)
@@ -120,16 +122,16 @@ def start_speeds(config, x0) -> tuple:
     return tuple(dict.fromkeys([float(x0[2]), float(v.min_speed_mps), float(top)]))
 
 
-def _sized_forecast(config, rule, fit, k: int, lead_in: float, x0) -> LegForecast:
+def _sized_forecast(config, rule, fit, k: int, lead_in: float, x0, lead_out: float) -> LegForecast:
     """The forecast from x0, its start run the worst over start_speeds (the first leg: x0 only)."""
     import dataclasses
 
-    f = forecast_leg(config, rule, fit, k, lead_in, x0)
+    f = forecast_leg(config, rule, fit, k, lead_in, x0, lead_out)
     if k == 0 or not math.isfinite(f.start_run_m):
         return f
     worst = f.start_run_m
     for V in start_speeds(config, x0)[1:]:
-        other = forecast_leg(config, rule, fit, k, lead_in, np.array([x0[0], x0[1], V, x0[3]]))
+        other = forecast_leg(config, rule, fit, k, lead_in, np.array([x0[0], x0[1], V, x0[3]]), lead_out)
         worst = max(worst, other.start_run_m)
     return dataclasses.replace(f, start_run_m=worst)
 
@@ -171,8 +173,8 @@ def size_lead_ins(plan: SurveyPlan, dem, config, on_leg=None) -> tuple[SurveyPla
                 break  # longer ones leave the DEM too
             fit = fit_terrain(dem, leg.waypoints, tp.num_samples, tp.order, tp.check_spacing_m)
             x0, gap, turn_s = _start_state(config, work, fit, k, previous, leg)
-            f = dataclasses.replace(_sized_forecast(config, rule, fit, k, lead_in, x0), turn_gap_m=gap,
-                                    turn_time_s=turn_s)
+            f = dataclasses.replace(_sized_forecast(config, rule, fit, k, lead_in, x0, leg.lead_out_m),
+                                    turn_gap_m=gap, turn_time_s=turn_s)
             tried.append((lead_in, f.start_run_m))
             if best is None or f.start_run_m < best[1].start_run_m - 1e-6:
                 best = (leg, f)

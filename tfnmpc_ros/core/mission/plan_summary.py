@@ -74,8 +74,9 @@ def summary(plan: SurveyPlan, forecasts, verdicts, coverage: PlanCoverage, dem) 
     turns = planned_turns(plan)
     legs = []
     for k, (leg, f) in enumerate(zip(plan.legs, forecasts)):
-        row = {"leg": k + 1, "length_m": leg.length_m, "surveyed_m": leg.length_m - leg.surveyed_from_m,
-               "lead_in_m": leg.surveyed_from_m, "verdict": verdicts[k].level if k < len(verdicts) else "",
+        row = {"leg": k + 1, "length_m": leg.length_m, "surveyed_m": leg.surveyed_m,
+               "lead_in_m": leg.surveyed_from_m, "lead_out_m": leg.lead_out_m,
+               "verdict": verdicts[k].level if k < len(verdicts) else "",
                **{key: v for key, v in f.as_dict().items() if key not in ("leg", "lead_in_m")}}
         legs.append(row)
     turn_m = [float(np.sum(np.hypot(*np.diff(plan.frame.forward(t[:, 0], t[:, 1]), axis=1)))) for t in turns]

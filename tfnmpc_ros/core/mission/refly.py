@@ -24,7 +24,7 @@ import numpy as np
 
 from .survey import Survey, hull_of
 
-SETTINGS = ("clearance_m", "min_clearance_m", "speed_mps", "line_spacing_m", "lead_in_m", "swath_m",
+SETTINGS = ("clearance_m", "min_clearance_m", "speed_mps", "line_spacing_m", "lead_in_m", "lead_out_m", "swath_m",
             "height_tolerance_m", "pitch_band_deg", "min_coverage", "size_lead_in", "max_lead_in_m")
 
 

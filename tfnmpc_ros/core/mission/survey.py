@@ -24,6 +24,10 @@ A survey YAML document (`load_survey`) has one mapping `survey:` with
                     size_lead_in (default true) `tfnmpc survey` lengthens it leg by leg, up to
                     max_lead_in_m (default 800), until the whole-path optimum on the model flown is within
                     the tolerance at the area's edge (core/mission/lead_in.py)
+  lead_out_m:       straight run past each leg's last surveyed metre (default 50): the fitted cosine
+                    series is flat at the ends of its path (every term's slope is 0 there), so the
+                    reference leaves the terrain over the path's last tens of metres; the lead-out puts
+                    that outside the area
   swath_m:          the sensor's swath, the width across the track it sees (default 150)
   height_tolerance_m, pitch_band_deg:  the sensor's data are valid where its height above the ground is
                     within height_tolerance_m of h_c (default 2) and the pitch within pitch_band_deg of
@@ -64,7 +68,7 @@ DEFAULT_LINE_SPACING_M = 100.0
 DEFAULT_SWATH_M = 150.0
 # the survey fields that take a number (load_survey), and those that are true/false
 NUMBER_FIELDS = ("line_heading_deg", "line_spacing_m", "clearance_m", "min_clearance_m", "speed_mps", "lead_in_m",
-                 "swath_m", "height_tolerance_m", "pitch_band_deg", "min_coverage", "max_lead_in_m")
+                 "lead_out_m", "swath_m", "height_tolerance_m", "pitch_band_deg", "min_coverage", "max_lead_in_m")
 FLAG_FIELDS = ("size_lead_in",)
 TEXT_FIELDS = ("parent_coverage",)
 
@@ -85,6 +89,7 @@ class Survey:
     lead_in_m: float = 100.0
     source: str = "survey"
     swath_m: float = DEFAULT_SWATH_M
+    lead_out_m: float = 50.0
     height_tolerance_m: float = 2.0
     pitch_band_deg: float = 2.0
     min_coverage: float = 0.95
@@ -113,7 +118,7 @@ class Survey:
             raise SurveyError(f"{s}: size_lead_in must be true or false, got {self.size_lead_in!r}")
         if not self.max_lead_in_m >= self.lead_in_m:
             raise SurveyError(f"{s}: max_lead_in_m ({self.max_lead_in_m!r}) must be >= lead_in_m ({self.lead_in_m})")
-        for name in ("min_clearance_m", "lead_in_m", "pitch_band_deg"):
+        for name in ("min_clearance_m", "lead_in_m", "lead_out_m", "pitch_band_deg"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SurveyError(f"{s}: {name} must be >= 0, got {v!r}")
@@ -131,7 +136,13 @@ class Survey:
 
 
 def _vertices(area, source: str, what: str) -> np.ndarray:
+    """The ring's vertices, checked; a vertex repeating the one before it (or the last the first) dropped."""
     A = np.asarray(area, dtype=float)
+    if A.ndim == 2 and A.shape[1] == 2 and len(A) > 1 and np.all(np.isfinite(A)):
+        keep = np.concatenate([[True], np.any(A[1:] != A[:-1], axis=1)])
+        A = A[keep]
+        if len(A) > 1 and np.all(A[-1] == A[0]):
+            A = A[:-1]
     if A.ndim != 2 or A.shape[1] != 2 or A.shape[0] < 3:
         raise SurveyError(f"{source}: {what} needs >= 3 vertices [x, y], got shape {A.shape}")
     if not np.all(np.isfinite(A)):
@@ -146,6 +157,11 @@ class SurveyLeg:
     vertices_m: np.ndarray  # (2, 2) the same in the survey's local ENU frame
     surveyed_from_m: float  # along-leg distance where the surveyed stretch starts (= lead-in)
     length_m: float
+    lead_out_m: float = 0.0  # past the surveyed stretch's end
+
+    @property
+    def surveyed_m(self) -> float:
+        return self.length_m - self.surveyed_from_m - self.lead_out_m
 
 
 @dataclass(frozen=True)
@@ -156,7 +172,7 @@ class SurveyPlan:
 
     @property
     def surveyed_length_m(self) -> float:
-        return float(sum(leg.length_m - leg.surveyed_from_m for leg in self.legs))
+        return float(sum(leg.surveyed_m for leg in self.legs))
 
 
 def climb_and_hold(end_en, start_en, x_end, h_entry_m: float) -> tuple[float, float, np.ndarray]:
@@ -243,42 +259,44 @@ def lawnmower(survey: Survey, dem: Dem) -> SurveyPlan:
         for a, b in line:
             if len(legs) % 2:
                 a, b = b, a  # boustrophedon: every other leg flown back
-            legs.append(make_leg(len(legs), a * t + w_k * n, b * t + w_k * n, survey.lead_in_m, frame, dem, s))
+            legs.append(make_leg(len(legs), a * t + w_k * n, b * t + w_k * n, survey.lead_in_m, frame, dem, s,
+                                 survey.lead_out_m))
     if len(legs) > MAX_LEGS:
         raise SurveyError(f"{s}: {len(legs)} legs at line_spacing_m = {d} m (more than {MAX_LEGS})")
     return SurveyPlan(survey=survey, frame=frame, legs=legs)
 
 
 def make_leg(index: int, surveyed_start_en, end_en, lead_in_m: float, frame: LocalFrame, dem: Dem,
-             source: str = "survey") -> SurveyLeg:
+             source: str = "survey", lead_out_m: float = 0.0) -> SurveyLeg:
     """The straight leg whose surveyed stretch runs from surveyed_start_en to end_en (local frame) after a
-    lead-in of lead_in_m; SurveyError when it leaves the DEM."""
+    lead-in of lead_in_m, and on for lead_out_m; SurveyError when it leaves the DEM."""
     a, b = np.asarray(surveyed_start_en, dtype=float), np.asarray(end_en, dtype=float)
     stretch = float(np.hypot(*(b - a)))
     direction = (b - a) / stretch if stretch > 0 else np.array([1.0, 0.0])
-    ends = np.array([a - lead_in_m * direction, b])
+    ends = np.array([a - lead_in_m * direction, b + lead_out_m * direction])
     x, y = frame.inverse(ends[:, 0], ends[:, 1])
     wp = np.column_stack([x, y])
     xmin, xmax, ymin, ymax = dem.extent
     bad = np.flatnonzero((wp[:, 0] < xmin) | (wp[:, 0] > xmax) | (wp[:, 1] < ymin) | (wp[:, 1] > ymax))
     if bad.size:
-        raise SurveyError(f"{source}: leg {index} (with lead_in_m = {lead_in_m:g}) leaves the DEM at "
-                          f"{wp[bad[0]].tolist()}")
+        raise SurveyError(f"{source}: leg {index} (with lead_in_m = {lead_in_m:g}, lead_out_m = {lead_out_m:g}) "
+                          f"leaves the DEM at {wp[bad[0]].tolist()}")
     return SurveyLeg(index=index, waypoints=wp, vertices_m=ends, surveyed_from_m=float(lead_in_m),
-                     length_m=stretch + float(lead_in_m))
+                     length_m=stretch + float(lead_in_m) + float(lead_out_m), lead_out_m=float(lead_out_m))
 
 
 def surveyed_stretch_en(leg: SurveyLeg) -> np.ndarray:
     """(2, 2): the start and end of a leg's surveyed stretch in the survey's local frame."""
     P = np.asarray(leg.vertices_m, dtype=float)
     d = P[1] - P[0]
-    return np.array([P[0] + leg.surveyed_from_m * d / np.hypot(*d), P[1]])
+    t = d / np.hypot(*d)
+    return np.array([P[0] + leg.surveyed_from_m * t, P[1] - leg.lead_out_m * t])
 
 
 def with_lead_in(plan: SurveyPlan, index: int, lead_in_m: float, dem: Dem) -> SurveyLeg:
     """Leg `index` of `plan` with another lead-in (the surveyed stretch unchanged)."""
     a, b = surveyed_stretch_en(plan.legs[index])
-    return make_leg(index, a, b, lead_in_m, plan.frame, dem, plan.survey.source)
+    return make_leg(index, a, b, lead_in_m, plan.frame, dem, plan.survey.source, plan.legs[index].lead_out_m)
 
 
 def _intervals(u: np.ndarray, w: np.ndarray, w_k: float) -> list[tuple[float, float]]:

@@ -5,11 +5,12 @@ survey flown through the ROS nodes and one flown in process are measured alike.
 
 Names (per leg, m): p_x along the leg, h the altitude, h_dem the true DEM elevation under the vehicle
 (bilinear), h_c the commanded clearance, h_r = h_t + h_c the reference of the fitted series, s_0 the
-first surveyed metre (the lead-in ends there) and L the leg's length.
+first surveyed metre (the lead-in ends there), s_1 the last (the lead-out starts there; L without one)
+and L the leg's length.
   e = h - h_dem - h_c   clearance error above the true DEM: what the mine-detection sensor sees
   e_r = h - h_r         tracking error against the guidance's own reference
-Shares are of the surveyed distance [s_0, L]: each tick interval counts with the length of its overlap
-with [s_0, L], as within a band when |e| is within it at both ends (as core/metrics.within_2m_share).
+Shares are of the surveyed distance [s_0, s_1]: each tick interval counts with the length of its overlap
+with [s_0, s_1], as within a band when |e| is within it at both ends (as core/metrics.within_2m_share).
 The safety metrics (minimum clearance, ticks below h_min) are over the whole leg, lead-in included.
 
 Turn (the `climb_and_hold` transition of nodes/sim.py): a half circle whose diameter joins the end of a
@@ -47,12 +48,15 @@ def _surveyed_lengths(p_x: np.ndarray, s_0: float, L: float) -> np.ndarray:
     return np.maximum(b - a, 0.0)
 
 
-def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float, config) -> dict:
+def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float, config,
+                surveyed_to_m: float | None = None) -> dict:
     """Metrics of one leg flown over TerrainFit `fit` (module docstring); core metrics plus the
-    surveyed-stretch ones (`surveyed_*`, `within_1m_dem_share`, ...)."""
+    surveyed-stretch ones (`surveyed_*`, `within_1m_dem_share`, ...) over [surveyed_from_m, surveyed_to_m]
+    (default: to the leg's end L)."""
     x = np.asarray(track.x, dtype=float)
     p_x, h = x[:, 0], x[:, 1]
     L = fit.model.length_m
+    end = L if surveyed_to_m is None else float(surveyed_to_m)
     h_r = reference_altitude(p_x, L, clearance_m, fit.model.coefficients)
     h_dem = dem_elevation_along(fit, p_x)
     # the bounds the OCP has: u against eq (26)-(27), or the exact thrusts against Table 1's limits
@@ -66,14 +70,14 @@ def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float
     if track.fallback is not None:
         m["solver_failures"] = int(np.sum(track.fallback))
     e, e_r = np.abs(h - h_dem - clearance_m), np.abs(h - h_r)
-    w = _surveyed_lengths(p_x, surveyed_from_m, L)
+    w = _surveyed_lengths(p_x, surveyed_from_m, end)
     total = float(np.sum(w))
     m["surveyed_length_m"] = total
     for band in BANDS_M:
         for key, err in (("dem", e), ("h_r", e_r)):
             inside = (err[:-1] <= band) & (err[1:] <= band)
             m[f"within_{band:g}m_{key}_share"] = float(np.sum(w * inside) / total) if total > 0 else math.nan
-    on = (p_x >= surveyed_from_m) & (p_x <= L)
+    on = (p_x >= surveyed_from_m) & (p_x <= end)
     m["surveyed_clearance_error_rms_m"] = float(np.sqrt(np.mean(e[on] ** 2))) if on.any() else math.nan
     m["surveyed_clearance_error_max_m"] = float(np.max(e[on])) if on.any() else math.nan
     m["surveyed_altitude_error_rms_m"] = float(np.sqrt(np.mean(e_r[on] ** 2))) if on.any() else math.nan
