@@ -43,6 +43,12 @@ class Basemap:
         self.to_lonlat = to_lonlat
         self.datum = dem.vertical_datum or "datum undeclared"
 
+    def figure(self):
+        """A figure sized to the map's shape (the map 8 in wide, its scales below and beside it)."""
+        lat0 = float(np.mean(self.lat))
+        ratio = float(np.ptp(self.lat)) / max(float(np.ptp(self.lon)) * math.cos(math.radians(lat0)), 1e-12)
+        return plt.subplots(figsize=(10.5, float(np.clip(8.0 * ratio + 2.4, 4.0, 14.0))), layout="constrained")
+
     def lonlat(self, points_dem) -> np.ndarray:
         p = np.asarray(points_dem, dtype=float).reshape(-1, 2)
         lon, lat = self.to_lonlat(p[:, 0], p[:, 1])
@@ -55,8 +61,7 @@ class Basemap:
         shade = LightSource(azdeg=315, altdeg=45).hillshade(z, vert_exag=2.0, dx=self.dx, dy=self.dy)
         ax.pcolormesh(self.lon, self.lat, shade, cmap="gray", shading="auto", rasterized=True)
         mesh = ax.pcolormesh(self.lon, self.lat, self.z, cmap="terrain", alpha=0.45, shading="auto", rasterized=True)
-        fig.colorbar(mesh, ax=ax, orientation="horizontal", shrink=0.6, pad=0.09, aspect=40,
-                     label=f"DEM elevation [m] ({self.datum})")
+        fig.colorbar(mesh, ax=ax, location="bottom", shrink=0.6, aspect=40, label=f"DEM elevation [m] ({self.datum})")
         lat0 = float(np.mean(self.lat))
         ax.set_aspect(1.0 / math.cos(math.radians(lat0)))
         ax.set_xlim(float(np.min(self.lon)), float(np.max(self.lon)))
@@ -95,7 +100,7 @@ def fig_plan_map(out, base: Basemap, rings_dem, legs, turns=(), gaps_dem=(), swa
     `swaths_dem` the swath rectangles of the surveyed stretches."""
     from matplotlib.patches import Polygon
 
-    fig, ax = plt.subplots(figsize=(10, 8))
+    fig, ax = base.figure()
     base.draw(fig, ax)
     for i, ring in enumerate(swaths_dem):
         ax.add_patch(Polygon(base.lonlat(ring), closed=True, facecolor="#74add1", alpha=0.18, edgecolor="none",
@@ -132,7 +137,7 @@ def fig_survey_map(out, base: Basemap, rings_dem, legs, turns=(), limit_m: float
     from matplotlib.collections import LineCollection
     from matplotlib.colors import Normalize
 
-    fig, ax = plt.subplots(figsize=(10, 8))
+    fig, ax = base.figure()
     base.draw(fig, ax)
     base.area(ax, rings_dem)
     for t in turns:
@@ -149,9 +154,11 @@ def fig_survey_map(out, base: Basemap, rings_dem, legs, turns=(), limit_m: float
         ax.annotate(label, p[0], fontsize=8, xytext=(3, 3), textcoords="offset points")
     if lc is not None:
         clipped = worst > limit_m
-        note = f"; scale clipped at +-{limit_m:g} m, largest |error| {worst:.1f} m" if clipped else ""
-        fig.colorbar(lc, ax=ax, shrink=0.8, pad=0.03, extend="both" if clipped else "neither",
-                     label=f"clearance error h - h_DEM - h_c [m]{note}")
+        fig.colorbar(lc, ax=ax, shrink=0.8, extend="both" if clipped else "neither",
+                     label="clearance error h - h_DEM - h_c [m]")
+        if clipped:  # the scale clips: say so on the map
+            ax.text(0.01, 0.01, f"colour scale clipped at +-{limit_m:g} m (arrows); largest |error| {worst:.1f} m",
+                    transform=ax.transAxes, fontsize=8, va="bottom", bbox=dict(facecolor="white", alpha=0.8))
     ax.set_title(title or "Survey: legs coloured by clearance error")
     ax.legend(loc="upper right", fontsize=8)
     return _save(fig, out)
@@ -163,7 +170,7 @@ def fig_coverage_map(out, base: Basemap, grid, maps, rings_dem, gaps_dem=(), ref
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    fig, ax = plt.subplots(figsize=(10, 8))
+    fig, ax = base.figure()
     base.draw(fig, ax)
     rows, cols = grid.shape
     xe = grid.x0 + grid.dx * np.arange(cols + 1)
