@@ -50,31 +50,33 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     for leg in report["legs"]:
         assert leg["reached_end"] and leg["surveyed_length_m"] == pytest.approx(300.0, abs=0.5)
         assert leg["min_clearance_m"] >= 10.0 and leg["solver_failures"] == 0
-    # What the survey achieves over the true DEM. Measured (two runs, identical: the accelerated mission
-    # is lockstep): within +-1 m of h_c 100 % on every leg but leg 3 (98.45 %, its worst error 1.04 m),
-    # within +-2 m 100 % on every leg, surveyed RMS 0.05-0.21 m (0.129 m overall). One 0.1 s tick
-    # interval is 2.5 m of a 300 m leg (0.8 %): the share tolerance is two intervals.
-    within_1m = [1.0, 1.0, 0.9845, 1.0, 1.0, 1.0]
-    for leg, want in zip(report["legs"], within_1m):
-        assert leg["within_1m_dem_share"] == pytest.approx(want, abs=0.017), (leg["leg"], leg["within_1m_dem_share"])
+    # What the survey achieves over the true DEM. Measured (accelerated, lockstep: the same on every run):
+    # within +-1 m of h_c 100 % on every leg, worst error 0.25-0.43 m; leg 3 gets a 100 m lead-in (the
+    # 50 m one left 1.5 % of it at up to 1.04 m), the others 50 m. One 0.1 s tick interval is 2.5 m of a
+    # 300 m leg (0.8 %): the share tolerance is two intervals. Valid sensor data cover the whole area.
+    for leg in report["legs"]:
+        assert leg["within_1m_dem_share"] == pytest.approx(1.0, abs=0.017), (leg["leg"], leg["within_1m_dem_share"])
         assert leg["within_2m_dem_share"] == 1.0, (leg["leg"], leg["within_2m_dem_share"])
         assert leg["surveyed_clearance_error_max_m"] < 2.0 and leg["surveyed_clearance_error_rms_m"] < 0.5
-    assert report["totals"]["within_1m_dem_share"] == pytest.approx(0.9974, abs=0.005)
+    assert report["totals"]["within_1m_dem_share"] == pytest.approx(1.0, abs=0.005)
     assert report["totals"]["surveyed_clearance_error_rms_m"] < 0.3
+    assert report["coverage"]["covered_share"] == 1.0 and report["coverage"]["gaps"] == 0
     # The same shares recomputed from survey_ticks.csv: each tick interval weighs its overlap with the
-    # surveyed stretch [lead-in, L], inside a band when |h - h_dem - h_c| is inside at both ends.
+    # surveyed stretch [lead-in, L - lead-out], inside a band when |h - h_dem - h_c| is inside at both ends.
     ticks = np.genfromtxt(tmp_path / "out" / "survey" / "survey_ticks.csv", delimiter=",", names=True)
     for leg in report["legs"]:
         rows = ticks[ticks["leg"] == leg["leg"]]
         p_x, err = rows["p_x_m"], rows["h_m"] - rows["h_dem_m"] - 30.0
         np.testing.assert_allclose(err, rows["clearance_error_m"], atol=1e-9)
-        w = np.maximum(np.clip(p_x[1:], 50.0, leg["length_m"]) - np.clip(p_x[:-1], 50.0, leg["length_m"]), 0.0)
+        s0, s1 = leg["lead_in_m"], leg["length_m"] - leg["lead_out_m"]
+        w = np.maximum(np.clip(p_x[1:], s0, s1) - np.clip(p_x[:-1], s0, s1), 0.0)
         for band in (1, 2):
             inside = (np.abs(err[:-1]) <= band) & (np.abs(err[1:]) <= band)
             assert leg[f"within_{band}m_dem_share"] == pytest.approx(np.sum(w * inside) / np.sum(w), abs=1e-9)
     for turn in report["turns"]:
-        # the spacing across; along, the next leg's lead-in less this one's lead-out (both 50 m)
-        assert turn["gap_m"] == pytest.approx(80.0, rel=0.01)
+        # the spacing across; along, the next leg's lead-in (sized, from 50 m) less this one's 50 m lead-out
+        lead_in = report["legs"][turn["after_leg"] + 1]["lead_in_m"]
+        assert turn["gap_m"] == pytest.approx(np.hypot(80.0, lead_in - 50.0), rel=0.01)
         # flown level at the next leg's start altitude: measured 29.28-29.84 m above the highest DEM
         assert turn["clearance_m"] >= 10.0 and turn["clearance_m"] == pytest.approx(30.0, abs=1.5)
     for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png", "survey_flight.kml", "survey_flight.gpx",

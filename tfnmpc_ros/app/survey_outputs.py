@@ -93,7 +93,7 @@ def plan_outputs(out_dir, plan, forecasts, verdicts, coverage, dem) -> dict:
     legs = []
     for k, leg in enumerate(plan.legs):
         s = _en_to_dem(plan, surveyed_stretch_en(leg))
-        legs.append((np.array([leg.waypoints[0], s[0]]), s, doc["legs"][k]["verdict"], str(k + 1)))
+        legs.append((np.asarray(leg.waypoints), s, doc["legs"][k]["verdict"], str(k + 1)))
     base = Basemap(dem, plan.frame, to_lonlat(dem), plan.survey.rings + [leg.waypoints for leg in plan.legs])
     t = doc["totals"]
     swaths = [_en_to_dem(plan, np.asarray(swath_rectangle_en(*surveyed_stretch_en(leg), plan.survey.swath_m)
@@ -172,12 +172,12 @@ def coverage_outputs(out_dir, plan, sensor, dem, config, quiet: bool = True) -> 
         (out_dir / name).unlink(missing_ok=True)
     if gaps:
         doc["refly"], refly_legs = refly_outputs(out_dir, plan, gap_rings, dem, config, quiet)
-    if plan.survey.parent_coverage:
-        doc["parent"] = parent_merge(out_dir, plan, sensor, rule, tags)
     from ..core.mission.area_file import to_lonlat
     from ..plots.survey_maps import Basemap, fig_coverage_map
 
     base = Basemap(dem, plan.frame, to_lonlat(dem), plan.survey.rings + [leg.waypoints for leg in plan.legs])
+    if plan.survey.parent_coverage:
+        doc["parent"] = parent_merge(out_dir, plan, sensor, rule, tags, dem)
     fig_coverage_map(out_dir / "survey_coverage.png", base, grid, maps, plan.survey.rings, gap_rings, refly_legs,
                      title=f"Coverage by valid sensor data: {maps.covered_share:.1%} of the area; "
                            f"{len(gaps)} gap(s), {doc['gap_area_m2']:.0f} m2")
@@ -216,10 +216,13 @@ def refly_outputs(out_dir, plan, gap_rings, dem, config, quiet: bool = True) -> 
             "heading_choice": choice.as_dict(), "files": list(REFLY_FILES)}, legs
 
 
-def parent_merge(out_dir, plan, sensor, rule, tags) -> dict:
-    """The parent survey's coverage before and after this re-fly (module docstring)."""
+def parent_merge(out_dir, plan, sensor, rule, tags, dem) -> dict:
+    """The parent survey's coverage before and after this re-fly (module docstring), and the map of it
+    after (survey_coverage_merged.png, the re-fly's area outlined)."""
+    from ..core.mission.area_file import to_lonlat
     from ..core.mission.coverage import coverage_raster, merge, read_geotiff, write_geotiff
     from ..core.mission.plan_summary import rings_en
+    from ..plots.survey_maps import Basemap, fig_coverage_map
 
     grid, before = read_geotiff(plan.survey.parent_coverage, plan.frame)
     more = coverage_raster(grid, sensor, rule, rings_en(plan))
@@ -227,6 +230,12 @@ def parent_merge(out_dir, plan, sensor, rule, tags) -> dict:
     after = merge(before, more)
     write_geotiff(Path(out_dir) / "survey_coverage_merged.tif", grid, after,
                   dict(tags, covered_share=after.covered_share))
+    cx, cy = grid.centres()
+    corners = [np.array([[cx.min(), cy.min()], [cx.max(), cy.max()]])]
+    base = Basemap(dem, plan.frame, to_lonlat(dem), corners, margin_m=0.0)
+    fig_coverage_map(Path(out_dir) / "survey_coverage_merged.png", base, grid, after, plan.survey.rings,
+                     title=f"After the re-fly: valid sensor data over {after.covered_share:.1%} of the area "
+                           f"(before {before.covered_share:.1%})", area_label="the re-fly's area")
     return {"raster": plan.survey.parent_coverage, "covered_share_before": before.covered_share,
             "covered_share_after": after.covered_share, "merged_raster": "survey_coverage_merged.tif",
             "uncovered_m2_after": after.uncovered_cells() * grid.cell_area_m2}

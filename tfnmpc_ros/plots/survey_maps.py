@@ -96,21 +96,23 @@ def _save(fig, out) -> Path:
 
 
 def fig_plan_map(out, base: Basemap, rings_dem, legs, turns=(), gaps_dem=(), swaths_dem=(), title: str = "") -> Path:
-    """The plan: `legs` [(lead-in (2, 2), surveyed stretch (2, 2) DEM coordinates, verdict level, label)],
+    """The plan: `legs` [(the whole leg (2, 2), its surveyed stretch (2, 2) DEM coordinates, verdict level,
+    label)],
     `swaths_dem` the swath rectangles of the surveyed stretches."""
     from matplotlib.patches import Polygon
 
     fig, ax = base.figure()
     base.draw(fig, ax)
     for i, ring in enumerate(swaths_dem):
-        ax.add_patch(Polygon(base.lonlat(ring), closed=True, facecolor="#74add1", alpha=0.18, edgecolor="none",
+        ax.add_patch(Polygon(base.lonlat(ring), closed=True, facecolor="#e0f3f8", alpha=0.45, edgecolor="#4575b4",
+                             lw=0.4,
                              label="swath" if i == 0 else None))
     base.area(ax, rings_dem)
     for t in turns:
         ax.plot(*base.lonlat(t).T, ":", color="0.2", lw=1.0)
     shown = set()
-    for lead_in, stretch, level, label in legs:
-        ax.plot(*base.lonlat(lead_in).T, "-", color="0.3", lw=1.0)
+    for whole, stretch, level, label in legs:
+        ax.plot(*base.lonlat(whole).T, "-", color="0.15", lw=1.2)
         s = base.lonlat(stretch)
         ax.plot(*s.T, "-", color=VERDICT_COLOURS.get(level, "#4575b4"), lw=3.0,
                 label=(level or "not judged") if level not in shown else None,
@@ -118,7 +120,7 @@ def fig_plan_map(out, base: Basemap, rings_dem, legs, turns=(), gaps_dem=(), swa
         shown.add(level)
         ax.annotate(label, s[0], fontsize=8, xytext=(3, 3), textcoords="offset points")
     base.polygons(ax, gaps_dem, "#d73027", "not covered by the swaths")
-    ax.plot([], [], "-", color="0.3", lw=1.0, label="lead-in")
+    ax.plot([], [], "-", color="0.15", lw=1.2, label="lead-in, lead-out")
     ax.plot([], [], ":", color="0.2", lw=1.0, label="turn")
     ax.set_title(title or "Survey plan: legs coloured by verdict")
     ax.legend(loc="upper right", fontsize=8)
@@ -164,7 +166,8 @@ def fig_survey_map(out, base: Basemap, rings_dem, legs, turns=(), limit_m: float
     return _save(fig, out)
 
 
-def fig_coverage_map(out, base: Basemap, grid, maps, rings_dem, gaps_dem=(), refly_legs=(), title: str = "") -> Path:
+def fig_coverage_map(out, base: Basemap, grid, maps, rings_dem, gaps_dem=(), refly_legs=(), title: str = "",
+                     area_label: str = "survey area") -> Path:
     """The coverage raster (core/mission/coverage.py): in-area cells seen with valid data, seen without
     valid data, not seen; the gaps outlined and the re-fly legs (DEM coordinates, (2, 2) each)."""
     from matplotlib.colors import ListedColormap
@@ -181,7 +184,7 @@ def fig_coverage_map(out, base: Basemap, grid, maps, rings_dem, gaps_dem=(), ref
     state = np.where(maps.in_area, state, np.nan)
     colours = ListedColormap(["#fdae61", "#d73027", "#1a9850"])
     ax.pcolormesh(lon, lat, state, cmap=colours, vmin=-0.5, vmax=2.5, alpha=0.6, shading="flat", rasterized=True)
-    base.area(ax, rings_dem)
+    base.area(ax, rings_dem, area_label)
     base.polygons(ax, gaps_dem, "#67001f", "gap (re-fly area)")
     for i, leg in enumerate(refly_legs):
         ax.plot(*base.lonlat(leg).T, "-", color="#2166ac", lw=2.0, label="re-fly leg" if i == 0 else None)
