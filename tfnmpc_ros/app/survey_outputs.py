@@ -42,8 +42,9 @@ def gap_lines(coverage, plan, dem) -> list[str]:
     for g in coverage.gaps[:10]:
         x, y = plan.frame.inverse(*g.centroid_en)
         lon, lat = f(x, y)
+        east, north = (round(v) for v in g.centroid_en)
         lines.append(f"  {g.area_m2:8.0f} m2 around lon {float(lon):.6f}, lat {float(lat):.6f} "
-                     f"({g.centroid_en[0]:+.0f} m east, {g.centroid_en[1]:+.0f} m north of the area's centre)")
+                     f"({east:+d} m east, {north:+d} m north of the area's centre)")
     if len(coverage.gaps) > 10:
         lines.append(f"  ... and {len(coverage.gaps) - 10} more (survey_plan.json)")
     return lines
