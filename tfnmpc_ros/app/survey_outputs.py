@@ -12,7 +12,8 @@ After flight:
   gaps.geojson / .kml      the gaps, ready for `tfnmpc survey --survey gaps.geojson` (core/mission/refly.py)
   refly_plan.{geojson,kml,gpx}  the re-fly survey's legs at the heading the verdict chose
 A re-fly (a survey with parent_coverage) adds its passes to the parent's raster: survey_coverage_merged.tif
-and the parent area's coverage before and after it.
+(and .png) and the parent area's coverage before and after it; its own gaps.geojson names the merged
+raster as its parent, so a second re-fly adds to the field's coverage again.
 
 The sensor's height above the ground (coverage.SensorTrack.height_above_ground_m) is taken here, in
 `sensor_tracks`, as the altitude above the true DEM under the vehicle: the one place to change when the
@@ -193,14 +194,16 @@ def refly_outputs(out_dir, plan, gap_rings, dem, config, quiet: bool = True) -> 
     from ..core.mission.survey import SurveyError
     from .progress import console
 
-    survey = gaps_survey(plan.survey, gap_rings, "survey_coverage.tif")
+    # a re-fly's own gaps complete the field it completes: their parent is the merged raster
+    parent = "survey_coverage_merged.tif" if plan.survey.parent_coverage else "survey_coverage.tif"
+    survey = gaps_survey(plan.survey, gap_rings, parent)
     try:
         choice = refly_choice(survey, dem, config)
     except SurveyError as exc:
-        write_gaps(out_dir, gap_rings, survey, dem, "survey_coverage.tif")
+        write_gaps(out_dir, gap_rings, survey, dem, parent)
         return {"error": str(exc), "files": ["gaps.geojson", "gaps.kml"]}, []
     best = choice.best
-    write_gaps(out_dir, gap_rings, best.plan.survey, dem, "survey_coverage.tif")
+    write_gaps(out_dir, gap_rings, best.plan.survey, dem, parent)
     geom = FlightGeometry(legs=[leg.waypoints for leg in best.plan.legs],
                           surveyed_from_m=[leg.surveyed_from_m for leg in best.plan.legs],
                           turns=planned_turns(best.plan), area=gap_rings, name="refly_plan")
