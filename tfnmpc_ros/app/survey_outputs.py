@@ -31,11 +31,16 @@ import numpy as np
 REFLY_FILES = ("gaps.geojson", "gaps.kml", "refly_plan.geojson", "refly_plan.kml", "refly_plan.gpx")
 
 def gap_lines(coverage, plan, dem) -> list[str]:
-    """Where and how much of the area the plan's swaths leave uncovered (lon/lat of each gap's centroid)."""
+    """Where and how much of the area the plan's swaths leave uncovered (lon/lat of each gap's centroid),
+    and how much of the lead-ins and turns crosses the area (their data are not planned coverage)."""
     from ..core.mission.area_file import to_lonlat
 
+    over = []
+    if coverage.lead_in_over_area_m >= 1.0 or coverage.turn_over_area_m >= 1.0:
+        over = [f"note: {coverage.lead_in_over_area_m:.0f} m of lead-ins and {coverage.turn_over_area_m:.0f} m of "
+                "turns cross the area (a concave area): the plan's coverage counts only the surveyed stretches"]
     if coverage.complete:
-        return []
+        return over
     f = to_lonlat(dem)
     lines = [f"the swaths ({plan.survey.swath_m:g} m) leave {coverage.uncovered_m2:.0f} m2 of the "
              f"{coverage.area_m2:.0f} m2 area uncovered ({1 - coverage.covered_share:.2%}) in {len(coverage.gaps)} "
@@ -48,7 +53,7 @@ def gap_lines(coverage, plan, dem) -> list[str]:
                      f"({east:+d} m east, {north:+d} m north of the area's centre)")
     if len(coverage.gaps) > 10:
         lines.append(f"  ... and {len(coverage.gaps) - 10} more (survey_plan.json)")
-    return lines
+    return lines + over
 
 
 def _en_to_dem(plan, xy):
