@@ -29,6 +29,7 @@ setup(
             "terrain_server = tfnmpc_ros.nodes.terrain_server:main",
             "guidance = tfnmpc_ros.nodes.guidance:main",
             "sim = tfnmpc_ros.nodes.sim:main",
+            "mavlink_bridge = tfnmpc_ros.nodes.mavlink_bridge:main",
             "recorder = tfnmpc_ros.bag.recorder:main",
             "player = tfnmpc_ros.bag.player:main",
         ],

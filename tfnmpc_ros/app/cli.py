@@ -11,6 +11,8 @@
                  default and ridge paths + the whole-path optimum -> markdown table, JSON, figures
   tfnmpc mission the ROS 2 system as separate processes (see app/launcher.py)
   tfnmpc survey  a survey area's lawnmower legs flown through the ROS nodes -> report + map (app/survey_mission.py)
+  tfnmpc mavlink the guidance on an autopilot's MAVLink link, or on the loopback MAVLink vehicle
+                 (app/mavlink_mission.py)
   tfnmpc report  a recorded bag -> figures + metrics (bag/report.py)
   tfnmpc replay-check  a recorded bag through a fresh guidance; max command difference (bag/replay_check.py)
   tfnmpc play / record / recover   bag player, recorder, recovery of a killed recording (bag/)
@@ -332,6 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
 PASS_THROUGH = {
     "mission": ("tfnmpc_ros.app.launcher", "run the ROS 2 system as separate processes"),
     "survey": ("tfnmpc_ros.app.survey_mission", "fly a survey's lawnmower legs through the ROS nodes -> report + map"),
+    "mavlink": ("tfnmpc_ros.app.mavlink_mission", "the guidance on an autopilot's MAVLink link (ArduPilot, PX4), or "
+                "with --loopback on the MAVLink vehicle (docs/autopilots.md)"),
     "campaign": ("tfnmpc_ros.app.campaign.runner", "paths x seeds x settings from a campaign YAML (or random paths x "
                  "designs), local or on Dask: Parquet, CSV, summary, plots"),
     "truth-table": ("tfnmpc_ros.app.truth_table", "both designs x (paper, exact) constraints x (point mass, truth, "

@@ -29,6 +29,8 @@ STATE_SUB_QOS, which matches reliable and best-effort publishers alike):
   /tfnmpc/flyability      diagnostic_msgs/DiagnosticStatus  transient_local 1: the flyability verdict
       (core/mission/verdict.py) of the terrain model published; STALE while it is being computed
   /tfnmpc/set_path        nav_msgs/Path               volatile depth 10   new waypoints (DEM coordinates)
+  /tfnmpc/range           sensor_msgs/Range           best effort (sensor data), volatile depth 5: height above
+      ground from a downward range sensor (the MAVLink bridge's DISTANCE_SENSOR), m
   /tfnmpc/truth_state     sensor_msgs/JointState      volatile depth 10   sim, truth model only: stamp =
       that of the /tfnmpc/state it goes with; name[] = theta, q, delta_e, T_R, T_F, alpha, wind_x,
       wind_h; position[] = their values (rad, rad/s, rad, N, N, rad, m/s, m/s; true, noise-free)
@@ -46,7 +48,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..core.guidance.tick import STAMP_TOL_NS, s_to_ns  # noqa: F401 - one definition, re-exported
@@ -72,6 +74,8 @@ FLOOR_PATH_TOPIC = "/tfnmpc/floor_path"
 FLYABILITY_TOPIC = "/tfnmpc/flyability"
 SET_PATH_TOPIC = "/tfnmpc/set_path"
 TRUTH_STATE_TOPIC = "/tfnmpc/truth_state"
+RANGE_TOPIC = "/tfnmpc/range"
+RANGE_FRAME = "range_sensor"  # a downward sensor on base_link
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
 # Every node's parameter changes (rclpy's ParameterEvent, one per accepted set): recorded so that a replay
@@ -146,9 +150,16 @@ def odometry_to_map_state(msg: Odometry) -> tuple[np.ndarray, np.ndarray, int]:
 def map_state_to_odometry(r, v_map, yaw: float, stamp_ns: int) -> Odometry:
     """Map-frame position r (E, N, U) and velocity v_map -> Odometry in MAP_FRAME, oriented by yaw,
     with the twist in base_link as nav_msgs/Odometry defines it (inverse of odometry_to_map_state)."""
-    from ..core.mission.leg import rotate, yaw_quaternion
+    from ..core.mission.leg import yaw_quaternion
 
-    q = yaw_quaternion(yaw)
+    return map_pose_to_odometry(r, v_map, yaw_quaternion(yaw), stamp_ns)
+
+
+def map_pose_to_odometry(r, v_map, q, stamp_ns: int) -> Odometry:
+    """Map-frame position r, velocity v_map and orientation q = [x, y, z, w] (body -> map) -> Odometry in
+    MAP_FRAME with the twist in base_link."""
+    from ..core.mission.leg import rotate
+
     v_body = rotate([-q[0], -q[1], -q[2], q[3]], v_map)
     msg = Odometry()
     msg.header.stamp = ns_to_time(stamp_ns)
@@ -160,6 +171,18 @@ def map_state_to_odometry(r, v_map, yaw: float, stamp_ns: int) -> Odometry:
     o.x, o.y, o.z, o.w = (float(c) for c in q)
     t = msg.twist.twist.linear
     t.x, t.y, t.z = (float(c) for c in v_body)
+    return msg
+
+
+def range_to_msg(distance_m: float, min_m: float, max_m: float, stamp_ns: int, infrared: bool = True,
+                 field_of_view_rad: float = 0.05) -> Range:
+    """A downward range reading (m) -> sensor_msgs/Range in RANGE_FRAME."""
+    msg = Range()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = RANGE_FRAME
+    msg.radiation_type = Range.INFRARED if infrared else Range.ULTRASOUND
+    msg.field_of_view = float(field_of_view_rad)
+    msg.min_range, msg.max_range, msg.range = float(min_m), float(max_m), float(distance_m)
     return msg
 
 
@@ -363,6 +386,12 @@ def decode_terrain_datum(msg: Float64MultiArray) -> str | None:
 
     d = _terrain_layout(msg)
     return datum_of_code(float(d["vertical_datum"][0])) if "vertical_datum" in d else None
+
+
+def decode_terrain_origin(msg: Float64MultiArray):
+    """The map origin (x0, y0 in DEM coordinates, h_0 in m) of a terrain model message, or None."""
+    d = _terrain_layout(msg)
+    return tuple(float(v) for v in d["map_origin"]) if "map_origin" in d else None
 
 
 def decode_terrain_leg(msg: Float64MultiArray):
