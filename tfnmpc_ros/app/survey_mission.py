@@ -64,7 +64,7 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 
 def parse_args(argv):
-    from . import launcher
+    from . import launcher, mission_export
     from .preflight import add_heading_arguments, add_verdict_argument
 
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
@@ -86,6 +86,7 @@ def parse_args(argv):
     launcher.add_view_arguments(p)
     add_verdict_argument(p)
     add_heading_arguments(p)
+    mission_export.add_arguments(p)
     args = p.parse_args(argv)
     args.choose_heading = args.choose_heading or args.headings is not None
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
@@ -286,7 +287,7 @@ def main(argv=None) -> int:
     from ..core.mission.survey import SurveyError
     from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError, fit_terrain, load_terrain_dem
-    from . import launcher
+    from . import launcher, mission_export
     from .preflight import choose_plan, path_verdicts, refused
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
@@ -306,6 +307,8 @@ def main(argv=None) -> int:
         print(f"[survey] {len(plan.legs)} legs planned over {survey_path} (line heading "
               f"{plan.survey.line_heading_deg:.1f} deg, spacing {plan.survey.line_spacing_m:g} m); plan in "
               f"{', '.join(str(w) for w in written)}", flush=True)
+        if args.export_mission:  # the legs and the optimum's profile as an autopilot mission (app/mission_export.py)
+            mission_export.export_for_survey(args, plan, dem, survey_config(plan, config))
         if args.plan_only:
             for name, v in _named(choice.best.verdicts if choice else ()):
                 print(f"[survey] verdict: {v.line(name)}", flush=True)
