@@ -93,6 +93,7 @@ def generate() -> str:
     from tfnmpc_ros.bag.recorder import RecorderSettings
     from tfnmpc_ros.core.params import SECTIONS
     from tfnmpc_ros.nodes.guidance import GuidanceNodeSettings
+    from tfnmpc_ros.nodes.mavlink_bridge import MavlinkBridgeSettings
     from tfnmpc_ros.nodes.sim import SimNodeSettings
     from tfnmpc_ros.nodes.terrain_server import TerrainServerSettings
 
@@ -105,7 +106,7 @@ def generate() -> str:
         out.append("")
     out.append("## Node settings (`node.*`, one section per node; files `config/<node>.yaml`)\n")
     for node, cls in (("terrain_server", TerrainServerSettings), ("guidance", GuidanceNodeSettings),
-                      ("sim", SimNodeSettings)):
+                      ("sim", SimNodeSettings), ("mavlink_bridge", MavlinkBridgeSettings)):
         out.append(f"### {node} ({cls.__name__})\n")
         out += section_table(cls, "node.")
         out.append("")

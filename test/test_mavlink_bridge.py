@@ -11,8 +11,8 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+from ros_helpers import NO_VERDICT, add, ros_context  # noqa: E402
 
-from ros_helpers import NO_VERDICT, add, ros_context, spin_until  # noqa: E402
 from tfnmpc_ros.core.mission import autopilot as ap  # noqa: E402
 from tfnmpc_ros.core.terrain.geoid import egm96_height_m  # noqa: E402
 from tfnmpc_ros.nodes import convert as cv  # noqa: E402
@@ -69,9 +69,10 @@ def rig():
         from nav_msgs.msg import Odometry, Path
         from sensor_msgs.msg import Range
 
-        helper.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC,
-                                   lambda m: seen["diag"].extend(s for s in m.status if s.name == "tfnmpc/mavlink_bridge"),
-                                   10)
+        def on_diag(m):
+            seen["diag"].extend(s for s in m.status if s.name == "tfnmpc/mavlink_bridge")
+
+        helper.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, on_diag, 10)
         helper.create_subscription(Odometry, cv.MAP_ODOMETRY_TOPIC, lambda m: seen["odom"].append(m), cv.SENSOR_QOS)
         helper.create_subscription(Range, cv.RANGE_TOPIC, lambda m: seen["range"].append(m), cv.SENSOR_QOS)
         pred = helper.create_publisher(Path, cv.PREDICTED_PATH_TOPIC, QoSProfile(depth=10))
