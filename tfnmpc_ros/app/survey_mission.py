@@ -72,7 +72,7 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 
 def parse_args(argv):
-    from . import launcher
+    from . import launcher, mission_export
     from .preflight import add_heading_arguments, add_verdict_argument
 
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
@@ -96,6 +96,7 @@ def parse_args(argv):
     launcher.add_view_arguments(p)
     add_verdict_argument(p)
     add_heading_arguments(p)
+    mission_export.add_arguments(p)
     args = p.parse_args(argv)
     args.choose_heading = args.choose_heading or args.headings is not None
     if args.domain_id is not None and not 0 <= args.domain_id <= 101:
@@ -411,7 +412,7 @@ def main(argv=None) -> int:
     from ..core.mission.survey import SurveyError
     from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError, load_terrain_dem
-    from . import launcher
+    from . import launcher, mission_export
     from .preflight import refused
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
@@ -423,6 +424,8 @@ def main(argv=None) -> int:
         config = load_config(files)
         dem, _datum = load_terrain_dem(config.terrain, config.base_dir)  # in the vehicle's vertical datum
         plan, fits, verdicts, choice, coverage = prepare(args, survey_path, config, dem)
+        if args.export_mission:  # the legs and the optimum's profile as an autopilot mission (app/mission_export.py)
+            mission_export.export_for_survey(args, plan, dem, survey_config(plan, config))
         common, per_node = survey_parameters(plan, config)
         config = survey_config(plan, config)
     except (ConfigError, DemError, SurveyError, TerrainError, GisError) as exc:
