@@ -39,8 +39,10 @@ next to each node). The YAML files in `config/` are ROS 2 params files that only
       min_clearance_m: 15.0      # <section>.<field>; floats are written as floats (15.0, not 15)
 ```
 
-Types are strict, as in ROS. An unknown key, a wrong type, or an out-of-range or inconsistent value is
-an error naming the file and the parameter (`tfnmpc` exits 2; a node does not start). Every node
+Types are strict, as in ROS. An unknown key (the message names the closest known one), a wrong type, or
+an out-of-range or inconsistent value is an error naming the file and the parameter (`tfnmpc` exits 2; a
+node does not start); the ranges below are enforced alike by `tfnmpc` and by the nodes ("excluded": a
+strict bound, e.g. > 0; a ROS descriptor shows the closed range and the node rejects the end). Every node
 declares every parameter of the core sections and of its own `node.*` section, with the description
 and range below. "In flight" marks the values a node accepts while it runs (see
 [ros-interface.md](ros-interface.md)); the others are read-only.
@@ -61,11 +63,12 @@ def _fmt(value) -> str:
     return f"`{value!r}`"
 
 
-def _range(lo_hi) -> str:
+def _range(lo_hi, open_=(False, False)) -> str:
     lo, hi = lo_hi
     if lo is None and hi is None:
         return ""
-    return f"{lo if lo is not None else '−∞'} … {hi if hi is not None else '∞'}"
+    return (f"{lo if lo is not None else '−∞'}{' (excluded)' if open_[0] else ''} … "
+            f"{hi if hi is not None else '∞'}{' (excluded)' if open_[1] else ''}")
 
 
 def _cell(text: str) -> str:
@@ -80,7 +83,7 @@ def section_table(cls, prefix: str) -> list[str]:
     for f in dataclasses.fields(cls):
         d = describe(cls, f.name)
         name = f"{prefix}{f.name}"
-        lines.append(f"| `{name}` | {_cell(_fmt(getattr(default, f.name)))} | {_range(d['range'])} | "
+        lines.append(f"| `{name}` | {_cell(_fmt(getattr(default, f.name)))} | {_range(d['range'], d['open'])} | "
                      f"{'yes' if not d['read_only'] else ''} | {_cell(d['description'])} |")
     return lines
 

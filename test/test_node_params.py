@@ -43,3 +43,29 @@ def test_executable_exits_nonzero_naming_parameter(tmp_path):
                           cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "guidance.horizon_steps" in proc.stderr
+
+
+@pytest.mark.parametrize("name, value", [("guidance.clearance_m", 20000.0),   # above the declared range
+                                         ("guidance.clearance_m", 0.0),       # its strict lower bound
+                                         ("vehicle.mass_kg", -1.0), ("guidance.horizon_steps", 0)])
+def test_a_value_out_of_range_fails_alike_in_tfnmpc_and_in_a_node(tmp_path, name, value):
+    """One validation path: the loader of `tfnmpc` and a node's parameters reject the same values with
+    the same words (the node's declared descriptor range, or the section's own check for a strict bound)."""
+    from tfnmpc_ros.core.params import load_config
+
+    f = tmp_path / "p.yaml"
+    f.write_text(f"/**:\n  ros__parameters:\n    {name}: {value!r}\n")
+    with pytest.raises(ConfigError) as core:
+        load_config([f])
+    with ros_context() as (ctx, _ex, _nodes):
+        with pytest.raises(ConfigError) as node:
+            Guidance(context=ctx, parameters={name: value})
+    why = f"{name} = {value!r} is outside its range"
+    assert why in str(core.value) and str(core.value).startswith(str(f))
+    assert why in str(node.value) and str(node.value).startswith("node guidance: ")
+
+
+def test_an_unknown_node_parameter_names_the_closest_one():
+    with ros_context() as (ctx, _ex, _nodes):
+        with pytest.raises(ConfigError, match=r"did you mean guidance\.horizon_steps\?"):
+            Guidance(context=ctx, parameters={"guidance.horizon_step": 20})

@@ -44,7 +44,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from ..core.params import param
+from ..core.params import check_declared, param
 from ..nodes import convert as cv
 from ..nodes.common import descriptor
 from . import qos as qos_mod
@@ -120,12 +120,7 @@ class RecorderSettings:
     def __post_init__(self) -> None:
         if not self.output:
             raise ValueError("recorder parameter output must not be empty")
-        for name in ("poll_period_s", "flush_period_s"):
-            if not getattr(self, name) >= 0.01:
-                raise ValueError(f"recorder parameter {name} must be >= 0.01 s, got {getattr(self, name)}")
-        for name in ("chunk_size", "queue_depth"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"recorder parameter {name} must be >= 1, got {getattr(self, name)}")
+        check_declared(self)
         if self.compression not in ("zstd", "lz4", "none"):
             raise ValueError(f"recorder parameter compression must be zstd, lz4 or none, got {self.compression!r}")
 

@@ -29,7 +29,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from ..core.params import SECTIONS, Config, ConfigError, section_from_flat
+from ..core.params import SECTIONS, Config, ConfigError, closest_name, section_from_flat
+from ..core.params.base import range_text
 
 # Parameters rclpy declares by itself.
 _ROS_KEYS = {"use_sim_time", "start_type_description_service"}
@@ -112,18 +113,20 @@ def declare_node_parameters(node, settings_cls, dynamic: frozenset = frozenset()
             hint = " (write 5.0, not 5)" if isinstance(default, float) else ""
             raise ConfigError(f"{where}: {name} must be {type(default).__name__}{hint}, got "
                               f"{type(got).__name__} {got!r}") from None
-        except InvalidParameterValueException as exc:
-            lo, hi = meta.get("range", (None, None))
-            raise ConfigError(f"{where}: {name} is outside its range [{lo}, {hi}]: {exc}") from None
+        except InvalidParameterValueException:
+            got = node._parameter_overrides.get(name)
+            raise ConfigError(f"{where}: {name} = {got.value if got is not None else '?'!r} is outside its range "
+                              f"{range_text(*meta['range'], meta.get('open', (False, False)))}") from None
         declared.add(name)
     for name in node._parameter_overrides:
         if name in declared or name in _ROS_KEYS or name.startswith(_ROS_PREFIXES):
             continue
         section = name.partition(".")[0]
         known = sorted(n for n, _d, _m in parameter_specs(settings_cls) if n.startswith(section + "."))
-        raise ConfigError(f"{where}: unknown parameter {name!r}" +
-                          (f" (known in {section}.*: {', '.join(known)})" if known else
-                           f" (sections: {', '.join([*SECTIONS, 'node'])})"))
+        hint = closest_name(name, [n for n, _d, _m in parameter_specs(settings_cls)])
+        raise ConfigError(f"{where}: unknown parameter {name!r}" + (
+            hint or (f" (known in {section}.*: {', '.join(known)})" if known else
+                     f" (sections: {', '.join([*SECTIONS, 'node'])})")))
 
 
 def add_dynamic_callback(node, settings_cls, apply) -> None:

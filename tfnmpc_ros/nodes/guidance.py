@@ -79,7 +79,7 @@ from ..core.guidance.ocp import reference_altitude
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.mission.metrics import held_pitch
-from ..core.params import ConfigError, param
+from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.point_mass import thrusts
 from . import convert as cv
@@ -124,7 +124,7 @@ class GuidanceNodeSettings:
     max_cross_track_m: float = param(
         50.0,
         'map input: a state farther than this (m) across the path is rejected (not on this path, e.g. '
-        'turning to the next leg)', 0.0, 100000.0)
+        'turning to the next leg)', 0.0, 100000.0, lo_open=True)
     reset_on_new_terrain: bool = param(True, "cold start the solver after a different terrain model")
     enforce_budget: str = param(
         'auto',
@@ -138,23 +138,14 @@ class GuidanceNodeSettings:
         1, 10000000)
 
     def __post_init__(self) -> None:
-        for name in ("max_state_age_s", "diagnostics_period_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"node.{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.max_future_s) and self.max_future_s >= 0):
-            raise ConfigError(f"node.max_future_s must be finite and >= 0, got {self.max_future_s!r}")
+        check_declared(self)
         if self.state_reliability not in RELIABILITIES:
             raise ConfigError(f"node.state_reliability must be one of {RELIABILITIES}, "
                               f"got {self.state_reliability!r}")
-        if self.history_length < 1:
-            raise ConfigError(f"node.history_length must be >= 1, got {self.history_length}")
         if self.enforce_budget not in BUDGET_MODES:
             raise ConfigError(f"node.enforce_budget must be one of {BUDGET_MODES}, got {self.enforce_budget!r}")
         if self.state_input not in STATE_INPUTS:
             raise ConfigError(f"node.state_input must be one of {STATE_INPUTS}, got {self.state_input!r}")
-        if not (math.isfinite(self.max_cross_track_m) and self.max_cross_track_m > 0):
-            raise ConfigError(f"node.max_cross_track_m must be a finite number > 0, got {self.max_cross_track_m!r}")
 
 
 class Guidance(Node):

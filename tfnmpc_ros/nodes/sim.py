@@ -62,7 +62,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.guidance.fallback import safe_command
 from ..core.guidance.trajectory import initial_guidance_state
 from ..core.mission.survey import climb_and_hold
-from ..core.params import ConfigError, param
+from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.simulator import Simulator, make_model
 from . import convert as cv
@@ -80,14 +80,15 @@ class SimNodeSettings:
     SECTION = "node"
     mode: str = param("realtime", "realtime (wall clock) or accelerated (publishes /clock, lockstep)")
     publish_rate_hz: float = param(50.0, "state publish rate (Hz); its period must be whole RK4 sub-steps "
-                                         "dividing guidance.step_s", 0.0, 100000.0)
-    lockstep_timeout_s: float = param(5.0, "accelerated: wall s to wait for a tick's command", 0.0, 3600.0)
+                                         "dividing guidance.step_s", 0.0, 100000.0, lo_open=True)
+    lockstep_timeout_s: float = param(5.0, "accelerated: wall s to wait for a tick's command", 0.0, 3600.0,
+        lo_open=True)
     wait_for_guidance: bool = param(True, "start only once a command publisher and the state subscribers are "
                                           "matched")
     start_subscribers: int = param(1, "state (and command) subscribers to wait for before starting", 0, 1000)
-    diagnostics_period_s: float = param(1.0, "period of the sim diagnostic (wall s)", 0.0, 3600.0)
+    diagnostics_period_s: float = param(1.0, "period of the sim diagnostic (wall s)", 0.0, 3600.0, lo_open=True)
     command_timeout_s: float = param(0.3, "realtime: no command for this long (wall s) -> the safe command",
-                                     0.0, 3600.0)
+                                     0.0, 3600.0, lo_open=True)
     history_length: int = param(6000, "tick history kept in memory for in-process use (a ring buffer)",
                                 1, 10_000_000)
     map_odometry: bool = param(False, "also publish the vehicle as nav_msgs/Odometry in the map frame (REP 105) "
@@ -97,16 +98,9 @@ class SimNodeSettings:
                          "finish at the end of the K-th", 0, 100000)
 
     def __post_init__(self) -> None:
-        if self.history_length < 1:
-            raise ConfigError(f"node.history_length must be >= 1, got {self.history_length}")
+        check_declared(self)
         if self.mode not in MODES:
             raise ConfigError(f"node.mode must be one of {MODES}, got {self.mode!r}")
-        for name in ("publish_rate_hz", "lockstep_timeout_s", "diagnostics_period_s", "command_timeout_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"node.{name} must be a finite number > 0, got {v!r}")
-        if self.start_subscribers < 0:
-            raise ConfigError(f"node.start_subscribers must be >= 0, got {self.start_subscribers}")
 
 
 class Sim(Node):

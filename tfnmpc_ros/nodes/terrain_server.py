@@ -51,7 +51,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.mission.leg import LegError, leg_in_map, map_origin
 from ..core.mission.verdict import ESCAPE, FLYABLE, MARGINAL, UNFLYABLE
 from ..core.mission.verdict_worker import VerdictWorker
-from ..core.params import ConfigError, param
+from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.datum import dem_in_vehicle_datum, describe
 from ..core.terrain.dem import DemError, load_dem
 from ..core.terrain.floor import floor_for_fit
@@ -71,7 +71,7 @@ PENDING, FAILED, OFF = "pending", "failed", "off"
 @dataclass(frozen=True)
 class TerrainServerSettings:
     SECTION = "node"
-    diagnostics_period_s: float = param(1.0, "period of the fit diagnostic (wall s)", 0.0, 3600.0)
+    diagnostics_period_s: float = param(1.0, "period of the fit diagnostic (wall s)", 0.0, 3600.0, lo_open=True)
     map_origin: tuple = param(
         (math.nan, math.nan),
         "origin [x, y] of the map frame (ENU, REP 105) in DEM coordinates (lon, lat for a geographic DEM); "
@@ -81,10 +81,9 @@ class TerrainServerSettings:
         "each terrain model published and publish it on /tfnmpc/flyability and in /diagnostics")
 
     def __post_init__(self) -> None:
+        check_declared(self)
         if len(self.map_origin) != 2:
             raise ConfigError(f"node.map_origin must be [x, y], got {list(self.map_origin)}")
-        if not (math.isfinite(self.diagnostics_period_s) and self.diagnostics_period_s > 0):
-            raise ConfigError(f"node.diagnostics_period_s must be > 0, got {self.diagnostics_period_s}")
 
 
 class TerrainServer(Node):

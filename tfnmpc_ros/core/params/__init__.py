@@ -8,7 +8,7 @@ truth model), `guidance` (Table 2, terrain safety, solvers), `terrain` (DEM, pat
 May import: the standard library and PyYAML only. Every other package may import this one.
 """
 
-from .base import DEFAULT_DEM_FILE, ConfigError, config_dir, describe, param, read_yaml
+from .base import DEFAULT_DEM_FILE, ConfigError, check_declared, closest_name, config_dir, describe, param, read_yaml
 from .config import ROS_ONLY_PREFIXES, SECTIONS, Config, load_config, read_params_file, section_from_flat
 from .guidance import GuidanceParams
 from .sim import SimParams
@@ -18,5 +18,6 @@ from .vehicle import AeroParams, TruthParams, VehicleParams
 __all__ = [
     "ConfigError", "VehicleParams", "GuidanceParams", "TerrainParams", "SimParams", "AeroParams",
     "TruthParams", "Config", "config_dir", "load_config", "read_params_file", "read_yaml", "describe",
-    "param", "section_from_flat", "SECTIONS", "ROS_ONLY_PREFIXES", "DEFAULT_DEM_FILE", "DEFAULT_WAYPOINTS",
+    "param", "check_declared", "closest_name", "section_from_flat", "SECTIONS", "ROS_ONLY_PREFIXES",
+    "DEFAULT_DEM_FILE", "DEFAULT_WAYPOINTS",
 ]

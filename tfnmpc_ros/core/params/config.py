@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-from .base import ConfigError, read_yaml
+from .base import ConfigError, closest_name, range_problem, read_yaml
 from .guidance import GuidanceParams
 from .sim import SimParams
 from .terrain import DEFAULT_WAYPOINTS, TerrainParams
@@ -48,15 +48,22 @@ def _check_type(cls: type, name: str, value: Any, where: str) -> Any:
     return tuple(value) if isinstance(default, tuple) else value
 
 
-def section_from_flat(cls: type, values: Mapping[str, Any], where: str = "parameters"):
-    """Build section dataclass `cls` from {field: value}; unknown or mistyped fields are errors."""
+def section_from_flat(cls: type, values: Mapping[str, Any], where: str = "parameters",
+                      origins: Mapping[str, str] | None = None):
+    """Build section dataclass `cls` from {field: value}; unknown, mistyped or out-of-range fields are
+    errors naming the file that set them (`origins` {field: file}, else `where`)."""
     names = {f.name for f in fields(cls)}
     kwargs = {}
     for key, value in values.items():
+        origin = (origins or {}).get(key, where)
         if key not in names:
-            raise ConfigError(f"{where}: unknown parameter {cls.SECTION}.{key} "
-                              f"(known: {', '.join(sorted(names))})")
-        kwargs[key] = _check_type(cls, key, value, where)
+            hint = closest_name(f"{cls.SECTION}.{key}", [f"{cls.SECTION}.{n}" for n in names])
+            raise ConfigError(f"{origin}: unknown parameter {cls.SECTION}.{key}"
+                              + (hint or f" (known: {', '.join(sorted(names))})"))
+        kwargs[key] = _check_type(cls, key, value, origin)
+        why = range_problem(cls, key, kwargs[key])
+        if why:
+            raise ConfigError(f"{origin}: {why}")
     try:
         return cls(**kwargs)
     except ConfigError as exc:
@@ -75,15 +82,20 @@ class Config:
 
     @classmethod
     def from_flat(cls, flat: Mapping[str, Any], where: str = "parameters",
-                  base_dir: Path | None = None) -> "Config":
+                  base_dir: Path | None = None, origins: Mapping[str, str] | None = None) -> "Config":
+        """The Config of {section.field: value}; errors name the file of the key (`origins`) or `where`."""
         grouped: dict[str, dict[str, Any]] = {name: {} for name in SECTIONS}
         for key, value in flat.items():
             section, _, name = key.partition(".")
             if section not in SECTIONS or not name:
-                raise ConfigError(f"{where}: unknown parameter {key!r} "
-                                  f"(sections: {', '.join(SECTIONS)})")
+                raise ConfigError(f"{(origins or {}).get(key, where)}: unknown parameter {key!r}" + (
+                    closest_name(key, known_names()) or f" (sections: {', '.join(SECTIONS)}, or node.* for node "
+                                                        "settings)"))
             grouped[section][name] = value
-        built = {s: section_from_flat(SECTIONS[s], grouped[s], where) for s in SECTIONS}
+        built = {s: section_from_flat(SECTIONS[s], grouped[s], where,
+                                      {k.partition(".")[2]: f for k, f in (origins or {}).items()
+                                       if k.startswith(s + ".")})
+                 for s in SECTIONS}
         return cls(base_dir=base_dir, **built)
 
     def replace(self, **changes) -> "Config":
@@ -142,10 +154,9 @@ def load_config(paths: list[str | os.PathLike] | tuple = ()) -> Config:
                 origin[key] = str(p)
         base_dir = Path(p).resolve().parent
     where = ", ".join(str(p) for p in paths) or "defaults"
-    # Validate section by section so the message names the file that set the bad value.
-    for key in flat:
-        section = key.partition(".")[0]
-        if section not in SECTIONS:
-            raise ConfigError(f"{origin[key]}: unknown parameter {key!r} "
-                              f"(sections: {', '.join(SECTIONS)}, or node.* for node settings)")
-    return Config.from_flat(flat, where=where, base_dir=base_dir)
+    return Config.from_flat(flat, where=where, base_dir=base_dir, origins=origin)
+
+
+def known_names() -> list[str]:
+    """Every core parameter name, section.field."""
+    return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in fields(cls)]

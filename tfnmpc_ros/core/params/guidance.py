@@ -6,7 +6,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from .base import ConfigError, _positive, param
+from .base import ConfigError, check_declared, param
 
 
 @dataclass(frozen=True)
@@ -20,13 +20,13 @@ class GuidanceParams:
     """
 
     SECTION = "guidance"
-    step_s: float = param(0.1, 'discretisation interval dt = command period (s), > 0', lo=0.0, hi=10.0)
+    step_s: float = param(0.1, 'discretisation interval dt = command period (s), > 0', lo=0.0, hi=10.0, lo_open=True)
     horizon_steps: int = param(20, 'horizon length N (intervals)', lo=1, hi=1000)
     clearance_m: float = param(
         30.0,
         'clearance h_c above the terrain model (m), h_r = h_t + h_c, eq (32). One source: '
         "terrain_server's value, sent in /tfnmpc/terrain_model; settable in flight on terrain_server",
-        lo=0.0, hi=10000.0, dynamic=True)
+        lo=0.0, hi=10000.0, dynamic=True, lo_open=True)
     fine_steps: int = param(
         8,
         'horizon intervals of step_s before the coarse ones (fine_steps = horizon_steps: uniform grid)',
@@ -34,7 +34,7 @@ class GuidanceParams:
     coarse_step_s: float = param(
         1.25,
         'length of the later horizon intervals (s), >= step_s',
-        lo=0.0, hi=100.0)
+        lo=0.0, hi=100.0, lo_open=True)
     floor_enabled: bool = param(
         True,
         'clearance floor h >= floor + min_clearance_m on the predicted states (soft)')
@@ -74,7 +74,7 @@ class GuidanceParams:
     plan_step_s: float = param(
         1.0,
         'interval of the whole-path plan (s)',
-        lo=0.0, hi=100.0)
+        lo=0.0, hi=100.0, lo_open=True)
     plan_max_iterations: int = param(
         1000,
         'iteration limit of the plan solve (IPOPT); a plan that does not converge is not used',
@@ -101,14 +101,17 @@ class GuidanceParams:
         lo=0.0, hi=1000000000.0, dynamic=True)
     # Beyond these deviations each terminal term grows linearly (its pull is bounded by 2 W delta).
     plan_scale_downrange_m: float = param(
-        10.0, 'deviation of p_x,N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
+        10.0, 'deviation of p_x,N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True,
+        lo_open=True)
     plan_scale_altitude_m: float = param(
-        5.0, 'deviation of h_N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True)
+        5.0, 'deviation of h_N beyond which its terminal cost grows linearly (m)', lo=0.0, hi=1e6, dynamic=True,
+        lo_open=True)
     plan_scale_speed_mps: float = param(
-        2.0, 'deviation of V_N beyond which its terminal cost grows linearly (m/s)', lo=0.0, hi=1e6, dynamic=True)
+        2.0, 'deviation of V_N beyond which its terminal cost grows linearly (m/s)', lo=0.0, hi=1e6, dynamic=True,
+        lo_open=True)
     plan_scale_flight_path_rad: float = param(
         0.05, 'deviation of gamma_N beyond which its terminal cost grows linearly (rad)', lo=0.0, hi=10.0,
-        dynamic=True)
+        dynamic=True, lo_open=True)
     # Tube around the plan (ocp.py): the predicted altitudes stay within plan_tube_m of the plan's at
     # the same downrange, soft. Where the terrain turns harder than the preview can see, the plan knows
     # when to climb or push over; where h_r and the plan agree the tube is never active. Off (0) by
@@ -145,7 +148,7 @@ class GuidanceParams:
     # core/guidance/solvers.py. sqp's C code is compiled on first use and cached (docs/design-and-equations.md).
     solver: str = param("sqp", 'NLP solver: sqp (converged SQP on compiled C code), rti (one SQP '
                         'iteration per tick, converged safe start) or ipopt (the reference)')
-    tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0)
+    tolerance: float = param(1e-10, 'IPOPT tolerance (tol), > 0', lo=0.0, hi=1.0, lo_open=True)
     max_iterations: int = param(200, 'iteration limit of IPOPT (max_iter) and of the SQP', lo=1, hi=100000)
     # Well under the 0.1 s command period: the rest of the period carries the message hops, the
     # executor's other callbacks and one QP solve past the deadline (solvers.py "Tick budget").
@@ -154,7 +157,7 @@ class GuidanceParams:
         'wall-time budget of one tick\'s solve (s), 0 < budget < step_s: a solve still running at the '
         'budget is cut off and the previous solution, shifted in time, is flown (mode shifted). Enforced by '
         'the guidance node on the wall clock (node.enforce_budget); offline runs are unbounded',
-        lo=0.0, hi=10.0)
+        lo=0.0, hi=10.0, lo_open=True)
 
     # Input constraints: "paper" = the box bounds on u of eq (26)-(27); "exact" = the rotor thrusts
     # T_R, T_F themselves within Table 1's limits through eq (14)-(15) at each predicted state, with
@@ -218,33 +221,16 @@ class GuidanceParams:
     MODELS = ("point_mass", "envelope")
 
     def __post_init__(self) -> None:
-        _positive(self, "step_s", "clearance_m", "tolerance", "coarse_step_s", "plan_step_s", "plan_scale_downrange_m",
-                  "plan_scale_altitude_m", "plan_scale_speed_mps", "plan_scale_flight_path_rad")
-        for name in ("horizon_steps", "max_iterations", "plan_max_iterations"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"guidance.{name} must be >= 1, got {getattr(self, name)}")
-        if self.max_terrain_order < 0:
-            raise ConfigError(f"guidance.max_terrain_order must be >= 0, got {self.max_terrain_order}")
+        check_declared(self)
         if not 1 <= self.fine_steps <= self.horizon_steps:
             raise ConfigError(f"guidance.fine_steps must be in [1, guidance.horizon_steps = "
                               f"{self.horizon_steps}], got {self.fine_steps}")
-        if not (math.isfinite(self.tick_budget_s) and 0 < self.tick_budget_s < self.step_s):
-            raise ConfigError(f"guidance.tick_budget_s must be > 0 and < guidance.step_s ({self.step_s} s), "
-                              f"got {self.tick_budget_s!r}")
+        if not self.tick_budget_s < self.step_s:
+            raise ConfigError(f"guidance.tick_budget_s ({self.tick_budget_s!r} s) must be < guidance.step_s "
+                              f"({self.step_s} s)")
         if self.coarse_step_s < self.step_s:
             raise ConfigError(f"guidance.coarse_step_s ({self.coarse_step_s}) must be >= guidance.step_s "
                               f"({self.step_s})")
-        if self.floor_window_points < 2:
-            raise ConfigError(f"guidance.floor_window_points must be >= 2, got {self.floor_window_points}")
-        if not (math.isfinite(self.min_clearance_m) and self.min_clearance_m >= 0):
-            raise ConfigError(f"guidance.min_clearance_m must be finite and >= 0, got {self.min_clearance_m!r}")
-        for name in ("weight_speed", "weight_altitude", "weight_u1", "weight_u2", "floor_weight_l1",
-                     "floor_weight_l2", "speed_weight_l1", "speed_weight_l2", "plan_weight_downrange",
-                     "plan_weight_altitude",
-                     "plan_weight_flight_path", "plan_weight_speed", "plan_margin_m"):
-            w = getattr(self, name)
-            if not (math.isfinite(w) and w >= 0):
-                raise ConfigError(f"guidance.{name} must be finite and >= 0, got {w!r}")
         if self.solver not in self.SOLVERS:
             raise ConfigError(f"guidance.solver must be one of {self.SOLVERS}, got {self.solver!r}")
         if self.input_constraints == "exact" and self.solver != "ipopt":

@@ -8,7 +8,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .base import DEFAULT_DEM_FILE, ConfigError, _positive, config_dir, param
+from .base import DEFAULT_DEM_FILE, ConfigError, check_declared, config_dir, param
 
 # Default 2.7 km path over the bundled DEM (lon, lat pairs in EPSG:4326), see config/README.md.
 DEFAULT_WAYPOINTS = (-84.1585, 36.603, -84.18750668, 36.596293504)
@@ -50,13 +50,13 @@ class TerrainParams:
     check_spacing_m: float = param(
         5.0,
         'spacing of the dense fit check against the DEM (m), > 0',
-        lo=0.0, hi=100000.0)
+        lo=0.0, hi=100000.0, lo_open=True)
     # Clearance floor (floor.py): the true DEM along the path every floor_spacing_m, each sample the
     # maximum over +-floor_spacing_m along the path and +-floor_corridor_m across it.
     floor_spacing_m: float = param(
         5.0,
         'spacing of the clearance-floor samples along the path (m), > 0',
-        lo=0.0, hi=100000.0)
+        lo=0.0, hi=100000.0, lo_open=True)
     floor_corridor_m: float = param(
         10.0,
         'half-width across the path over which each floor sample takes the DEM maximum (m)',
@@ -79,6 +79,7 @@ class TerrainParams:
         "in terrain.vertical_datum")
 
     def __post_init__(self) -> None:
+        check_declared(self)
         object.__setattr__(self, "waypoints", tuple(float(v) for v in self.waypoints))
         if len(self.waypoints) % 2 or len(self.waypoints) < 4:
             raise ConfigError(
@@ -86,13 +87,6 @@ class TerrainParams:
                 f"got {len(self.waypoints)} values")
         if not all(math.isfinite(v) for v in self.waypoints):
             raise ConfigError(f"terrain.waypoints must be finite, got {self.waypoints}")
-        if self.num_samples < 2:
-            raise ConfigError(f"terrain.num_samples must be >= 2, got {self.num_samples}")
-        if self.order < 0:
-            raise ConfigError(f"terrain.order must be >= 0, got {self.order}")
-        _positive(self, "check_spacing_m", "floor_spacing_m")
-        if not (math.isfinite(self.floor_corridor_m) and self.floor_corridor_m >= 0):
-            raise ConfigError(f"terrain.floor_corridor_m must be finite and >= 0, got {self.floor_corridor_m!r}")
         if not self.dem_file:
             raise ConfigError("terrain.dem_file must not be empty")
         for name, other in (("vertical_datum", "altitude_datum"), ("altitude_datum", "vertical_datum")):

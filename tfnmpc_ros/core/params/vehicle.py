@@ -3,10 +3,9 @@ hold, actuators, wind and noise."""
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
-from .base import ConfigError, _positive, param
+from .base import ConfigError, check_declared, param
 
 
 @dataclass(frozen=True)
@@ -14,8 +13,9 @@ class VehicleParams:
     """Table 1 of the paper. Thrust limits feed the input bounds of eq (26)-(27)."""
 
     SECTION = "vehicle"
-    mass_kg: float = param(18.7, 'vehicle mass m (kg), Table 1', lo=0.0, hi=10000.0)
-    nominal_speed_mps: float = param(25.0, 'nominal true airspeed V_bar_T (m/s), Table 1', lo=0.0, hi=200.0)
+    mass_kg: float = param(18.7, 'vehicle mass m (kg), Table 1', lo=0.0, hi=10000.0, lo_open=True)
+    nominal_speed_mps: float = param(25.0, 'nominal true airspeed V_bar_T (m/s), Table 1', lo=0.0, hi=200.0,
+        lo_open=True)
     nominal_drag_n: float = param(22.9, 'nominal drag D_bar at trim (N), Table 1', lo=-100000.0, hi=100000.0)
     nominal_lift_n: float = param(172.6, 'nominal lift L_bar at trim (N), Table 1', lo=-100000.0, hi=100000.0)
     rear_thrust_min_n: float = param(
@@ -34,7 +34,7 @@ class VehicleParams:
     min_speed_mps: float = param(
         22.0,
         'minimum true airspeed V_T,min (m/s), eq (28); must be <= nominal_speed_mps',
-        lo=0.0, hi=200.0)
+        lo=0.0, hi=200.0, lo_open=True)
     # The paper gives no upper speed; a real airframe has one (structure, rotor advance ratio). 30 m/s is
     # 1.2 V_bar, where the held-attitude window is +2.9 .. +4.8 deg (docs/envelope.md): without a bound
     # the envelope guidance buys climb with speed alone (measured: 40 m/s on the reversed ridge).
@@ -42,18 +42,14 @@ class VehicleParams:
         30.0,
         'maximum true airspeed V_T,max (m/s) of the envelope guidance (soft, like V_min); must be > '
         'min_speed_mps', lo=0.0, hi=400.0)
-    gravity_mps2: float = param(9.81, 'gravitational acceleration g (m/s^2)', lo=0.0, hi=100.0)
+    gravity_mps2: float = param(9.81, 'gravitational acceleration g (m/s^2)', lo=0.0, hi=100.0, lo_open=True)
 
     def __post_init__(self) -> None:
-        _positive(self, "mass_kg", "nominal_speed_mps", "min_speed_mps", "gravity_mps2")
+        check_declared(self)
         for lo, hi in (("rear_thrust_min_n", "rear_thrust_max_n"),
                        ("front_thrust_min_n", "front_thrust_max_n")):
-            a, b = getattr(self, lo), getattr(self, hi)
-            if not (math.isfinite(a) and math.isfinite(b) and a < b):
-                raise ConfigError(f"vehicle.{lo} ({a}) must be finite and < vehicle.{hi} ({b})")
-        for name in ("nominal_drag_n", "nominal_lift_n"):
-            if not math.isfinite(getattr(self, name)):
-                raise ConfigError(f"vehicle.{name} must be finite")
+            if not getattr(self, lo) < getattr(self, hi):
+                raise ConfigError(f"vehicle.{lo} ({getattr(self, lo)}) must be < vehicle.{hi} ({getattr(self, hi)})")
         if self.min_speed_mps > self.nominal_speed_mps:
             raise ConfigError(
                 f"vehicle.min_speed_mps ({self.min_speed_mps}) exceeds "
@@ -88,12 +84,13 @@ class AeroParams:
     """
 
     SECTION = "aero"
-    air_density_kgpm3: float = param(1.225, 'air density rho (kg/m^3), > 0', lo=0.0, hi=10.0)
-    wing_area_m2: float = param(0.762, 'wing reference area S (m^2), > 0', lo=0.0, hi=100.0)
-    mean_chord_m: float = param(0.2236, 'mean aerodynamic chord c (m), > 0', lo=0.0, hi=10.0)
-    pitch_inertia_kgm2: float = param(2.18, 'pitch moment of inertia J_y (kg m^2), > 0', lo=0.0, hi=1000.0)
+    air_density_kgpm3: float = param(1.225, 'air density rho (kg/m^3), > 0', lo=0.0, hi=10.0, lo_open=True)
+    wing_area_m2: float = param(0.762, 'wing reference area S (m^2), > 0', lo=0.0, hi=100.0, lo_open=True)
+    mean_chord_m: float = param(0.2236, 'mean aerodynamic chord c (m), > 0', lo=0.0, hi=10.0, lo_open=True)
+    pitch_inertia_kgm2: float = param(2.18, 'pitch moment of inertia J_y (kg m^2), > 0', lo=0.0, hi=1000.0,
+        lo_open=True)
     lift_zero: float = param(0.28, 'C_L0, lift coefficient at zero alpha', lo=-10.0, hi=10.0)
-    lift_slope_per_rad: float = param(3.45, 'C_La, lift-curve slope (1/rad), > 0', lo=0.0, hi=100.0)
+    lift_slope_per_rad: float = param(3.45, 'C_La, lift-curve slope (1/rad), > 0', lo=0.0, hi=100.0, lo_open=True)
     lift_pitch_rate: float = param(0.0, 'C_Lq, lift per non-dimensional pitch rate', lo=-100.0, hi=100.0)
     lift_elevator_per_rad: float = param(0.36,
         'C_Lde, lift per elevator deflection (1/rad; > 0 for an aft tail with + = nose down)', lo=-100.0, hi=100.0)
@@ -111,13 +108,7 @@ class AeroParams:
                                    'lift model; the envelope guidance keeps a margin below it', lo=0.0, hi=1.0)
 
     def __post_init__(self) -> None:
-        _positive(self, "air_density_kgpm3", "wing_area_m2", "mean_chord_m", "pitch_inertia_kgm2",
-                  "lift_slope_per_rad")
-        for f_ in fields(self):
-            if not math.isfinite(getattr(self, f_.name)):
-                raise ConfigError(f"aero.{f_.name} must be finite, got {getattr(self, f_.name)!r}")
-        if self.induced_drag_factor < 0:
-            raise ConfigError(f"aero.induced_drag_factor must be >= 0, got {self.induced_drag_factor}")
+        check_declared(self)
         if self.moment_elevator_per_rad == 0:
             raise ConfigError("aero.moment_elevator_per_rad must be non-zero (the elevator holds the attitude)")
 
@@ -137,20 +128,22 @@ class TruthParams:
 
     SECTION = "truth"
     pitch_offset_rad: float = param(0.0, 'theta_hold - trim pitch angle (rad)', lo=-1.0, hi=1.0)
-    pitch_bandwidth_radps: float = param(8.0, 'pitch-hold natural frequency (rad/s), > 0', lo=0.0, hi=1000.0)
-    pitch_damping: float = param(0.8, 'pitch-hold damping ratio, > 0', lo=0.0, hi=10.0)
-    pitch_integral_radps: float = param(2.0, 'pitch-hold integral pole (rad/s), > 0', lo=0.0, hi=1000.0)
+    pitch_bandwidth_radps: float = param(8.0, 'pitch-hold natural frequency (rad/s), > 0', lo=0.0, hi=1000.0,
+        lo_open=True)
+    pitch_damping: float = param(0.8, 'pitch-hold damping ratio, > 0', lo=0.0, hi=10.0, lo_open=True)
+    pitch_integral_radps: float = param(2.0, 'pitch-hold integral pole (rad/s), > 0', lo=0.0, hi=1000.0, lo_open=True)
     alpha_feedforward: bool = param(True, 'elevator feed-forward at the air-data alpha (theta_hold - gamma)')
-    elevator_limit_rad: float = param(0.4363, 'elevator deflection limit (rad), > 0', lo=0.0, hi=1.57)
-    elevator_time_constant_s: float = param(0.05, 'elevator servo time constant (s), > 0', lo=0.0, hi=10.0)
-    rotor_time_constant_s: float = param(0.1, 'rotor thrust first-order lag (s), > 0', lo=0.0, hi=10.0)
+    elevator_limit_rad: float = param(0.4363, 'elevator deflection limit (rad), > 0', lo=0.0, hi=1.57, lo_open=True)
+    elevator_time_constant_s: float = param(0.05, 'elevator servo time constant (s), > 0', lo=0.0, hi=10.0,
+        lo_open=True)
+    rotor_time_constant_s: float = param(0.1, 'rotor thrust first-order lag (s), > 0', lo=0.0, hi=10.0, lo_open=True)
     headwind_mps: float = param(0.0, 'steady headwind (m/s); negative = tailwind', lo=-50.0, hi=50.0)
     turbulence_w20_mps: float = param(0.0,
         'Dryden intensity: wind speed at 6 m (m/s); 0 = off, 7.7 light', lo=0.0, hi=50.0)
     turbulence_height_m: float = param(30.0,
-        'height of the Dryden scale lengths and intensities (m), (0, 304.8]', lo=0.0, hi=304.8)
+        'height of the Dryden scale lengths and intensities (m), (0, 304.8]', lo=0.0, hi=304.8, lo_open=True)
     turbulence_grid_m: float = param(1.0,
-        'spacing of the frozen turbulence field along p_x (m), > 0', lo=0.0, hi=100.0)
+        'spacing of the frozen turbulence field along p_x (m), > 0', lo=0.0, hi=100.0, lo_open=True)
     seed: int = param(0, 'seed of turbulence and state noise, >= 0', lo=0, hi=2147483647)
     noise_downrange_m: float = param(0.0, 'std dev of the noise on the published p_x (m)', lo=0.0, hi=1000.0)
     noise_altitude_m: float = param(0.0, 'std dev of the noise on the published h (m)', lo=0.0, hi=1000.0)
@@ -159,19 +152,4 @@ class TruthParams:
         'std dev of the noise on the published gamma (rad)', lo=0.0, hi=1.0)
 
     def __post_init__(self) -> None:
-        _positive(self, "pitch_bandwidth_radps", "pitch_damping", "pitch_integral_radps",
-                  "elevator_limit_rad", "elevator_time_constant_s", "rotor_time_constant_s",
-                  "turbulence_grid_m")
-        for name in ("pitch_offset_rad", "headwind_mps"):
-            if not math.isfinite(getattr(self, name)):
-                raise ConfigError(f"truth.{name} must be finite, got {getattr(self, name)!r}")
-        for name in ("turbulence_w20_mps", "noise_downrange_m", "noise_altitude_m", "noise_speed_mps",
-                     "noise_flight_path_rad"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"truth.{name} must be finite and >= 0, got {v!r}")
-        if not 0 < self.turbulence_height_m <= 304.8:
-            raise ConfigError("truth.turbulence_height_m must be in (0, 304.8] m (the low-altitude "
-                              f"Dryden model, below 1000 ft), got {self.turbulence_height_m!r}")
-        if self.seed < 0:
-            raise ConfigError(f"truth.seed must be >= 0, got {self.seed}")
+        check_declared(self)
