@@ -219,6 +219,24 @@ def test_report_metrics_equal_core_metrics_and_figures(run, bag, tmp_path, capsy
     assert (tmp_path / "out" / "flight.kml").stat().st_size > 0 and (tmp_path / "out" / "flight.gpx").exists()
 
 
+def test_bound_metrics_measure_the_thrusts_the_bag_says_were_commanded(run, bag):
+    """With thrust bounds (exact constraints, the envelope model) the report judges the thrusts on
+    /tfnmpc/thrust, as the guidance published them, not thrusts rebuilt from u at the recorded state."""
+    from tfnmpc_ros.bag.report import run_metrics
+    from tfnmpc_ros.core.mission.metrics import constrained_inputs
+    from tfnmpc_ros.core.vehicle.exact_limits import ExactThrustLimits
+
+    cfg = run.config
+    exact = cfg.replace(guidance=dataclasses.replace(cfg.guidance, input_constraints="exact", solver="ipopt"))
+    data = load_run(bag).flown()
+    m = run_metrics(data, exact, dem_elevation_along(run.fit, data.x[:, 0]))
+    lim = ExactThrustLimits(exact.vehicle, exact.aero)
+    published = max(0.0, float(np.max(lim.T_lo - data.thrust)), float(np.max(data.thrust - lim.T_hi)))
+    rebuilt = constrained_inputs(exact, data.x, data.u).values  # what a bag without thrusts gets
+    assert not np.allclose(rebuilt, data.thrust, atol=1e-3)
+    assert m["max_input_violation_n"] == published
+
+
 def test_report_warns_when_params_rebuild_another_terrain(bag, tmp_path):
     params = tmp_path / "other.yaml"
     params.write_text("/**:\n  ros__parameters:\n    terrain:\n      order: 20\n")

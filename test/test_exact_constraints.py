@@ -176,11 +176,18 @@ def test_bound_metrics_measure_the_constrained_inputs():
 
     x = np.array([[0.0, 300.0, 25.0, 0.0], [2.5, 300.0, 25.0, 0.0]])
     u = np.zeros((1, 2))
-    vals, lo, hi = constrained_inputs(Config(), x, u)
-    assert np.array_equal(vals, u) and np.array_equal((lo, hi), input_bounds(VehicleParams()))
-    vals, lo, hi = constrained_inputs(_exact(Config()), x, u)
+    b = constrained_inputs(Config(), x, u)
+    assert np.array_equal(b.values, u) and np.array_equal((b.lo, b.hi), input_bounds(VehicleParams()))
+    assert b.names == ("u1", "u2")
+    b = constrained_inputs(_exact(Config()), x, u)
     lim = ExactThrustLimits(VehicleParams())
-    # level trim at V_bar: the calibrated trim thrusts, not eq (24)-(25)'s 22.9 N and 10.847 N
-    np.testing.assert_allclose(vals[0], [lim.airframe.rear_thrust_trim, lim.airframe.front_thrust_trim], rtol=1e-12)
-    assert np.array_equal(lo, lim.T_lo) and np.array_equal(hi, lim.T_hi)
-    assert not math.isclose(vals[0, 1], 10.847, abs_tol=0.5)
+    # no record of the commanded thrusts: reconstructed at the logged state. Level trim at V_bar: the
+    # calibrated trim thrusts, not eq (24)-(25)'s 22.9 N and 10.847 N
+    np.testing.assert_allclose(b.values[0], [lim.airframe.rear_thrust_trim, lim.airframe.front_thrust_trim],
+                               rtol=1e-12)
+    assert np.array_equal(b.lo, lim.T_lo) and np.array_equal(b.hi, lim.T_hi)
+    assert not math.isclose(b.values[0, 1], 10.847, abs_tol=0.5)
+    assert b.names == ("T_R", "T_F") and b.source == "reconstructed"
+    # the thrusts recorded where the command was made are what is measured
+    b = constrained_inputs(_exact(Config()), x, u, thrust=np.array([[30.0, 20.0]]))
+    assert np.array_equal(b.values, [[30.0, 20.0]]) and b.source == "commanded"

@@ -61,6 +61,14 @@ def test_metrics_detect_violations_and_bounds():
     assert m["max_input_violation_n"] == pytest.approx(0.5)
     assert m["max_speed_violation_mps"] == pytest.approx(0.5)
     assert m["bound_violated"]
+    # which input, its value, the bound and where (p_x of the tick): what a failure message names
+    assert (m["input_violation_name"], m["input_violation_value"], m["input_violation_limit"],
+            m["input_violation_at_m"]) == ("u2", 1.5, 1.0, 1.0)
+    assert m["speed_min_at_m"] == 1.0 and m["min_clearance_at_m"] == 1.0
+    # V_T is a soft limit: below V_min alone is no bound violation (core/mission/outcome.py judges it)
+    m = compute_metrics(p, [10.0, 12.0, 10.0], [25.0, 21.5, 25.0], [[0.5, 0.0], [0.0, 0.5]],
+                        [10.0, 10.0, 10.0], [0.0, 3.0, 0.0], [0.001, 0.003], lo, hi, 22.0)
+    assert not m["bound_violated"] and m["max_speed_violation_mps"] == pytest.approx(0.5)
     assert m["solve_time_median_ms"] == pytest.approx(2.0)
 
 

@@ -55,9 +55,10 @@ def test_totals_are_distance_weighted_and_a_low_leg_fails(fit):
     totals = survey_totals([good, low], [])
     assert totals["within_1m_dem_share"] == pytest.approx(0.5 * (1.0 + low["within_1m_dem_share"]))
     assert totals["min_clearance_m"] == pytest.approx(5.0, abs=1e-9)
-    why = survey_failure(totals, [good, low], [], 10.0)
-    assert why.startswith("leg 2: ") and "minimum clearance" in why
-    assert survey_failure(survey_totals([good], []), [good], [], 10.0) == ""
+    why = survey_failure(totals, [good, low], [], Config())
+    # the bound, its limit, the value, the leg and where along it
+    assert why.startswith("clearance 5.00 m above the DEM below h_min 10 m on leg 2 at ")
+    assert survey_failure(survey_totals([good], []), [good], [], Config()) == ""
 
 
 def test_turn_clearance_samples_the_half_circle_and_fails_below_h_min():
@@ -72,9 +73,9 @@ def test_turn_clearance_samples_the_half_circle_and_fails_below_h_min():
     assert t["clearance_m"] == pytest.approx(1000.0 - t["max_dem_m"])
     low = dict(turn_clearance(dem, frame, end, start, np.array([1.0, 0.0]), t["max_dem_m"] + 5.0, 10.0), after_leg=0)
     totals = {"legs": 1, "legs_completed": 1}
-    assert "turn after leg 1" in survey_failure(totals, [], [low], 10.0)
+    assert "turn after leg 1" in survey_failure(totals, [], [low], Config())
     off = dict(turn_clearance(dem, frame, end, (-84.42, 36.6), np.array([1.0, 0.0]), 1000.0, 10.0), after_leg=0)
-    assert math.isnan(off["clearance_m"]) and "turn after leg 1" in survey_failure(totals, [], [off], 10.0)
+    assert math.isnan(off["clearance_m"]) and "turn after leg 1" in survey_failure(totals, [], [off], Config())
 
 
 def test_bounds_are_those_the_ocp_has(fit):
@@ -97,3 +98,26 @@ def test_bounds_are_those_the_ocp_has(fit):
     assert leg_metrics(tr, fit, 100.0, 30.0, cfg)["bound_violated"]
     m = leg_metrics(tr, fit, 100.0, 30.0, exact)
     assert not m["bound_violated"] and m["max_input_violation_n"] <= 1e-6
+
+
+def test_a_leg_below_v_min_is_a_note_within_the_tolerance_and_a_failure_beyond(fit):
+    """V_T is a soft limit: 0.3 m/s below V_min (a gust) is reported, 1.2 m/s below fails, both messages
+    naming V_T, V_min, the leg and where along it."""
+    from tfnmpc_ros.core.mission.outcome import SPEED_TOLERANCE_MPS
+    from tfnmpc_ros.core.mission.survey_metrics import survey_notes
+
+    def leg(dip):
+        tr = track_with_error(fit, lambda p: np.zeros_like(p))
+        x = tr.x.copy()
+        x[40, 2] = 22.0 - dip  # 100 m along the leg (2.5 m per tick)
+        return leg_metrics(dataclasses.replace(tr, x=x), fit, 100.0, 30.0, Config())
+
+    import dataclasses
+
+    good, gust, slow = leg(0.0), leg(0.3), leg(SPEED_TOLERANCE_MPS + 0.2)
+    assert not gust["bound_violated"] and not slow["bound_violated"]  # V_T is not a commanded bound
+    assert survey_failure(survey_totals([good, gust], []), [good, gust], [], Config()) == ""
+    (note,) = survey_notes([good, gust], Config())
+    assert note.startswith("V_T 21.70 m/s below V_min 22 m/s on leg 2 at 100 m")
+    why = survey_failure(survey_totals([good, slow], []), [good, slow], [], Config())
+    assert why.startswith("V_T 20.80 m/s below V_min 22 m/s on leg 2 at 100 m") and "tolerance" in why

@@ -168,20 +168,23 @@ def cmd_solve(args) -> int:
 
 
 def run_columns(log, fit, cfg):
-    """Per-tick arrays of a RunLog: h_r, true DEM elevation, thrusts (eq 24-25; with exact input
-    constraints the exact thrusts at the logged state)."""
+    """Per-tick arrays of a RunLog: h_r, true DEM elevation, the thrusts the guidance commanded
+    (RunLog.thrust_n: eq 24-25 of u, or with exact constraints and the envelope model the exact thrusts
+    at the state the guidance flew the command from; a log without them, e.g. the whole-path optimum's,
+    gets those at its logged states)."""
     from ..core.guidance.ocp import reference_altitude
     from ..core.terrain.profile import dem_elevation_along
-    from ..core.vehicle.point_mass import thrusts
+    from ..core.vehicle.exact_limits import command_limits, commanded_thrusts
 
     p_x = log.x[:, 0]
     h_r = reference_altitude(p_x, fit.model.length_m, cfg.guidance.clearance_m, fit.model.coefficients)
-    if cfg.guidance.input_constraints == "exact" and len(log.u):
-        from ..core.vehicle.exact_limits import ExactThrustLimits
-
-        lim = ExactThrustLimits(cfg.vehicle, cfg.aero, cfg.truth.pitch_offset_rad)
-        return h_r, dem_elevation_along(fit, p_x), lim.thrusts(log.x[:len(log.u)], log.u)
-    return h_r, dem_elevation_along(fit, p_x), thrusts(log.u, cfg.vehicle)
+    thrust = getattr(log, "thrust_n", None)
+    if thrust is None or len(thrust) != len(log.u):
+        limits = command_limits(cfg.vehicle, cfg.guidance, cfg.aero, cfg.truth.pitch_offset_rad)
+        pitch = getattr(log, "pitch_offset_rad", None)
+        thrust = commanded_thrusts(cfg.vehicle, limits, log.x[:len(log.u)], log.u,
+                                   0.0 if pitch is None or len(pitch) != len(log.u) else pitch)
+    return h_r, dem_elevation_along(fit, p_x), np.asarray(thrust, dtype=float).reshape(-1, 2)
 
 
 def write_run_csv(path: Path, log, h_r, h_dem, thrust) -> None:
@@ -216,9 +219,10 @@ def _terrain_banner(fit, cfg) -> None:
 def write_outputs(out: Path, log, fit, cfg, what: str, figures: bool, extra: dict | None = None) -> int:
     """run.csv, metrics.json, printed metrics (+ figures) of a RunLog; the exit code of the run.
 
-    1 if the run did not reach the end, violated a bound, or went below the terrain or h_min.
+    1 if the run failed (core/mission/outcome.py: the end not reached, below the terrain or h_min, a
+    commanded input beyond its bound, V_T beyond the tolerance of its soft limits).
     """
-    from ..core.mission.metrics import format_metrics, metrics_for_run, truth_metrics, unsafe
+    from ..core.mission.metrics import format_metrics, metrics_for_run, truth_metrics
 
     h_r, h_dem, thrust = run_columns(log, fit, cfg)
     write_run_csv(out / "run.csv", log, h_r, h_dem, thrust)
@@ -237,11 +241,9 @@ def write_outputs(out: Path, log, fit, cfg, what: str, figures: bool, extra: dic
         for p in run_figures(out, fit, log.x[:, 0], log.x[:, 1], log.x[:, 2], log.u, h_r, h_dem, cfg):
             print(f"figure: {p}")
     print(f"wrote {out / 'run.csv'} and {out / 'metrics.json'}")
-    why = unsafe(metrics)
-    if why:
-        print(f"FAILED: {why}", file=sys.stderr)
-        return 1
-    return 0 if log.reached_end and not metrics["bound_violated"] else 1
+    from ..core.mission.outcome import print_verdict
+
+    return print_verdict(metrics, cfg)
 
 
 def cmd_run(args) -> int:

@@ -38,7 +38,7 @@ from pathlib import Path
 import yaml
 
 from ..core.params import ConfigError, config_dir, load_config
-from .preflight import add_verdict_argument, path_verdicts, refused
+from .preflight import add_verdict_argument, path_verdicts, refused, warn_speed_limit
 from .progress import console
 
 PROCESSES = [
@@ -244,10 +244,11 @@ def main(argv=None, extra=None) -> int:
     if refused(verdicts, "mission", args.fly_unflyable):
         tmp.cleanup()
         return 1
+    warn_speed_limit(config, config.vehicle.nominal_speed_mps, "vehicle.nominal_speed_mps", "mission")
     try:
         rc = _run(args, commands, config, report_metrics=bag is None)
         if bag is not None and bag.exists():
-            rc = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else [])) or rc
+            rc = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else []), config) or rc
         return rc
     finally:
         tmp.cleanup()
@@ -260,9 +261,10 @@ def _path_verdict(config) -> list:
     return path_verdicts(config, [fit_from_params(config.terrain, config.base_dir)], ["path"])
 
 
-def _report_bag(bag: Path, out: Path, params_files) -> int:
-    """Figures + metrics from the recorded bag; 1 if the bag shows a failed run."""
+def _report_bag(bag: Path, out: Path, params_files, config) -> int:
+    """Figures + metrics from the recorded bag; 1 if the bag shows a failed run (core/mission/outcome.py)."""
     from ..bag.report import BagError, report
+    from ..core.mission.outcome import print_verdict
 
     print(f"[launcher] bag: {bag}", flush=True)
     try:
@@ -270,18 +272,7 @@ def _report_bag(bag: Path, out: Path, params_files) -> int:
     except BagError as exc:
         print(f"[launcher] cannot report on the bag: {exc}", flush=True)
         return 1
-    return _verdict(metrics)
-
-
-def _verdict(metrics: dict) -> int:
-    """0 for a good run; 1 (with the reason printed) if it failed or was unsafe."""
-    from ..core.mission.metrics import unsafe
-
-    why = unsafe(metrics)
-    if why:
-        print(f"[launcher] FAILED: {why}", flush=True)
-        return 1
-    return 0 if metrics.get("reached_end") and not metrics.get("bound_violated") else 1
+    return print_verdict(metrics, config, "[launcher] ")
 
 
 def _child_env(args) -> dict:
@@ -446,6 +437,7 @@ def _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor,
 
 def _report(monitor, config) -> bool:
     from ..core.mission.metrics import format_metrics
+    from ..core.mission.outcome import print_verdict
     from ..core.terrain.profile import fit_from_params
 
     col = monitor.node.collector
@@ -458,12 +450,7 @@ def _report(monitor, config) -> bool:
         print(f"[launcher] no metrics: {exc}", flush=True)
         return False
     print("[launcher] mission metrics:\n" + format_metrics(metrics), flush=True)
-    from ..core.mission.metrics import unsafe
-
-    why = unsafe(metrics)
-    if why:
-        print(f"[launcher] FAILED: {why}", flush=True)
-    return not why
+    return print_verdict(metrics, config, "[launcher] ") == 0
 
 
 if __name__ == "__main__":

@@ -37,6 +37,15 @@ def refused(verdicts, label: str, allow: bool) -> bool:
     return False
 
 
+def warn_speed_limit(config, speed_mps: float, what: str, label: str) -> None:
+    """A warning before takeoff when the configured speed sits at a speed limit (core/mission/outcome.py)."""
+    from ..core.mission.outcome import speed_warning
+
+    text = speed_warning(config, speed_mps, what)
+    if text:
+        print(f"[{label}] warning: {text}", flush=True)
+
+
 def _heading_list(text: str) -> list:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]

@@ -112,14 +112,16 @@ def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | 
         start = leg_starts.get(k)
         end = next((leg_starts[j] for j in range(k + 1, count) if j in leg_starts), None)
         try:
-            stamps, x, u, st = collector.aligned(start, end) if start is not None else (None,) * 4
+            a = collector.aligned(start, end) if start is not None else None
         except ValueError:  # no state of this leg
-            stamps = None
-        if stamps is None:
+            a = None
+        if a is None:
             out.append(None)
             continue
-        fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in stamps[:-1]], dtype=bool)
-        out.append(LegTrack(t_s=stamps.astype(float) * 1e-9, x=x, u=u, solve_time_s=st, fallback=fb))
+        fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in a.stamps_ns[:-1]],
+                                                 dtype=bool)
+        out.append(LegTrack(t_s=a.stamps_ns.astype(float) * 1e-9, x=a.x, u=a.u, solve_time_s=a.solve_time_s,
+                            fallback=fb, thrust=a.thrust))
     return out
 
 

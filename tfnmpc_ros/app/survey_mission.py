@@ -39,8 +39,10 @@ h_r_m, h_dem_m, clearance_error_m, east_m, north_m, u1_n, u2_n, solve_time_ms), 
 (core/mission/survey_metrics.py has the definitions), survey_flight.{geojson,kml,gpx} (the planned legs,
 the flown track with its clearance error, the turns; lon/lat WGS 84, core/mission/gis_export.py),
 survey_plan.{geojson,kml,gpx} (the plan alone), and the bag under --bag-dir. Exit code 0 when every leg
-was flown to its end and no leg or turn went below h_min (core/survey_metrics.survey_failure), 1
-otherwise, 2 for a bad survey or configuration, 130 when interrupted.
+passed (core/mission/survey_metrics.survey_failure, the verdict of core/mission/outcome.py on each leg:
+flown to its end, never below the terrain or h_min, every commanded input within its bounds, V_T within
+the tolerance of its soft limits; and every turn above h_min), 1 otherwise, 2 for a bad survey or
+configuration, 130 when interrupted. V_T beyond a soft limit within the tolerance is a note of the report.
 """
 
 from __future__ import annotations
@@ -169,6 +171,7 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
     from ..core.mission.survey_metrics import (
         leg_metrics,
         survey_failure,
+        survey_notes,
         survey_totals,
         turn_arc,
         turn_clearance,
@@ -210,10 +213,11 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
         return {}, "no leg was flown"
     totals = survey_totals(legs, turns)
     totals["legs"] = len(plan.legs)
-    why = survey_failure(totals, legs, turns, config.guidance.min_clearance_m)
+    why = survey_failure(totals, legs, turns, config)
     report = {"survey": s.source, "legs_planned": len(plan.legs), "clearance_m": h_c,
               "min_clearance_m": config.guidance.min_clearance_m, "totals": totals, "legs": legs, "turns": turns,
-              "passed": not why, "failure": why, "line_heading_deg": s.line_heading_deg}
+              "passed": not why, "failure": why, "notes": survey_notes(legs, config),
+              "line_heading_deg": s.line_heading_deg}
     if heading_choice is not None:
         report["heading_choice"] = heading_choice.as_dict()
     (out_dir / "survey_report.json").write_text(json.dumps(report, indent=2, default=float))
@@ -237,6 +241,7 @@ def report_markdown(report: dict) -> str:
              f"{t['legs_completed']} of {report['legs_planned']} legs, "
              f"{t['surveyed_length_m'] / 1000:.2f} km surveyed, {t['flight_time_s']:.0f} s on the legs. Result: "
              + ("passed" if report["passed"] else f"FAILED: {report['failure']}"),
+             *([""] + [f"- note: {n}" for n in report["notes"]] if report.get("notes") else []),
              "", "| leg | length m | surveyed m | clr err RMS m | max m | within ±1 m | ±2 m | ±2 m of h_r | "
              "min clearance m | failures | solve p99 ms |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in report["legs"]:
@@ -287,7 +292,7 @@ def main(argv=None) -> int:
     from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError, fit_terrain, load_terrain_dem
     from . import launcher
-    from .preflight import choose_plan, path_verdicts, refused
+    from .preflight import choose_plan, path_verdicts, refused, warn_speed_limit
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
     cfg_dir = (args.config_dir or config_dir()).resolve()
@@ -323,6 +328,7 @@ def main(argv=None) -> int:
         return 2
     if refused(verdicts, "survey", args.fly_unflyable):
         return 1
+    warn_speed_limit(config, plan.survey.speed_mps, "the survey's speed_mps", "survey")
     bag, recorder = None, []
     if not args.no_record:
         bag = (args.bag_dir / time.strftime("survey_%Y%m%d-%H%M%S.mcap")).resolve()

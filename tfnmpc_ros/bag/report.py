@@ -445,18 +445,26 @@ def check_terrain(run: RunData, fit, config) -> list[str]:
 def run_metrics(run: RunData, config, h_dem) -> dict:
     """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
     from ..core.guidance.model import has_pitch_input
-    from ..core.mission.metrics import compute_metrics, constrained_inputs, held_pitch, status_counts
+    from ..core.mission.metrics import (
+        compute_metrics,
+        constrained_inputs,
+        held_pitch,
+        soft_speed_max,
+        status_counts,
+    )
 
     pitch = None  # the pitch offsets flown, when the guidance had them and the bag has its references
     if has_pitch_input(config.guidance) and run.attitude_rad is not None and np.isfinite(run.attitude_rad).all():
         pitch = run.attitude_rad - held_pitch(config)
-    u, u_lo, u_hi = constrained_inputs(config, run.x, run.u, pitch)
-    m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], u, reference_along(run), h_dem,
-                        run.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
+    # the bound metrics on what the guidance commanded: u, or the thrusts it published (/tfnmpc/thrust)
+    b = constrained_inputs(config, run.x, run.u, pitch, run.thrust)
+    m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], b.values, reference_along(run), h_dem,
+                        run.solve_time_s, b.lo, b.hi, config.vehicle.min_speed_mps,
                         clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
                         else np.nan_to_num(run.floor_slack_m), modes=run.modes, pitch_offset_rad=pitch,
-                        pitch_band_rad=config.guidance.pitch_band_rad)
+                        pitch_band_rad=config.guidance.pitch_band_rad, input_names=b.names,
+                        V_max=soft_speed_max(config))
     m.update(status_counts(run.success, run.status))
     m["reached_end"] = bool(run.reached_end) if run.reached_end is not None else \
         bool(run.x[-1, 0] >= run.terrain_models[run.model_index[-1]].length_m)
@@ -561,8 +569,9 @@ def build_parser(prog: str = "tfnmpc report") -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """0 on success, 1 if a bound was violated or the end was not reached, 2 on bad input."""
-    from ..core.params import ConfigError
+    """0 for a run that passed, 1 for one that failed (core/mission/outcome.py), 2 on bad input."""
+    from ..core.mission.outcome import print_verdict
+    from ..core.params import ConfigError, load_config
     from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError
 
@@ -577,7 +586,7 @@ def main(argv=None) -> int:
         except (BagError, ConfigError, TerrainError, DemError) as exc:
             print(f"tfnmpc report: error: {exc}", file=sys.stderr)
             return 2
-    return 0 if metrics["reached_end"] and not metrics["bound_violated"] else 1
+    return print_verdict(metrics, load_config(args.params))
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

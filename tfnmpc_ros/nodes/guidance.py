@@ -81,7 +81,7 @@ from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.mission.metrics import held_pitch
 from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.profile import TerrainModel
-from ..core.vehicle.point_mass import thrusts
+from ..core.vehicle.exact_limits import commanded_thrusts
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
 
@@ -525,9 +525,8 @@ class Guidance(Node):
         # the attitude first: a lockstep sim advances once the command is in and flies it at this attitude
         self.att_pub.publish(cv.pitch_to_quaternion(self.theta_hold + dtheta, stamp))
         self.cmd_pub.publish(cv.vector_to_wrench(u, stamp, cv.VELOCITY_FRAME))
-        limits, x = self.ocp.limits, self.state
-        thrust = (np.asarray(limits.thrusts(x, u, dtheta), dtype=float).reshape(-1)
-                  if limits is not None and x is not None else thrusts(u, self.vehicle))
+        # the thrusts at the state the command was made exact at (the held state: fallback.tick's limit state)
+        thrust = commanded_thrusts(self.vehicle, self.ocp.limits, self.state, u, dtheta)
         self.thrust_pub.publish(cv.vector_to_wrench(thrust, stamp))
 
     def _profile_values(self) -> dict:

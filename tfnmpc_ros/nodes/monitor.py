@@ -1,11 +1,11 @@
 """Run metrics from the ROS topics: a reusable collector plus a small monitor node.
 
-`MetricsCollector` is ROS-free: feed it states, commands, solve times and the terrain model
-(stamps in ns), then `metrics(config, fit)` returns core `compute_metrics` for the run, sampled at the
-command stamps as the core closed loop is (state x_k at each command stamp, plus the final state).
-`RunMonitor` is an rclpy node that subscribes /tfnmpc/state, /tfnmpc/command, /diagnostics and
-/tfnmpc/terrain_model and fills a collector. Two optional callbacks let the app layer watch the run
-without ROS of its own:
+`MetricsCollector` is ROS-free: feed it states, commands, the thrusts published with them, solve times
+and the terrain model (stamps in ns), then `metrics(config, fit)` returns core `compute_metrics` for the
+run, sampled at the command stamps as the core closed loop is (state x_k at each command stamp, plus the
+final state). `RunMonitor` is an rclpy node that subscribes /tfnmpc/state, /tfnmpc/command,
+/tfnmpc/thrust, /diagnostics and /tfnmpc/terrain_model and fills a collector. Two optional callbacks let
+the app layer watch the run without ROS of its own:
   forward(topic, data)             every message of FORWARDED_TOPICS as it arrives, serialized (CDR,
                                    the bytes a bag records); the live view (app/live.py) sends them on
   on_progress(done_m, total_m, sim_s)  on every state: distance flown along the path, the path length
@@ -15,6 +15,7 @@ without ROS of its own:
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -27,20 +28,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..core.guidance.ocp import reference_altitude
-from ..core.mission.metrics import compute_metrics, constrained_inputs, mode_counts
+from ..core.mission.metrics import compute_metrics, constrained_inputs, mode_counts, soft_speed_max
 from . import convert as cv
 
 # Deep enough that a monitor slower than the 50 Hz state stream loses nothing.
 _DEEP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
-# What the monitor forwards. The first four are its own subscriptions, re-serialized, so a forwarding
+# What the monitor forwards. The first five are its own subscriptions, re-serialized, so a forwarding
 # monitor does not add a state or command subscriber (the sim counts those, node.start_subscribers);
 # the others get raw subscriptions of their own, only when forwarding. /tfnmpc/odometry is not
 # forwarded: the sim of a survey starts once the odometry has a subscriber, and that must be the guidance.
 FORWARDED_TOPICS = (cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.TERRAIN_MODEL_TOPIC,
                     cv.THRUST_TOPIC, cv.PREDICTED_PATH_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.FLOOR_PATH_TOPIC,
                     cv.TRUTH_STATE_TOPIC, cv.ATTITUDE_REFERENCE_TOPIC, cv.FLYABILITY_TOPIC)
-_RAW_FORWARDED = {cv.THRUST_TOPIC: (WrenchStamped, _DEEP_QOS), cv.PREDICTED_PATH_TOPIC: (Path, _DEEP_QOS),
+_RAW_FORWARDED = {cv.PREDICTED_PATH_TOPIC: (Path, _DEEP_QOS),
                   cv.REFERENCE_PATH_TOPIC: (Path, cv.LATCHED_QOS), cv.FLOOR_PATH_TOPIC: (Path, cv.LATCHED_QOS),
                   cv.TRUTH_STATE_TOPIC: (JointState, _DEEP_QOS),
                   cv.ATTITUDE_REFERENCE_TOPIC: (QuaternionStamped, _DEEP_QOS),
@@ -52,6 +53,7 @@ class MetricsCollector:
         self._lock = threading.Lock()
         self.states: dict[int, np.ndarray] = {}
         self.commands: dict[int, np.ndarray] = {}
+        self.thrusts: dict[int, np.ndarray] = {}  # [T_R, T_F] the guidance published with each command
         self.solve_time_s: dict[int, float] = {}
         self.modes: dict[int, str] = {}        # the guidance's mode per command stamp (its diagnostics)
         self.adjusted: dict[int, bool] = {}    # a good solve flown with another u0 than its own
@@ -65,6 +67,10 @@ class MetricsCollector:
     def add_command(self, stamp_ns: int, u) -> None:
         with self._lock:
             self.commands[int(stamp_ns)] = np.asarray(u, dtype=float)
+
+    def add_thrust(self, stamp_ns: int, thrust) -> None:
+        with self._lock:
+            self.thrusts[int(stamp_ns)] = np.asarray(thrust, dtype=float)
 
     def add_solve_time(self, stamp_ns: int, solve_time_s: float) -> None:
         with self._lock:
@@ -87,35 +93,31 @@ class MetricsCollector:
         with self._lock:
             self.terrain = (float(length_m), float(clearance_m), np.asarray(coefficients, dtype=float))
 
-    def aligned(self, start_ns: int | None = None, end_ns: int | None = None):
-        """(stamps (K+1,) ns, x (K+1, 4), u (K, 2), solve_time_s (K,)) at the command stamps, plus the
-        final state, of the states stamped in [start_ns, end_ns) (all by default)."""
+    def aligned(self, start_ns: int | None = None, end_ns: int | None = None) -> "Aligned":
+        """The samples at the command stamps, plus the final state, of the states stamped in
+        [start_ns, end_ns) (all by default)."""
         with self._lock:
             states = {t: x for t, x in self.states.items()
                       if (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns)}
-            commands, times = dict(self.commands), dict(self.solve_time_s)
+            commands, times, thrusts = dict(self.commands), dict(self.solve_time_s), dict(self.thrusts)
         if not states:
             raise ValueError("no state received" + ("" if start_ns is None and end_ns is None else " in the window"))
         final = max(states)
         stamps = [t for t in sorted(commands) if t in states and t < final]
-        xs = [states[t] for t in stamps] + [states[final]]
-        us = [commands[t] for t in stamps]
-        ts = [times.get(t, float("nan")) for t in stamps]
-        return np.array(stamps + [final], dtype=np.int64), np.array(xs), np.array(us).reshape(-1, 2), np.array(ts)
-
-    def series(self):
-        """(t_s (K+1,), x (K+1, 4), u (K, 2), solve_time_s (K,)) aligned at the command stamps."""
-        stamps, x, u, times = self.aligned()
-        return stamps.astype(float) * 1e-9, x, u, times
+        return Aligned(stamps_ns=np.array(stamps + [final], dtype=np.int64),
+                       x=np.array([states[t] for t in stamps] + [states[final]]),
+                       u=np.array([commands[t] for t in stamps]).reshape(-1, 2),
+                       solve_time_s=np.array([times.get(t, float("nan")) for t in stamps]),
+                       thrust=np.array([thrusts.get(t, (np.nan, np.nan)) for t in stamps]).reshape(-1, 2))
 
     def metrics(self, config, fit=None) -> dict:
         """Core metrics; h_r from the received terrain model, true DEM elevation from `fit` (core)."""
         if self.terrain is None:
             raise ValueError("no terrain model received")
         L, h_c, c = self.terrain
-        stamps, x, u, times = self.aligned()
-        t_s = stamps.astype(float) * 1e-9
-        p_x = x[:, 0]
+        a = self.aligned()
+        t_s = a.stamps_ns.astype(float) * 1e-9
+        p_x = a.x[:, 0]
         h_r = reference_altitude(p_x, L, h_c, c)
         if fit is not None:
             from ..core.terrain.profile import dem_elevation_along
@@ -123,15 +125,27 @@ class MetricsCollector:
             h_dem = dem_elevation_along(fit, p_x)
         else:
             h_dem = h_r - h_c
-        # the bounds the OCP has (the paper's box, or the exact thrusts against Table 1's limits)
-        u_c, u_lo, u_hi = constrained_inputs(config, x, u)
-        m = compute_metrics(p_x, x[:, 1], x[:, 2], u_c, h_r, h_dem, times, u_lo, u_hi,
+        # the bounds of what the guidance commanded (u in the paper's box, or the thrusts it published)
+        b = constrained_inputs(config, a.x, a.u, thrust=a.thrust)
+        m = compute_metrics(p_x, a.x[:, 1], a.x[:, 2], b.values, h_r, h_dem, a.solve_time_s, b.lo, b.hi,
                             config.vehicle.min_speed_mps, clearance_m=h_c,
-                            min_clearance_m=config.guidance.min_clearance_m if fit is not None else None)
+                            min_clearance_m=config.guidance.min_clearance_m if fit is not None else None,
+                            input_names=b.names, V_max=soft_speed_max(config))
         m["reached_end"] = bool(p_x[-1] >= L)
         m["flight_time_s"] = float(t_s[-1] - t_s[0])
-        m.update(self.mode_counts(stamps[:-1]))
+        m.update(self.mode_counts(a.stamps_ns[:-1]))
         return m
+
+
+@dataclass(frozen=True)
+class Aligned:
+    """A collector's samples at the command stamps: K commands, K + 1 states (the last the final one)."""
+
+    stamps_ns: np.ndarray     # (K + 1,)
+    x: np.ndarray             # (K + 1, 4)
+    u: np.ndarray             # (K, 2)
+    solve_time_s: np.ndarray  # (K,) NaN where not received
+    thrust: np.ndarray        # (K, 2) NaN where not received
 
 
 class RunMonitor(Node):
@@ -145,6 +159,7 @@ class RunMonitor(Node):
         self._first_state: tuple[int, float] | None = None  # (stamp ns, p_x) of the first state
         self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state, _DEEP_QOS)
         self._cmd_sub = self.create_subscription(WrenchStamped, cv.COMMAND_TOPIC, self._on_command, _DEEP_QOS)
+        self.create_subscription(WrenchStamped, cv.THRUST_TOPIC, self._on_thrust, _DEEP_QOS)
         self.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, self._on_diag, _DEEP_QOS)
         self._model_sub = self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model,
                                                    cv.LATCHED_QOS)
@@ -178,6 +193,11 @@ class RunMonitor(Node):
         u, stamp = cv.wrench_to_vector(msg)
         self.collector.add_command(stamp, u)
         self._forward(cv.COMMAND_TOPIC, msg)
+
+    def _on_thrust(self, msg: WrenchStamped) -> None:
+        thrust, stamp = cv.wrench_to_vector(msg)
+        self.collector.add_thrust(stamp, thrust)
+        self._forward(cv.THRUST_TOPIC, msg)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         self._forward(cv.DIAGNOSTICS_TOPIC, msg)

@@ -30,6 +30,7 @@ class RunLog:
     modes: list = field(default_factory=list)  # (K,) fallback mode flown (nmpc/plan/shifted/safe; "" unknown)
     adjusted: np.ndarray | None = None  # (K,) bool: a good solve flown with another u0 (fallback.ADJUST_TOL_N)
     pitch_offset_rad: np.ndarray | None = None  # (K,) dtheta flown with u (the attitude reference - theta_hold)
+    thrust_n: np.ndarray | None = None  # (K, 2) [T_R, T_F] the guidance commanded (exact_limits.commanded_thrusts)
 
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..guidance.trajectory import RunLog, initial_guidance_state
 from ..params import Config
+from ..vehicle.exact_limits import command_limits, commanded_thrusts
 from ..vehicle.simulator import Simulator, VehicleModel, make_model
 
 # (t, x_g) -> (u, GuidanceSolution-like info) or (u, info, fallback.Decision): with the decision the
@@ -68,7 +69,9 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     `terrain` is a TerrainModel (length_m, coefficients, h_t) and `floor` the clearance floor
     (floor.FloorProfile; needed by the terrain-safe guidance). The default controller is
     `guidance_controller(config, terrain, floor, tick_budget)`. RunLog.modes holds the fallback mode
-    of each tick when the controller reports it. `on_step(t, x_g)` is called after each step with the
+    of each tick when the controller reports it, RunLog.thrust_n the thrusts each command asks of the
+    rotors at the state the controller was given (exact_limits.commanded_thrusts: what the guidance
+    node publishes on /tfnmpc/thrust). `on_step(t, x_g)` is called after each step with the
     time and the state reached (progress displays).
     """
     if controller is None:
@@ -81,15 +84,17 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     x_g = initial_guidance_state(config, terrain) if x0 is None else np.asarray(x0, dtype=float)
     x = model.initial_state(x_g)
     measure = getattr(model, "measured_state", model.guidance_state)
+    limits = command_limits(config.vehicle, config.guidance, config.aero, config.truth.pitch_offset_rad)
     extra_of = getattr(model, "extra_state", None)
     extras = [] if extra_of is None else [extra_of(x)]
     max_steps = int(math.ceil(config.sim.max_time_s / dt))
     ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
-    slacks, modes, adjusted, pitch = [], [], [], []
+    slacks, modes, adjusted, pitch, thrust = [], [], [], [], []
     for k in range(max_steps):
         if xs[-1][0] >= end_m:
             break
-        u, info, *decision = controller(k * dt, measure(x))
+        seen = measure(x)
+        u, info, *decision = controller(k * dt, seen)
         modes.append(decision[0].mode if decision else "")  # "": not known (no metrics by mode)
         adjusted.append(bool(decision[0].mode == "nmpc" and decision[0].adjusted) if decision else False)
         pitch.append(float(decision[0].pitch_offset_rad) if decision else 0.0)
@@ -98,6 +103,7 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
         if extra_of is not None:
             extras.append(extra_of(x))
         us.append(np.asarray(u, dtype=float))
+        thrust.append(commanded_thrusts(config.vehicle, limits, seen, us[-1][:2], pitch[-1]))
         times.append(getattr(info, "solve_time_s", float("nan")))
         iters.append(getattr(info, "iterations", -1))
         oks.append(bool(getattr(info, "success", True)))
@@ -111,4 +117,5 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
                   solve_time_s=np.array(times), iterations=np.array(iters), success=np.array(oks),
                   floor_slack_m=np.array(slacks), status=status, reached_end=bool(xs[-1][0] >= end_m),
                   extra=np.array(extras) if extra_of is not None else None, modes=modes,
-                  adjusted=np.array(adjusted, dtype=bool), pitch_offset_rad=np.array(pitch))
+                  adjusted=np.array(adjusted, dtype=bool), pitch_offset_rad=np.array(pitch),
+                  thrust_n=np.array(thrust).reshape(-1, 2))

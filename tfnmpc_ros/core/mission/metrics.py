@@ -6,6 +6,7 @@ All inputs are plain arrays sampled at the guidance ticks, so any source can be 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -56,16 +57,20 @@ def status_counts(success, status) -> dict:
 def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
                     clearance_m: float | None = None, min_clearance_m: float | None = None,
                     floor_slack_m=None, modes=None, adjusted=None, pitch_offset_rad=None,
-                    pitch_band_rad: float = 0.0) -> dict:
+                    pitch_band_rad: float = 0.0, input_names=("u1", "u2"), V_max: float | None = None) -> dict:
     """Metrics of a run.
 
     p_x, h, V_T, h_r, h_dem: (K+1,) at the ticks (h_r the reference, h_dem the true DEM elevation
-    under the vehicle); u: (K, 2) commands; solve_time_s: (K,) (NaN where unknown); min_clearance_m:
-    h_min, the clearance above the true DEM below which a tick counts as unsafe; floor_slack_m: (K,)
-    largest floor slack of each solve, if known; modes: (K,) the fallback mode of each tick, if known
-    (`mode_counts`); pitch_offset_rad: (K,) the pitch offset flown with each command, if known: the
-    sensor share (within_2m_share) then counts only the intervals flown inside pitch_band_rad, where
-    the mine-detection sensor faces the ground, and pitch_offset_max_deg is the largest |offset|.
+    under the vehicle); u: (K, 2) the bounded inputs the guidance commanded (`constrained_inputs`: u, or
+    the thrusts) with bounds u_lo, u_hi and names `input_names`; solve_time_s: (K,) (NaN where unknown);
+    min_clearance_m: h_min, the clearance above the true DEM below which a tick counts as unsafe;
+    floor_slack_m: (K,) largest floor slack of each solve, if known; modes: (K,) the fallback mode of
+    each tick, if known (`mode_counts`); pitch_offset_rad: (K,) the pitch offset flown with each command,
+    if known: the sensor share (within_2m_share) then counts only the intervals flown inside
+    pitch_band_rad, where the mine-detection sensor faces the ground, and pitch_offset_max_deg is the
+    largest |offset|. V_max (soft, the envelope guidance's): speed_over_max_mps is how far V_T went above it.
+    Where the worst values were (p_x, m): speed_min_at_m, min_clearance_at_m and, for a commanded input
+    beyond a bound, input_violation_{name, value, limit, at_m} (outcome.py words the verdict).
     """
     p_x, h, V_T, h_r, h_dem = (np.asarray(a, dtype=float).reshape(-1) for a in (p_x, h, V_T, h_r, h_dem))
     u = np.asarray(u, dtype=float).reshape(-1, 2)
@@ -85,18 +90,26 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
         "altitude_error_p95_m": _pct(err, 95),
         "altitude_error_max_m": float(np.max(err)),
         "min_clearance_m": float(np.min(clearance)),
+        "min_clearance_at_m": float(p_x[int(np.argmin(clearance))]),
         "speed_min_mps": float(np.min(V_T)),
+        "speed_min_at_m": float(p_x[int(np.argmin(V_T))]),
         "speed_max_mps": float(np.max(V_T)),
         "on_bound_fraction": float(np.mean(np.any(on_bound, axis=1))) if u.size else 0.0,
         "on_bound_fraction_u1": float(np.mean(on_bound[:, 0])) if u.size else 0.0,
         "on_bound_fraction_u2": float(np.mean(on_bound[:, 1])) if u.size else 0.0,
         "max_input_violation_n": float(u_violation),
         "max_speed_violation_mps": float(v_violation),
-        "bound_violated": bool(u_violation > VIOLATION_TOL or v_violation > VIOLATION_TOL),
+        # the hard bounds of what the guidance commands; V_T's limits are soft (outcome.py)
+        "bound_violated": bool(u_violation > VIOLATION_TOL),
         "solve_time_median_ms": _pct(times, 50) * 1e3,
         "solve_time_p99_ms": _pct(times, 99) * 1e3,
         "solve_time_max_ms": float(np.max(times)) * 1e3 if times.size else float("nan"),
     }
+    if V_max is not None:
+        metrics["speed_over_max_mps"] = max(0.0, float(np.max(V_T)) - V_max)
+        metrics["speed_max_at_m"] = float(p_x[int(np.argmax(V_T))])
+    if u_violation > VIOLATION_TOL:
+        metrics.update(_worst_input(p_x, u, u_lo, u_hi, input_names))
     # Share of the distance flown (not of the ticks) with |h - h_r| <= SENSOR_BAND_M: each tick
     # interval counts with its downrange length, as within the band when both ends are.
     dp = np.abs(np.diff(p_x))
@@ -119,41 +132,54 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
     return metrics
 
 
-def unsafe(metrics: dict) -> str:
-    """Why the run is a failure for terrain safety ('' if it is not): below the DEM or below h_min."""
-    if metrics.get("below_terrain"):
-        return f"the vehicle went below the terrain (minimum clearance {metrics['min_clearance_m']:.2f} m)"
-    if metrics.get("steps_below_h_min", 0) > 0:
-        return (f"the vehicle went below the minimum clearance h_min = {metrics['min_clearance_floor_m']} m "
-                f"on {metrics['steps_below_h_min']} ticks (minimum {metrics['min_clearance_m']:.2f} m)")
-    return ""
+def _worst_input(p_x, u, u_lo, u_hi, names) -> dict:
+    """The commanded input furthest beyond its bound: its name, value, the bound and where (p_x, m)."""
+    beyond = np.maximum(u_lo - u, u - u_hi)  # (K, 2), > 0 outside
+    k, j = np.unravel_index(int(np.argmax(beyond)), beyond.shape)
+    limit = u_lo[j] if u[k, j] < u_lo[j] else u_hi[j]
+    return {"input_violation_name": str(names[j]), "input_violation_value": float(u[k, j]),
+            "input_violation_limit": float(limit), "input_violation_at_m": float(p_x[k])}
 
 
-def constrained_inputs(config, x, u, pitch_offset_rad=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(values, lower, upper) the bound metrics measure: u and eq (26)-(27) with the paper's input
+@dataclass(frozen=True)
+class BoundedInputs:
+    """What the bound metrics measure: (K, 2) values the guidance commanded, their bounds and names."""
+
+    values: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    names: tuple = ("u1", "u2")
+    source: str = "commanded"  # or "reconstructed": the thrusts T(x, u) at the logged state (no record)
+
+
+def constrained_inputs(config, x, u, pitch_offset_rad=None, thrust=None) -> BoundedInputs:
+    """The bounded inputs the guidance commanded: u against eq (26)-(27) with the paper's input
     constraints; with guidance.input_constraints = "exact" or the envelope model (whose inputs are the
-    thrusts) the thrusts T(x_k, u_k) at the logged states x (K+1 or K rows) and pitch offsets (K,)
-    against Table 1's limits (exact_limits.py)."""
+    thrusts) the thrusts it commanded against Table 1's limits: `thrust` (K, 2), recorded where the
+    command was made (RunLog.thrust_n, /tfnmpc/thrust), or when none was recorded (NaN) the thrusts
+    T(x_k, u_k) at the logged states x (K+1 or K rows) and pitch offsets (K,) (exact_limits.py)."""
     from ..vehicle.point_mass import input_bounds
 
     u = np.asarray(u, dtype=float).reshape(-1, 2)
     if config.guidance.input_constraints != "exact" and config.guidance.model != "envelope":
         u_lo, u_hi = input_bounds(config.vehicle)
-        return u, u_lo, u_hi
+        return BoundedInputs(u, u_lo, u_hi)
     from ..vehicle.exact_limits import ExactThrustLimits
 
     lim = ExactThrustLimits(config.vehicle, config.aero, config.truth.pitch_offset_rad)
+    if thrust is not None and len(thrust) == len(u) and np.all(np.isfinite(thrust)):
+        return BoundedInputs(np.asarray(thrust, dtype=float).reshape(-1, 2), lim.T_lo, lim.T_hi, ("T_R", "T_F"))
     dtheta = 0.0 if pitch_offset_rad is None else np.asarray(pitch_offset_rad, dtype=float)[:len(u)]
     T = lim.thrusts(np.asarray(x, dtype=float)[:len(u)], u, dtheta) if len(u) else np.zeros((0, 2))
-    return T, lim.T_lo, lim.T_hi
+    return BoundedInputs(T, lim.T_lo, lim.T_hi, ("T_R", "T_F"), "reconstructed")
 
 
 def metrics_for_run(log, fit, config) -> dict:
     """Metrics of a core RunLog flown over TerrainFit `fit` with Config `config`.
 
-    With guidance.input_constraints = "exact" the bound metrics (on bound, violation) are those of
-    the thrusts T(x, u) at the logged state against Table 1's limits, not of u against eq (26)-(27).
-    With state noise the guidance saw another state, so its thrusts can differ from these."""
+    The bound metrics (on bound, violation) are those of what the guidance commanded
+    (`constrained_inputs`): u against eq (26)-(27), or with guidance.input_constraints = "exact" and the
+    envelope model the thrusts it commanded (RunLog.thrust_n) against Table 1's limits."""
     from ..guidance.ocp import reference_altitude
     from ..terrain.profile import dem_elevation_along
 
@@ -163,17 +189,23 @@ def metrics_for_run(log, fit, config) -> dict:
 
     # the pitch metrics belong to a guidance with a pitch input (the envelope model's band or escape)
     pitch = getattr(log, "pitch_offset_rad", None) if has_pitch_input(config.guidance) else None
-    u, u_lo, u_hi = constrained_inputs(config, log.x, log.u, pitch)
-    m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, dem_elevation_along(fit, p_x),
-                        log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
+    b = constrained_inputs(config, log.x, log.u, pitch, getattr(log, "thrust_n", None))
+    m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], b.values, h_r, dem_elevation_along(fit, p_x),
+                        log.solve_time_s, b.lo, b.hi, config.vehicle.min_speed_mps,
                         clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None),
                         adjusted=getattr(log, "adjusted", None),
-                        pitch_offset_rad=pitch, pitch_band_rad=config.guidance.pitch_band_rad)
+                        pitch_offset_rad=pitch, pitch_band_rad=config.guidance.pitch_band_rad,
+                        input_names=b.names, V_max=soft_speed_max(config))
     m.update(status_counts(log.success, log.status))
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
     return m
+
+
+def soft_speed_max(config) -> float | None:
+    """V_max of the guidance that plans with it (the envelope model's), else None."""
+    return config.vehicle.max_speed_mps if config.guidance.model == "envelope" else None
 
 
 # A rotor thrust within this of a limit counts as saturated (N).
@@ -186,8 +218,8 @@ def thrust_shares(config, log) -> dict:
     """Shares of ticks with a rotor thrust on a limit, and with a command asking for thrusts outside them.
 
     Saturated: the rotors' actual thrust at each tick's end (truth model, RunLog.extra columns 3:5) or,
-    without a truth model, the guidance's own thrusts (eq 24-25, or the exact ones with
-    guidance.input_constraints = exact), within SATURATION_TOL_N of a Table 1 limit. Outside: the exact
+    without a truth model, the thrusts the guidance commanded (RunLog.thrust_n), within SATURATION_TOL_N
+    of a Table 1 limit. Outside: the exact
     thrust map of the command at the logged state beyond a limit by more than OUTSIDE_TOL_N.
     """
     from ..vehicle.exact_limits import ExactThrustLimits
@@ -197,8 +229,10 @@ def thrust_shares(config, log) -> dict:
     n = len(log.u)
     if n == 0:
         return {"thrust_saturated_fraction": math.nan, "thrust_outside_fraction": math.nan}
-    asked = lim.thrusts(log.x[:n], log.u)
-    own = asked if config.guidance.input_constraints == "exact" else thrusts(log.u, config.vehicle)
+    own = getattr(log, "thrust_n", None)
+    if own is None or len(own) != n:  # a log without them: eq (24)-(25), or the exact ones at the logged state
+        own = lim.thrusts(log.x[:n], log.u) if config.guidance.input_constraints == "exact" else \
+            thrusts(log.u, config.vehicle)
     if log.extra is not None:
         own = log.extra[1:n + 1, 3:5]
     on = np.any((own <= lim.T_lo + SATURATION_TOL_N) | (own >= lim.T_hi - SATURATION_TOL_N), axis=1)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..guidance.ocp import reference_altitude
 from ..terrain.profile import dem_elevation_along
-from .metrics import compute_metrics, constrained_inputs
+from .metrics import compute_metrics, constrained_inputs, soft_speed_max
 
 BANDS_M = (1.0, 2.0)
 
@@ -39,6 +39,7 @@ class LegTrack:
     u: np.ndarray             # (K, 2) commands
     solve_time_s: np.ndarray  # (K,) NaN where unknown
     fallback: np.ndarray | None = None  # (K,) the command came from a fallback (a failed solve), if known
+    thrust: np.ndarray | None = None    # (K, 2) [T_R, T_F] the guidance published with each command, if known
 
 
 def _surveyed_lengths(p_x: np.ndarray, s_0: float, L: float) -> np.ndarray:
@@ -54,11 +55,12 @@ def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float
     L = fit.model.length_m
     h_r = reference_altitude(p_x, L, clearance_m, fit.model.coefficients)
     h_dem = dem_elevation_along(fit, p_x)
-    # the bounds the OCP has: u against eq (26)-(27), or the exact thrusts against Table 1's limits
-    u, u_lo, u_hi = constrained_inputs(config, x, track.u)
-    m = compute_metrics(p_x, h, x[:, 2], u, h_r, h_dem, track.solve_time_s, u_lo, u_hi,
+    # the bounds of what the guidance commanded: u against eq (26)-(27), or the thrusts it published
+    b = constrained_inputs(config, x, track.u, thrust=track.thrust)
+    m = compute_metrics(p_x, h, x[:, 2], b.values, h_r, h_dem, track.solve_time_s, b.lo, b.hi,
                         config.vehicle.min_speed_mps, clearance_m=clearance_m,
-                        min_clearance_m=config.guidance.min_clearance_m)
+                        min_clearance_m=config.guidance.min_clearance_m, input_names=b.names,
+                        V_max=soft_speed_max(config))
     m["reached_end"] = bool(p_x[-1] >= L)
     m["flight_time_s"] = float(track.t_s[-1] - track.t_s[0])
     m["length_m"] = float(L)
@@ -136,19 +138,17 @@ def survey_totals(legs: list[dict], turns: list[dict]) -> dict:
     return out
 
 
-def survey_failure(totals: dict, legs: list[dict], turns: list[dict], h_min: float) -> str:
-    """Why the survey failed ('' if it did not): a leg not completed, below the terrain or h_min, a
-    bound violated, a turn below h_min above the DEM or off the DEM."""
-    from .metrics import unsafe
+def survey_failure(totals: dict, legs: list[dict], turns: list[dict], config) -> str:
+    """Why the survey failed ('' if it did not): the first leg's failure (outcome.failures: not flown to its
+    end, below the terrain or h_min, a commanded input beyond its bound, V_T beyond the speed tolerance),
+    a turn below h_min above the DEM or off the DEM, legs not completed."""
+    from .outcome import failures
 
+    h_min = config.guidance.min_clearance_m
     for i, m in enumerate(legs, 1):  # legs and turns are numbered from 1 in messages, as in the reports
-        if not m["reached_end"]:
-            return f"leg {i} was not flown to its end"
-        why = unsafe(m)
+        why = failures(m, config, on=f" on leg {i}")
         if why:
-            return f"leg {i}: {why}"
-        if m["bound_violated"]:
-            return f"leg {i}: a bound was violated"
+            return "; ".join(why)
     for t in turns:
         if not t["clearance_m"] >= h_min:  # NaN (off the DEM) fails too
             return (f"the turn after leg {t['after_leg'] + 1} has {t['clearance_m']:.1f} m of clearance above the "
@@ -156,3 +156,10 @@ def survey_failure(totals: dict, legs: list[dict], turns: list[dict], h_min: flo
     if totals["legs_completed"] < totals["legs"]:
         return f"{totals['legs_completed']} of {totals['legs']} legs completed"
     return ""
+
+
+def survey_notes(legs: list[dict], config) -> list[str]:
+    """The legs' soft-limit excursions within the tolerance (outcome.excursions): reported, not failed."""
+    from .outcome import excursions
+
+    return [note for i, m in enumerate(legs, 1) for note in excursions(m, config, on=f" on leg {i}")]

@@ -72,3 +72,29 @@ def limits_for(vehicle: VehicleParams, guidance: GuidanceParams, aero: AeroParam
     if guidance.input_constraints == "exact":
         return ExactThrustLimits(vehicle, aero, pitch_offset_rad)
     return None
+
+
+def command_limits(vehicle: VehicleParams, guidance: GuidanceParams, aero: AeroParams | None = None,
+                   pitch_offset_rad: float = 0.0) -> ExactThrustLimits | None:
+    """The thrust map a command of `guidance` is judged and published through: the exact limits with
+    guidance.input_constraints = exact and with the envelope model (whose inputs are the thrusts), else
+    None (the paper's box on u, eq 26-27)."""
+    if guidance.model == "envelope":
+        return ExactThrustLimits(vehicle, aero, pitch_offset_rad)
+    return limits_for(vehicle, guidance, aero, pitch_offset_rad)
+
+
+def commanded_thrusts(vehicle: VehicleParams, limits: ExactThrustLimits | None, x, u, dtheta=0.0) -> np.ndarray:
+    """[T_R, T_F] a command asks of the rotors, as the guidance publishes them on /tfnmpc/thrust: with
+    exact `limits` T(x, u, dtheta) at the state x the command was made exact at (the state the guidance
+    flew it from, not the vehicle's later or true one), else eq (24)-(25) of the paper's point mass.
+    (2,) for one command, (K, 2) for (K, 4) states and (K, 2) commands."""
+    from .point_mass import thrusts
+
+    if limits is None or x is None:
+        return np.asarray(thrusts(u, vehicle), dtype=float)
+    u = np.asarray(u, dtype=float)
+    if u.ndim == 2:
+        return np.asarray(limits.thrusts(np.asarray(x, float), u, np.asarray(dtheta, float) + np.zeros(len(u))),
+                          dtype=float).reshape(-1, 2)
+    return np.asarray(limits.thrusts(np.asarray(x, float), u, float(dtheta)), dtype=float).reshape(-1)
