@@ -14,6 +14,7 @@ import json
 import math
 import warnings
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -31,6 +32,8 @@ from tfnmpc_ros.core.terrain.profile import TerrainModel, dem_elevation_along, f
 from tfnmpc_ros.core.vehicle.point_mass import thrusts
 from tfnmpc_ros.core.vehicle.simulator import PointMassModel, Simulator
 from tfnmpc_ros.nodes import convert as cv
+from tfnmpc_ros.nodes import diag_keys as dk
+from tfnmpc_ros.nodes.guidance import solve_values
 
 END_M = 300.0
 LOG_BASE_NS = 1_700_000_000 * 10**9  # receive times: wall clock of a fictitious recording
@@ -82,17 +85,31 @@ def core_run(change_at: int | None = None) -> CoreRun:
         x, _stamp = cv.odometry_to_state(cv.state_to_odometry(x_g, k * tick_ns))
         terrain, clearance, floor_msg, plan = state["terrain"]
         sol = ocp.solve(x, terrain, clearance_m=clearance, floor=floor_msg, plan=plan)
-        return sol.u0, sol
+        return sol.u0, sol, SimpleNamespace(mode="nmpc", adjusted=False, pitch_offset_rad=0.0)  # as flown
 
     log = run_closed_loop(config, fit.model, controller=controller, end_m=END_M)
     return CoreRun(config, fit, log, models, tick_ns)
 
 
+def guidance_values(log, i: int, stamp: int, k: int) -> dict:
+    """The guidance status of tick k (solve i of the core run) as the node writes it: its solve_values
+    and what every tick status carries (nodes/diag_keys.py Guidance.TICK)."""
+    G = dk.Guidance
+    sol = SimpleNamespace(solve_time_s=float(log.solve_time_s[i]), status=log.status[i],
+                          iterations=int(log.iterations[i]), cost=math.nan,
+                          floor_slack_max_m=float(log.floor_slack_m[i]), speed_slack_max_mps=0.0)
+    values = solve_values(sol, stamp, 0.0, k > 0, k + 1)
+    values.update({G.MODE: log.modes[i], G.PARAMETER_SET: 0, G.NODE: "/guidance", G.PLAN_IN_FORCE: 1,
+                   G.COMMAND_ADJUSTED: bool(log.adjusted[i])})
+    return values
+
+
 def write_bag(path: Path, run: CoreRun, *, perturb: tuple | None = None, drop_topics=(),
               drop_state_at: int | None = None, drop_commands=(), answer_last_state: bool = False,
-              chunk_size: int = 256 * 1024,
+              chunk_size: int = 256 * 1024, drop_diag_keys=(),
               close: bool = True) -> Path:
-    """The run as the nodes publish it. perturb = (tick, input index, added N) alters one command."""
+    """The run as the nodes publish it. perturb = (tick, input index, added N) alters one command;
+    drop_diag_keys leaves keys out of every guidance status (a writer that lost them)."""
     cfg, log = run.config, run.log
     sim = Simulator(PointMassModel(cfg.vehicle), cfg.guidance.step_s, cfg.sim.substeps)
     per_tick = run.tick_ns // STATE_PERIOD_NS
@@ -143,13 +160,13 @@ def write_bag(path: Path, run: CoreRun, *, perturb: tuple | None = None, drop_to
         put(cv.COMMAND_TOPIC, cv.vector_to_wrench(u, stamp), stamp + 5_000_000)
         put(cv.THRUST_TOPIC, cv.vector_to_wrench(thrusts(u, cfg.vehicle), stamp), stamp + 5_000_000)
         i = min(k, K - 1)
-        values = {"stamp_ns": stamp, "solve_time_ms": float(log.solve_time_s[i]) * 1e3, "status": log.status[i],
-                  "iterations": int(log.iterations[i]), "start": "warm" if k else "cold", "solves": k + 1,
-                  "floor_slack_max_m": float(log.floor_slack_m[i])}
-        put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic("tfnmpc/guidance", cv.OK, log.status[i], values, stamp),
+        values = guidance_values(log, i, stamp, k)
+        for key in drop_diag_keys:
+            values.pop(key)
+        put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic(dk.GUIDANCE, cv.OK, log.status[i], values, stamp),
             stamp + 6_000_000)
-    put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic("tfnmpc/sim", cv.OK, "end of path reached",
-                                            {"finished": True, "reached_end": True}, K * run.tick_ns),
+    put(cv.DIAGNOSTICS_TOPIC, cv.diagnostic(dk.SIM, cv.OK, "end of path reached",
+                                            {dk.Sim.FINISHED: True, dk.Sim.REACHED_END: True}, K * run.tick_ns),
         K * run.tick_ns + 2_000_000)
     if close:
         writer.close()
@@ -235,6 +252,20 @@ def test_bound_metrics_measure_the_thrusts_the_bag_says_were_commanded(run, bag)
     rebuilt = constrained_inputs(exact, data.x, data.u).values  # what a bag without thrusts gets
     assert not np.allclose(rebuilt, data.thrust, atol=1e-3)
     assert m["max_input_violation_n"] == published
+
+
+def test_guidance_diagnostics_are_read_whole_and_a_lost_key_is_reported(run, bag, tmp_path):
+    """Every column the report takes from the guidance's statuses is filled from the writer's own keys;
+    a writer that loses one is told in a warning, not by a silent column of -1."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BagWarning)
+        data = load_run(bag)
+    assert (data.parameter_sets == 0).all() and (data.plan_in_force == 1).all() and all(data.modes)
+    assert (data.solve_counts >= 1).all() and np.isfinite(data.solve_time_s).all()
+    lossy = write_bag(tmp_path / "lossy.mcap", run, drop_diag_keys=(dk.Guidance.PARAMETER_SET,))
+    with pytest.warns(BagWarning, match=r"guidance diagnostics lack key\(s\) parameter_set \(\d+ ticks\)"):
+        data = load_run(lossy)
+    assert (data.parameter_sets == -1).all()
 
 
 def test_report_warns_when_params_rebuild_another_terrain(bag, tmp_path):

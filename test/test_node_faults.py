@@ -21,6 +21,7 @@ from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.profile import fit_from_params
 from tfnmpc_ros.core.vehicle.point_mass import f_d, input_bounds
 from tfnmpc_ros.nodes import convert as cv
+from tfnmpc_ros.nodes import diag_keys as dk
 from tfnmpc_ros.nodes.guidance import Guidance
 
 pytestmark = pytest.mark.timeout(120)
@@ -121,6 +122,18 @@ def failing(real, bad_calls, result="nan"):
     return fn, calls
 
 
+def assert_every_tick_status_is_whole(diags):
+    """Every tick status carries what its readers need (nodes/diag_keys.py: Guidance.TICK on each, the
+    SOLVE keys on each that solved), so no reader's column is a silent NaN or -1."""
+    G = dk.Guidance
+    ticks = [cv.diagnostic_values(d) for d in diags if G.STAMP_NS in cv.diagnostic_values(d)]
+    assert ticks
+    for v in ticks:
+        assert dk.missing(v, G.TICK) == [], v
+        if any(k in v for k in G.SOLVE):
+            assert dk.missing(v, G.SOLVE) == [], v
+
+
 @pytest.mark.parametrize("result", ["nan", "out_of_bounds", "raise"])
 def test_failed_solve_flies_plan_then_safe_command_then_resumes(fit, result):
     with ros_context() as (ctx, ex, nodes):
@@ -146,6 +159,7 @@ def test_failed_solve_flies_plan_then_safe_command_then_resumes(fit, result):
         assert np.all(u[29:35, 1] >= 0)  # level flight, below the safe climb angle: the nose only goes up
         if result != "raise":  # no failed command was ever published
             assert not np.any(np.all(np.isclose(u[:, None, :], np.array(calls["failed_u0"])[None]), axis=2))
+        assert_every_tick_status_is_whole(rig.diags)  # nmpc, plan and safe ticks alike
 
 
 def test_plan_commands_are_the_previous_solution_inputs(fit):
@@ -173,6 +187,7 @@ def test_stale_state_gives_the_safe_command_and_recovers(fit):
         assert rig.g.stale_ticks >= 6
         assert_bounded(rig.u())
         assert any(d.level == cv.ERROR and "no fresh state" in d.message for d in rig.diags)
+        assert_every_tick_status_is_whole(rig.diags)  # the safe command without a solve too
 
 
 def test_bad_states_are_rejected_and_the_last_good_one_is_used(fit):

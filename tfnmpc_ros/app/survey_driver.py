@@ -12,6 +12,7 @@ from rclpy.clock import Clock, ClockType
 
 from ..core.mission.survey_metrics import LegTrack, leg_metrics
 from ..nodes import convert as cv
+from ..nodes import diag_keys as dk
 from ..nodes.monitor import RunMonitor
 from .progress import console
 
@@ -57,18 +58,20 @@ class SurveyDriver(RunMonitor):
 
     def _on_diag(self, msg) -> None:
         super()._on_diag(msg)
+        G, S, T = dk.Guidance, dk.Sim, dk.TerrainServer
         for status in msg.status:
             v = cv.diagnostic_values(status)
-            if status.name == "tfnmpc/guidance" and "stamp_ns" in v and "mode" in v:
-                self.modes[int(v["stamp_ns"])] = v["mode"]  # nmpc, or plan / safe after a failed solve
-            if status.name == "tfnmpc/terrain_server" and int(float(v.get("rejected_paths", 0))) > self.rejected:
-                self.rejected = int(float(v["rejected_paths"]))
+            if status.name == dk.GUIDANCE and G.STAMP_NS in v and G.MODE in v:
+                self.modes[int(v[G.STAMP_NS])] = v[G.MODE]  # nmpc, or plan / safe after a failed solve
+            if status.name == dk.TERRAIN_SERVER and int(float(v.get(T.REJECTED_PATHS, 0))) > self.rejected:
+                self.rejected = int(float(v[T.REJECTED_PATHS]))
                 self.abort_reason = f"terrain_server rejected a leg: {status.message}"
-            if status.name != "tfnmpc/sim" or "legs_completed" not in v:
+            if status.name != dk.SIM or S.LEGS_COMPLETED not in v:
                 continue
-            done, between = int(v["legs_completed"]), v.get("between_legs") == "True"
+            self._note_missing(status.name, v, S.SURVEY)
+            done, between = int(v[S.LEGS_COMPLETED]), v.get(S.BETWEEN_LEGS) == dk.TRUE
             if not between and done < len(self.plan.legs) and done not in self.leg_starts:
-                self.leg_starts[done] = int(v["leg_start_ns"])
+                self.leg_starts[done] = int(v[S.LEG_START_NS])
             for k in range(done):
                 if k not in self.reported:
                     self.reported.add(k)

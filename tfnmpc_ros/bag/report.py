@@ -128,6 +128,7 @@ class RunData:
     guidance_node: str | None = None  # the guidance node's name from its diagnostics (None: not recorded)
     parameter_events: list = field(default_factory=list)  # ParameterEventMsg in receive order
     attitude_rad: np.ndarray | None = None  # (K,) the attitude reference theta_ref of each command (NaN: none)
+    adjusted: np.ndarray | None = None  # (K,) bool: a good solve flown with another u0 (command_adjusted)
     warnings: list = field(default_factory=list)
 
     @property
@@ -160,7 +161,7 @@ class RunData:
         e = int(past[0])
         cut = {name: getattr(self, name)[:e] for name in
                ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
-        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force"):
+        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force", "adjusted"):
             cut[name] = None if getattr(self, name) is None else getattr(self, name)[:e]
         return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
                                    model_index=self.model_index[: e + 1], has_final_state=True, **cut)
@@ -287,7 +288,11 @@ def models_in_force(models: list[TerrainModelMsg], log_times_ns) -> np.ndarray:
 
 def _per_stamp(messages, cv):
     """Per-stamp queues of thrusts and guidance diagnostics (they pair with the commands in order: stale
-    solves repeat a stamp), and what the sim and guidance statuses say of the run."""
+    solves repeat a stamp), what the sim and guidance statuses say of the run, and {key: ticks} of the
+    diagnostic keys (nodes/diag_keys.py) the guidance's tick statuses lack."""
+    from ..nodes import diag_keys as dk
+
+    G, S = dk.Guidance, dk.Sim
     thrusts: dict[int, deque] = defaultdict(deque)
     for _log_ns, msg in messages[cv.THRUST_TOPIC]:
         v, stamp = cv.wrench_to_vector(msg)
@@ -296,21 +301,25 @@ def _per_stamp(messages, cv):
         theta, stamp = cv.quaternion_to_pitch(msg)
         thrusts[("attitude", stamp)].append(theta)
     diags: dict[int, deque] = defaultdict(deque)
+    lacking: dict[str, int] = defaultdict(int)
     reached_end = end_stamp = guidance_node = None
     survey_legs = 0
     for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
         for status in arr.status:
             values = cv.diagnostic_values(status)
-            if "guidance" in status.name and "stamp_ns" in values:
-                diags[_diag_int(values, "stamp_ns")].append(values)
-                guidance_node = values.get("node", guidance_node)
-            elif status.name.endswith("sim") and values.get("finished") == "True":
-                reached_end = values.get("reached_end") == "True"
+            if status.name == dk.GUIDANCE and G.STAMP_NS in values:
+                diags[_diag_int(values, G.STAMP_NS)].append(values)
+                guidance_node = values.get(G.NODE, guidance_node)
+                solved_keys = G.SOLVE if any(k in values for k in G.SOLVE) else ()
+                for key in dk.missing(values, G.TICK + solved_keys):
+                    lacking[key] += 1
+            elif status.name == dk.SIM and values.get(S.FINISHED) == dk.TRUE:
+                reached_end = values.get(S.REACHED_END) == dk.TRUE
                 end_stamp = cv.time_to_ns(arr.header.stamp)
-            if status.name.endswith("sim") and "legs" in values:
-                survey_legs = _diag_int(values, "legs")
+            if status.name == dk.SIM and S.LEGS in values:
+                survey_legs = _diag_int(values, S.LEGS)
 
-    return thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs)
+    return thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs), dict(lacking)
 
 
 def _with_final_state(states, stamps_a, xs, model_index, cv):
@@ -351,9 +360,11 @@ def load_run(bag_path) -> RunData:
         x, stamp = cv.odometry_to_state(msg)
         states[stamp] = x
 
-    thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs) = _per_stamp(messages, cv)
+    from ..nodes.diag_keys import Guidance as G
+
+    thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs), lacking = _per_stamp(messages, cv)
     stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
-    modes, sets, planned, attitudes = [], [], [], []
+    modes, sets, planned, attitudes, adjusted = [], [], [], [], []
     missing = 0
     for log_ns, msg in command_msgs:
         u, stamp = cv.wrench_to_vector(msg)
@@ -370,20 +381,24 @@ def load_run(bag_path) -> RunData:
         us.append(u)
         ths.append(th)
         attitudes.append(att)
-        times.append(_diag_float(dv, "solve_time_ms") * 1e-3)
-        iters.append(_diag_int(dv, "iterations"))
-        stats.append(dv.get("status", ""))
-        counts.append(_diag_int(dv, "solves"))
-        slacks.append(_diag_float(dv, "floor_slack_max_m"))
-        modes.append(dv.get("mode", ""))
-        sets.append(_diag_int(dv, "parameter_set"))
-        planned.append(_diag_int(dv, "plan_in_force"))
+        times.append(_diag_float(dv, G.SOLVE_TIME_MS) * 1e-3)
+        iters.append(_diag_int(dv, G.ITERATIONS))
+        stats.append(dv.get(G.STATUS, ""))
+        counts.append(_diag_int(dv, G.SOLVES))
+        slacks.append(_diag_float(dv, G.FLOOR_SLACK_MAX_M))
+        modes.append(dv.get(G.MODE, ""))
+        sets.append(_diag_int(dv, G.PARAMETER_SET))
+        planned.append(_diag_int(dv, G.PLAN_IN_FORCE))
+        adjusted.append(dv.get(G.COMMAND_ADJUSTED) == "True")  # written on solved ticks; absent: not adjusted
     if not stamps:
         raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
                        f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
     if missing:
         notes.append(f"{missing} of {len(command_msgs)} commands have no recorded state with their stamp "
                      "and are left out")
+    if lacking:  # a writer that lost a key (or a bag of another version): say so, never a silent column
+        notes.append("guidance diagnostics lack key(s) " + ", ".join(f"{k} ({n} ticks)" for k, n in lacking.items())
+                     + ": those columns are unknown (NaN / -1 / '') there")
 
     stamps_a = np.array(stamps, dtype=np.int64)
     logs_a = np.array(logs, dtype=np.int64)
@@ -404,6 +419,7 @@ def load_run(bag_path) -> RunData:
                   warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
                   parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
                   plan_in_force=np.array(planned, dtype=int), attitude_rad=np.array(attitudes, dtype=float),
+                  adjusted=np.array(adjusted, dtype=bool),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
@@ -462,7 +478,8 @@ def run_metrics(run: RunData, config, h_dem) -> dict:
                         run.solve_time_s, b.lo, b.hi, config.vehicle.min_speed_mps,
                         clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
-                        else np.nan_to_num(run.floor_slack_m), modes=run.modes, pitch_offset_rad=pitch,
+                        else np.nan_to_num(run.floor_slack_m), modes=run.modes, adjusted=run.adjusted,
+                        pitch_offset_rad=pitch,
                         pitch_band_rad=config.guidance.pitch_band_rad, input_names=b.names,
                         V_max=soft_speed_max(config))
     m.update(status_counts(run.success, run.status))

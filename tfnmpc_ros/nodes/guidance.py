@@ -83,10 +83,12 @@ from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.exact_limits import commanded_thrusts
 from . import convert as cv
+from . import diag_keys as dk
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
 
 NAME = "guidance"
-DIAG_NAME = "tfnmpc/guidance"
+G = dk.Guidance
+DIAG_NAME = dk.GUIDANCE
 RELIABILITIES = ("best_effort", "reliable")
 BUDGET_MODES = ("auto", "always", "never")
 MIN_SOLVE_FRACTION = 0.25  # a bounded tick with less than this share of the budget left does not solve
@@ -352,7 +354,7 @@ class Guidance(Node):
         self.loop.reset_time(self._now())
         self.session.reset()
         self.get_logger().warning(f"{why}: tick state and warm start reset (resets: {self.clock_resets})")
-        self._diag(cv.WARN, f"{why}; reset", {"clock_resets": self.clock_resets})
+        self._diag(cv.WARN, f"{why}; reset", {G.CLOCK_RESETS: self.clock_resets})
 
     # --- tick logic -----------------------------------------------------------------------------
     def missing(self) -> list[str]:
@@ -389,7 +391,7 @@ class Guidance(Node):
                f"{self.settings.max_state_age_s} s)")
         d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.session.inputs)
         self._publish(d, tick.t_ns)
-        self._report_safe(d, tick.t_ns, why, {"state_age_s": tick.state_age_s})
+        self._report_safe(d, tick.t_ns, why, {G.STATE_AGE_S: tick.state_age_s})
 
     def _solve(self, tick) -> None:
         if self._pending_ocp is not None:
@@ -424,12 +426,11 @@ class Guidance(Node):
             s.cold_start(loop.state, self.solve_fn)
         values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
         values.update(self._profile_values())
-        values["plan_in_force"] = int(s.plan_in_force)
         if budget is not None:
-            values["tick_budget_ms"] = budget * 1e3
+            values[G.TICK_BUDGET_MS] = budget * 1e3
         self._publish(d, stamp)
-        values["command_adjusted"] = d.mode in (NMPC, ESCAPE) and d.adjusted
-        values.update(pitch_offset_rad=d.pitch_offset_rad, pitch_band_rad=s.escape.band_rad)
+        values[G.COMMAND_ADJUSTED] = d.mode in (NMPC, ESCAPE) and d.adjusted
+        values.update({G.PITCH_OFFSET_RAD: d.pitch_offset_rad, G.PITCH_BAND_RAD: s.escape.band_rad})
         if d.mode in (NMPC, ESCAPE):
             sol = self.last_solution = result.sol
             self._publish_prediction(sol, stamp)
@@ -440,7 +441,7 @@ class Guidance(Node):
                            f"{math.degrees(s.escape.band_rad):.0f} deg to keep h_min); {message}")
                 level = cv.ERROR
             if d.adjusted:  # flying anything but the solve's own u0 is never silent
-                values["adjusted_n"] = d.adjusted_n
+                values[G.ADJUSTED_N] = d.adjusted_n
                 message += (f"; u0 moved {d.adjusted_n:.3g} N onto the input constraints "
                             f"({s.inputs.kind}) before it was flown")
                 level = max(level, cv.WARN)
@@ -481,7 +482,7 @@ class Guidance(Node):
         like a budget cut, the previous solution shifted in time while it lasts, else the safe command."""
         d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.session.inputs)
         values = solve_values(None, stamp, tick.state_age_s, self.session.warm, self.solves, self.leg_state)
-        values.update(plan_in_force=int(self.session.plan_in_force), status=status)
+        values[G.STATUS] = status
         self._publish(d, stamp)
         if d.mode == SHIFTED:
             self._diag(cv.WARN, f"{why}; flying the previous solution shifted in time ({d.plan_age_s:.2f} s old)",
@@ -509,7 +510,8 @@ class Guidance(Node):
     def _report_safe(self, d, stamp: int, why: str, values: dict) -> None:
         self.get_logger().error(f"{why}: safe command (hold V_bar, climb to {d.safe.gamma_target_rad:.3f} rad)",
                                 throttle_duration_sec=2.0)
-        values = dict(values, stamp_ns=stamp, status="safe_command", gamma_target_rad=d.safe.gamma_target_rad)
+        values = dict(values, **{G.STAMP_NS: stamp, G.STATUS: "safe_command",
+                                 G.GAMMA_TARGET_RAD: d.safe.gamma_target_rad})
         self._diag(cv.ERROR, f"SAFE COMMAND: {why}", self._counters(values))
 
     def _publish(self, d, stamp: int) -> None:
@@ -535,9 +537,9 @@ class Guidance(Node):
         p_x, h, V_T = (float(v) for v in self.state[:3])
         s = self.session
         h_r = float(reference_altitude(p_x, s.terrain.length_m, s.clearance_m, s.terrain.coefficients))
-        out = {"p_x_m": p_x, "h_m": h, "V_T_mps": V_T, "h_r_m": h_r, "clearance_m": h - (h_r - s.clearance_m)}
+        out = {G.P_X_M: p_x, G.H_M: h, G.V_T_MPS: V_T, G.H_R_M: h_r, G.CLEARANCE_M: h - (h_r - s.clearance_m)}
         if s.floor is not None:
-            out["floor_clearance_m"] = h - float(s.floor.at(p_x))
+            out[G.FLOOR_CLEARANCE_M] = h - float(s.floor.at(p_x))
         return out
 
     def _publish_prediction(self, sol, stamp: int) -> None:
@@ -547,8 +549,10 @@ class Guidance(Node):
         self.pred_pub.publish(self._pred_buf.fill(sol.X[:, 0], sol.X[:, 1], stamp + self._pred_offsets))
 
     def _counters(self, values: dict) -> dict:
-        return dict(values, mode=self.mode, **self.loop.counters.values(), parameter_set=self.parameter_set,
-                    node=self.get_fully_qualified_name())
+        """A tick's status values: `values` plus what every tick carries (diag_keys.Guidance.TICK)."""
+        return dict(values, **self.loop.counters.values(), **{
+            G.MODE: self.mode, G.SOLVES: self.solves, G.PARAMETER_SET: self.parameter_set,
+            G.NODE: self.get_fully_qualified_name(), G.PLAN_IN_FORCE: int(self.session.plan_in_force)})
 
     def _report_waiting(self) -> None:
         missing = self.missing()
@@ -556,7 +560,7 @@ class Guidance(Node):
             return
         why = "waiting for " + " and ".join(missing) + "; publishing no command"
         self.get_logger().warning(why, throttle_duration_sec=5.0)
-        self._diag(cv.WARN, why, {"solves": self.solves})
+        self._diag(cv.WARN, why, {G.SOLVES: self.solves})
 
     def _diag(self, level, message: str, values: dict) -> None:
         self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values, self._now()))
@@ -580,13 +584,15 @@ def clock_event(jump) -> str | None:
 
 def solve_values(sol, stamp: int, age_s: float, warm: bool, solves: int, leg_state=None) -> dict:
     """The diagnostic values of one solve (sol None: the solver raised)."""
-    values = {"stamp_ns": stamp, "state_age_s": age_s, "start": "warm" if warm else "cold", "solves": solves}
+    values = {G.STAMP_NS: stamp, G.STATE_AGE_S: age_s, G.START: "warm" if warm else "cold", G.SOLVES: solves}
     if leg_state is not None:
-        values.update(cross_track_m=leg_state.cross_track_m, cross_speed_mps=leg_state.cross_speed_mps)
+        values.update({G.CROSS_TRACK_M: leg_state.cross_track_m, G.CROSS_SPEED_MPS: leg_state.cross_speed_mps})
     if sol is not None:
-        values.update(solve_time_ms=sol.solve_time_s * 1e3, status=sol.status, iterations=sol.iterations,
-                      cost=sol.cost, floor_slack_max_m=sol.floor_slack_max_m,
-                      speed_slack_max_mps=sol.speed_slack_max_mps)
+        values.update({G.SOLVE_TIME_MS: sol.solve_time_s * 1e3, G.STATUS: sol.status, G.ITERATIONS: sol.iterations,
+                       G.COST: sol.cost, G.FLOOR_SLACK_MAX_M: sol.floor_slack_max_m,
+                       G.SPEED_SLACK_MAX_MPS: sol.speed_slack_max_mps})
+    else:
+        values[G.STATUS] = "solver_raised"
     return values
 
 

@@ -30,6 +30,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.guidance.ocp import reference_altitude
 from ..core.mission.metrics import compute_metrics, constrained_inputs, mode_counts, soft_speed_max
 from . import convert as cv
+from . import diag_keys as dk
 
 # Deep enough that a monitor slower than the 50 Hz state stream loses nothing.
 _DEEP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -155,6 +156,7 @@ class RunMonitor(Node):
     def __init__(self, *, context=None, name: str = "tfnmpc_monitor", forward=None, on_progress=None):
         super().__init__(name, context=context)
         self.collector = MetricsCollector()
+        self.missing_keys: set[tuple[str, str]] = set()  # (status name, key)
         self.forward, self.on_progress = forward, on_progress
         self._first_state: tuple[int, float] | None = None  # (stamp ns, p_x) of the first state
         self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state, _DEEP_QOS)
@@ -201,16 +203,27 @@ class RunMonitor(Node):
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         self._forward(cv.DIAGNOSTICS_TOPIC, msg)
+        G = dk.Guidance
         for status in msg.status:
             values = cv.diagnostic_values(status)
-            if status.name == "tfnmpc/guidance" and "stamp_ns" in values:
-                stamp = int(values["stamp_ns"])
-                if "solve_time_ms" in values:
-                    self.collector.add_solve_time(stamp, float(values["solve_time_ms"]) * 1e-3)
-                if "mode" in values:
-                    self.collector.add_mode(stamp, values["mode"], values.get("command_adjusted") == "True")
-            elif status.name == "tfnmpc/sim" and values.get("finished") == "True":
+            if status.name == dk.GUIDANCE and G.STAMP_NS in values:
+                stamp = int(values[G.STAMP_NS])
+                if G.SOLVE_TIME_MS in values:
+                    self.collector.add_solve_time(stamp, float(values[G.SOLVE_TIME_MS]) * 1e-3)
+                if G.MODE in values:
+                    self.collector.add_mode(stamp, values[G.MODE], values.get(G.COMMAND_ADJUSTED) == dk.TRUE)
+                self._note_missing(status.name, values, G.TICK)
+            elif status.name == dk.SIM and values.get(dk.Sim.FINISHED) == dk.TRUE:
                 self.collector.sim_finished = True
+
+    def _note_missing(self, name: str, values: dict, keys) -> None:
+        """Keys a status lacks (nodes/diag_keys.py): logged once each and kept in `missing_keys`, so a
+        writer that lost one is told apart from a run without it."""
+        for key in dk.missing(values, keys):
+            if (name, key) not in self.missing_keys:
+                self.missing_keys.add((name, key))
+                self.get_logger().error(f"a {name} status lacks the diagnostic key {key!r}: what the run's "
+                                        "report needs of it is incomplete")
 
     def _on_model(self, msg: Float64MultiArray) -> None:
         self._forward(cv.TERRAIN_MODEL_TOPIC, msg)

@@ -66,10 +66,12 @@ from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.simulator import Simulator, make_model
 from . import convert as cv
+from . import diag_keys as dk
 from .common import declare_node_parameters, load_node_config, overrides, run_node
 
 NAME = "sim"
-DIAG_NAME = "tfnmpc/sim"
+DIAG_NAME = dk.SIM
+S = dk.Sim
 MODES = ("realtime", "accelerated")
 START_SETTLE_S = 0.2
 REPUBLISH_S = 0.5  # accelerated: a tick's state is sent again after this long (wall) without its command
@@ -431,17 +433,17 @@ class Sim(Node):
 
     def _publish_diagnostics(self, final: str | None = None) -> None:
         values = {"mode": self.settings.mode, "sim_time_s": self._t_ns() * 1e-9, "started": self.started,
-                  "finished": self.finished, "reached_end": self.reached_end,
+                  S.FINISHED: self.finished, S.REACHED_END: self.reached_end,
                   "lockstep_waits": self.lockstep_waits, "lockstep_timeouts": self.lockstep_timeouts,
                   "commands_received": self.commands, "command_timeouts": self.command_timeouts,
                   "safe_command": self.on_safe}
         if self.settings.legs:
-            values.update(leg=self.legs_completed - self.between_legs, legs=self.settings.legs,
-                          legs_completed=self.legs_completed, between_legs=self.between_legs,
-                          leg_start_ns=self.leg_start_ns)
+            values.update({S.LEG: self.legs_completed - self.between_legs, S.LEGS: self.settings.legs,
+                           S.LEGS_COMPLETED: self.legs_completed, S.BETWEEN_LEGS: self.between_legs,
+                           S.LEG_START_NS: self.leg_start_ns})
         if self.x is not None:
             x_g = self.sim.model.guidance_state(self.x)
-            values.update(p_x_m=float(x_g[0]), h_m=float(x_g[1]))
+            values.update({S.P_X_M: float(x_g[0]), S.H_M: float(x_g[1])})
         if final is not None:
             level, message = (cv.OK if self.reached_end else cv.ERROR), final
         elif not self.started:

@@ -57,13 +57,15 @@ from ..core.terrain.dem import DemError, load_dem
 from ..core.terrain.floor import floor_for_fit
 from ..core.terrain.profile import TerrainError, fit_terrain
 from . import convert as cv
+from . import diag_keys as dk
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
 
 NAME = "terrain_server"
 # h_c has one source: this node's guidance.clearance_m, sent to the guidance and sim in the model.
 DYNAMIC = frozenset({"guidance.clearance_m"})
-DIAG_NAME = "tfnmpc/terrain_server"
-FLYABILITY_NAME = "tfnmpc/flyability"
+DIAG_NAME = dk.TERRAIN_SERVER
+FLYABILITY_NAME = dk.FLYABILITY
+T = dk.TerrainServer
 VERDICT_LEVELS = {FLYABLE: cv.OK, MARGINAL: cv.WARN, ESCAPE: cv.WARN, UNFLYABLE: cv.ERROR}
 PENDING, FAILED, OFF = "pending", "failed", "off"
 
@@ -186,26 +188,26 @@ class TerrainServer(Node):
         """(level or None, message, values) of the verdict of the model published: off, pending, failed or
         the verdict's level (OK flyable, WARN marginal / escape, ERROR unflyable)."""
         if self.verdict_worker is None:
-            return None, "", {"verdict": OFF}
+            return None, "", {T.VERDICT: OFF}
         m, h_c = self.fit.model, self.config.guidance.clearance_m
         r = self.verdict_result
         if r is None:
             return cv.STALE, (f"pending: the flyability verdict of the path of L = {m.length_m:.1f} m with "
-                              f"h_c = {h_c:.1f} m is being computed"), {"verdict": PENDING}
+                              f"h_c = {h_c:.1f} m is being computed"), {T.VERDICT: PENDING}
         if r.verdict is None:
-            return cv.ERROR, f"flyability verdict failed: {r.error}", {"verdict": FAILED, "error": r.error,
+            return cv.ERROR, f"flyability verdict failed: {r.error}", {T.VERDICT: FAILED, "error": r.error,
                                                                       "time_s": r.time_s}
         v = r.verdict
         return VERDICT_LEVELS[v.level], v.line("path"), {
-            "verdict": v.level, "min_clearance_m": v.min_clearance_m,
+            T.VERDICT: v.level, "min_clearance_m": v.min_clearance_m,
             "min_clearance_escape_m": v.min_clearance_escape_m, "min_clearance_floor_m": v.min_clearance_floor_m,
             "margin_m": v.margin_m, "speed_max_mps": v.speed_max_mps, "time_s": r.time_s}
 
     def _publish_flyability(self) -> None:
         level, message, values = self._verdict_view()
         # which model it belongs to: the path (its length, its fit's number, as in /diagnostics) and h_c
-        values.update(length_m=self.fit.model.length_m, clearance_m=self.config.guidance.clearance_m,
-                      fits=self.fits)
+        values.update({T.LENGTH_M: self.fit.model.length_m, "clearance_m": self.config.guidance.clearance_m,
+                       T.FITS: self.fits})
         self.flyability_pub.publish(cv.diagnostic_status(FLYABILITY_NAME, level, message, values))
 
     def _on_set_path(self, msg: Path) -> None:
@@ -227,9 +229,9 @@ class TerrainServer(Node):
     def _publish_diagnostics(self) -> None:
         fit = self.fit
         values = {"rank": fit.rank, "columns": fit.num_columns, "dense_rms_error_m": fit.rms_error_m,
-                  "dense_max_error_m": fit.max_error_m, "length_m": fit.model.length_m,
+                  "dense_max_error_m": fit.max_error_m, T.LENGTH_M: fit.model.length_m,
                   "order_n": fit.model.order, "num_samples_M": int(fit.sample_p_x_m.size),
-                  "fits": self.fits, "rejected_paths": self.rejected,
+                  T.FITS: self.fits, T.REJECTED_PATHS: self.rejected,
                   "floor_samples": int(self.floor.values.size), "floor_spacing_m": self.floor.spacing_m,
                   "floor_above_dem_max_m": float(np.max(self.floor.at(fit.dense_p_x_m) - fit.dense_dem_m)),
                   "map_origin_x": self.origin[0], "map_origin_y": self.origin[1],
@@ -237,7 +239,7 @@ class TerrainServer(Node):
                   **{k: v for k, v in self.datum.as_dict().items() if k != "warning"}}
         level, message = self._fit_status()
         v_level, v_message, v_values = self._verdict_view()
-        values.update({k if k == "verdict" else f"verdict_{k}": v for k, v in v_values.items()})
+        values.update({k if k == T.VERDICT else f"verdict_{k}": v for k, v in v_values.items()})
         # a marginal, escape-only or unflyable path (or a failed verdict) raises the status; pending
         # (STALE on /tfnmpc/flyability) and flyable leave it to the fit
         if v_level in (cv.WARN, cv.ERROR) and v_level >= level:
