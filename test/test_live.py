@@ -193,6 +193,7 @@ def test_live_view_streams_every_topic_with_the_bag_schema(tmp_path):
             seen.append(line)
             m = re.search(r"live view: Foxglove WebSocket server on (ws://127\.0\.0\.1:\d+)", line)
             url = m and m.group(1)
+        assert len(seen) == 1, "".join(seen)  # the address is the first line
         channels, first = asyncio.run(_client(url, time.monotonic() + 150))
         rc = proc.wait(timeout=150)
     finally:
@@ -242,3 +243,18 @@ def test_live_port_in_use_is_a_clear_error():
             LiveView(70000)
     finally:
         first.close()
+
+
+def test_the_live_address_is_the_first_line_of_the_output(tmp_path, capsys):
+    """The view starts before anything else the launcher does (here: a params file it refuses), so the
+    address to connect to is the first line, as docs/live-view.md says."""
+    from tfnmpc_ros.app import launcher
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    guidance:\n      clearance_m: 20000.0\n")
+    rc = launcher.main(["--live", "--live-port", "0", "--quiet", "--no-record", "--params-file", str(bad)])
+    out, err = capsys.readouterr()
+    assert rc == 2 and "clearance_m = 20000.0 is outside its range" in err
+    lines = out.splitlines()
+    assert re.match(r"\[mission\] live view: Foxglove WebSocket server on ws://127\.0\.0\.1:\d+ ", lines[0]), out
+    assert "live view closed" in lines[-1]

@@ -103,3 +103,23 @@ def test_no_state_no_command_and_diagnostic(fit):
         spin_until(ex, lambda: False, 1.0)  # 10 ticks of wall time
         assert cmds == []
         assert "terrain model" not in why()[-1].message  # the model is there; only the state is missing
+
+
+def test_the_expected_wait_for_a_state_is_quiet_and_a_long_one_warns(fit):
+    """Waiting for a state (start-up, a survey's next leg) is a WARN diagnostic at once, but a WARN in the
+    log only after node.wait_warn_after_s of wall time: the first report of a wait never is one, and the
+    log line comes once the wait is longer (bounded by ordering, not by a rate)."""
+    params = {"node.diagnostics_period_s": 0.05, "node.wait_warn_after_s": 2.0}  # 40 periods
+    with ros_context() as (ctx, ex, nodes):
+        guidance = add(ex, nodes, Guidance(context=ctx, parameters=params))
+        test = add(ex, nodes, Node("wait_watcher", context=ctx))
+        diags = []
+        test.create_subscription(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, diags.append, 100)
+
+        def waits():
+            return [s for d in diags for s in d.status if s.name == "tfnmpc/guidance" and "waiting" in s.message]
+
+        assert spin_until(ex, waits, 10)
+        assert guidance.wait_warnings == 0 and waits()[0].level == cv.WARN
+        assert spin_until(ex, lambda: guidance.wait_warnings >= 1, 10)
+        assert len(waits()) >= 2  # it was reported before it was logged

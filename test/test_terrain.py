@@ -191,14 +191,20 @@ def test_fit_recovers_known_cosine_series(geographic):
     np.testing.assert_allclose(fit.residuals_m, 0.0, atol=1e-6)
 
 
-def test_paper_setting_is_rank_deficient_and_interpolates(bundled, caplog):
+def test_paper_setting_is_rank_deficient_and_interpolates(bundled, caplog, monkeypatch):
+    from tfnmpc_ros.core.terrain import profile
+
+    monkeypatch.setattr(profile, "_RANK_WARNED", set())  # as in a fresh process
     with caplog.at_level(logging.WARNING, logger="tfnmpc_ros.terrain"):
         fit = fit_terrain(bundled, DEFAULT_PATH, num_samples=31, order=31)
+        fit_terrain(bundled, DEFAULT_PATH[::-1], num_samples=31, order=31)  # a second leg of a survey
     assert fit.rank == 31 and fit.num_columns == 32
     records = [r for r in caplog.records if r.name == "tfnmpc_ros.terrain" and r.levelno == logging.WARNING]
-    assert len(records) == 1
-    assert "rank 31 < 32 columns" in records[0].getMessage()
-    assert "jacksboro_fault_dem.tif" in records[0].getMessage()
+    assert len(records) == 1  # once per process, with what it means
+    text = records[0].getMessage()
+    assert "rank 31 < 32 columns" in text and "jacksboro_fault_dem.tif" in text
+    assert "M = 31 samples for n + 1 = 32 coefficients" in text and "minimum-norm" in text
+    assert fit.to_dict()["rank_note"] == profile.rank_note(31, 31, 31) != ""  # and in `tfnmpc fit`'s JSON
     # The minimum-norm solution passes through all 31 samples (tolerance 1e-6 m).
     np.testing.assert_allclose(fit.model.h_t(fit.sample_p_x_m), fit.sample_h_t_m, rtol=0, atol=1e-6)
     assert np.max(np.abs(fit.residuals_m)) < 1e-6

@@ -214,6 +214,24 @@ class _Monitor:
 
 def main(argv=None, extra=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    return with_view(args, "mission", lambda view: _mission(args, extra, view))
+
+
+def with_view(args, label: str, body) -> int:
+    """`body(view)` with the run's view (_RunView) open: made first, so that with --live the server's
+    address is the first line of the output; 2 if the live view cannot start."""
+    from .live import LiveError
+
+    try:
+        view = _RunView(args, label)
+    except LiveError as exc:
+        print(f"tfnmpc {label}: {exc}", file=sys.stderr)
+        return 2
+    with contextlib.closing(view):
+        return body(view)
+
+
+def _mission(args, extra, view) -> int:
     cfg_dir = (args.config_dir or config_dir()).resolve()
     bag, recorder = None, []
     if not args.no_record:
@@ -246,7 +264,7 @@ def main(argv=None, extra=None) -> int:
         return 1
     warn_speed_limit(config, config.vehicle.nominal_speed_mps, "vehicle.nominal_speed_mps", "mission")
     try:
-        rc = _run(args, commands, config, report_metrics=bag is None)
+        rc = _run(args, commands, config, view, report_metrics=bag is None)
         if bag is not None and bag.exists():
             rc = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else []), config) or rc
         return rc
@@ -375,24 +393,15 @@ def _watch(children, rc: dict, timeout_s: float, monitor, stop) -> str:
     return "interrupted"
 
 
-def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None,
-         label: str = "mission") -> int:
-    """Run the processes until the sim ends; `monitor_factory(context=..., **callbacks)` makes the
-    in-process monitor node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node)
-    -> bool` reports on it before it closes (False fails the run). 2 if the live view cannot start."""
-    from .live import LiveError
-
+def _run(args, commands, config, view, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
+    """Run the processes until the sim ends, shown by `view` (with_view); `monitor_factory(context=...,
+    **callbacks)` makes the in-process monitor node (a RunMonitor; its `abort_reason`, once set, stops the
+    run), `on_monitor(node) -> bool` reports on it before it closes (False fails the run)."""
     env = _child_env(args)
     domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
     lock = threading.Lock()
-    try:
-        view = _RunView(args, label)
-    except LiveError as exc:
-        print(f"tfnmpc {label}: {exc}", file=sys.stderr)
-        return 2
-    with contextlib.closing(view):
-        monitor = None if args.no_metrics else _Monitor(domain, monitor_factory, **view.node_options())
-        return _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view)
+    monitor = None if args.no_metrics else _Monitor(domain, monitor_factory, **view.node_options())
+    return _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view)
 
 
 def _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view) -> int:

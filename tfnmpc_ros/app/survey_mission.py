@@ -286,6 +286,13 @@ def _named(verdicts) -> list:
 
 
 def main(argv=None) -> int:
+    from . import launcher
+
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    return launcher.with_view(args, "survey", lambda view: _survey(args, view))
+
+
+def _survey(args, view) -> int:
     from ..core.mission.area_file import GisError
     from ..core.mission.gis_export import write_flight_files
     from ..core.mission.survey import SurveyError
@@ -294,7 +301,6 @@ def main(argv=None) -> int:
     from . import launcher
     from .preflight import choose_plan, path_verdicts, refused, warn_speed_limit
 
-    args = parse_args(sys.argv[1:] if argv is None else argv)
     cfg_dir = (args.config_dir or config_dir()).resolve()
     survey_path = args.survey or cfg_dir / DEFAULT_SURVEY
     try:
@@ -351,9 +357,8 @@ def main(argv=None) -> int:
         overrides = Path(tmp) / "survey_overrides.yaml"
         overrides.write_text(yaml.safe_dump(launcher.overrides_document(args, processes, common, per_node)))
         commands = launcher.build_commands(args, processes, cfg_dir, overrides)
-        rc = launcher._run(args, commands, config, report_metrics=False,
-                           monitor_factory=make_driver(plan, fits, config), on_monitor=on_monitor,
-                           label="survey")
+        rc = launcher._run(args, commands, config, view, report_metrics=False,
+                           monitor_factory=make_driver(plan, fits, config), on_monitor=on_monitor)
     return rc
 
 

@@ -63,7 +63,6 @@ import gc
 import math
 import threading
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -79,20 +78,19 @@ from ..core.guidance.ocp import reference_altitude
 from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.mission.metrics import held_pitch
-from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.exact_limits import commanded_thrusts
 from . import convert as cv
 from . import diag_keys as dk
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
+from .guidance_settings import GuidanceNodeSettings
+
+__all__ = ["Guidance", "GuidanceNodeSettings", "DYNAMIC", "FOREIGN_DYNAMIC", "solve_values", "clock_event", "main"]
 
 NAME = "guidance"
 G = dk.Guidance
 DIAG_NAME = dk.GUIDANCE
-RELIABILITIES = ("best_effort", "reliable")
-BUDGET_MODES = ("auto", "always", "never")
 MIN_SOLVE_FRACTION = 0.25  # a bounded tick with less than this share of the budget left does not solve
-STATE_INPUTS = ("path", "map")
 # Applied in flight (a new solver is built in the background and swapped in at a tick).
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
     "weight_speed", "weight_altitude", "weight_u1", "weight_u2", "min_clearance_m",
@@ -102,52 +100,6 @@ DYNAMIC = frozenset(f"guidance.{n}" for n in (
 # Known but changed elsewhere: h_c is terrain_server's parameter and comes with the terrain model.
 FOREIGN_DYNAMIC = {"guidance.clearance_m": "h_c is set on terrain_server (its guidance.clearance_m) and "
                                            "reaches the guidance in /tfnmpc/terrain_model"}
-
-
-@dataclass(frozen=True)
-class GuidanceNodeSettings:
-    SECTION = "node"
-    max_state_age_s: float = param(
-        0.3,
-        'a state older than this (s of node clock) is not used; the safe command is flown',
-        0.01, 60.0)
-    max_future_s: float = param(
-        0.2,
-        'a state stamped more than this (s) ahead of the node clock is rejected',
-        0.0, 60.0)
-    state_reliability: str = param(
-        'best_effort',
-        'QoS reliability of the /tfnmpc/state subscription: best_effort (matches every publisher) or '
-        'reliable')
-    state_input: str = param(
-        'path',
-        'path: the state along the path on /tfnmpc/state (tfnmpc_path frame); map: nav_msgs/Odometry in the '
-        'map frame (REP 105) on /tfnmpc/odometry, projected onto the terrain model\'s path (core/mission/leg.py)')
-    max_cross_track_m: float = param(
-        50.0,
-        'map input: a state farther than this (m) across the path is rejected (not on this path, e.g. '
-        'turning to the next leg)', 0.0, 100000.0, lo_open=True)
-    reset_on_new_terrain: bool = param(True, "cold start the solver after a different terrain model")
-    enforce_budget: str = param(
-        'auto',
-        'bounded ticks: each solve stops at guidance.tick_budget_s (wall time) and a new path plan is solved '
-        'in the background: auto = on the wall clock only (on sim time the lockstep sim waits for each '
-        'command, so a run stays reproducible), always, never')
-    diagnostics_period_s: float = param(1.0, "period of the waiting diagnostic (wall s)", 0.01, 3600.0)
-    history_length: int = param(
-        6000,
-        'commands kept in memory for in-process use (a ring buffer)',
-        1, 10000000)
-
-    def __post_init__(self) -> None:
-        check_declared(self)
-        if self.state_reliability not in RELIABILITIES:
-            raise ConfigError(f"node.state_reliability must be one of {RELIABILITIES}, "
-                              f"got {self.state_reliability!r}")
-        if self.enforce_budget not in BUDGET_MODES:
-            raise ConfigError(f"node.enforce_budget must be one of {BUDGET_MODES}, got {self.enforce_budget!r}")
-        if self.state_input not in STATE_INPUTS:
-            raise ConfigError(f"node.state_input must be one of {STATE_INPUTS}, got {self.state_input!r}")
 
 
 class Guidance(Node):
@@ -200,8 +152,10 @@ class Guidance(Node):
             JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1),
                           on_clock_change=True),
             post_callback=self._on_jump)
-        self.create_timer(self.settings.diagnostics_period_s, self._report_waiting,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._waiting_since_ns = None  # steady time the current wait was first seen (_report_waiting)
+        self.wait_warnings = 0          # waits logged as WARN (longer than node.wait_warn_after_s)
+        self.create_timer(self.settings.diagnostics_period_s, self._report_waiting, clock=self._steady)
         # A full collection scans every object the collector tracks, and holds every thread of the
         # process meanwhile (0.1-0.2 s, one or two ticks, in a process holding many nodes' worth of
         # objects). What exists after setup (the solvers, the terrain, rclpy's entities) lives as long
@@ -307,6 +261,9 @@ class Guidance(Node):
         elif rejected.kind == "state":
             self.get_logger().error(f"rejected state ({rejected.why}); rejected so far: {self.bad_states}",
                                     throttle_duration_sec=2.0)
+        elif stamp == self.loop.state_ns and np.array_equal(x, self.loop.state):
+            # the accelerated sim sends a tick's state again while it waits for the command: expected
+            self.get_logger().debug(f"state sent again: {rejected.why}")
         else:
             self.get_logger().warning(f"rejected state: {rejected.why}; rejected so far: {self.rejected_stamps}",
                                       throttle_duration_sec=2.0)
@@ -555,11 +512,21 @@ class Guidance(Node):
             G.NODE: self.get_fully_qualified_name(), G.PLAN_IN_FORCE: int(self.session.plan_in_force)})
 
     def _report_waiting(self) -> None:
+        """The WARN diagnostic of a wait for a state or terrain model; in the log only once the wait is
+        longer than the expected one (node.wait_warn_after_s: start-up, a survey's next leg)."""
         missing = self.missing()
+        now = self._steady.now().nanoseconds
         if not missing:
+            self._waiting_since_ns = None
             return
+        self._waiting_since_ns = now if self._waiting_since_ns is None else self._waiting_since_ns
+        waited_s = (now - self._waiting_since_ns) * 1e-9
         why = "waiting for " + " and ".join(missing) + "; publishing no command"
-        self.get_logger().warning(why, throttle_duration_sec=5.0)
+        if waited_s >= self.settings.wait_warn_after_s:
+            self.wait_warnings += 1
+            self.get_logger().warning(f"{why} ({waited_s:.0f} s)", throttle_duration_sec=5.0)
+        else:
+            self.get_logger().debug(why)
         self._diag(cv.WARN, why, {G.SOLVES: self.solves})
 
     def _diag(self, level, message: str, values: dict) -> None:

@@ -240,6 +240,7 @@ class TerrainFit:
             "residuals_m": [float(v) for v in self.residuals_m],
             "rank": int(self.rank),
             "num_columns": int(self.num_columns),
+            "rank_note": rank_note(int(self.rank), int(self.sample_p_x_m.size), self.model.order),
             "dense_check": {"spacing_m": self.dense_spacing_m, "num_points": int(self.dense_p_x_m.size),
                             "rms_error_m": self.rms_error_m, "max_error_m": self.max_error_m},
         }
@@ -261,6 +262,34 @@ def _check_int(value, name: str, minimum: int, source: str) -> int:
     if value < minimum:
         raise TerrainError(f"{source}: {name} must be >= {minimum}, got {value}")
     return int(value)
+
+
+def rank_note(rank: int, num_samples: int, order: int) -> str:
+    """Why the fit's design matrix X (M rows, n + 1 columns) has rank < n + 1, and what the fit does then
+    ('' at full rank)."""
+    columns = order + 1
+    if rank >= columns:
+        return ""
+    if rank == num_samples:
+        return (f"terrain design matrix X has rank {rank} < {columns} columns: M = {num_samples} samples for "
+                f"n + 1 = {columns} coefficients (order n = {order}) under-determine the fit, so it interpolates the "
+                "samples with the minimum-norm coefficients (the paper's M = n = 31 does this; M > n gives a "
+                "least-squares fit of full rank)")
+    return (f"terrain design matrix X has rank {rank} < {columns} columns with M = {num_samples} samples, order "
+            f"n = {order}: samples coincide or the series' columns repeat on them; the minimum-norm least-squares "
+            "coefficients are used")
+
+
+# (rank, M, n) already warned about: each kind of rank deficiency is said once per process (a survey fits
+# many legs with one M and n), with what it means (rank_note).
+_RANK_WARNED: set = set()
+
+
+def _warn_rank_once(source: str, rank: int, num_samples: int, order: int) -> None:
+    key = (rank, num_samples, order)
+    if key not in _RANK_WARNED:
+        _RANK_WARNED.add(key)
+        LOGGER.warning("%s: %s (said once per process)", source, rank_note(rank, num_samples, order))
 
 
 def fit_terrain(dem: Dem, waypoints, num_samples: int, order: int,
@@ -294,10 +323,7 @@ def fit_terrain(dem: Dem, waypoints, num_samples: int, order: int,
     c, _, rank, _ = np.linalg.lstsq(X, y, rcond=rcond)
     rank = int(rank)
     if rank < X.shape[1]:
-        LOGGER.warning(
-            "%s: terrain design matrix X has rank %d < %d columns (M=%d samples, order n=%d); "
-            "returning the minimum-norm least-squares coefficients", dem.source, rank, X.shape[1],
-            num_samples, order)
+        _warn_rank_once(dem.source, rank, num_samples, order)
     if not np.all(np.isfinite(c)):
         raise TerrainError(f"{dem.source}: terrain fit produced non-finite coefficients {c.tolist()}")
     model = TerrainModel(length_m=length, coefficients=c)
