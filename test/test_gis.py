@@ -164,3 +164,41 @@ def test_survey_command_plans_from_the_shipped_area_file(tmp_path):
     proc = subprocess.run([*cmd[:5], str(tmp_path / "two.geojson"), "--plan-only"], env=env, capture_output=True,
                           text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2 and "two.geojson: 2 polygons" in proc.stderr, proc.stderr
+
+
+def _kml(path, placemarks):
+    marks = "".join(
+        f"<Placemark><name>{name}</name><Polygon><outerBoundaryIs><LinearRing><coordinates>"
+        + " ".join(f"{x},{y},0" for x, y in [*coords, coords[0]])
+        + "</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark>" for name, coords in placemarks)
+    path.write_text(f'<?xml version="1.0" encoding="UTF-8"?><kml xmlns="http://www.opengis.net/kml/2.2">'
+                    f"<Document>{marks}</Document></kml>")
+    return path
+
+
+def test_a_kml_of_two_polygons_names_the_feature_option_and_names_match_ignoring_case(tmp_path):
+    south = [(x, y - 0.004) for x, y in FIELD]
+    two = _kml(tmp_path / "two.kml", [("North Field", FIELD), ("South Field", south)])
+    with pytest.raises(AreaFileError, match=r"2 polygons .* name one with --feature \(and --layer if needed\), "
+                                            r"or feature: \(layer:\) in a survey YAML"):
+        read_area(two, DEM)
+    np.testing.assert_allclose(read_area(two, DEM, feature="south field")[:, 1].min(), 36.605, atol=1e-9)
+    np.testing.assert_allclose(read_area(two, DEM, feature="South Field")[:, 1].min(), 36.605, atol=1e-9)
+    # ignoring case only when that leaves one: "north" and "North" are two features, "NORTH" neither
+    both = geojson(tmp_path / "both.geojson", feature(FIELD, "north"), feature(south, "North"))
+    np.testing.assert_allclose(read_area(both, DEM, feature="North")[:, 1].min(), 36.605, atol=1e-9)
+    with pytest.raises(AreaFileError, match=r"2 features match 'NORTH'.*--layer"):
+        read_area(both, DEM, feature="NORTH")
+
+
+def test_check_takes_the_feature_of_an_area_file_as_survey_does(tmp_path, capsys):
+    from tfnmpc_ros.app import check
+
+    two = _kml(tmp_path / "two.kml", [("North Field", FIELD), ("South Field", [(x, y - 0.004) for x, y in FIELD])])
+    assert check.main(["--survey", str(two)]) == 2
+    assert "name one with --feature" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # --feature without an area file to choose in
+        check.main(["--feature", "north field"])
+    assert check.main(["--survey", str(two), "--feature", "north field"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["leg 1", "leg 2", "leg 3"], lines  # the 400 m x 310 m field

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from ..core.params import ConfigError, load_config
-from .preflight import add_heading_arguments, choose_plan, path_verdicts
+from .preflight import add_area_arguments, add_heading_arguments, choose_plan, path_verdicts
 
 
 def main(argv=None) -> int:
@@ -21,12 +21,15 @@ def main(argv=None) -> int:
     p.add_argument("--params", action="append", default=[], metavar="FILE",
                    help="ROS params-file YAML overriding the defaults (repeatable)")
     p.add_argument("--survey", default=None, help="survey YAML or area file: the verdict of every leg")
+    add_area_arguments(p)
     add_heading_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress display (--choose-heading)")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     args.choose_heading = args.choose_heading or args.headings is not None
     if args.choose_heading and args.survey is None:
         p.error("--choose-heading and --headings choose a survey's line heading: give --survey")
+    if (args.layer is not None or args.feature is not None) and args.survey is None:
+        p.error("--layer and --feature choose the polygon of a survey's area file: give --survey")
     try:
         config = load_config(args.params)
         if args.survey is None:
@@ -35,7 +38,7 @@ def main(argv=None) -> int:
             from .survey_mission import load_plan, survey_config
 
             dem, _datum = load_terrain_dem(config.terrain, config.base_dir)
-            plan = load_plan(Path(args.survey), dem, config)
+            plan = load_plan(Path(args.survey), dem, config, args.layer, args.feature)
             config = survey_config(plan, config)
             if args.choose_heading:
                 return _check_choice(choose_plan(plan, dem, config, args.headings, "check", args.quiet), config)

@@ -46,6 +46,13 @@ def warn_speed_limit(config, speed_mps: float, what: str, label: str) -> None:
         print(f"[{label}] warning: {text}", flush=True)
 
 
+def add_area_arguments(p) -> None:
+    """--layer and --feature: which polygon of an area file (tfnmpc survey and tfnmpc check --survey)."""
+    p.add_argument("--layer", default=None, help="layer of the area file holding the polygon (name or index)")
+    p.add_argument("--feature", default=None,
+                   help="the polygon's feature in the area file (name, matched ignoring case when unique, or index)")
+
+
 def _heading_list(text: str) -> list:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]

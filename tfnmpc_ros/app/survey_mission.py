@@ -67,13 +67,12 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 def parse_args(argv):
     from . import launcher
-    from .preflight import add_heading_arguments, add_verdict_argument
+    from .preflight import add_area_arguments, add_heading_arguments, add_verdict_argument
 
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
     p.add_argument("--survey", type=Path, default=None,
                    help=f"survey YAML, or an area file (.geojson, .kml, .gpkg) (default config/{DEFAULT_SURVEY})")
-    p.add_argument("--layer", default=None, help="layer of the area file holding the polygon (name or index)")
-    p.add_argument("--feature", default=None, help="the polygon's feature in the area file (name or index)")
+    add_area_arguments(p)
     p.add_argument("--plan-only", action="store_true",
                    help="write the planned legs and turns (survey_plan.geojson/.kml/.gpx) and stop")
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")

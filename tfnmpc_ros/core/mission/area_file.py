@@ -6,7 +6,8 @@ the DEM's with pyproj (KML and GeoJSON are WGS 84 lon/lat by definition).
 
 Which polygon: the one polygon of the file; `layer` (name or 0-based index) picks a layer of a file
 with several, `feature` (its name, i.e. the KML Placemark name or a `name` field, or its 0-based index
-in the layer) a feature of a layer with several. A closed line (first vertex = last) counts as a
+in the layer) a feature of a layer with several. A name matches exactly or, when only one does, ignoring
+case (`--feature field a` picks "Field A"). A closed line (first vertex = last) counts as a
 polygon. Errors name the file, and the layer and feature: an empty geometry, an open line, a polygon
 that crosses itself or has holes, several polygons and no choice, or no polygon at all.
 """
@@ -86,9 +87,10 @@ def _features(path: Path, layer) -> list[AreaFeature]:
     except (DataSourceError, OSError) as exc:
         raise AreaFileError(f"{path}: cannot read the survey area: {exc}") from None
     if layer is not None:
-        chosen = layers[layer] if isinstance(layer, int) and 0 <= layer < len(layers) else layer
-        if chosen not in layers:
-            raise AreaFileError(f"{path}: no layer {layer!r} (layers: {layers})")
+        chosen = layers[layer] if isinstance(layer, int) and 0 <= layer < len(layers) else \
+            _named(layers, layer, lambda name: name)
+        if chosen is None:
+            raise AreaFileError(f"{path}: no layer {layer!r} (layers: {layers}; --layer, or layer: in a survey YAML)")
         layers = [chosen]
     out = []
     for name in layers:
@@ -142,16 +144,30 @@ def _as_ring(f: AreaFeature, path) -> np.ndarray:
     return xy
 
 
+def _named(items: list, name, name_of):
+    """The item whose name is `name`; failing that, the one whose name matches it ignoring case when only one
+    does; else None (or, for several exact matches, a list of them)."""
+    exact = [i for i in items if name_of(i) == name]
+    if exact:
+        return exact[0] if len(exact) == 1 else exact
+    folded = [i for i in items if str(name_of(i)).casefold() == str(name).casefold()]
+    return folded[0] if len(folded) == 1 else (folded or None)
+
+
 def _pick(features: list[AreaFeature], path, feature) -> AreaFeature:
     if feature is not None:
-        hits = [f for f in features if (isinstance(feature, int) and not isinstance(feature, bool)
-                                        and f.index == feature) or (isinstance(feature, str) and f.name == feature)]
+        if isinstance(feature, int) and not isinstance(feature, bool):
+            hits = [f for f in features if f.index == feature]
+        else:
+            found = _named(features, feature, lambda f: f.name)
+            hits = [] if found is None else found if isinstance(found, list) else [found]
         if not hits:
             names = [f.name or f.index for f in features]
             raise AreaFileError(f"{path}: no feature {feature!r} (features: {names})")
         if len(hits) > 1:
             raise AreaFileError(f"{path}: {len(hits)} features match {feature!r}, in layers "
-                                f"{sorted({f.layer for f in hits})}: give layer: too")
+                                f"{sorted({f.layer for f in hits})}: give the layer too (--layer, or layer: in a "
+                                "survey YAML)")
         return hits[0]
     if not features:
         raise AreaFileError(f"{path}: the file holds no feature")
@@ -163,8 +179,8 @@ def _pick(features: list[AreaFeature], path, feature) -> AreaFeature:
     if len(candidates) > 1:
         listed = ", ".join(f"{c.layer}/{c.name or c.index}" for c in candidates[:10])
         listed += ", ..." if len(candidates) > 10 else ""
-        raise AreaFileError(f"{path}: {len(candidates)} polygons ({listed}) and no choice: name one with feature: "
-                            "(and layer: if needed)")
+        raise AreaFileError(f"{path}: {len(candidates)} polygons ({listed}) and no choice: name one with --feature "
+                            "(and --layer if needed), or feature: (layer:) in a survey YAML")
     if candidates:
         return candidates[0]
     return features[0] if len(features) == 1 else _no_polygon(features, path)
