@@ -113,3 +113,55 @@ def test_launcher_runs_mission_end_to_end(tmp_path):
     assert result.max_abs_diff_n <= replay_tolerance_n()  # solver tolerance x 1e4, replay_check.py
     for name in ("fig2_terrain.png", "fig3_tracking.png", "fig4_inputs.png", "metrics.json"):
         assert (tmp_path / "out" / "mission" / name).exists()
+
+
+def _start(cmd, env, cwd):
+    """A launcher process whose output lines are collected by a thread (`lines`)."""
+    import threading
+
+    proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc.lines = []
+    threading.Thread(target=lambda: proc.lines.extend(iter(proc.stdout.readline, "")), daemon=True).start()
+    return proc
+
+
+@pytest.mark.timeout(300)
+def test_two_launches_at_once_never_share_a_domain(tmp_path):
+    """Mission A on this test's domain; a mission asking for the same domain is refused while A flies;
+    mission B started from the same $ROS_DOMAIN_ID takes another one and says which. Both fly their own
+    path: each bag holds one command per tick, stamps strictly increasing (no second guidance heard)."""
+    from tfnmpc_ros.bag.report import load_run
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", ROS_DOMAIN_ID=str(DOMAIN_ID))
+    base = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--timeout", "200", "--quiet",
+            "--waypoints=" + ",".join(repr(v) for v in SHORT_WAYPOINTS)]
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a = _start([*base, "--domain-id", str(DOMAIN_ID)], env, tmp_path / "a")
+    try:
+        deadline = time.monotonic() + 120
+        while not any("[guidance]" in line for line in a.lines) and a.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert a.poll() is None, "".join(a.lines)[-4000:]  # A's nodes run: it holds the domain
+        refused = subprocess.run([*base, "--domain-id", str(DOMAIN_ID), "--no-record"], env=env, cwd=tmp_path,
+                                 capture_output=True, text=True, timeout=120)
+        assert refused.returncode == 2, refused.stdout + refused.stderr
+        assert f"ROS domain {DOMAIN_ID} is in use: another launcher holds it (pid {a.pid}: tfnmpc mission" in \
+            refused.stderr, refused.stderr
+        b = _start(base, env, tmp_path / "b")
+        rc_b = b.wait(timeout=240)
+        rc_a = a.wait(timeout=240)
+    finally:
+        for p in (a, locals().get("b")):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    out_a, out_b = "".join(a.lines), "".join(b.lines)
+    assert rc_a == 0 and rc_b == 0, (out_a[-3000:], out_b[-3000:])
+    assert f"[mission] ROS domain {DOMAIN_ID} is in use (another launcher holds it (pid {a.pid}" in out_b, out_b[-3000:]
+    assert "this run uses ROS_DOMAIN_ID=" in out_b
+    for out, d in ((out_a, tmp_path / "a"), (out_b, tmp_path / "b")):
+        steps = int(next(ln for ln in out.splitlines() if "guidance steps" in ln).split()[-1])
+        run = load_run(next((d / "bags").glob("mission_*.mcap")))
+        assert steps >= 100 and len(run.u) >= steps and run.commands_without_state == 0
+        assert np.all(np.diff(run.stamps_ns) > 0), "two guidances on one domain"

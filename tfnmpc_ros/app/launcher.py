@@ -57,7 +57,9 @@ def parse_args(argv):
     p = argparse.ArgumentParser(prog="tfnmpc mission", description=__doc__.splitlines()[0])
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated",
                    help="accelerated: sim publishes /clock, lockstep with the guidance (default)")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID for all nodes (0..101); refused when another tfnmpc graph is on it. Default: "
+                        "the first free domain from $ROS_DOMAIN_ID (app/domain.py)")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
     p.add_argument("--params-file", action="append", default=[], type=Path,
                    help="extra ROS params file for every node (repeatable, applied after the defaults)")
@@ -293,13 +295,12 @@ def _report_bag(bag: Path, out: Path, params_files, config) -> int:
     return print_verdict(metrics, config, "[launcher] ")
 
 
-def _child_env(args) -> dict:
+def _child_env(domain_id: int) -> dict:
     """The children's environment: the run's ROS domain, unbuffered output, this same package first."""
     from ..nodes.common import package_root
 
     env = dict(os.environ)
-    if args.domain_id is not None:
-        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     root = str(package_root())
@@ -396,12 +397,23 @@ def _watch(children, rc: dict, timeout_s: float, monitor, stop) -> str:
 def _run(args, commands, config, view, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
     """Run the processes until the sim ends, shown by `view` (with_view); `monitor_factory(context=...,
     **callbacks)` makes the in-process monitor node (a RunMonitor; its `abort_reason`, once set, stops the
-    run), `on_monitor(node) -> bool` reports on it before it closes (False fails the run)."""
-    env = _child_env(args)
-    domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
-    lock = threading.Lock()
-    monitor = None if args.no_metrics else _Monitor(domain, monitor_factory, **view.node_options())
-    return _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view)
+    run), `on_monitor(node) -> bool` reports on it before it closes (False fails the run). The graph runs
+    on a ROS domain no other tfnmpc graph is on (app/domain.py), held until it ends; 2 if there is none."""
+    from .domain import DomainBusy, claim_domain
+
+    try:
+        claim = claim_domain(args.domain_id, view.label)
+    except DomainBusy as exc:
+        print(f"tfnmpc {view.label}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        if claim.note:
+            console(f"[{view.label}] {claim.note}")
+        env = _child_env(claim.domain_id)
+        monitor = None if args.no_metrics else _Monitor(claim.domain_id, monitor_factory, **view.node_options())
+        return _fly(args, commands, config, report_metrics, on_monitor, env, threading.Lock(), monitor, view)
+    finally:
+        claim.release()
 
 
 def _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view) -> int:

@@ -76,7 +76,9 @@ def parse_args(argv):
     p.add_argument("--plan-only", action="store_true",
                    help="write the planned legs and turns (survey_plan.geojson/.kml/.gpx) and stop")
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID for all nodes (0..101), as for tfnmpc mission: refused when in use; default "
+                        "the first free domain from $ROS_DOMAIN_ID")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
     p.add_argument("--params-file", action="append", default=[], type=Path,
                    help="extra ROS params file for every node (repeatable)")
