@@ -38,10 +38,10 @@ def test_a_held_domain_is_refused_when_asked_for_and_skipped_otherwise(monkeypat
 
 
 def test_a_domain_held_by_another_process_is_busy_until_it_ends(tmp_path):
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from tfnmpc_ros.app.domain import claim_domain; "
-                               "c = claim_domain(9, 'mission', probe_s=0); print('held', flush=True); sys.stdin.read()"],
-        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    code = ("import sys; from tfnmpc_ros.app.domain import claim_domain; "
+            "c = claim_domain(9, 'mission', probe_s=0); print('held', flush=True); sys.stdin.read()")
+    holder = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
         with pytest.raises(DomainBusy, match=rf"pid {holder.pid}: tfnmpc mission"):
