@@ -6,6 +6,7 @@ message published (0 lost across processes on loopback); SIGKILL must leave a fi
 recover.py turns into a valid bag missing at most the last ~1 s.
 """
 
+import bisect
 import os
 import re
 import signal
@@ -38,6 +39,9 @@ MAIN = {"/tfnmpc/state": (Odometry, 0.02), "/tfnmpc/command": (Float64MultiArray
         "/tfnmpc/thrust": (Float64MultiArray, 0.1), "/clock": (Clock, 0.001)}
 KILLED = {"/kill/tfnmpc/state": (Odometry, 0.02), "/kill/clock": (Clock, 0.001)}
 LATCHED = "/tfnmpc/terrain_model"
+# Messages of each killed topic published more than 1 s before the kill (the ones recovery must keep):
+# the schedule's count at KILL_AT_S - 1 s, 0.9 of it; the kill waits for them however slow the publisher.
+MIN_OLD = {t: int(0.9 * (KILL_AT_S - 1.0) / p) for t, (_, p) in KILLED.items()}
 
 
 @pytest.fixture(autouse=True)
@@ -111,22 +115,31 @@ def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
         for t, pub in pubs.items():
             want = 1 if t in KILLED else 2
             # three recorder processes start at once: matching can take tens of seconds on a loaded machine
-        assert wait_for(lambda: pub.get_subscription_count() >= want, timeout=60.0), t
+            assert wait_for(lambda: pub.get_subscription_count() >= want, timeout=60.0), t
         assert wait_for(lambda: latched.get_subscription_count() >= 2)
 
-        # Absolute schedule per topic; SIGKILL one recorder part way through.
+        # Absolute schedule per topic; SIGKILL one recorder part way through, once the schedule is past
+        # KILL_AT_S and enough of each killed topic was published more than 1 s before: on a loaded machine
+        # the publisher falls behind its schedule, and what the kill is judged on must exist by then.
         periods = {**MAIN, **KILLED}
         sent = {t: [] for t in periods}  # (seq, wall ns at publish)
+        sent_ns = {t: [] for t in periods}  # the wall ns alone, in order (bisect)
         total = {t: round(PUBLISH_S / p) for t, (_, p) in periods.items()}
         start = time.monotonic()
         kill_ns = None
+
+        def kill_due(due):
+            old = time.time_ns() - 1_000_000_000
+            return kill_ns is None and due - start >= KILL_AT_S and all(
+                bisect.bisect_left(sent_ns[t], old) >= MIN_OLD[t] for t in KILLED)
+
         while True:
             pending = [t for t in periods if len(sent[t]) < total[t]]
             if not pending:
                 break
             topic = min(pending, key=lambda t: len(sent[t]) * periods[t][1])
             due = start + len(sent[topic]) * periods[topic][1]
-            if kill_ns is None and due - start >= KILL_AT_S:
+            if kill_due(due):
                 kill_ns = time.time_ns()
                 procs["kill"].kill()
             delay = due - time.monotonic()
@@ -135,6 +148,12 @@ def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
             seq = len(sent[topic])
             pubs[topic].publish(make(periods[topic][0], seq))
             sent[topic].append((seq, time.time_ns()))
+            sent_ns[topic].append(sent[topic][-1][1])
+        while kill_ns is None:  # the publisher was so slow that the schedule ended first
+            if kill_due(start + PUBLISH_S):
+                kill_ns = time.time_ns()
+                procs["kill"].kill()
+            time.sleep(0.01)
         for t in MAIN:
             assert pubs[t].wait_for_all_acked(Duration(seconds=10)), t
 
@@ -183,7 +202,7 @@ def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
         got = seqs.get(PREFIX + t, [])
         old_enough = [s for s, ns in sent[t] if ns < kill_ns - 1_000_000_000]
         after_kill = {s for s, ns in sent[t] if ns > kill_ns}
-        assert len(old_enough) >= 0.9 * (KILL_AT_S - 1.0) / periods[t][1]
+        assert len(old_enough) >= MIN_OLD[t]  # the kill waited for them (kill_due)
         assert got[:len(old_enough)] == old_enough, t  # nothing older than 1 s lost
         assert got == sorted(got) and not after_kill & set(got)
         sent_ns = dict(sent[t])

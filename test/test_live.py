@@ -175,17 +175,17 @@ async def _client(url: str, deadline: float) -> tuple[dict, dict]:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(720)
 def test_live_view_streams_every_topic_with_the_bag_schema(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--domain-id", str(DOMAIN_ID), "--timeout", "120",
+    cmd = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--domain-id", str(DOMAIN_ID), "--timeout", "400",
            "--waypoints=" + ",".join(repr(v) for v in SHORT_WAYPOINTS), "--live", "--live-port", "0", "--quiet"]
     proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=_lines, args=(proc, lines), daemon=True).start()
     seen = []
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120  # hang guards (here and below), not timing
         url = None
         while url is None:
             line = lines.get(timeout=max(0.1, deadline - time.monotonic()))
@@ -194,8 +194,8 @@ def test_live_view_streams_every_topic_with_the_bag_schema(tmp_path):
             m = re.search(r"live view: Foxglove WebSocket server on (ws://127\.0\.0\.1:\d+)", line)
             url = m and m.group(1)
         assert len(seen) == 1, "".join(seen)  # the address is the first line
-        channels, first = asyncio.run(_client(url, time.monotonic() + 150))
-        rc = proc.wait(timeout=150)
+        channels, first = asyncio.run(_client(url, time.monotonic() + 300))
+        rc = proc.wait(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()

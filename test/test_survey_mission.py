@@ -28,15 +28,15 @@ SURVEY = """survey:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(720)
 def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     (tmp_path / "field.yaml").write_text(SURVEY)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "tfnmpc_ros.app.survey_mission", "--survey", "field.yaml",
            "--domain-id", str(DOMAIN_ID),
-           "--timeout", "200"]
+           "--timeout", "600"]  # hang guards, a generous multiple of the run's duration on a loaded machine
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=230, cwd=tmp_path)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=660, cwd=tmp_path)
     out = proc.stdout + proc.stderr
     print(f"\nsurvey mission took {time.monotonic() - t0:.1f} s")
     assert proc.returncode == 0, out[-5000:]

@@ -37,7 +37,7 @@ def fly_in_process():
         sim = add(ex, nodes, Sim(context=ctx, parameters={**sim_time, "node.mode": "accelerated",
                                                           "node.start_subscribers": 2}))
         t0 = time.monotonic()
-        assert spin_until(ex, lambda: sim.finished, 150)
+        assert spin_until(ex, lambda: sim.finished, 600)  # a hang guard: ~40 s idle, a few times that loaded
         wall = time.monotonic() - t0
         spin_until(ex, lambda: False, 0.3)
         metrics = monitor.collector.metrics(guidance.config, server.fit)
@@ -46,7 +46,7 @@ def fly_in_process():
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(1500)
 def test_in_process_loop_matches_core_and_is_deterministic():
     config = Config()
     fit = fit_from_params(config.terrain)
@@ -72,13 +72,15 @@ def test_in_process_loop_matches_core_and_is_deterministic():
         assert t_a == t_b and np.array_equal(u_a, u_b)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(420)
 def test_launcher_runs_mission_end_to_end(tmp_path):
+    # The limits only catch a hang: about 20 s on an idle machine, 72 s measured beside two CPU-bound
+    # processes; 300 s is a generous multiple of either.
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--domain-id", str(DOMAIN_ID), "--timeout", "90",
+    cmd = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--domain-id", str(DOMAIN_ID), "--timeout", "300",
            "--waypoints=" + ",".join(repr(v) for v in SHORT_WAYPOINTS)]
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=110, cwd=tmp_path)
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=360, cwd=tmp_path)
     out = proc.stdout + proc.stderr
     print(f"\nlauncher mission took {time.monotonic() - t0:.1f} s")
     assert proc.returncode == 0, out[-4000:]
@@ -125,43 +127,53 @@ def _start(cmd, env, cwd):
     return proc
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_two_launches_at_once_never_share_a_domain(tmp_path):
-    """Mission A on this test's domain; a mission asking for the same domain is refused while A flies;
-    mission B started from the same $ROS_DOMAIN_ID takes another one and says which. Both fly their own
-    path: each bag holds one command per tick, stamps strictly increasing (no second guidance heard)."""
+    """Mission A flies the default path in real time on this test's domain (it holds the domain until it
+    is stopped, however loaded the machine). Meanwhile a mission asking for that domain is refused, and
+    mission B, started from the same $ROS_DOMAIN_ID, takes another one, says which and flies its own
+    path to the end; then A is stopped. Each bag holds one guidance's commands: stamps strictly
+    increasing (a second guidance on the domain would repeat them)."""
+    import signal
+
     from tfnmpc_ros.bag.report import load_run
 
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", ROS_DOMAIN_ID=str(DOMAIN_ID))
-    base = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--timeout", "200", "--quiet",
-            "--waypoints=" + ",".join(repr(v) for v in SHORT_WAYPOINTS)]
+    launcher = [sys.executable, "-m", "tfnmpc_ros.app.launcher", "--quiet"]
+    short = ["--timeout", "200", "--waypoints=" + ",".join(repr(v) for v in SHORT_WAYPOINTS)]
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
-    a = _start([*base, "--domain-id", str(DOMAIN_ID)], env, tmp_path / "a")
+    a = _start([*launcher, "--mode", "realtime", "--timeout", "600", "--domain-id", str(DOMAIN_ID)], env,
+               tmp_path / "a")
+    b = None
     try:
         deadline = time.monotonic() + 120
         while not any("[guidance]" in line for line in a.lines) and a.poll() is None and time.monotonic() < deadline:
             time.sleep(0.1)
         assert a.poll() is None, "".join(a.lines)[-4000:]  # A's nodes run: it holds the domain
-        refused = subprocess.run([*base, "--domain-id", str(DOMAIN_ID), "--no-record"], env=env, cwd=tmp_path,
-                                 capture_output=True, text=True, timeout=120)
+        refused = subprocess.run([*launcher, *short, "--domain-id", str(DOMAIN_ID), "--no-record"], env=env,
+                                 cwd=tmp_path, capture_output=True, text=True, timeout=120)
         assert refused.returncode == 2, refused.stdout + refused.stderr
         assert f"ROS domain {DOMAIN_ID} is in use: another launcher holds it (pid {a.pid}: tfnmpc mission" in \
             refused.stderr, refused.stderr
-        b = _start(base, env, tmp_path / "b")
+        b = _start([*launcher, *short], env, tmp_path / "b")
         rc_b = b.wait(timeout=240)
-        rc_a = a.wait(timeout=240)
+        assert a.poll() is None, "".join(a.lines)[-4000:]  # still flying the 2.7 km path in real time
+        a.send_signal(signal.SIGINT)
+        rc_a = a.wait(timeout=60)
     finally:
-        for p in (a, locals().get("b")):
+        for p in (a, b):
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
     out_a, out_b = "".join(a.lines), "".join(b.lines)
-    assert rc_a == 0 and rc_b == 0, (out_a[-3000:], out_b[-3000:])
+    assert rc_b == 0 and rc_a == 130, (out_a[-3000:], out_b[-3000:])  # B to its end, A stopped cleanly
     assert f"[mission] ROS domain {DOMAIN_ID} is in use (another launcher holds it (pid {a.pid}" in out_b, out_b[-3000:]
     assert "this run uses ROS_DOMAIN_ID=" in out_b
-    for out, d in ((out_a, tmp_path / "a"), (out_b, tmp_path / "b")):
-        steps = int(next(ln for ln in out.splitlines() if "guidance steps" in ln).split()[-1])
+    steps = int(next(ln for ln in out_b.splitlines() if "guidance steps" in ln).split()[-1])
+    assert steps >= 100
+    for d in (tmp_path / "a", tmp_path / "b"):
         run = load_run(next((d / "bags").glob("mission_*.mcap")))
-        assert steps >= 100 and len(run.u) >= steps and run.commands_without_state == 0
+        assert len(run.u) >= 10 and run.commands_without_state == 0
         assert np.all(np.diff(run.stamps_ns) > 0), "two guidances on one domain"

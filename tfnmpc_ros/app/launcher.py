@@ -268,7 +268,8 @@ def _mission(args, extra, view) -> int:
     try:
         rc = _run(args, commands, config, view, report_metrics=bag is None)
         if bag is not None and bag.exists():
-            rc = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else []), config) or rc
+            reported = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else []), config)
+            rc = rc if rc == 130 else reported or rc  # stopped by Ctrl-C: reported, and still 130
         return rc
     finally:
         tmp.cleanup()
