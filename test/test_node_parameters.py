@@ -35,8 +35,11 @@ def test_every_dataclass_field_has_a_description():
 @pytest.mark.parametrize("cls, settings", [(Guidance, GuidanceNodeSettings), (Sim, SimNodeSettings),
                                            (TerrainServer, TerrainServerSettings)])
 def test_describe_shows_every_parameter_with_default_description_range(cls, settings):
+    # no flyability verdict: a whole-path optimum the terrain_server would compute (and its teardown wait
+    # for) in the background, minutes of CPU on a loaded machine, for nothing this test looks at
+    off = NO_VERDICT if cls is TerrainServer else {}
     with ros_context() as (ctx, ex, nodes):
-        node = add(ex, nodes, cls(context=ctx))
+        node = add(ex, nodes, cls(context=ctx, parameters=off))
         client_node = add(ex, nodes, Node("param_client", context=ctx))
         client = AsyncParameterClient(client_node, node.get_name())
         assert spin_until(ex, client.services_are_ready, 10)
@@ -54,7 +57,7 @@ def test_describe_shows_every_parameter_with_default_description_range(cls, sett
                 same = all(g == v or (g != g and v != v) for g, v in zip(got, default))
                 assert len(got) == len(default) and same, name
             else:
-                assert got == default, name
+                assert got == off.get(name, default), name
             lo, hi = meta["range"]
             if lo is not None:
                 r = (d.floating_point_range or d.integer_range)[0]

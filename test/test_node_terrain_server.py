@@ -14,7 +14,9 @@ from tfnmpc_ros.core.terrain.profile import fit_from_params, fit_terrain
 from tfnmpc_ros.nodes import convert as cv
 from tfnmpc_ros.nodes.terrain_server import TerrainServer
 
-pytestmark = pytest.mark.timeout(60)
+# hang guards: a flyability verdict takes seconds of CPU on an idle machine, minutes beside CPU-bound work
+pytestmark = pytest.mark.timeout(600)
+VERDICT_WAIT_S = 150.0
 
 
 def test_latched_model_refit_and_bad_path():
@@ -177,7 +179,7 @@ def test_flyability_verdict_follows_the_model_after_it_and_updates_on_a_new_path
         client, events, diags = _verdict_client(ex, nodes, ctx)
         server = add(ex, nodes, TerrainServer(context=ctx))
         L, h_c = server.fit.model.length_m, config.guidance.clearance_m
-        assert spin_until(ex, lambda: _verdicts(events, L, h_c), 60), events
+        assert spin_until(ex, lambda: _verdicts(events, L, h_c), VERDICT_WAIT_S), events
         i, status = _verdicts(events, L, h_c)[0]
         assert _first_model(events, L, h_c) < i  # the model did not wait for the verdict
         v = cv.diagnostic_values(status)
@@ -212,7 +214,7 @@ def test_flyability_verdict_follows_the_model_after_it_and_updates_on_a_new_path
         setter.publish(cv.waypoints_to_path(new_wp))
         assert spin_until(ex, lambda: server.fits == 2, 10)
         L2 = server.fit.model.length_m
-        assert spin_until(ex, lambda: _verdicts(events, L2, h_c), 60), events[-3:]
+        assert spin_until(ex, lambda: _verdicts(events, L2, h_c), VERDICT_WAIT_S), events[-3:]
         i2, status2 = _verdicts(events, L2, h_c)[0]
         m2 = _first_model(events, L2, h_c)
         pending2 = [k for k, (kind, s) in enumerate(events) if kind == "flyability" and s.level == cv.STALE
@@ -228,7 +230,7 @@ def test_flyability_verdict_follows_the_model_after_it_and_updates_on_a_new_path
 
         # A new h_c: the same path re-published, its verdict recomputed with it (the optimum tracks h_r).
         assert server.set_parameters([Parameter("guidance.clearance_m", value=45.0)])[0].successful
-        assert spin_until(ex, lambda: _verdicts(events, L2, 45.0), 60), events[-3:]
+        assert spin_until(ex, lambda: _verdicts(events, L2, 45.0), VERDICT_WAIT_S), events[-3:]
         i3, status3 = _verdicts(events, L2, 45.0)[0]
         assert _first_model(events, L2, 45.0) < i3
         v3 = cv.diagnostic_values(status3)
@@ -246,7 +248,7 @@ def test_unflyable_wall_is_an_error_on_the_topic_and_in_the_diagnostics(tmp_path
     with ros_context() as (ctx, ex, nodes):
         _client, events, diags = _verdict_client(ex, nodes, ctx, "wall_client")
         server = add(ex, nodes, TerrainServer(context=ctx, parameters=wall))
-        assert spin_until(ex, lambda: _verdicts(events), 60), events
+        assert spin_until(ex, lambda: _verdicts(events), VERDICT_WAIT_S), events
         _i, status = _verdicts(events)[0]
         v = cv.diagnostic_values(status)
         h_min = server.config.guidance.min_clearance_m
@@ -287,7 +289,7 @@ def test_a_failing_verdict_is_an_error_diagnostic_and_the_node_keeps_serving(mon
     with ros_context() as (ctx, ex, nodes):
         client, events, diags = _verdict_client(ex, nodes, ctx, "broken_client")
         server = add(ex, nodes, TerrainServer(context=ctx))
-        assert spin_until(ex, lambda: _verdicts(events), 30), events
+        assert spin_until(ex, lambda: _verdicts(events), VERDICT_WAIT_S), events
         _i, status = _verdicts(events)[0]
         v = cv.diagnostic_values(status)
         assert status.level == cv.ERROR and v["verdict"] == "failed"
@@ -300,5 +302,5 @@ def test_a_failing_verdict_is_an_error_diagnostic_and_the_node_keeps_serving(mon
         setter = client.create_publisher(Path, cv.SET_PATH_TOPIC, cv.STREAM_QOS)
         wait_for_subscribers(ex, setter)
         setter.publish(cv.waypoints_to_path(np.array([wp[0], 0.5 * (wp[0] + wp[1])])))
-        assert spin_until(ex, lambda: server.fits == 2 and len(_verdicts(events)) >= 2, 30)
+        assert spin_until(ex, lambda: server.fits == 2 and len(_verdicts(events)) >= 2, VERDICT_WAIT_S)
         assert cv.diagnostic_values(_verdicts(events)[-1][1])["fits"] == "2"

@@ -154,7 +154,7 @@ def fly_nodes(tmp_path, name: str, on_guidance=None, on_clock=None):
         sim = add(ex, nodes, Sim(context=ctx, parameters={**common, "use_sim_time": True,
                                                          "node.mode": "accelerated",
                                                          "node.start_subscribers": 2}))
-        deadline = time.monotonic() + 90.0
+        deadline = time.monotonic() + 300.0  # a hang guard: tens of seconds idle, 77 s measured beside two CPU hogs
         while not sim.finished and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
         assert sim.finished and sim.reached_end
