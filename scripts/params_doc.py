@@ -42,7 +42,9 @@ next to each node). The YAML files in `config/` are ROS 2 params files that only
 Types are strict, as in ROS. An unknown key (the message names the closest known one), a wrong type, or
 an out-of-range or inconsistent value is an error naming the file and the parameter (`tfnmpc` exits 2; a
 node does not start); the ranges below are enforced alike by `tfnmpc` and by the nodes ("excluded": a
-strict bound, e.g. > 0; a ROS descriptor shows the closed range and the node rejects the end). Every node
+strict bound, e.g. > 0; a ROS descriptor shows the closed range and the node rejects the end).
+`tfnmpc mission` and `survey` check the `node.*` keys of their files for each node before any starts, so
+their errors also name the file of several that holds the key. Every node
 declares every parameter of the core sections and of its own `node.*` section, with the description
 and range below. "In flight" marks the values a node accepts while it runs (see
 [ros-interface.md](ros-interface.md)); the others are read-only.

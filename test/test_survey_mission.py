@@ -128,3 +128,24 @@ def test_bad_survey_is_an_input_error_naming_the_file_and_field(tmp_path, capsys
     assert survey_mission.main(["--survey", str(bad), "--no-record"]) == 2
     err = capsys.readouterr().err
     assert "tfnmpc survey: error:" in err and str(bad) in err and "line_spacing_m" in err
+
+
+def test_a_misspelt_parameter_names_the_file_of_several_that_holds_it(tmp_path, capsys):
+    """`tfnmpc survey` reads the config folder's files and every --params-file: an unknown name (of a core
+    section or of a node's own) is refused before any node starts, naming that file and the closest name."""
+    from tfnmpc_ros.app.survey_mission import main
+
+    good = tmp_path / "good.yaml"
+    good.write_text("/**:\n  ros__parameters:\n    guidance:\n      min_clearance_m: 12.0\n")
+    node = tmp_path / "node.yaml"
+    node.write_text("guidance:\n  ros__parameters:\n    node:\n      stat_input: map\n")
+    core = tmp_path / "core.yaml"
+    core.write_text("/**:\n  ros__parameters:\n    guidance:\n      min_clearence_m: 12.0\n")
+    base = ["--plan-only", "--out", str(tmp_path / "out"), "--params-file", str(good)]
+    assert main([*base, "--params-file", str(node)]) == 2
+    err = capsys.readouterr().err
+    assert f"{node}: unknown parameter node.stat_input (did you mean node.state_input?)" in err, err
+    assert main([*base, "--params-file", str(core)]) == 2
+    err = capsys.readouterr().err
+    assert f"{core}: unknown parameter guidance.min_clearence_m (did you mean guidance.min_clearance_m?)" in err, err
+    assert main(base) == 0  # the shipped config folder and the good file pass

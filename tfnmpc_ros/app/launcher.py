@@ -38,7 +38,7 @@ from pathlib import Path
 import yaml
 
 from ..core.params import ConfigError, config_dir, load_config
-from .preflight import add_verdict_argument, path_verdicts, refused, warn_speed_limit
+from .preflight import add_verdict_argument, check_node_files, path_verdicts, refused, warn_speed_limit
 from .progress import console
 
 PROCESSES = [
@@ -253,6 +253,7 @@ def _mission(args, extra, view) -> int:
         files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in processes
                                               if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
         config = load_config(files)
+        check_node_files([n for n, _m, _e in processes], files)
         if args.waypoints:
             config = config.replace(terrain=dataclasses.replace(
                 config.terrain, waypoints=tuple(parse_waypoints(args.waypoints))))

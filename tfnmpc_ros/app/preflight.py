@@ -37,6 +37,37 @@ def refused(verdicts, label: str, allow: bool) -> bool:
     return False
 
 
+# The settings dataclass of each launched node's `node.*` section (module, class).
+NODE_SETTINGS = {"terrain_server": ("tfnmpc_ros.nodes.terrain_server", "TerrainServerSettings"),
+                 "guidance": ("tfnmpc_ros.nodes.guidance_settings", "GuidanceNodeSettings"),
+                 "sim": ("tfnmpc_ros.nodes.sim", "SimNodeSettings")}
+
+
+def check_node_files(names, files) -> None:
+    """ConfigError naming the file (as load_config does for the core sections) for a `node.*` key or value
+    of the params files `files` that a node of `names` would refuse at start-up: the entries a node reads
+    are `/**` and its own name."""
+    import importlib
+
+    from ..core.params import read_params_file, section_from_flat
+
+    docs = [(str(f), read_params_file(f)) for f in files]
+    for name in names:
+        if name not in NODE_SETTINGS:
+            continue
+        module, cls_name = NODE_SETTINGS[name]
+        cls = getattr(importlib.import_module(module), cls_name)
+        values, origins = {}, {}
+        for path, entries in docs:
+            for node, params in entries.items():
+                if node.lstrip("/") not in ("**", name, f"**/{name}"):
+                    continue
+                for key, value in params.items():
+                    if key.startswith("node."):
+                        values[key[len("node."):]], origins[key[len("node."):]] = value, path
+        section_from_flat(cls, values, where=f"node {name}", origins=origins)
+
+
 def warn_speed_limit(config, speed_mps: float, what: str, label: str) -> None:
     """A warning before takeoff when the configured speed sits at a speed limit (core/mission/outcome.py)."""
     from ..core.mission.outcome import speed_warning

@@ -300,7 +300,7 @@ def _survey(args, view) -> int:
     from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError, fit_terrain, load_terrain_dem
     from . import launcher
-    from .preflight import choose_plan, path_verdicts, refused, warn_speed_limit
+    from .preflight import check_node_files, choose_plan, path_verdicts, refused, warn_speed_limit
 
     cfg_dir = (args.config_dir or config_dir()).resolve()
     survey_path = args.survey or cfg_dir / DEFAULT_SURVEY
@@ -308,6 +308,7 @@ def _survey(args, view) -> int:
         files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in launcher.PROCESSES
                                               if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
         config = load_config(files)
+        check_node_files([n for n, _m, _e in launcher.PROCESSES], files)
         dem, _datum = load_terrain_dem(config.terrain, config.base_dir)  # in the vehicle's vertical datum
         plan = load_plan(survey_path, dem, config, args.layer, args.feature)
         choice = None
