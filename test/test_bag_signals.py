@@ -91,6 +91,48 @@ def read_seqs(path):
     return out
 
 
+def publish_and_kill(pubs, victim):
+    """Publish every topic on its absolute schedule for PUBLISH_S; SIGKILL `victim` part way through.
+    Returns (sent {topic: [(seq, wall ns)]}, total {topic: count}, the kill's wall ns)."""
+    # Absolute schedule per topic; SIGKILL one recorder part way through, once the schedule is past
+    # KILL_AT_S and enough of each killed topic was published more than 1 s before: on a loaded machine
+    # the publisher falls behind its schedule, and what the kill is judged on must exist by then.
+    periods = {**MAIN, **KILLED}
+    sent = {t: [] for t in periods}  # (seq, wall ns at publish)
+    sent_ns = {t: [] for t in periods}  # the wall ns alone, in order (bisect)
+    total = {t: round(PUBLISH_S / p) for t, (_, p) in periods.items()}
+    start = time.monotonic()
+    kill_ns = None
+
+    def kill_due(due):
+        old = time.time_ns() - 1_000_000_000
+        return kill_ns is None and due - start >= KILL_AT_S and all(
+            bisect.bisect_left(sent_ns[t], old) >= MIN_OLD[t] for t in KILLED)
+
+    while True:
+        pending = [t for t in periods if len(sent[t]) < total[t]]
+        if not pending:
+            break
+        topic = min(pending, key=lambda t: len(sent[t]) * periods[t][1])
+        due = start + len(sent[topic]) * periods[topic][1]
+        if kill_due(due):
+            kill_ns = time.time_ns()
+            victim.kill()
+        delay = due - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        seq = len(sent[topic])
+        pubs[topic].publish(make(periods[topic][0], seq))
+        sent[topic].append((seq, time.time_ns()))
+        sent_ns[topic].append(sent[topic][-1][1])
+    while kill_ns is None:  # the publisher was so slow that the schedule ended first
+        if kill_due(start + PUBLISH_S):
+            kill_ns = time.time_ns()
+            victim.kill()
+        time.sleep(0.01)
+    return sent, total, kill_ns
+
+
 def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
     main_topics = [PREFIX + t for t in list(MAIN) + [LATCHED]]
     kill_topics = [PREFIX + t for t in KILLED]
@@ -118,42 +160,7 @@ def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
             assert wait_for(lambda: pub.get_subscription_count() >= want, timeout=60.0), t
         assert wait_for(lambda: latched.get_subscription_count() >= 2)
 
-        # Absolute schedule per topic; SIGKILL one recorder part way through, once the schedule is past
-        # KILL_AT_S and enough of each killed topic was published more than 1 s before: on a loaded machine
-        # the publisher falls behind its schedule, and what the kill is judged on must exist by then.
-        periods = {**MAIN, **KILLED}
-        sent = {t: [] for t in periods}  # (seq, wall ns at publish)
-        sent_ns = {t: [] for t in periods}  # the wall ns alone, in order (bisect)
-        total = {t: round(PUBLISH_S / p) for t, (_, p) in periods.items()}
-        start = time.monotonic()
-        kill_ns = None
-
-        def kill_due(due):
-            old = time.time_ns() - 1_000_000_000
-            return kill_ns is None and due - start >= KILL_AT_S and all(
-                bisect.bisect_left(sent_ns[t], old) >= MIN_OLD[t] for t in KILLED)
-
-        while True:
-            pending = [t for t in periods if len(sent[t]) < total[t]]
-            if not pending:
-                break
-            topic = min(pending, key=lambda t: len(sent[t]) * periods[t][1])
-            due = start + len(sent[topic]) * periods[topic][1]
-            if kill_due(due):
-                kill_ns = time.time_ns()
-                procs["kill"].kill()
-            delay = due - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            seq = len(sent[topic])
-            pubs[topic].publish(make(periods[topic][0], seq))
-            sent[topic].append((seq, time.time_ns()))
-            sent_ns[topic].append(sent[topic][-1][1])
-        while kill_ns is None:  # the publisher was so slow that the schedule ended first
-            if kill_due(start + PUBLISH_S):
-                kill_ns = time.time_ns()
-                procs["kill"].kill()
-            time.sleep(0.01)
+        sent, total, kill_ns = publish_and_kill(pubs, procs["kill"])
         for t in MAIN:
             assert pubs[t].wait_for_all_acked(Duration(seconds=10)), t
 

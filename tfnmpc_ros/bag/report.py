@@ -29,16 +29,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import warnings
-from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..core.guidance.solvers import SUCCESS_STATUSES, solved  # noqa: F401 - SUCCESS_STATUSES is re-exported
+from .ticks import pair_commands, per_stamp, with_final_state
 
 __all__ = ["BagError", "BagWarning", "TerrainModelMsg", "RunData", "load_run", "report", "main",
            "SUCCESS_STATUSES", "TERRAIN_MATCH_TOL"]
@@ -229,23 +228,6 @@ def _require(bag_path, messages: dict, topic: str, what: str) -> list:
     return messages[topic]
 
 
-def _diag_float(values: dict, key: str) -> float:
-    text = values.get(key, "")
-    if text.startswith("np.float64(") and text.endswith(")"):  # repr of a numpy scalar
-        text = text[len("np.float64("):-1]
-    try:
-        return float(text)
-    except (KeyError, ValueError):
-        return math.nan
-
-
-def _diag_int(values: dict, key: str) -> int:
-    try:
-        return int(values[key])
-    except (KeyError, ValueError):
-        return -1
-
-
 def decode_terrain_models(bag_path, msgs: list) -> list[TerrainModelMsg]:
     from ..nodes import convert as cv
 
@@ -286,60 +268,6 @@ def models_in_force(models: list[TerrainModelMsg], log_times_ns) -> np.ndarray:
     return np.maximum(idx, 0)
 
 
-def _per_stamp(messages, cv):
-    """Per-stamp queues of thrusts and guidance diagnostics (they pair with the commands in order: stale
-    solves repeat a stamp), what the sim and guidance statuses say of the run, and {key: ticks} of the
-    diagnostic keys (nodes/diag_keys.py) the guidance's tick statuses lack."""
-    from ..nodes import diag_keys as dk
-
-    G, S = dk.Guidance, dk.Sim
-    thrusts: dict[int, deque] = defaultdict(deque)
-    for _log_ns, msg in messages[cv.THRUST_TOPIC]:
-        v, stamp = cv.wrench_to_vector(msg)
-        thrusts[stamp].append(v)
-    for _log_ns, msg in messages.get(cv.ATTITUDE_REFERENCE_TOPIC, ()):  # (T_R, T_F) queues gain theta_ref
-        theta, stamp = cv.quaternion_to_pitch(msg)
-        thrusts[("attitude", stamp)].append(theta)
-    diags: dict[int, deque] = defaultdict(deque)
-    lacking: dict[str, int] = defaultdict(int)
-    reached_end = end_stamp = guidance_node = None
-    survey_legs = 0
-    for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
-        for status in arr.status:
-            values = cv.diagnostic_values(status)
-            if status.name == dk.GUIDANCE and G.STAMP_NS in values:
-                diags[_diag_int(values, G.STAMP_NS)].append(values)
-                guidance_node = values.get(G.NODE, guidance_node)
-                solved_keys = G.SOLVE if any(k in values for k in G.SOLVE) else ()
-                for key in dk.missing(values, G.TICK + solved_keys):
-                    lacking[key] += 1
-            elif status.name == dk.SIM and values.get(S.FINISHED) == dk.TRUE:
-                reached_end = values.get(S.REACHED_END) == dk.TRUE
-                end_stamp = cv.time_to_ns(arr.header.stamp)
-            if status.name == dk.SIM and S.LEGS in values:
-                survey_legs = _diag_int(values, S.LEGS)
-
-    return thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs), dict(lacking)
-
-
-def _with_final_state(states, stamps_a, xs, model_index, cv):
-    """The tick states plus the final state one guidance interval (as seen in the bag) after the last
-    command, when the bag has it: (xs, their stamps, model index per state, whether it was found)."""
-    dt_ns = int(np.median(np.diff(stamps_a))) if len(stamps_a) > 1 else None
-    has_final = False
-    if dt_ns and dt_ns > 0:
-        final_stamp = min((s for s in states if abs(s - (stamps_a[-1] + dt_ns)) <= cv.STAMP_TOL_NS),
-                          default=None, key=lambda s: abs(s - (stamps_a[-1] + dt_ns)))
-        if final_stamp is not None:
-            xs.append(states[final_stamp])
-            stamps_x = np.append(stamps_a, final_stamp)
-            model_index = np.append(model_index, model_index[-1])
-            has_final = True
-    if not has_final:
-        stamps_x = stamps_a
-    return xs, stamps_x, model_index, has_final
-
-
 def load_run(bag_path) -> RunData:
     """Decode a bag into RunData (see the module doc). Raises BagError."""
     from ..nodes import convert as cv
@@ -360,36 +288,9 @@ def load_run(bag_path) -> RunData:
         x, stamp = cv.odometry_to_state(msg)
         states[stamp] = x
 
-    from ..nodes.diag_keys import Guidance as G
-
-    thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs), lacking = _per_stamp(messages, cv)
-    stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
-    modes, sets, planned, attitudes, adjusted = [], [], [], [], []
-    missing = 0
-    for log_ns, msg in command_msgs:
-        u, stamp = cv.wrench_to_vector(msg)
-        th = thrusts[stamp].popleft() if thrusts.get(stamp) else np.full(2, np.nan)
-        att = thrusts[("attitude", stamp)].popleft() if thrusts.get(("attitude", stamp)) else math.nan
-        dv = diags[stamp].popleft() if diags.get(stamp) else {}
-        x = states.get(stamp)
-        if x is None:
-            missing += 1
-            continue
-        stamps.append(stamp)
-        logs.append(int(log_ns))
-        xs.append(x)
-        us.append(u)
-        ths.append(th)
-        attitudes.append(att)
-        times.append(_diag_float(dv, G.SOLVE_TIME_MS) * 1e-3)
-        iters.append(_diag_int(dv, G.ITERATIONS))
-        stats.append(dv.get(G.STATUS, ""))
-        counts.append(_diag_int(dv, G.SOLVES))
-        slacks.append(_diag_float(dv, G.FLOOR_SLACK_MAX_M))
-        modes.append(dv.get(G.MODE, ""))
-        sets.append(_diag_int(dv, G.PARAMETER_SET))
-        planned.append(_diag_int(dv, G.PLAN_IN_FORCE))
-        adjusted.append(dv.get(G.COMMAND_ADJUSTED) == "True")  # written on solved ticks; absent: not adjusted
+    thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs), lacking = per_stamp(messages, cv)
+    c = pair_commands(command_msgs, states, thrusts, diags, cv)
+    stamps, missing = c.stamps, c.missing
     if not stamps:
         raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
                        f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
@@ -401,25 +302,25 @@ def load_run(bag_path) -> RunData:
                      + ": those columns are unknown (NaN / -1 / '') there")
 
     stamps_a = np.array(stamps, dtype=np.int64)
-    logs_a = np.array(logs, dtype=np.int64)
+    logs_a = np.array(c.logs, dtype=np.int64)
     model_index = models_in_force(models, logs_a)
-    xs, stamps_x, model_index, has_final = _with_final_state(states, stamps_a, xs, model_index, cv)
+    xs, stamps_x, model_index, has_final = with_final_state(states, stamps_a, c.xs, model_index, cv)
 
     reference = None
     if messages[cv.REFERENCE_PATH_TOPIC]:
         points = cv.path_to_points(messages[cv.REFERENCE_PATH_TOPIC][-1][1])
         reference = points[:, [0, 2]]
     run = RunData(path=bag_path, stamps_ns=stamps_a, command_log_ns=logs_a, x=np.array(xs).reshape(-1, 4),
-                  t_s=(stamps_x - stamps_a[0]) * 1e-9, u=np.array(us).reshape(-1, 2),
-                  thrust=np.array(ths).reshape(-1, 2), solve_time_s=np.array(times, dtype=float),
-                  iterations=np.array(iters, dtype=int), status=stats, terrain_models=models,
+                  t_s=(stamps_x - stamps_a[0]) * 1e-9, u=np.array(c.us).reshape(-1, 2),
+                  thrust=np.array(c.ths).reshape(-1, 2), solve_time_s=np.array(c.times, dtype=float),
+                  iterations=np.array(c.iters, dtype=int), status=c.stats, terrain_models=models,
                   model_index=model_index, reference_path=reference, reached_end=reached_end, end_stamp_ns=end_stamp,
                   has_final_state=has_final, commands_without_state=missing, num_states=len(state_msgs),
-                  solve_counts=np.array(counts, dtype=int), floor_slack_m=np.array(slacks, dtype=float),
-                  warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
-                  parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
-                  plan_in_force=np.array(planned, dtype=int), attitude_rad=np.array(attitudes, dtype=float),
-                  adjusted=np.array(adjusted, dtype=bool),
+                  solve_counts=np.array(c.counts, dtype=int), floor_slack_m=np.array(c.slacks, dtype=float),
+                  warnings=notes, survey_legs=max(survey_legs, 0), modes=c.modes,
+                  parameter_sets=np.array(c.sets, dtype=int), guidance_node=guidance_node,
+                  plan_in_force=np.array(c.planned, dtype=int), attitude_rad=np.array(c.attitudes, dtype=float),
+                  adjusted=np.array(c.adjusted, dtype=bool),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
