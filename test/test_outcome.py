@@ -98,3 +98,8 @@ def test_a_speed_at_a_limit_warns_before_flight():
     env = _envelope(cfg)
     assert "sits at the V_max the guidance plans with, 29.5 m/s" in speed_warning(env, 29.0, "the survey's speed_mps")
     assert speed_warning(cfg, 29.0, "the survey's speed_mps") is None  # the point mass plans with no V_max
+
+
+def test_v_t_on_its_limit_to_round_off_is_no_excursion():
+    m = {"reached_end": True, "max_speed_violation_mps": 7e-15, "speed_min_mps": 22.0, "speed_min_at_m": 59.0}
+    assert failures(m, Config()) == [] and excursions(m, Config()) == []

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import sys
 
+from .metrics import VIOLATION_TOL
+
 # How far V_T may go beyond a speed limit in flight and still be a reported excursion (m/s). The light
 # turbulence of config/truth_windy.yaml moves the airspeed by about 1.3 m/s (1 sigma, Dryden at 30 m)
 # and dips 0.35 m/s below V_min on the default path; V_min = 22 m/s sits about 3.7 m/s above the wing's
@@ -40,12 +42,12 @@ def _speed_findings(metrics: dict, V_min: float, V_max: float | None, on: str) -
     """(beyond the tolerance, message) for each speed limit V_T crossed."""
     out = []
     below = metrics.get("max_speed_violation_mps", 0.0)
-    if below > 0.0:
+    if below > VIOLATION_TOL:  # beyond round-off (a plan riding V_min meets it to the solver's tolerance)
         out.append((below > SPEED_TOLERANCE_MPS,
                     f"V_T {metrics['speed_min_mps']:.2f} m/s below V_min {V_min:g} m/s"
                     f"{_where(metrics, 'speed_min_at_m', on)}"))
     above = metrics.get("speed_over_max_mps", 0.0)
-    if V_max is not None and above > 0.0:
+    if V_max is not None and above > VIOLATION_TOL:
         out.append((above > SPEED_TOLERANCE_MPS,
                     f"V_T {metrics['speed_max_mps']:.2f} m/s above V_max {V_max:g} m/s"
                     f"{_where(metrics, 'speed_max_at_m', on)}"))
