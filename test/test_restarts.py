@@ -80,3 +80,26 @@ def test_terrain_server_restart_with_new_model_switches_atomically():
         assert set(used[:k]) == {L_old} and set(used[k:]) == {L_new}   # one switch, never mixed
         assert sim.terrain.length_m == L_new and g.terrain.length_m == L_new
         assert sim.lockstep_timeouts == 0
+
+
+def test_a_state_sent_again_is_the_same_measurement():
+    """While the accelerated sim waits for a tick's command it sends the tick's state again (for a
+    guidance that restarted): the same message, not a new measurement with new noise under the same
+    stamp, which a guidance holding that stamp would have to reject as a different state."""
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+
+    from tfnmpc_ros.nodes import convert as cv
+
+    noisy = {**SIM, "sim.model": "longitudinal", "truth.noise_altitude_m": 0.5, "truth.seed": 3,
+             "node.wait_for_guidance": False, "node.start_subscribers": 0}
+    with ros_context() as (ctx, ex, nodes):
+        add(ex, nodes, TerrainServer(context=ctx, parameters=NO_VERDICT))
+        watcher = add(ex, nodes, Node("state_watcher", context=ctx))
+        states = []
+        watcher.create_subscription(Odometry, cv.STATE_TOPIC, lambda m: states.append(cv.odometry_to_state(m)), 100)
+        sim = add(ex, nodes, Sim(context=ctx, parameters=noisy))
+        assert spin_until(ex, lambda: sim.republished >= 2 and len(states) >= 3, 30)  # no command comes
+    first = states[0][1]
+    copies = [x for x, stamp in states if stamp == first]
+    assert len(copies) >= 3 and all(np.array_equal(x, copies[0]) for x in copies), copies

@@ -153,6 +153,7 @@ class Sim(Node):
         self.lockstep_waits = self.lockstep_timeouts = 0
         self.republished = 0          # states sent again while waiting (a restarted guidance needs one)
         self._last_pub = 0.0
+        self._last_sent: list = []  # (publisher, message) of the last state sent (a resend repeats them)
         # (t_k ns, x_k, u applied), in-process use; a ring buffer
         self.ticks: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=self.settings.history_length)
         self.cmd_wall = -math.inf     # wall time (monotonic s) the held command arrived
@@ -277,8 +278,11 @@ class Sim(Node):
             self._start_next_leg()
             return
         if self.waiting_ns is not None and time.monotonic() - self._last_pub > REPUBLISH_S:
-            # A guidance restarted while we wait has not seen the state of this tick: send it again.
-            self._publish_state()
+            # A guidance restarted while we wait has not seen the state of this tick: send it again, the
+            # same messages (a new measurement would draw new noise: another state with the same stamp)
+            self._last_pub = time.monotonic()
+            for pub, msg in self._last_sent:
+                pub.publish(msg)
             self.republished += 1
         if self.waiting_ns is not None and time.monotonic() - self.wait_since > self.settings.lockstep_timeout_s:
             self.lockstep_timeouts += 1
@@ -296,18 +300,21 @@ class Sim(Node):
         self._last_pub = time.monotonic()
         stamp = self.t0_ns + self._t_ns()
         measured = self._measure(self.x)
-        self.state_pub.publish(cv.state_to_odometry(measured, stamp))
+        sent = [(self.state_pub, cv.state_to_odometry(measured, stamp))]
         if self.map_pub is not None:
             r, v = self.leg.map_state(measured)
-            self.map_pub.publish(cv.map_state_to_odometry(r, v, self.leg.heading_at(measured[0]), stamp))
+            sent.append((self.map_pub, cv.map_state_to_odometry(r, v, self.leg.heading_at(measured[0]), stamp)))
         if self.truth_pub is not None:
             from ..core.vehicle.longitudinal import EXTRA_NAMES
 
-            self.truth_pub.publish(cv.truth_state_to_msg(EXTRA_NAMES, self._extra(self.x), stamp))
+            sent.append((self.truth_pub, cv.truth_state_to_msg(EXTRA_NAMES, self._extra(self.x), stamp)))
         if self.clock_pub is not None:
             clock = ClockMsg()
             clock.clock = cv.ns_to_time(stamp)
-            self.clock_pub.publish(clock)
+            sent.append((self.clock_pub, clock))
+        for pub, msg in sent:
+            pub.publish(msg)
+        self._last_sent = sent  # what a resend sends again
 
     def _advance(self) -> None:
         # the truth model's attitude hold tracks theta_hold + dtheta (u[2]); the point mass ignores it
