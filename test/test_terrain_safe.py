@@ -35,7 +35,8 @@ def test_steep_ridge_paper_design_goes_below_h_min_terrain_safe_does_not(tmp_pat
     args = ["run", "--dem", str(dem), "--waypoints", "500", "200", "2500", "200", "--samples", "101",
             "--order", "60", "--no-figures"]
     assert cli(args + ["--params", str(PAPER), "--out", str(tmp_path / "paper")]) == 1
-    assert "FAILED: the vehicle went below" in capsys.readouterr().err
+    err = capsys.readouterr().err  # the failure names the clearance and where (core/mission/outcome.py)
+    assert "FAILED: below the terrain: clearance " in err or " above the DEM below h_min 10 m at " in err, err
     paper = json.loads((tmp_path / "paper" / "metrics.json").read_text())
     assert paper["min_clearance_m"] < 10.0 and paper["steps_below_h_min"] > 0
     assert cli(args + ["--out", str(tmp_path / "safe")]) == 0
