@@ -168,7 +168,7 @@ def test_two_launches_at_once_never_share_a_domain(tmp_path):
                 p.kill()
                 p.wait()
     out_a, out_b = "".join(a.lines), "".join(b.lines)
-    assert rc_b == 0 and rc_a == 130, (out_a[-3000:], out_b[-3000:])  # B to its end, A stopped cleanly
+    assert rc_b == 0 and rc_a == 130, f"A (rc {rc_a}):\n{out_a[-3000:]}\nB (rc {rc_b}):\n{out_b[-3000:]}"
     assert f"[mission] ROS domain {DOMAIN_ID} is in use (another launcher holds it (pid {a.pid}" in out_b, out_b[-3000:]
     assert "this run uses ROS_DOMAIN_ID=" in out_b
     steps = int(next(ln for ln in out_b.splitlines() if "guidance steps" in ln).split()[-1])
