@@ -38,7 +38,7 @@ from pathlib import Path
 import yaml
 
 from ..core.params import ConfigError, config_dir, load_config
-from .preflight import add_verdict_argument, path_verdicts, refused
+from .preflight import add_verdict_argument, check_node_files, path_verdicts, refused, warn_speed_limit
 from .progress import console
 
 PROCESSES = [
@@ -57,7 +57,9 @@ def parse_args(argv):
     p = argparse.ArgumentParser(prog="tfnmpc mission", description=__doc__.splitlines()[0])
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated",
                    help="accelerated: sim publishes /clock, lockstep with the guidance (default)")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID for all nodes (0..101); refused when another tfnmpc graph is on it. Default: "
+                        "the first free domain from $ROS_DOMAIN_ID (app/domain.py)")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
     p.add_argument("--params-file", action="append", default=[], type=Path,
                    help="extra ROS params file for every node (repeatable, applied after the defaults)")
@@ -214,6 +216,24 @@ class _Monitor:
 
 def main(argv=None, extra=None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    return with_view(args, "mission", lambda view: _mission(args, extra, view))
+
+
+def with_view(args, label: str, body) -> int:
+    """`body(view)` with the run's view (_RunView) open: made first, so that with --live the server's
+    address is the first line of the output; 2 if the live view cannot start."""
+    from .live import LiveError
+
+    try:
+        view = _RunView(args, label)
+    except LiveError as exc:
+        print(f"tfnmpc {label}: {exc}", file=sys.stderr)
+        return 2
+    with contextlib.closing(view):
+        return body(view)
+
+
+def _mission(args, extra, view) -> int:
     cfg_dir = (args.config_dir or config_dir()).resolve()
     bag, recorder = None, []
     if not args.no_record:
@@ -233,6 +253,7 @@ def main(argv=None, extra=None) -> int:
         files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in processes
                                               if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
         config = load_config(files)
+        check_node_files([n for n, _m, _e in processes], files)
         if args.waypoints:
             config = config.replace(terrain=dataclasses.replace(
                 config.terrain, waypoints=tuple(parse_waypoints(args.waypoints))))
@@ -244,10 +265,12 @@ def main(argv=None, extra=None) -> int:
     if refused(verdicts, "mission", args.fly_unflyable):
         tmp.cleanup()
         return 1
+    warn_speed_limit(config, config.vehicle.nominal_speed_mps, "vehicle.nominal_speed_mps", "mission")
     try:
-        rc = _run(args, commands, config, report_metrics=bag is None)
+        rc = _run(args, commands, config, view, report_metrics=bag is None)
         if bag is not None and bag.exists():
-            rc = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else [])) or rc
+            reported = _report_bag(bag, args.out, files + ([overrides_file] if overrides_file else []), config)
+            rc = rc if rc == 130 else reported or rc  # stopped by Ctrl-C: reported, and still 130
         return rc
     finally:
         tmp.cleanup()
@@ -260,9 +283,10 @@ def _path_verdict(config) -> list:
     return path_verdicts(config, [fit_from_params(config.terrain, config.base_dir)], ["path"])
 
 
-def _report_bag(bag: Path, out: Path, params_files) -> int:
-    """Figures + metrics from the recorded bag; 1 if the bag shows a failed run."""
+def _report_bag(bag: Path, out: Path, params_files, config) -> int:
+    """Figures + metrics from the recorded bag; 1 if the bag shows a failed run (core/mission/outcome.py)."""
     from ..bag.report import BagError, report
+    from ..core.mission.outcome import print_verdict
 
     print(f"[launcher] bag: {bag}", flush=True)
     try:
@@ -270,27 +294,15 @@ def _report_bag(bag: Path, out: Path, params_files) -> int:
     except BagError as exc:
         print(f"[launcher] cannot report on the bag: {exc}", flush=True)
         return 1
-    return _verdict(metrics)
+    return print_verdict(metrics, config, "[launcher] ")
 
 
-def _verdict(metrics: dict) -> int:
-    """0 for a good run; 1 (with the reason printed) if it failed or was unsafe."""
-    from ..core.mission.metrics import unsafe
-
-    why = unsafe(metrics)
-    if why:
-        print(f"[launcher] FAILED: {why}", flush=True)
-        return 1
-    return 0 if metrics.get("reached_end") and not metrics.get("bound_violated") else 1
-
-
-def _child_env(args) -> dict:
+def _child_env(domain_id: int) -> dict:
     """The children's environment: the run's ROS domain, unbuffered output, this same package first."""
     from ..nodes.common import package_root
 
     env = dict(os.environ)
-    if args.domain_id is not None:
-        env["ROS_DOMAIN_ID"] = str(args.domain_id)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     root = str(package_root())
@@ -384,24 +396,26 @@ def _watch(children, rc: dict, timeout_s: float, monitor, stop) -> str:
     return "interrupted"
 
 
-def _run(args, commands, config, report_metrics: bool = True, monitor_factory=None, on_monitor=None,
-         label: str = "mission") -> int:
-    """Run the processes until the sim ends; `monitor_factory(context=..., **callbacks)` makes the
-    in-process monitor node (a RunMonitor; its `abort_reason`, once set, stops the run), `on_monitor(node)
-    -> bool` reports on it before it closes (False fails the run). 2 if the live view cannot start."""
-    from .live import LiveError
+def _run(args, commands, config, view, report_metrics: bool = True, monitor_factory=None, on_monitor=None) -> int:
+    """Run the processes until the sim ends, shown by `view` (with_view); `monitor_factory(context=...,
+    **callbacks)` makes the in-process monitor node (a RunMonitor; its `abort_reason`, once set, stops the
+    run), `on_monitor(node) -> bool` reports on it before it closes (False fails the run). The graph runs
+    on a ROS domain no other tfnmpc graph is on (app/domain.py), held until it ends; 2 if there is none."""
+    from .domain import DomainBusy, claim_domain
 
-    env = _child_env(args)
-    domain = int(env["ROS_DOMAIN_ID"]) if env.get("ROS_DOMAIN_ID") else None
-    lock = threading.Lock()
     try:
-        view = _RunView(args, label)
-    except LiveError as exc:
-        print(f"tfnmpc {label}: {exc}", file=sys.stderr)
+        claim = claim_domain(args.domain_id, view.label)
+    except DomainBusy as exc:
+        print(f"tfnmpc {view.label}: {exc}", file=sys.stderr)
         return 2
-    with contextlib.closing(view):
-        monitor = None if args.no_metrics else _Monitor(domain, monitor_factory, **view.node_options())
-        return _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view)
+    try:
+        if claim.note:
+            console(f"[{view.label}] {claim.note}")
+        env = _child_env(claim.domain_id)
+        monitor = None if args.no_metrics else _Monitor(claim.domain_id, monitor_factory, **view.node_options())
+        return _fly(args, commands, config, report_metrics, on_monitor, env, threading.Lock(), monitor, view)
+    finally:
+        claim.release()
 
 
 def _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor, view) -> int:
@@ -446,6 +460,7 @@ def _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor,
 
 def _report(monitor, config) -> bool:
     from ..core.mission.metrics import format_metrics
+    from ..core.mission.outcome import print_verdict
     from ..core.terrain.profile import fit_from_params
 
     col = monitor.node.collector
@@ -458,12 +473,7 @@ def _report(monitor, config) -> bool:
         print(f"[launcher] no metrics: {exc}", flush=True)
         return False
     print("[launcher] mission metrics:\n" + format_metrics(metrics), flush=True)
-    from ..core.mission.metrics import unsafe
-
-    why = unsafe(metrics)
-    if why:
-        print(f"[launcher] FAILED: {why}", flush=True)
-    return not why
+    return print_verdict(metrics, config, "[launcher] ") == 0
 
 
 if __name__ == "__main__":

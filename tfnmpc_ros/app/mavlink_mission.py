@@ -43,7 +43,9 @@ def parse_args(argv):
     p.add_argument("--loopback", action="store_true", help="fly the MAVLink vehicle on 127.0.0.1 behind the bridge")
     p.add_argument("--autopilot", choices=tuple(GUIDED), default="ardupilot", help="the loopback vehicle's flavour")
     p.add_argument("--out", type=Path, default=Path("out/mavlink"), help="folder of the loopback vehicle's JSON")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID for all nodes (0..101), as for tfnmpc mission: refused when in use; default "
+                        "the first free domain from $ROS_DOMAIN_ID")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
     p.add_argument("--params-file", action="append", default=[], type=Path,
                    help="extra ROS params file for every node (repeatable)")
@@ -107,7 +109,8 @@ def main(argv=None) -> int:
         except (ConfigError, ValueError) as exc:
             print(f"tfnmpc mavlink: {exc}", file=sys.stderr)
             return 2
-        return launcher._run(args, commands, config, report_metrics=False, label="mavlink")
+        return launcher.with_view(args, "mavlink",
+                                  lambda view: launcher._run(args, commands, config, view, report_metrics=False))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.mission.survey_metrics import LegTrack, leg_metrics
 from ..nodes import convert as cv
+from ..nodes import diag_keys as dk
 from ..nodes.monitor import _DEEP_QOS, RunMonitor
 from .progress import console
 
@@ -61,18 +62,20 @@ class SurveyDriver(RunMonitor):
 
     def _on_diag(self, msg) -> None:
         super()._on_diag(msg)
+        G, S, T = dk.Guidance, dk.Sim, dk.TerrainServer
         for status in msg.status:
             v = cv.diagnostic_values(status)
-            if status.name == "tfnmpc/guidance" and "stamp_ns" in v and "mode" in v:
-                self.modes[int(v["stamp_ns"])] = v["mode"]  # nmpc, or plan / safe after a failed solve
-            if status.name == "tfnmpc/terrain_server" and int(float(v.get("rejected_paths", 0))) > self.rejected:
-                self.rejected = int(float(v["rejected_paths"]))
+            if status.name == dk.GUIDANCE and G.STAMP_NS in v and G.MODE in v:
+                self.modes[int(v[G.STAMP_NS])] = v[G.MODE]  # nmpc, or plan / safe after a failed solve
+            if status.name == dk.TERRAIN_SERVER and int(float(v.get(T.REJECTED_PATHS, 0))) > self.rejected:
+                self.rejected = int(float(v[T.REJECTED_PATHS]))
                 self.abort_reason = f"terrain_server rejected a leg: {status.message}"
-            if status.name != "tfnmpc/sim" or "legs_completed" not in v:
+            if status.name != dk.SIM or S.LEGS_COMPLETED not in v:
                 continue
-            done, between = int(v["legs_completed"]), v.get("between_legs") == "True"
+            self._note_missing(status.name, v, S.SURVEY)
+            done, between = int(v[S.LEGS_COMPLETED]), v.get(S.BETWEEN_LEGS) == dk.TRUE
             if not between and done < len(self.plan.legs) and done not in self.leg_starts:
-                self.leg_starts[done] = int(v["leg_start_ns"])
+                self.leg_starts[done] = int(v[S.LEG_START_NS])
             for k in range(done):
                 if k not in self.reported:
                     self.reported.add(k)
@@ -124,17 +127,19 @@ def leg_tracks(collector, leg_starts: dict[int, int], count: int, modes: dict | 
         start = leg_starts.get(k)
         end = next((leg_starts[j] for j in range(k + 1, count) if j in leg_starts), None)
         try:
-            stamps, x, u, st = collector.aligned(start, end) if start is not None else (None,) * 4
+            a = collector.aligned(start, end) if start is not None else None
         except ValueError:  # no state of this leg
-            stamps = None
-        if stamps is None:
+            a = None
+        if a is None:
             out.append(None)
             continue
-        fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in stamps[:-1]], dtype=bool)
+        fb = None if modes is None else np.array([modes.get(int(t), "nmpc") != "nmpc" for t in a.stamps_ns[:-1]],
+                                                 dtype=bool)
         theta = None
         if known is not None:
-            theta = np.interp(stamps.astype(float), known.astype(float), [pitch[int(t)] for t in known])
-        out.append(LegTrack(t_s=stamps.astype(float) * 1e-9, x=x, u=u, solve_time_s=st, fallback=fb, pitch_rad=theta))
+            theta = np.interp(a.stamps_ns.astype(float), known.astype(float), [pitch[int(t)] for t in known])
+        out.append(LegTrack(t_s=a.stamps_ns.astype(float) * 1e-9, x=a.x, u=a.u, solve_time_s=a.solve_time_s,
+                            fallback=fb, thrust=a.thrust, pitch_rad=theta))
     return out
 
 

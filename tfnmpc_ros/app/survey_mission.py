@@ -45,10 +45,12 @@ numbered from 1 as in the report, lon/lat WGS 84 and east/north metres of the re
 survey_map.png (core/mission/survey_metrics.py has the definitions), survey_flight.{geojson,kml,gpx}
 (the area, the planned legs, the flown track with its clearance error, the turns, the coverage gaps;
 core/mission/gis_export.py), the coverage raster, gaps and re-fly plan (app/survey_outputs.py), the
-plan files, and the bag under --bag-dir. Exit code 0 when every leg was flown to its end, no leg or turn
-went below h_min (core/survey_metrics.survey_failure) and valid sensor data cover at least
-survey.min_coverage of the area; 1 otherwise (or refused before takeoff), 2 for a bad survey or
-configuration, 130 when interrupted.
+plan files, and the bag under --bag-dir. Exit code 0 when every leg passed
+(core/mission/survey_metrics.survey_failure, the verdict of core/mission/outcome.py on each leg: flown to its
+end, never below the terrain or h_min, every commanded input within its bounds, V_T within the tolerance
+of its soft limits; and every turn above h_min) and valid sensor data cover at least survey.min_coverage
+of the area; 1 otherwise (or refused before takeoff), 2 for a bad survey or configuration, 130 when
+interrupted. V_T beyond a soft limit within the tolerance is a note of the report.
 """
 
 from __future__ import annotations
@@ -73,19 +75,20 @@ DEFAULT_SURVEY = "survey_field.yaml"
 
 def parse_args(argv):
     from . import launcher, mission_export
-    from .preflight import add_heading_arguments, add_verdict_argument
+    from .preflight import add_area_arguments, add_heading_arguments, add_verdict_argument
 
     p = argparse.ArgumentParser(prog="tfnmpc survey", description=__doc__.splitlines()[0])
     p.add_argument("--survey", type=Path, default=None,
                    help=f"survey YAML, or an area file (.geojson, .kml, .gpkg) (default config/{DEFAULT_SURVEY})")
-    p.add_argument("--layer", default=None, help="layer of the area file holding the polygon (name or index)")
-    p.add_argument("--feature", default=None, help="the polygon's feature in the area file (name or index)")
+    add_area_arguments(p)
     p.add_argument("--plan-only", action="store_true",
                    help="write the plan (survey_plan.geojson/.kml/.gpx/.md/.json, survey_plan_map.png) and stop")
     p.add_argument("--allow-gaps", action="store_true",
                    help="plan or fly a plan whose swaths leave part of the area uncovered (refused otherwise)")
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for all nodes (0..101)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID for all nodes (0..101), as for tfnmpc mission: refused when in use; default "
+                        "the first free domain from $ROS_DOMAIN_ID")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
     p.add_argument("--params-file", action="append", default=[], type=Path,
                    help="extra ROS params file for every node (repeatable)")
@@ -232,7 +235,7 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
     from ..core.mission.area_file import to_lonlat
     from ..core.mission.coverage import SensorRule
     from ..core.mission.gis_export import TrackPiece, write_flight_files
-    from ..core.mission.survey_metrics import leg_metrics, survey_failure, survey_totals
+    from ..core.mission.survey_metrics import leg_metrics, survey_failure, survey_notes, survey_totals
     from ..plots.survey_maps import Basemap, fig_survey_map
     from .survey_outputs import coverage_outputs, sensor_tracks
 
@@ -267,13 +270,14 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
     totals["legs"] = len(plan.legs)
     totals["out_of_tolerance_m"] = float(sum(m["out_of_tolerance_m"] for m in legs))
     totals["optimum_out_of_tolerance_m"] = float(sum(m["optimum_out_of_tolerance_m"] for m in legs))
-    why = survey_failure(totals, legs, turns, config.guidance.min_clearance_m)
+    why = survey_failure(totals, legs, turns, config)
     if not why and not coverage["covered_share"] >= s.min_coverage:
         why = (f"valid sensor data cover {coverage['covered_share']:.1%} of the area, less than survey.min_coverage "
                f"= {s.min_coverage:.0%}")
     report = {"survey": s.source, "legs_planned": len(plan.legs), "clearance_m": h_c,
               "min_clearance_m": config.guidance.min_clearance_m, "coverage": coverage, "totals": totals, "legs": legs,
-              "turns": turns, "passed": not why, "failure": why, "line_heading_deg": s.line_heading_deg,
+              "turns": turns, "passed": not why, "failure": why, "notes": survey_notes(legs, config),
+              "line_heading_deg": s.line_heading_deg,
               "local_frame": {"lon0_deg": plan.frame.lon0_deg, "lat0_deg": plan.frame.lat0_deg,
                               "geographic": plan.frame.geographic}}
     if heading_choice is not None:
@@ -314,6 +318,7 @@ def report_markdown(report: dict) -> str:
              f"{t['legs_completed']} of {report['legs_planned']} legs, "
              f"{t['surveyed_length_m'] / 1000:.2f} km surveyed, {t['flight_time_s']:.0f} s on the legs. Result: "
              + ("passed" if report["passed"] else f"FAILED: {report['failure']}"),
+             *([""] + [f"- note: {n}" for n in report["notes"]] if report.get("notes") else []),
              "", "| leg | length m | surveyed m | lead-in m | clr err RMS m | max m | within ±1 m | ±2 m | "
              "±2 m of h_r | out of tolerance m | optimum's m | min clearance m | failures | solve p99 ms |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -408,20 +413,27 @@ def prepare(args, survey_path: Path, config, dem):
 
 
 def main(argv=None) -> int:
+    from . import launcher
+
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    return launcher.with_view(args, "survey", lambda view: _survey(args, view))
+
+
+def _survey(args, view) -> int:
     from ..core.mission.area_file import GisError
     from ..core.mission.survey import SurveyError
     from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError, load_terrain_dem
     from . import launcher, mission_export
-    from .preflight import refused
+    from .preflight import check_node_files, refused, warn_speed_limit
 
-    args = parse_args(sys.argv[1:] if argv is None else argv)
     cfg_dir = (args.config_dir or config_dir()).resolve()
     survey_path = args.survey or cfg_dir / DEFAULT_SURVEY
     try:
         files = [cfg_dir / "vehicle.yaml"] + [cfg_dir / f"{n}.yaml" for n, _m, _e in launcher.PROCESSES
                                               if (cfg_dir / f"{n}.yaml").exists()] + list(args.params_file)
         config = load_config(files)
+        check_node_files([n for n, _m, _e in launcher.PROCESSES], files)
         dem, _datum = load_terrain_dem(config.terrain, config.base_dir)  # in the vehicle's vertical datum
         plan, fits, verdicts, choice, coverage = prepare(args, survey_path, config, dem)
         if args.export_mission:  # the legs and the optimum's profile as an autopilot mission (app/mission_export.py)
@@ -442,6 +454,7 @@ def main(argv=None) -> int:
         return 0
     if refused(verdicts, "survey", args.fly_unflyable):
         return 1
+    warn_speed_limit(config, plan.survey.speed_mps, "the survey's speed_mps", "survey")
     bag, recorder = None, []
     if not args.no_record:
         bag = (args.bag_dir / time.strftime("survey_%Y%m%d-%H%M%S.mcap")).resolve()
@@ -467,9 +480,8 @@ def main(argv=None) -> int:
         overrides = Path(tmp) / "survey_overrides.yaml"
         overrides.write_text(yaml.safe_dump(launcher.overrides_document(args, processes, common, per_node)))
         commands = launcher.build_commands(args, processes, cfg_dir, overrides)
-        rc = launcher._run(args, commands, config, report_metrics=False,
-                           monitor_factory=make_driver(plan, fits, config), on_monitor=on_monitor,
-                           label="survey")
+        rc = launcher._run(args, commands, config, view, report_metrics=False,
+                           monitor_factory=make_driver(plan, fits, config), on_monitor=on_monitor)
     return rc
 
 

@@ -29,16 +29,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import warnings
-from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..core.guidance.solvers import SUCCESS_STATUSES, recorded_solved  # noqa: F401 - SUCCESS_STATUSES is re-exported
+from .ticks import pair_commands, per_stamp, with_final_state
 
 __all__ = ["BagError", "BagWarning", "TerrainModelMsg", "RunData", "load_run", "report", "main",
            "SUCCESS_STATUSES", "TERRAIN_MATCH_TOL"]
@@ -128,6 +127,7 @@ class RunData:
     guidance_node: str | None = None  # the guidance node's name from its diagnostics (None: not recorded)
     parameter_events: list = field(default_factory=list)  # ParameterEventMsg in receive order
     attitude_rad: np.ndarray | None = None  # (K,) the attitude reference theta_ref of each command (NaN: none)
+    adjusted: np.ndarray | None = None  # (K,) bool: a good solve flown with another u0 (command_adjusted)
     warnings: list = field(default_factory=list)
 
     @property
@@ -160,7 +160,7 @@ class RunData:
         e = int(past[0])
         cut = {name: getattr(self, name)[:e] for name in
                ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
-        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force"):
+        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force", "adjusted"):
             cut[name] = None if getattr(self, name) is None else getattr(self, name)[:e]
         return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
                                    model_index=self.model_index[: e + 1], has_final_state=True, **cut)
@@ -228,23 +228,6 @@ def _require(bag_path, messages: dict, topic: str, what: str) -> list:
     return messages[topic]
 
 
-def _diag_float(values: dict, key: str) -> float:
-    text = values.get(key, "")
-    if text.startswith("np.float64(") and text.endswith(")"):  # repr of a numpy scalar
-        text = text[len("np.float64("):-1]
-    try:
-        return float(text)
-    except (KeyError, ValueError):
-        return math.nan
-
-
-def _diag_int(values: dict, key: str) -> int:
-    try:
-        return int(values[key])
-    except (KeyError, ValueError):
-        return -1
-
-
 def decode_terrain_models(bag_path, msgs: list) -> list[TerrainModelMsg]:
     from ..nodes import convert as cv
 
@@ -285,52 +268,6 @@ def models_in_force(models: list[TerrainModelMsg], log_times_ns) -> np.ndarray:
     return np.maximum(idx, 0)
 
 
-def _per_stamp(messages, cv):
-    """Per-stamp queues of thrusts and guidance diagnostics (they pair with the commands in order: stale
-    solves repeat a stamp), and what the sim and guidance statuses say of the run."""
-    thrusts: dict[int, deque] = defaultdict(deque)
-    for _log_ns, msg in messages[cv.THRUST_TOPIC]:
-        v, stamp = cv.wrench_to_vector(msg)
-        thrusts[stamp].append(v)
-    for _log_ns, msg in messages.get(cv.ATTITUDE_REFERENCE_TOPIC, ()):  # (T_R, T_F) queues gain theta_ref
-        theta, stamp = cv.quaternion_to_pitch(msg)
-        thrusts[("attitude", stamp)].append(theta)
-    diags: dict[int, deque] = defaultdict(deque)
-    reached_end = end_stamp = guidance_node = None
-    survey_legs = 0
-    for _log_ns, arr in messages[cv.DIAGNOSTICS_TOPIC]:
-        for status in arr.status:
-            values = cv.diagnostic_values(status)
-            if "guidance" in status.name and "stamp_ns" in values:
-                diags[_diag_int(values, "stamp_ns")].append(values)
-                guidance_node = values.get("node", guidance_node)
-            elif status.name.endswith("sim") and values.get("finished") == "True":
-                reached_end = values.get("reached_end") == "True"
-                end_stamp = cv.time_to_ns(arr.header.stamp)
-            if status.name.endswith("sim") and "legs" in values:
-                survey_legs = _diag_int(values, "legs")
-
-    return thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs)
-
-
-def _with_final_state(states, stamps_a, xs, model_index, cv):
-    """The tick states plus the final state one guidance interval (as seen in the bag) after the last
-    command, when the bag has it: (xs, their stamps, model index per state, whether it was found)."""
-    dt_ns = int(np.median(np.diff(stamps_a))) if len(stamps_a) > 1 else None
-    has_final = False
-    if dt_ns and dt_ns > 0:
-        final_stamp = min((s for s in states if abs(s - (stamps_a[-1] + dt_ns)) <= cv.STAMP_TOL_NS),
-                          default=None, key=lambda s: abs(s - (stamps_a[-1] + dt_ns)))
-        if final_stamp is not None:
-            xs.append(states[final_stamp])
-            stamps_x = np.append(stamps_a, final_stamp)
-            model_index = np.append(model_index, model_index[-1])
-            has_final = True
-    if not has_final:
-        stamps_x = stamps_a
-    return xs, stamps_x, model_index, has_final
-
-
 def load_run(bag_path) -> RunData:
     """Decode a bag into RunData (see the module doc). Raises BagError."""
     from ..nodes import convert as cv
@@ -351,59 +288,39 @@ def load_run(bag_path) -> RunData:
         x, stamp = cv.odometry_to_state(msg)
         states[stamp] = x
 
-    thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs) = _per_stamp(messages, cv)
-    stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
-    modes, sets, planned, attitudes = [], [], [], []
-    missing = 0
-    for log_ns, msg in command_msgs:
-        u, stamp = cv.wrench_to_vector(msg)
-        th = thrusts[stamp].popleft() if thrusts.get(stamp) else np.full(2, np.nan)
-        att = thrusts[("attitude", stamp)].popleft() if thrusts.get(("attitude", stamp)) else math.nan
-        dv = diags[stamp].popleft() if diags.get(stamp) else {}
-        x = states.get(stamp)
-        if x is None:
-            missing += 1
-            continue
-        stamps.append(stamp)
-        logs.append(int(log_ns))
-        xs.append(x)
-        us.append(u)
-        ths.append(th)
-        attitudes.append(att)
-        times.append(_diag_float(dv, "solve_time_ms") * 1e-3)
-        iters.append(_diag_int(dv, "iterations"))
-        stats.append(dv.get("status", ""))
-        counts.append(_diag_int(dv, "solves"))
-        slacks.append(_diag_float(dv, "floor_slack_max_m"))
-        modes.append(dv.get("mode", ""))
-        sets.append(_diag_int(dv, "parameter_set"))
-        planned.append(_diag_int(dv, "plan_in_force"))
+    thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs), lacking = per_stamp(messages, cv)
+    c = pair_commands(command_msgs, states, thrusts, diags, cv)
+    stamps, missing = c.stamps, c.missing
     if not stamps:
         raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
                        f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
     if missing:
         notes.append(f"{missing} of {len(command_msgs)} commands have no recorded state with their stamp "
                      "and are left out")
+    if lacking:  # a writer that lost a key (or a bag of another version): say so, never a silent column
+        notes.append("guidance diagnostics lack key(s) " + ", ".join(f"{k} ({n} ticks)" for k, n in lacking.items())
+                     + ": those columns are unknown (NaN / -1 / '') there")
 
     stamps_a = np.array(stamps, dtype=np.int64)
-    logs_a = np.array(logs, dtype=np.int64)
+    logs_a = np.array(c.logs, dtype=np.int64)
     model_index = models_in_force(models, logs_a)
-    xs, stamps_x, model_index, has_final = _with_final_state(states, stamps_a, xs, model_index, cv)
+    xs, stamps_x, model_index, has_final = with_final_state(states, stamps_a, c.xs, model_index, cv)
 
     reference = None
     if messages[cv.REFERENCE_PATH_TOPIC]:
         points = cv.path_to_points(messages[cv.REFERENCE_PATH_TOPIC][-1][1])
         reference = points[:, [0, 2]]
     run = RunData(path=bag_path, stamps_ns=stamps_a, command_log_ns=logs_a, x=np.array(xs).reshape(-1, 4),
-                  t_s=(stamps_x - stamps_a[0]) * 1e-9, u=np.array(us).reshape(-1, 2),
-                  thrust=np.array(ths).reshape(-1, 2), solve_time_s=np.array(times, dtype=float),
-                  iterations=np.array(iters, dtype=int), status=stats, terrain_models=models,
+                  t_s=(stamps_x - stamps_a[0]) * 1e-9, u=np.array(c.us).reshape(-1, 2),
+                  thrust=np.array(c.ths).reshape(-1, 2), solve_time_s=np.array(c.times, dtype=float),
+                  iterations=np.array(c.iters, dtype=int), status=c.stats, terrain_models=models,
                   model_index=model_index, reference_path=reference, reached_end=reached_end, end_stamp_ns=end_stamp,
                   has_final_state=has_final, commands_without_state=missing, num_states=len(state_msgs),
-                  solve_counts=np.array(counts, dtype=int), floor_slack_m=np.array(slacks, dtype=float),
-                  warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
-                  parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
-                  plan_in_force=np.array(planned, dtype=int), attitude_rad=np.array(attitudes, dtype=float),
+                  solve_counts=np.array(c.counts, dtype=int), floor_slack_m=np.array(c.slacks, dtype=float),
+                  warnings=notes, survey_legs=max(survey_legs, 0), modes=c.modes,
+                  parameter_sets=np.array(c.sets, dtype=int), guidance_node=guidance_node,
+                  plan_in_force=np.array(c.planned, dtype=int), attitude_rad=np.array(c.attitudes, dtype=float),
+                  adjusted=np.array(c.adjusted, dtype=bool),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
@@ -445,18 +362,27 @@ def check_terrain(run: RunData, fit, config) -> list[str]:
 def run_metrics(run: RunData, config, h_dem) -> dict:
     """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
     from ..core.guidance.model import has_pitch_input
-    from ..core.mission.metrics import compute_metrics, constrained_inputs, held_pitch, status_counts
+    from ..core.mission.metrics import (
+        compute_metrics,
+        constrained_inputs,
+        held_pitch,
+        soft_speed_max,
+        status_counts,
+    )
 
     pitch = None  # the pitch offsets flown, when the guidance had them and the bag has its references
     if has_pitch_input(config.guidance) and run.attitude_rad is not None and np.isfinite(run.attitude_rad).all():
         pitch = run.attitude_rad - held_pitch(config)
-    u, u_lo, u_hi = constrained_inputs(config, run.x, run.u, pitch)
-    m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], u, reference_along(run), h_dem,
-                        run.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
+    # the bound metrics on what the guidance commanded: u, or the thrusts it published (/tfnmpc/thrust)
+    b = constrained_inputs(config, run.x, run.u, pitch, run.thrust)
+    m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], b.values, reference_along(run), h_dem,
+                        run.solve_time_s, b.lo, b.hi, config.vehicle.min_speed_mps,
                         clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
                         floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
-                        else np.nan_to_num(run.floor_slack_m), modes=run.modes, pitch_offset_rad=pitch,
-                        pitch_band_rad=config.guidance.pitch_band_rad)
+                        else np.nan_to_num(run.floor_slack_m), modes=run.modes, adjusted=run.adjusted,
+                        pitch_offset_rad=pitch,
+                        pitch_band_rad=config.guidance.pitch_band_rad, input_names=b.names,
+                        V_max=soft_speed_max(config))
     m.update(status_counts(run.success, run.status))
     m["reached_end"] = bool(run.reached_end) if run.reached_end is not None else \
         bool(run.x[-1, 0] >= run.terrain_models[run.model_index[-1]].length_m)
@@ -566,8 +492,9 @@ def build_parser(prog: str = "tfnmpc report") -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """0 on success, 1 if a bound was violated or the end was not reached, 2 on bad input."""
-    from ..core.params import ConfigError
+    """0 for a run that passed, 1 for one that failed (core/mission/outcome.py), 2 on bad input."""
+    from ..core.mission.outcome import print_verdict
+    from ..core.params import ConfigError, load_config
     from ..core.terrain.dem import DemError
     from ..core.terrain.profile import TerrainError
 
@@ -582,7 +509,7 @@ def main(argv=None) -> int:
         except (BagError, ConfigError, TerrainError, DemError) as exc:
             print(f"tfnmpc report: error: {exc}", file=sys.stderr)
             return 2
-    return 0 if metrics["reached_end"] and not metrics["bound_violated"] else 1
+    return print_verdict(metrics, load_config(args.params))
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

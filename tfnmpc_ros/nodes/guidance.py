@@ -63,7 +63,6 @@ import gc
 import math
 import threading
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -79,18 +78,19 @@ from ..core.guidance.session import GuidanceSession
 from ..core.guidance.tick import COUNTER_NAMES, TickLoop
 from ..core.guidance.transcription import reference_altitude
 from ..core.mission.metrics import held_pitch
-from ..core.params import ConfigError, param
 from ..core.terrain.profile import TerrainModel
-from ..core.vehicle.point_mass import thrusts
+from ..core.vehicle.exact_limits import commanded_thrusts
 from . import convert as cv
+from . import diag_keys as dk
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
+from .guidance_settings import GuidanceNodeSettings
+
+__all__ = ["Guidance", "GuidanceNodeSettings", "DYNAMIC", "FOREIGN_DYNAMIC", "solve_values", "clock_event", "main"]
 
 NAME = "guidance"
-DIAG_NAME = "tfnmpc/guidance"
-RELIABILITIES = ("best_effort", "reliable")
-BUDGET_MODES = ("auto", "always", "never")
+G = dk.Guidance
+DIAG_NAME = dk.GUIDANCE
 MIN_SOLVE_FRACTION = 0.25  # a bounded tick with less than this share of the budget left does not solve
-STATE_INPUTS = ("path", "map")
 # Applied in flight (a new solver is built in the background and swapped in at a tick).
 DYNAMIC = frozenset(f"guidance.{n}" for n in (
     "weight_speed", "weight_altitude", "weight_u1", "weight_u2", "min_clearance_m",
@@ -100,61 +100,6 @@ DYNAMIC = frozenset(f"guidance.{n}" for n in (
 # Known but changed elsewhere: h_c is terrain_server's parameter and comes with the terrain model.
 FOREIGN_DYNAMIC = {"guidance.clearance_m": "h_c is set on terrain_server (its guidance.clearance_m) and "
                                            "reaches the guidance in /tfnmpc/terrain_model"}
-
-
-@dataclass(frozen=True)
-class GuidanceNodeSettings:
-    SECTION = "node"
-    max_state_age_s: float = param(
-        0.3,
-        'a state older than this (s of node clock) is not used; the safe command is flown',
-        0.01, 60.0)
-    max_future_s: float = param(
-        0.2,
-        'a state stamped more than this (s) ahead of the node clock is rejected',
-        0.0, 60.0)
-    state_reliability: str = param(
-        'best_effort',
-        'QoS reliability of the /tfnmpc/state subscription: best_effort (matches every publisher) or '
-        'reliable')
-    state_input: str = param(
-        'path',
-        'path: the state along the path on /tfnmpc/state (tfnmpc_path frame); map: nav_msgs/Odometry in the '
-        'map frame (REP 105) on /tfnmpc/odometry, projected onto the terrain model\'s path (core/mission/leg.py)')
-    max_cross_track_m: float = param(
-        50.0,
-        'map input: a state farther than this (m) across the path is rejected (not on this path, e.g. '
-        'turning to the next leg)', 0.0, 100000.0)
-    reset_on_new_terrain: bool = param(True, "cold start the solver after a different terrain model")
-    enforce_budget: str = param(
-        'auto',
-        'bounded ticks: each solve stops at guidance.tick_budget_s (wall time) and a new path plan is solved '
-        'in the background: auto = on the wall clock only (on sim time the lockstep sim waits for each '
-        'command, so a run stays reproducible), always, never')
-    diagnostics_period_s: float = param(1.0, "period of the waiting diagnostic (wall s)", 0.01, 3600.0)
-    history_length: int = param(
-        6000,
-        'commands kept in memory for in-process use (a ring buffer)',
-        1, 10000000)
-
-    def __post_init__(self) -> None:
-        for name in ("max_state_age_s", "diagnostics_period_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"node.{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.max_future_s) and self.max_future_s >= 0):
-            raise ConfigError(f"node.max_future_s must be finite and >= 0, got {self.max_future_s!r}")
-        if self.state_reliability not in RELIABILITIES:
-            raise ConfigError(f"node.state_reliability must be one of {RELIABILITIES}, "
-                              f"got {self.state_reliability!r}")
-        if self.history_length < 1:
-            raise ConfigError(f"node.history_length must be >= 1, got {self.history_length}")
-        if self.enforce_budget not in BUDGET_MODES:
-            raise ConfigError(f"node.enforce_budget must be one of {BUDGET_MODES}, got {self.enforce_budget!r}")
-        if self.state_input not in STATE_INPUTS:
-            raise ConfigError(f"node.state_input must be one of {STATE_INPUTS}, got {self.state_input!r}")
-        if not (math.isfinite(self.max_cross_track_m) and self.max_cross_track_m > 0):
-            raise ConfigError(f"node.max_cross_track_m must be a finite number > 0, got {self.max_cross_track_m!r}")
 
 
 class Guidance(Node):
@@ -207,8 +152,10 @@ class Guidance(Node):
             JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=Duration(nanoseconds=-1),
                           on_clock_change=True),
             post_callback=self._on_jump)
-        self.create_timer(self.settings.diagnostics_period_s, self._report_waiting,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._waiting_since_ns = None  # steady time the current wait was first seen (_report_waiting)
+        self.wait_warnings = 0          # waits logged as WARN (longer than node.wait_warn_after_s)
+        self.create_timer(self.settings.diagnostics_period_s, self._report_waiting, clock=self._steady)
         # A full collection scans every object the collector tracks, and holds every thread of the
         # process meanwhile (0.1-0.2 s, one or two ticks, in a process holding many nodes' worth of
         # objects). What exists after setup (the solvers, the terrain, rclpy's entities) lives as long
@@ -314,6 +261,9 @@ class Guidance(Node):
         elif rejected.kind == "state":
             self.get_logger().error(f"rejected state ({rejected.why}); rejected so far: {self.bad_states}",
                                     throttle_duration_sec=2.0)
+        elif stamp == self.loop.state_ns and np.array_equal(x, self.loop.state):
+            # the accelerated sim sends a tick's state again while it waits for the command: expected
+            self.get_logger().debug(f"state sent again: {rejected.why}")
         else:
             self.get_logger().warning(f"rejected state: {rejected.why}; rejected so far: {self.rejected_stamps}",
                                       throttle_duration_sec=2.0)
@@ -361,7 +311,7 @@ class Guidance(Node):
         self.loop.reset_time(self._now())
         self.session.reset()
         self.get_logger().warning(f"{why}: tick state and warm start reset (resets: {self.clock_resets})")
-        self._diag(cv.WARN, f"{why}; reset", {"clock_resets": self.clock_resets})
+        self._diag(cv.WARN, f"{why}; reset", {G.CLOCK_RESETS: self.clock_resets})
 
     # --- tick logic -----------------------------------------------------------------------------
     def missing(self) -> list[str]:
@@ -398,7 +348,7 @@ class Guidance(Node):
                f"{self.settings.max_state_age_s} s)")
         d = self.loop.fly_without_state(tick.t_ns, why, self.floor_fn, self.session.inputs)
         self._publish(d, tick.t_ns)
-        self._report_safe(d, tick.t_ns, why, {"state_age_s": tick.state_age_s})
+        self._report_safe(d, tick.t_ns, why, {G.STATE_AGE_S: tick.state_age_s})
 
     def _solve(self, tick) -> None:
         if self._pending_ocp is not None:
@@ -434,12 +384,11 @@ class Guidance(Node):
             s.cold_start(loop.state, self.solve_fn)
         values = solve_values(result.sol, stamp, tick.state_age_s, warm, self.solves, self.leg_state)
         values.update(self._profile_values())
-        values["plan_in_force"] = int(s.plan_in_force)
         if budget is not None:
-            values["tick_budget_ms"] = budget * 1e3
+            values[G.TICK_BUDGET_MS] = budget * 1e3
         self._publish(d, stamp)
-        values["command_adjusted"] = d.mode in (NMPC, ESCAPE) and d.adjusted
-        values.update(pitch_offset_rad=d.pitch_offset_rad, pitch_band_rad=s.escape.band_rad)
+        values[G.COMMAND_ADJUSTED] = d.mode in (NMPC, ESCAPE) and d.adjusted
+        values.update({G.PITCH_OFFSET_RAD: d.pitch_offset_rad, G.PITCH_BAND_RAD: s.escape.band_rad})
         if d.mode in (NMPC, ESCAPE):
             sol = self.last_solution = result.sol
             self._publish_prediction(sol, stamp)
@@ -450,7 +399,7 @@ class Guidance(Node):
                            f"{math.degrees(s.escape.band_rad):.0f} deg to keep h_min); {message}")
                 level = cv.ERROR
             if d.adjusted:  # flying anything but the solve's own u0 is never silent
-                values["adjusted_n"] = d.adjusted_n
+                values[G.ADJUSTED_N] = d.adjusted_n
                 message += (f"; u0 moved {d.adjusted_n:.3g} N onto the input constraints "
                             f"({s.inputs.kind}) before it was flown")
                 level = max(level, cv.WARN)
@@ -496,7 +445,7 @@ class Guidance(Node):
         self.loop.fallback.path_plan = self.session.path_plan if self.session.plan_in_force else None
         d = self.loop.fly_solved(Solved(None, why, budget_cut=True), self.floor_fn, self.session.inputs)
         values = solve_values(None, stamp, tick.state_age_s, self.session.warm, self.solves, self.leg_state)
-        values.update(plan_in_force=int(self.session.plan_in_force), status=status)
+        values[G.STATUS] = status
         self._publish(d, stamp)
         if d.mode == SAFE:
             self._report_safe(d, stamp, why, values)
@@ -523,7 +472,8 @@ class Guidance(Node):
     def _report_safe(self, d, stamp: int, why: str, values: dict) -> None:
         self.get_logger().error(f"{why}: safe command (hold V_bar, climb to {d.safe.gamma_target_rad:.3f} rad)",
                                 throttle_duration_sec=2.0)
-        values = dict(values, stamp_ns=stamp, status="safe_command", gamma_target_rad=d.safe.gamma_target_rad)
+        values = dict(values, **{G.STAMP_NS: stamp, G.STATUS: "safe_command",
+                                 G.GAMMA_TARGET_RAD: d.safe.gamma_target_rad})
         self._diag(cv.ERROR, f"SAFE COMMAND: {why}", self._counters(values))
 
     def _publish(self, d, stamp: int) -> None:
@@ -539,9 +489,8 @@ class Guidance(Node):
         # the attitude first: a lockstep sim advances once the command is in and flies it at this attitude
         self.att_pub.publish(cv.pitch_to_quaternion(self.theta_hold + dtheta, stamp))
         self.cmd_pub.publish(cv.vector_to_wrench(u, stamp, cv.VELOCITY_FRAME))
-        limits, x = self.ocp.limits, self.state
-        thrust = (np.asarray(limits.thrusts(x, u, dtheta), dtype=float).reshape(-1)
-                  if limits is not None and x is not None else thrusts(u, self.vehicle))
+        # the thrusts at the state the command was made exact at (the held state: fallback.tick's limit state)
+        thrust = commanded_thrusts(self.vehicle, self.ocp.limits, self.state, u, dtheta)
         self.thrust_pub.publish(cv.vector_to_wrench(thrust, stamp))
 
     def _profile_values(self) -> dict:
@@ -550,9 +499,9 @@ class Guidance(Node):
         p_x, h, V_T = (float(v) for v in self.state[:3])
         s = self.session
         h_r = float(reference_altitude(p_x, s.terrain.length_m, s.clearance_m, s.terrain.coefficients))
-        out = {"p_x_m": p_x, "h_m": h, "V_T_mps": V_T, "h_r_m": h_r, "clearance_m": h - (h_r - s.clearance_m)}
+        out = {G.P_X_M: p_x, G.H_M: h, G.V_T_MPS: V_T, G.H_R_M: h_r, G.CLEARANCE_M: h - (h_r - s.clearance_m)}
         if s.floor is not None:
-            out["floor_clearance_m"] = h - float(s.floor.at(p_x))
+            out[G.FLOOR_CLEARANCE_M] = h - float(s.floor.at(p_x))
         return out
 
     def _publish_prediction(self, sol, stamp: int) -> None:
@@ -562,16 +511,28 @@ class Guidance(Node):
         self.pred_pub.publish(self._pred_buf.fill(sol.X[:, 0], sol.X[:, 1], stamp + self._pred_offsets))
 
     def _counters(self, values: dict) -> dict:
-        return dict(values, mode=self.mode, **self.loop.counters.values(), parameter_set=self.parameter_set,
-                    node=self.get_fully_qualified_name())
+        """A tick's status values: `values` plus what every tick carries (diag_keys.Guidance.TICK)."""
+        return dict(values, **self.loop.counters.values(), **{
+            G.MODE: self.mode, G.SOLVES: self.solves, G.PARAMETER_SET: self.parameter_set,
+            G.NODE: self.get_fully_qualified_name(), G.PLAN_IN_FORCE: int(self.session.plan_in_force)})
 
     def _report_waiting(self) -> None:
+        """The WARN diagnostic of a wait for a state or terrain model; in the log only once the wait is
+        longer than the expected one (node.wait_warn_after_s: start-up, a survey's next leg)."""
         missing = self.missing()
+        now = self._steady.now().nanoseconds
         if not missing:
+            self._waiting_since_ns = None
             return
+        self._waiting_since_ns = now if self._waiting_since_ns is None else self._waiting_since_ns
+        waited_s = (now - self._waiting_since_ns) * 1e-9
         why = "waiting for " + " and ".join(missing) + "; publishing no command"
-        self.get_logger().warning(why, throttle_duration_sec=5.0)
-        self._diag(cv.WARN, why, {"solves": self.solves})
+        if waited_s >= self.settings.wait_warn_after_s:
+            self.wait_warnings += 1
+            self.get_logger().warning(f"{why} ({waited_s:.0f} s)", throttle_duration_sec=5.0)
+        else:
+            self.get_logger().debug(why)
+        self._diag(cv.WARN, why, {G.SOLVES: self.solves})
 
     def _diag(self, level, message: str, values: dict) -> None:
         self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values, self._now()))
@@ -595,13 +556,15 @@ def clock_event(jump) -> str | None:
 
 def solve_values(sol, stamp: int, age_s: float, warm: bool, solves: int, leg_state=None) -> dict:
     """The diagnostic values of one solve (sol None: the solver raised)."""
-    values = {"stamp_ns": stamp, "state_age_s": age_s, "start": "warm" if warm else "cold", "solves": solves}
+    values = {G.STAMP_NS: stamp, G.STATE_AGE_S: age_s, G.START: "warm" if warm else "cold", G.SOLVES: solves}
     if leg_state is not None:
-        values.update(cross_track_m=leg_state.cross_track_m, cross_speed_mps=leg_state.cross_speed_mps)
+        values.update({G.CROSS_TRACK_M: leg_state.cross_track_m, G.CROSS_SPEED_MPS: leg_state.cross_speed_mps})
     if sol is not None:
-        values.update(solve_time_ms=sol.solve_time_s * 1e3, status=sol.status, iterations=sol.iterations,
-                      cost=sol.cost, floor_slack_max_m=sol.floor_slack_max_m,
-                      speed_slack_max_mps=sol.speed_slack_max_mps)
+        values.update({G.SOLVE_TIME_MS: sol.solve_time_s * 1e3, G.STATUS: sol.status, G.ITERATIONS: sol.iterations,
+                       G.COST: sol.cost, G.FLOOR_SLACK_MAX_M: sol.floor_slack_max_m,
+                       G.SPEED_SLACK_MAX_MPS: sol.speed_slack_max_mps})
+    else:
+        values[G.STATUS] = "solver_raised"
     return values
 
 

@@ -62,14 +62,16 @@ from std_msgs.msg import Float64MultiArray
 from ..core.guidance.fallback import safe_command
 from ..core.guidance.trajectory import initial_guidance_state
 from ..core.mission.survey import climb_and_hold
-from ..core.params import ConfigError, param
+from ..core.params import ConfigError, check_declared, param
 from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.simulator import Simulator, make_model
 from . import convert as cv
+from . import diag_keys as dk
 from .common import declare_node_parameters, load_node_config, overrides, run_node
 
 NAME = "sim"
-DIAG_NAME = "tfnmpc/sim"
+DIAG_NAME = dk.SIM
+S = dk.Sim
 MODES = ("realtime", "accelerated")
 START_SETTLE_S = 0.2
 REPUBLISH_S = 0.5  # accelerated: a tick's state is sent again after this long (wall) without its command
@@ -80,14 +82,15 @@ class SimNodeSettings:
     SECTION = "node"
     mode: str = param("realtime", "realtime (wall clock) or accelerated (publishes /clock, lockstep)")
     publish_rate_hz: float = param(50.0, "state publish rate (Hz); its period must be whole RK4 sub-steps "
-                                         "dividing guidance.step_s", 0.0, 100000.0)
-    lockstep_timeout_s: float = param(5.0, "accelerated: wall s to wait for a tick's command", 0.0, 3600.0)
+                                         "dividing guidance.step_s", 0.0, 100000.0, lo_open=True)
+    lockstep_timeout_s: float = param(5.0, "accelerated: wall s to wait for a tick's command", 0.0, 3600.0,
+        lo_open=True)
     wait_for_guidance: bool = param(True, "start only once a command publisher and the state subscribers are "
                                           "matched")
     start_subscribers: int = param(1, "state (and command) subscribers to wait for before starting", 0, 1000)
-    diagnostics_period_s: float = param(1.0, "period of the sim diagnostic (wall s)", 0.0, 3600.0)
+    diagnostics_period_s: float = param(1.0, "period of the sim diagnostic (wall s)", 0.0, 3600.0, lo_open=True)
     command_timeout_s: float = param(0.3, "realtime: no command for this long (wall s) -> the safe command",
-                                     0.0, 3600.0)
+                                     0.0, 3600.0, lo_open=True)
     history_length: int = param(6000, "tick history kept in memory for in-process use (a ring buffer)",
                                 1, 10_000_000)
     map_odometry: bool = param(False, "also publish the vehicle as nav_msgs/Odometry in the map frame (REP 105) "
@@ -97,16 +100,9 @@ class SimNodeSettings:
                          "finish at the end of the K-th", 0, 100000)
 
     def __post_init__(self) -> None:
-        if self.history_length < 1:
-            raise ConfigError(f"node.history_length must be >= 1, got {self.history_length}")
+        check_declared(self)
         if self.mode not in MODES:
             raise ConfigError(f"node.mode must be one of {MODES}, got {self.mode!r}")
-        for name in ("publish_rate_hz", "lockstep_timeout_s", "diagnostics_period_s", "command_timeout_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"node.{name} must be a finite number > 0, got {v!r}")
-        if self.start_subscribers < 0:
-            raise ConfigError(f"node.start_subscribers must be >= 0, got {self.start_subscribers}")
 
 
 class Sim(Node):
@@ -157,6 +153,7 @@ class Sim(Node):
         self.lockstep_waits = self.lockstep_timeouts = 0
         self.republished = 0          # states sent again while waiting (a restarted guidance needs one)
         self._last_pub = 0.0
+        self._last_sent: list = []  # (publisher, message) of the last state sent (a resend repeats them)
         # (t_k ns, x_k, u applied), in-process use; a ring buffer
         self.ticks: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=self.settings.history_length)
         self.cmd_wall = -math.inf     # wall time (monotonic s) the held command arrived
@@ -281,8 +278,11 @@ class Sim(Node):
             self._start_next_leg()
             return
         if self.waiting_ns is not None and time.monotonic() - self._last_pub > REPUBLISH_S:
-            # A guidance restarted while we wait has not seen the state of this tick: send it again.
-            self._publish_state()
+            # A guidance restarted while we wait has not seen the state of this tick: send it again, the
+            # same messages (a new measurement would draw new noise: another state with the same stamp)
+            self._last_pub = time.monotonic()
+            for pub, msg in self._last_sent:
+                pub.publish(msg)
             self.republished += 1
         if self.waiting_ns is not None and time.monotonic() - self.wait_since > self.settings.lockstep_timeout_s:
             self.lockstep_timeouts += 1
@@ -300,18 +300,21 @@ class Sim(Node):
         self._last_pub = time.monotonic()
         stamp = self.t0_ns + self._t_ns()
         measured = self._measure(self.x)
-        self.state_pub.publish(cv.state_to_odometry(measured, stamp))
+        sent = [(self.state_pub, cv.state_to_odometry(measured, stamp))]
         if self.map_pub is not None:
             r, v = self.leg.map_state(measured)
-            self.map_pub.publish(cv.map_state_to_odometry(r, v, self.leg.heading_at(measured[0]), stamp))
+            sent.append((self.map_pub, cv.map_state_to_odometry(r, v, self.leg.heading_at(measured[0]), stamp)))
         if self.truth_pub is not None:
             from ..core.vehicle.longitudinal import EXTRA_NAMES
 
-            self.truth_pub.publish(cv.truth_state_to_msg(EXTRA_NAMES, self._extra(self.x), stamp))
+            sent.append((self.truth_pub, cv.truth_state_to_msg(EXTRA_NAMES, self._extra(self.x), stamp)))
         if self.clock_pub is not None:
             clock = ClockMsg()
             clock.clock = cv.ns_to_time(stamp)
-            self.clock_pub.publish(clock)
+            sent.append((self.clock_pub, clock))
+        for pub, msg in sent:
+            pub.publish(msg)
+        self._last_sent = sent  # what a resend sends again
 
     def _advance(self) -> None:
         # the truth model's attitude hold tracks theta_hold + dtheta (u[2]); the point mass ignores it
@@ -437,17 +440,17 @@ class Sim(Node):
 
     def _publish_diagnostics(self, final: str | None = None) -> None:
         values = {"mode": self.settings.mode, "sim_time_s": self._t_ns() * 1e-9, "started": self.started,
-                  "finished": self.finished, "reached_end": self.reached_end,
+                  S.FINISHED: self.finished, S.REACHED_END: self.reached_end,
                   "lockstep_waits": self.lockstep_waits, "lockstep_timeouts": self.lockstep_timeouts,
                   "commands_received": self.commands, "command_timeouts": self.command_timeouts,
                   "safe_command": self.on_safe}
         if self.settings.legs:
-            values.update(leg=self.legs_completed - self.between_legs, legs=self.settings.legs,
-                          legs_completed=self.legs_completed, between_legs=self.between_legs,
-                          leg_start_ns=self.leg_start_ns)
+            values.update({S.LEG: self.legs_completed - self.between_legs, S.LEGS: self.settings.legs,
+                           S.LEGS_COMPLETED: self.legs_completed, S.BETWEEN_LEGS: self.between_legs,
+                           S.LEG_START_NS: self.leg_start_ns})
         if self.x is not None:
             x_g = self.sim.model.guidance_state(self.x)
-            values.update(p_x_m=float(x_g[0]), h_m=float(x_g[1]))
+            values.update({S.P_X_M: float(x_g[0]), S.H_M: float(x_g[1])})
         if final is not None:
             level, message = (cv.OK if self.reached_end else cv.ERROR), final
         elif not self.started:

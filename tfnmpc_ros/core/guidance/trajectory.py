@@ -31,6 +31,7 @@ class RunLog:
     adjusted: np.ndarray | None = None  # (K,) bool: a good solve flown with another u0 (fallback.ADJUST_TOL_N)
     pitch_offset_rad: np.ndarray | None = None  # (K,) dtheta flown with u (the attitude reference - theta_hold)
     work_s: np.ndarray | None = None  # (K,) emulated work time of each solve under an emulated tick budget (s)
+    thrust_n: np.ndarray | None = None  # (K, 2) [T_R, T_F] the guidance commanded (exact_limits.commanded_thrusts)
 
 
 
