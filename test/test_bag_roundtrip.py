@@ -137,12 +137,9 @@ def publish_at_rates(publishers, sent, duration_s):
         index[topic] += 1
 
 
-def test_record_all_our_topics_and_read_back_with_independent_readers(tmp_path):
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-    from rosbags.highlevel import AnyReader
-
-    bag = tmp_path / "run.mcap"
+def _record_our_topics(tmp_path, bag):
+    """Publish every topic at its rate (and the latched one before the recorder exists) into `bag`;
+    returns (messages sent per topic, the counts the recorder closed with)."""
     classes = {"/tfnmpc/state": Odometry, "/clock": Clock, "/diagnostics": DiagnosticArray,
                "/tfnmpc/predicted_path": Path, "/tfnmpc/reference_path": Path,
                "/tfnmpc/command": WrenchStamped, "/tfnmpc/thrust": WrenchStamped}
@@ -196,11 +193,13 @@ def test_record_all_our_topics_and_read_back_with_independent_readers(tmp_path):
             node.destroy_node()
         rclpy.shutdown(context=ctx)
     assert counts == expected_bag  # 0 lost on loopback
+    return sent, expected
 
-    want = {PREFIX + t: [norm(m) for m in msgs] for t, msgs in sent.items()}
-    types = {PREFIX + t: ty for t, ty in DEFAULT_TOPICS.items()}
 
-    # 1) rosbags: an independent pure-Python reader, decoding with the schemas in the file.
+def _read_with_rosbags(bag, want, types) -> None:
+    """rosbags: an independent pure-Python reader, decoding with the schemas in the file."""
+    from rosbags.highlevel import AnyReader
+
     got = {t: [] for t in want}
     with AnyReader([bag]) as reader:
         conns = {c.topic: c for c in reader.connections}
@@ -215,7 +214,12 @@ def test_record_all_our_topics_and_read_back_with_independent_readers(tmp_path):
     for topic in want:
         assert got[topic] == want[topic], topic
 
-    # 2) mcap_ros2 decoding (dynamic decoders generated from the same schema text).
+
+def _read_with_mcap_ros2(bag, want) -> None:
+    """mcap_ros2 decoding (dynamic decoders generated from the same schema text)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
     got = {t: [] for t in want}
     with open(bag, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -225,7 +229,11 @@ def test_record_all_our_topics_and_read_back_with_independent_readers(tmp_path):
     for topic in want:
         assert got[topic] == want[topic], topic
 
-    # 3) the layout details readers rely on.
+
+def _check_layout(bag, types, expected) -> None:
+    """The layout details readers rely on."""
+    from mcap.reader import make_reader
+
     with open(bag, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -242,3 +250,14 @@ def test_record_all_our_topics_and_read_back_with_independent_readers(tmp_path):
     assert len(summary.chunk_indexes) >= span / 1.0  # at least one chunk per second of data
     for chunk in summary.chunk_indexes:
         assert (chunk.message_end_time - chunk.message_start_time) * 1e-9 <= 1.0
+
+
+def test_record_all_our_topics_and_read_back_with_independent_readers(tmp_path):
+    bag = tmp_path / "run.mcap"
+    sent, expected = _record_our_topics(tmp_path, bag)
+    want = {PREFIX + t: [norm(m) for m in msgs] for t, msgs in sent.items()}
+    types = {PREFIX + t: ty for t, ty in DEFAULT_TOPICS.items()}
+
+    _read_with_rosbags(bag, want, types)
+    _read_with_mcap_ros2(bag, want)
+    _check_layout(bag, types, expected)

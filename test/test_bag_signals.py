@@ -133,6 +133,50 @@ def publish_and_kill(pubs, victim):
     return sent, total, kill_ns
 
 
+def _check_finalised(procs, outputs, paths, total) -> None:
+    """SIGINT and SIGTERM: exit 0, counts printed, complete summary, every message recorded."""
+    expected = {PREFIX + t: total[t] for t in MAIN}
+    expected[PREFIX + LATCHED] = 1
+    for name in ("int", "term"):
+        assert procs[name].returncode == 0, outputs[name]
+        printed = dict((m.group(1), int(m.group(2)))
+                       for m in re.finditer(r"^  (\S+): (\d+)$", outputs[name], re.M))
+        assert printed == expected, outputs[name]
+        with open(paths[name], "rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.chunk_indexes
+        by_topic = {summary.channels[cid].topic: n
+                    for cid, n in summary.statistics.channel_message_counts.items()}
+        assert by_topic == expected
+        assert summary.statistics.message_count == sum(expected.values())
+        seqs = read_seqs(paths[name])
+        for t in MAIN:
+            assert seqs[PREFIX + t] == list(range(total[t])), (name, t)
+        assert seqs[PREFIX + LATCHED] == [42]
+
+
+def _check_recovered(tmp_path, proc, path, sent, kill_ns) -> None:
+    """SIGKILL: no footer; recovery keeps everything published more than 1 s before the kill."""
+    assert proc.returncode == -signal.SIGKILL
+    assert path.stat().st_size > 0 and not has_summary(path)
+    fixed = tmp_path / "kill_recovered.mcap"
+    report = recover(path, fixed)
+    assert not report.had_footer and has_summary(fixed)
+    seqs = read_seqs(fixed)
+    for t in KILLED:
+        got = seqs.get(PREFIX + t, [])
+        old_enough = [s for s, ns in sent[t] if ns < kill_ns - 1_000_000_000]
+        after_kill = {s for s, ns in sent[t] if ns > kill_ns}
+        assert len(old_enough) >= MIN_OLD[t]  # the kill waited for them (kill_due)
+        assert got[:len(old_enough)] == old_enough, t  # nothing older than 1 s lost
+        assert got == sorted(got) and not after_kill & set(got)
+        sent_ns = dict(sent[t])
+        before_kill = [ns for _, ns in sent[t] if ns <= kill_ns]
+        lost_s = (before_kill[-1] - sent_ns[got[-1]]) * 1e-9
+        print(f"SIGKILL {t}: {len(got)} recovered, last {lost_s:.3f} s before the kill lost")
+        assert lost_s <= 1.0
+
+
 def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
     main_topics = [PREFIX + t for t in list(MAIN) + [LATCHED]]
     kill_topics = [PREFIX + t for t in KILLED]
@@ -178,42 +222,5 @@ def test_sigint_sigterm_finalise_and_sigkill_is_recoverable(tmp_path):
             node.destroy_node()
         rclpy.shutdown(context=ctx)
 
-    # SIGINT and SIGTERM: exit 0, counts printed, complete summary, every message recorded.
-    expected = {PREFIX + t: total[t] for t in MAIN}
-    expected[PREFIX + LATCHED] = 1
-    for name in ("int", "term"):
-        assert procs[name].returncode == 0, outputs[name]
-        printed = dict((m.group(1), int(m.group(2)))
-                       for m in re.finditer(r"^  (\S+): (\d+)$", outputs[name], re.M))
-        assert printed == expected, outputs[name]
-        with open(paths[name], "rb") as f:
-            summary = make_reader(f).get_summary()
-        assert summary is not None and summary.chunk_indexes
-        by_topic = {summary.channels[cid].topic: n
-                    for cid, n in summary.statistics.channel_message_counts.items()}
-        assert by_topic == expected
-        assert summary.statistics.message_count == sum(expected.values())
-        seqs = read_seqs(paths[name])
-        for t in MAIN:
-            assert seqs[PREFIX + t] == list(range(total[t])), (name, t)
-        assert seqs[PREFIX + LATCHED] == [42]
-
-    # SIGKILL: no footer; recovery keeps everything published more than 1 s before the kill.
-    assert procs["kill"].returncode == -signal.SIGKILL
-    assert paths["kill"].stat().st_size > 0 and not has_summary(paths["kill"])
-    fixed = tmp_path / "kill_recovered.mcap"
-    report = recover(paths["kill"], fixed)
-    assert not report.had_footer and has_summary(fixed)
-    seqs = read_seqs(fixed)
-    for t in KILLED:
-        got = seqs.get(PREFIX + t, [])
-        old_enough = [s for s, ns in sent[t] if ns < kill_ns - 1_000_000_000]
-        after_kill = {s for s, ns in sent[t] if ns > kill_ns}
-        assert len(old_enough) >= MIN_OLD[t]  # the kill waited for them (kill_due)
-        assert got[:len(old_enough)] == old_enough, t  # nothing older than 1 s lost
-        assert got == sorted(got) and not after_kill & set(got)
-        sent_ns = dict(sent[t])
-        before_kill = [ns for _, ns in sent[t] if ns <= kill_ns]
-        lost_s = (before_kill[-1] - sent_ns[got[-1]]) * 1e-9
-        print(f"SIGKILL {t}: {len(got)} recovered, last {lost_s:.3f} s before the kill lost")
-        assert lost_s <= 1.0
+    _check_finalised(procs, outputs, paths, total)
+    _check_recovered(tmp_path, procs["kill"], paths["kill"], sent, kill_ns)

@@ -27,6 +27,70 @@ SURVEY = """survey:
 """
 
 
+def _check_ticks_csv(tmp_path, report) -> None:
+    # The same shares recomputed from survey_ticks.csv: each tick interval weighs its overlap with the
+    # surveyed stretch [lead-in, L - lead-out], inside a band when |h - h_dem - h_c| is inside at both ends.
+    ticks = np.genfromtxt(tmp_path / "out" / "survey" / "survey_ticks.csv", delimiter=",", names=True)
+    for leg in report["legs"]:
+        rows = ticks[ticks["leg"] == leg["leg"]]
+        p_x, err = rows["p_x_m"], rows["h_m"] - rows["h_dem_m"] - 30.0
+        np.testing.assert_allclose(err, rows["clearance_error_m"], atol=1e-9)
+        s0, s1 = leg["lead_in_m"], leg["length_m"] - leg["lead_out_m"]
+        w = np.maximum(np.clip(p_x[1:], s0, s1) - np.clip(p_x[:-1], s0, s1), 0.0)
+        for band in (1, 2):
+            inside = (np.abs(err[:-1]) <= band) & (np.abs(err[1:]) <= band)
+            assert leg[f"within_{band}m_dem_share"] == pytest.approx(np.sum(w * inside) / np.sum(w), abs=1e-9)
+
+
+def _check_files(tmp_path) -> None:
+    for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png", "survey_flight.kml", "survey_flight.gpx",
+                 "survey_plan.geojson"):
+        assert (tmp_path / "out" / "survey" / name).stat().st_size > 0
+    # the flight for a GIS: 6 planned legs, 5 turns, the flown track of every leg with its clearance error
+    feats = json.loads((tmp_path / "out" / "survey" / "survey_flight.geojson").read_text())["features"]
+    kinds = [f["properties"]["kind"] for f in feats]
+    assert kinds.count("leg") == 6 and kinds.count("turn") == 5
+    assert {f["properties"]["leg"] for f in feats if f["properties"]["kind"] == "track"} == set(range(1, 7))
+
+
+def _check_bag(tmp_path, report) -> None:
+    # The guidance flew from the map-frame odometry: it is in the bag, and every solve's diagnostic has
+    # the adapter's cross-track distance (0: the sim flies on the path).
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from tfnmpc_ros.bag.reader import read_bag
+    from tfnmpc_ros.nodes import convert as cv
+    from tfnmpc_ros.nodes import diag_keys as dk
+
+    (bag,) = sorted((tmp_path / "bags").glob("survey_*.mcap"))
+    odometry = cross = 0
+    for m in read_bag(bag, [cv.MAP_ODOMETRY_TOPIC, cv.DIAGNOSTICS_TOPIC]):
+        if m.topic == cv.MAP_ODOMETRY_TOPIC:
+            odometry += 1
+            continue
+        for s in deserialize_message(m.data, DiagnosticArray).status:
+            v = cv.diagnostic_values(s)
+            if s.name == dk.GUIDANCE and dk.Guidance.SOLVE_TIME_MS in v:
+                assert abs(float(v[dk.Guidance.CROSS_TRACK_M])) < 1e-6
+                cross += 1
+    steps = sum(leg["steps"] for leg in report["legs"])
+    # 50 Hz odometry (5 per 0.1 s tick) and a diagnostic per solve, plus at most one of each per leg at its
+    # ends: measured 4246 odometry = 5 * 848 steps + 6 and 854 solves = 848 + 6.
+    assert 5 * steps <= odometry <= 5 * steps + 6 * 5 and steps <= cross <= steps + 6, (odometry, cross, steps)
+    # A fresh guidance reproduces the survey's commands from its bag, legs and cold starts included;
+    # the one-path report refuses the bag instead of mixing the legs.
+    from tfnmpc_ros.bag.replay_check import replay_check, replay_tolerance_n
+    from tfnmpc_ros.bag.report import BagError
+    from tfnmpc_ros.bag.report import report as bag_report
+
+    result = replay_check(bag, params_files=[ROOT / "config" / "vehicle.yaml"])
+    assert result.complete and result.num_commands >= steps
+    assert result.max_abs_diff_n <= replay_tolerance_n()
+    with pytest.raises(BagError, match="survey of 6 legs"):
+        bag_report(bag, tmp_path / "report")
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(720)
 def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
@@ -61,32 +125,14 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
     assert report["totals"]["within_1m_dem_share"] == pytest.approx(1.0, abs=0.005)
     assert report["totals"]["surveyed_clearance_error_rms_m"] < 0.3
     assert report["coverage"]["covered_share"] == 1.0 and report["coverage"]["gaps"] == 0
-    # The same shares recomputed from survey_ticks.csv: each tick interval weighs its overlap with the
-    # surveyed stretch [lead-in, L - lead-out], inside a band when |h - h_dem - h_c| is inside at both ends.
-    ticks = np.genfromtxt(tmp_path / "out" / "survey" / "survey_ticks.csv", delimiter=",", names=True)
-    for leg in report["legs"]:
-        rows = ticks[ticks["leg"] == leg["leg"]]
-        p_x, err = rows["p_x_m"], rows["h_m"] - rows["h_dem_m"] - 30.0
-        np.testing.assert_allclose(err, rows["clearance_error_m"], atol=1e-9)
-        s0, s1 = leg["lead_in_m"], leg["length_m"] - leg["lead_out_m"]
-        w = np.maximum(np.clip(p_x[1:], s0, s1) - np.clip(p_x[:-1], s0, s1), 0.0)
-        for band in (1, 2):
-            inside = (np.abs(err[:-1]) <= band) & (np.abs(err[1:]) <= band)
-            assert leg[f"within_{band}m_dem_share"] == pytest.approx(np.sum(w * inside) / np.sum(w), abs=1e-9)
+    _check_ticks_csv(tmp_path, report)
     for turn in report["turns"]:
         # the spacing across; along, the next leg's lead-in (sized, from 50 m) less this one's 50 m lead-out
         lead_in = report["legs"][turn["after_leg"] + 1]["lead_in_m"]
         assert turn["gap_m"] == pytest.approx(np.hypot(80.0, lead_in - 50.0), rel=0.01)
         # flown level at the next leg's start altitude: measured 29.28-29.84 m above the highest DEM
         assert turn["clearance_m"] >= 10.0 and turn["clearance_m"] == pytest.approx(30.0, abs=1.5)
-    for name in ("survey_report.md", "survey_ticks.csv", "survey_map.png", "survey_flight.kml", "survey_flight.gpx",
-                 "survey_plan.geojson"):
-        assert (tmp_path / "out" / "survey" / name).stat().st_size > 0
-    # the flight for a GIS: 6 planned legs, 5 turns, the flown track of every leg with its clearance error
-    feats = json.loads((tmp_path / "out" / "survey" / "survey_flight.geojson").read_text())["features"]
-    kinds = [f["properties"]["kind"] for f in feats]
-    assert kinds.count("leg") == 6 and kinds.count("turn") == 5
-    assert {f["properties"]["leg"] for f in feats if f["properties"]["kind"] == "track"} == set(range(1, 7))
+    _check_files(tmp_path)
     # The guidance flew from the map-frame odometry: it is in the bag, and every solve's diagnostic has
     # the adapter's cross-track distance (0: the sim flies on the path).
     from diagnostic_msgs.msg import DiagnosticArray
