@@ -93,6 +93,22 @@ def add_counts(summary: dict, rows: list[dict], flyable: set | None) -> None:
             v["flyable_paths"] = len(flyable)
 
 
+def yardstick(spec, out: Path, args) -> tuple[set, float]:
+    """(the paths whose whole-path optimum keeps h_min - tol, its wall time): the optimum ignores the wind
+    and noise seeds, so one run per path is the whole yardstick."""
+    yard = dataclasses.replace(spec, seeds=(0,), settings=(Setting(name="optimum", design="optimum"),),
+                               require_clearance=())
+    t1 = time.perf_counter()
+    opt_rows, _ = run_campaign(yard, out / "yardstick", args.jobs, args.scheduler, quiet=True, plot=False,
+                               resume=args.resume)
+    yard_wall = time.perf_counter() - t1
+    flyable = {r["path"] for r in opt_rows if not r["error"]
+               and r["min_clearance_m"] >= r["h_min_m"] - CLEARANCE_TOLERANCE_M}
+    print(f"yardstick: the whole-path optimum keeps h_min - {CLEARANCE_TOLERANCE_M} m on {len(flyable)} of "
+          f"{len(opt_rows)} paths ({yard_wall / 60:.1f} min)")
+    return flyable, yard_wall
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--campaign", default=str(ROOT / "config" / "campaign_bench.yaml"))
@@ -115,19 +131,7 @@ def main() -> int:
     t0 = time.perf_counter()
     rows, summary = run_campaign(spec, out / "campaign", args.jobs, args.scheduler, resume=args.resume)
     wall = time.perf_counter() - t0
-    flyable, yard_wall = None, None
-    if args.yardstick:
-        # the optimum ignores the wind and noise seeds: one run per path is the whole yardstick
-        yard = dataclasses.replace(spec, seeds=(0,), settings=(Setting(name="optimum", design="optimum"),),
-                                   require_clearance=())
-        t1 = time.perf_counter()
-        opt_rows, _ = run_campaign(yard, out / "yardstick", args.jobs, args.scheduler, quiet=True, plot=False,
-                                   resume=args.resume)
-        yard_wall = time.perf_counter() - t1
-        flyable = {r["path"] for r in opt_rows if not r["error"]
-                   and r["min_clearance_m"] >= r["h_min_m"] - CLEARANCE_TOLERANCE_M}
-        print(f"yardstick: the whole-path optimum keeps h_min - {CLEARANCE_TOLERANCE_M} m on {len(flyable)} of "
-              f"{len(opt_rows)} paths ({yard_wall / 60:.1f} min)")
+    flyable, yard_wall = yardstick(spec, out, args) if args.yardstick else (None, None)
     jobs = args.jobs or os.cpu_count()
     where = f"--scheduler {args.scheduler}" if args.scheduler else f"{jobs} local workers on {os.cpu_count()} cores"
     add_counts(summary, rows, flyable)
