@@ -47,6 +47,21 @@ def test_run_on_bundled_dem(tmp_path, capsys):
         assert (tmp_path / name).stat().st_size > 10_000
 
 
+def test_run_with_the_tick_budget_emulated(tmp_path, capsys):
+    """`tfnmpc run --tick-budget emulated`: the node's budget on the emulated work clock, every tick's work
+    within it, printed and in metrics.json."""
+    from tfnmpc_ros.core.params import GuidanceParams
+    from tfnmpc_ros.core.params.solver import WORK_COSTS
+
+    rc = main(["run", "--out", str(tmp_path), "--no-figures", "--tick-budget", "emulated"])
+    text = capsys.readouterr().out
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert rc == 0 and "emulated tick work max" in text, text
+    assert metrics["reached_end"] and metrics["solver_failures"] == 0
+    budget_ms = GuidanceParams().tick_budget_s * 1e3
+    assert 0 < metrics["work_time_max_ms"] <= budget_ms + 1e3 * max(WORK_COSTS["point_mass"].values())
+
+
 @pytest.mark.parametrize("args, match", [
     (["fit", "--dem", "/nonexistent/dem.tif"], "dem.tif"),
     (["fit", "--waypoints", "0", "0", "1"], "terrain.waypoints"),
