@@ -35,8 +35,11 @@ def test_escape_is_an_error_diagnostic_and_the_sim_flies_the_attitude_reference(
                                   lambda m: diags.extend(s for s in m.status if s.name == "tfnmpc/guidance"), 100)
         probe.create_subscription(QuaternionStamped, cv.ATTITUDE_REFERENCE_TOPIC, refs.append, cv.STREAM_QOS)
         probe.create_subscription(JointState, cv.TRUTH_STATE_TOPIC, truth.append, cv.STREAM_QOS)
+        # lockstep: every tick waits for its command; the timeout is a hang guard (an IPOPT tick took 5 s
+        # of wall time beside two CPU-bound processes), so that the flight is the core loop's
         sim = add(ex, nodes, Sim(context=ctx, parameters={**sim_time, "node.mode": "accelerated",
-                                                          "node.start_subscribers": 1}))
+                                                          "node.start_subscribers": 1,
+                                                          "node.lockstep_timeout_s": 60.0}))
         assert spin_until(ex, lambda: sim.finished, 280)
         spin_until(ex, lambda: False, 0.3)
     assert sim.reached_end and sim.lockstep_timeouts == 0
