@@ -15,12 +15,13 @@ from typing import Any, Mapping
 
 from .base import ConfigError, read_yaml
 from .guidance import GuidanceParams
+from .sensing import EstimatorParams, RangeParams
 from .sim import SimParams
 from .terrain import DEFAULT_WAYPOINTS, TerrainParams
 from .vehicle import AeroParams, TruthParams, VehicleParams
 
 SECTIONS = {cls.SECTION: cls for cls in (VehicleParams, GuidanceParams, TerrainParams, SimParams,
-                                         AeroParams, TruthParams)}
+                                         AeroParams, TruthParams, RangeParams, EstimatorParams)}
 
 
 def _check_type(cls: type, name: str, value: Any, where: str) -> Any:
@@ -72,6 +73,8 @@ class Config:
     base_dir: Path | None = None  # directory relative file names are resolved against
     aero: AeroParams = field(default_factory=AeroParams)
     truth: TruthParams = field(default_factory=TruthParams)
+    range: RangeParams = field(default_factory=RangeParams)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
 
     @classmethod
     def from_flat(cls, flat: Mapping[str, Any], where: str = "parameters",

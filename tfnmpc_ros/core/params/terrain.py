@@ -73,6 +73,12 @@ class TerrainParams:
         "vertical datum of the vehicle's altitude (odometry z, state h): ellipsoid (GNSS heights) or egm96 "
         "(an autopilot's MSL altitude); the terrain server converts the DEM into it before the fit; "
         "empty = the DEM's datum (no conversion, as in simulation)")
+    # The DEM's own stated accuracy (docs/ground.md has values per common source): the flyability verdict
+    # keeps it on top of its margin, and the terrain estimator's DEM-mismatch check compares with it.
+    dem_accuracy_m: float = param(
+        0.0,
+        "stated vertical accuracy of the DEM (m, RMSE; docs/ground.md lists common sources): widens the "
+        "flyability verdict's margin and scales the DEM-mismatch check; 0 = not stated", lo=0.0, hi=1000.0)
     require_datum: bool = param(
         False,
         "refuse to start (before flight) when the DEM's vertical datum is neither in its file nor declared "
@@ -93,6 +99,8 @@ class TerrainParams:
         _positive(self, "check_spacing_m", "floor_spacing_m")
         if not (math.isfinite(self.floor_corridor_m) and self.floor_corridor_m >= 0):
             raise ConfigError(f"terrain.floor_corridor_m must be finite and >= 0, got {self.floor_corridor_m!r}")
+        if not (math.isfinite(self.dem_accuracy_m) and self.dem_accuracy_m >= 0):
+            raise ConfigError(f"terrain.dem_accuracy_m must be finite and >= 0, got {self.dem_accuracy_m!r}")
         if not self.dem_file:
             raise ConfigError("terrain.dem_file must not be empty")
         for name, other in (("vertical_datum", "altitude_datum"), ("altitude_datum", "vertical_datum")):

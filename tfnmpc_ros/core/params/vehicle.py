@@ -125,7 +125,8 @@ class AeroParams:
 @dataclass(frozen=True)
 class TruthParams:
     """Attitude hold, actuators, wind and sensor noise of the truth model (core/vehicle/longitudinal.py,
-    core/vehicle/wind.py). Used when sim.model = "longitudinal".
+    core/vehicle/wind.py). Used when sim.model = "longitudinal". The ground_* settings (the true ground,
+    core/terrain/ground.py) apply to every vehicle model.
 
     Pitch hold: PID on theta - theta_hold with rate damping; gains by pole placement at trim so the
     pitch loop has poles s^2 + 2 zeta w s + w^2 and s + p_i (w = pitch_bandwidth_radps,
@@ -157,6 +158,24 @@ class TruthParams:
     noise_speed_mps: float = param(0.0, 'std dev of the noise on the published V_T (m/s)', lo=0.0, hi=100.0)
     noise_flight_path_rad: float = param(0.0,
         'std dev of the noise on the published gamma (rad)', lo=0.0, hi=1.0)
+    # The true ground (core/terrain/ground.py), in every simulator: the DEM (or ground_dem_file) plus a
+    # bias, a correlated error field and patches. All off: the vehicle flies over the DEM itself.
+    ground_bias_m: float = param(0.0, 'true ground minus the DEM: a constant offset (m)', lo=-1000.0, hi=1000.0)
+    ground_error_sigma_m: float = param(0.0,
+        'RMS (m) of a spatially correlated error field of the DEM (exponential covariance); 0 = none',
+        lo=0.0, hi=1000.0)
+    ground_error_correlation_m: float = param(300.0,
+        'correlation length (m) of the error field, > 0', lo=0.0, hi=1000000.0)
+    ground_patch_height_m: float = param(0.0,
+        'height (m) of the canopy or obstacle patches the DEM misses (negative: pits); 0 = none',
+        lo=-1000.0, hi=1000.0)
+    ground_patch_size_m: float = param(40.0, 'diameter (m) of each patch, > 0', lo=0.0, hi=100000.0)
+    ground_patch_share: float = param(0.0,
+        'share of the area covered by patches, in [0, 0.9]', lo=0.0, hi=0.9)
+    ground_seed: int = param(0, 'seed of the error field and the patches, >= 0', lo=0, hi=2147483647)
+    ground_dem_file: str = param(
+        '', "a second DEM (same CRS as terrain.dem_file) as the true ground, e.g. a lidar DEM of the area; "
+            "relative names resolve like terrain.dem_file; empty: the guidance's DEM")
 
     def __post_init__(self) -> None:
         _positive(self, "pitch_bandwidth_radps", "pitch_damping", "pitch_integral_radps",
@@ -175,3 +194,23 @@ class TruthParams:
                               f"Dryden model, below 1000 ft), got {self.turbulence_height_m!r}")
         if self.seed < 0:
             raise ConfigError(f"truth.seed must be >= 0, got {self.seed}")
+        self._check_ground()
+
+    def _check_ground(self) -> None:
+        for name in ("ground_bias_m", "ground_patch_height_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"truth.{name} must be finite, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.ground_error_sigma_m) and self.ground_error_sigma_m >= 0):
+            raise ConfigError(f"truth.ground_error_sigma_m must be finite and >= 0, got {self.ground_error_sigma_m!r}")
+        _positive(self, "ground_error_correlation_m", "ground_patch_size_m")
+        if not 0.0 <= self.ground_patch_share <= 0.9:
+            raise ConfigError(f"truth.ground_patch_share must be in [0, 0.9], got {self.ground_patch_share!r}")
+        if self.ground_seed < 0:
+            raise ConfigError(f"truth.ground_seed must be >= 0, got {self.ground_seed}")
+
+    @property
+    def ground_model(self) -> bool:
+        """Whether the true ground differs from the guidance's DEM (any truth.ground_* setting on)."""
+        patches = self.ground_patch_height_m != 0.0 and self.ground_patch_share > 0.0
+        return bool(self.ground_bias_m != 0.0 or self.ground_error_sigma_m > 0.0 or patches
+                    or self.ground_dem_file)
