@@ -22,14 +22,16 @@ Controller = Callable[[float, np.ndarray], tuple]
 
 
 def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool = False,
-                        solve=None) -> Controller:
+                        solve=None, ground=None) -> Controller:
     """The guidance node's controller without ROS: a fresh GuidanceOCP built from `config`, the path plan
     of `terrain` and the fallback state machine (core/guidance/fallback.py `Fallback`), judging and flying
     by the OCP's own input set: a failed solve is never flown; the last good solution's plan is, while
     it lasts, then the safe command, and the next solve cold starts. `tick_budget` stops each solve at
     guidance.tick_budget_s of wall time as the node does on the wall clock (then a run depends on the
     machine's speed; off, it is reproducible). `solve` (default ocp.solve) is the solver call, with
-    ocp.solve's signature (tests wrap it)."""
+    ocp.solve's signature (tests wrap it). `ground` (core/mission/ground_run.py GroundGuidance: the terrain
+    estimator) gives each tick the ground to fly over: its estimate goes to the solve (`ground=`), its floor
+    replaces `floor` in the solve and in the safe command and the path plan is moved onto it, tick by tick."""
     from ..guidance.escape import EscapeMonitor
     from ..guidance.fallback import Fallback, Solved
     from ..guidance.ocp import GuidanceOCP
@@ -47,12 +49,19 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
     def controller(t, x_g):
         escaping = escape.escaping
         ocp.set_pitch_band(escape.band_rad)
-        sol = solve(x_g, terrain, floor=floor, plan=plan, **budget)
-        d = fallback.tick(t, x_g, Solved.of(sol, ocp.input_set), floor_fn, escape=escaping)
+        tick_floor, tick_floor_fn, tick_plan, extra = floor, floor_fn, plan, {}
+        if ground is not None:  # the estimated ground of this tick, never a new terrain model
+            est = extra["ground"] = ground.estimate(t, x_g)
+            tick_floor, tick_plan = est.floor, est.shifted_plan(plan)
+            tick_floor_fn = lambda p_x: tick_floor.at(p_x) + h_min  # noqa: E731
+        sol = solve(x_g, terrain, floor=tick_floor, plan=tick_plan, **budget, **extra)
+        d = fallback.tick(t, x_g, Solved.of(sol, ocp.input_set), tick_floor_fn, escape=escaping)
         if d.reset_warm_start:
             ocp.reset()
         ocp.pitch_offset_flown = d.pitch_offset_rad
         escape.after(t, d, sol)
+        if ground is not None:
+            ground.after(d)
         return d.u, sol, d
 
     controller.ocp, controller.escape = ocp, escape
@@ -62,14 +71,15 @@ def guidance_controller(config: Config, terrain, floor=None, tick_budget: bool =
 def run_closed_loop(config: Config, terrain, controller: Controller | None = None,
                     model: VehicleModel | None = None, x0=None, end_m: float | None = None,
                     floor=None, tick_budget: bool = False,
-                    on_step: Callable[[float, np.ndarray], None] | None = None) -> RunLog:
+                    on_step: Callable[[float, np.ndarray], None] | None = None, sensor=None) -> RunLog:
     """Fly from x0 (default: paper's initial state) until p_x reaches the end of the path.
 
     `terrain` is a TerrainModel (length_m, coefficients, h_t) and `floor` the clearance floor
     (floor.FloorProfile; needed by the terrain-safe guidance). The default controller is
     `guidance_controller(config, terrain, floor, tick_budget)`. RunLog.modes holds the fallback mode
     of each tick when the controller reports it. `on_step(t, x_g)` is called after each step with the
-    time and the state reached (progress displays).
+    time and the state reached (progress displays). `sensor` (core/mission/ground_run.py RangeFlight: the
+    range sensor in process) integrates each interval in pieces and takes its readings on the way.
     """
     if controller is None:
         controller = guidance_controller(config, terrain, floor, tick_budget)
@@ -83,6 +93,8 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
     measure = getattr(model, "measured_state", model.guidance_state)
     extra_of = getattr(model, "extra_state", None)
     extras = [] if extra_of is None else [extra_of(x)]
+    if sensor is not None:
+        sensor.start(model, x)
     max_steps = int(math.ceil(config.sim.max_time_s / dt))
     ts, xs, us, times, iters, oks, status = [0.0], [model.guidance_state(x)], [], [], [], [], []
     slacks, modes, adjusted, pitch = [], [], [], []
@@ -94,7 +106,8 @@ def run_closed_loop(config: Config, terrain, controller: Controller | None = Non
         adjusted.append(bool(decision[0].mode == "nmpc" and decision[0].adjusted) if decision else False)
         pitch.append(float(decision[0].pitch_offset_rad) if decision else 0.0)
         # the attitude reference goes with the command: the truth model's hold tracks theta_hold + dtheta
-        x = sim.advance(x, np.append(np.asarray(u, dtype=float)[:2], pitch[-1]), dt)
+        u3 = np.append(np.asarray(u, dtype=float)[:2], pitch[-1])
+        x = sim.advance(x, u3, dt) if sensor is None else sensor.advance(sim, x, u3, k, dt)
         if extra_of is not None:
             extras.append(extra_of(x))
         us.append(np.asarray(u, dtype=float))

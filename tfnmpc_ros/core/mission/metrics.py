@@ -59,9 +59,12 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
                     pitch_band_rad: float = 0.0) -> dict:
     """Metrics of a run.
 
-    p_x, h, V_T, h_r, h_dem: (K+1,) at the ticks (h_r the reference, h_dem the true DEM elevation
-    under the vehicle); u: (K, 2) commands; solve_time_s: (K,) (NaN where unknown); min_clearance_m:
-    h_min, the clearance above the true DEM below which a tick counts as unsafe; floor_slack_m: (K,)
+    p_x, h, V_T, h_r, h_dem: (K+1,) at the ticks (h_r the reference, h_dem the ground under the vehicle:
+    the true ground, which is the DEM without a ground model); u: (K, 2) commands; solve_time_s: (K,) (NaN
+    where unknown); clearance_m: h_c, the sensor height the run is to keep above the ground: with it the
+    sensor share (within_2m_share) is that of |h - h_dem - h_c| <= 2 m, without it of |h - h_r| <= 2 m
+    (within_2m_h_r_share is always the latter); min_clearance_m:
+    h_min, the clearance above the ground below which a tick counts as unsafe; floor_slack_m: (K,)
     largest floor slack of each solve, if known; modes: (K,) the fallback mode of each tick, if known
     (`mode_counts`); pitch_offset_rad: (K,) the pitch offset flown with each command, if known: the
     sensor share (within_2m_share) then counts only the intervals flown inside pitch_band_rad, where
@@ -97,18 +100,21 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
         "solve_time_p99_ms": _pct(times, 99) * 1e3,
         "solve_time_max_ms": float(np.max(times)) * 1e3 if times.size else float("nan"),
     }
-    # Share of the distance flown (not of the ticks) with |h - h_r| <= SENSOR_BAND_M: each tick
-    # interval counts with its downrange length, as within the band when both ends are.
-    dp = np.abs(np.diff(p_x))
-    inside = (err[:-1] <= SENSOR_BAND_M) & (err[1:] <= SENSOR_BAND_M)
-    if pitch_offset_rad is not None and len(pitch_offset_rad) == len(inside):
+    # Share of the distance flown (not of the ticks) with the sensor within SENSOR_BAND_M of its height
+    # h_c above the ground (or of h_r): each tick interval counts with its downrange length, as within the
+    # band when both ends are, and only when flown inside the pitch band (the sensor faces the ground).
+    in_band = None
+    if pitch_offset_rad is not None and len(pitch_offset_rad) == len(p_x) - 1:
         off = np.abs(np.asarray(pitch_offset_rad, dtype=float))
-        inside &= off <= pitch_band_rad + PITCH_BAND_TOL_RAD
+        in_band = off <= pitch_band_rad + PITCH_BAND_TOL_RAD
         metrics["pitch_offset_max_deg"] = float(np.degrees(off.max(initial=0.0)))
-    metrics["within_2m_share"] = float(np.sum(dp * inside) / np.sum(dp)) if np.sum(dp) > 0 else float("nan")
+    metrics["within_2m_h_r_share"] = _band_share(p_x, err, in_band)
+    metrics["within_2m_share"] = (metrics["within_2m_h_r_share"] if clearance_m is None
+                                  else _band_share(p_x, np.abs(clearance - clearance_m), in_band))
     metrics["below_terrain"] = bool(np.min(clearance) < 0.0)
     if clearance_m is not None:
         metrics["clearance_error_rms_m"] = float(np.sqrt(np.mean((clearance - clearance_m) ** 2)))
+        metrics["clearance_error_max_m"] = float(np.max(np.abs(clearance - clearance_m)))
     if min_clearance_m is not None:
         metrics["min_clearance_floor_m"] = float(min_clearance_m)
         metrics["steps_below_h_min"] = int(np.sum(clearance < min_clearance_m))
@@ -117,6 +123,30 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
         metrics["floor_slack_max_m"] = float(np.max(slack, initial=0.0))
     metrics.update(mode_counts(modes, adjusted))
     return metrics
+
+
+def _band_share(p_x: np.ndarray, err: np.ndarray, in_band=None) -> float:
+    """Share of the distance flown with err <= SENSOR_BAND_M at both ends of a tick interval (and inside the
+    pitch band where `in_band` says so)."""
+    dp = np.abs(np.diff(p_x))
+    inside = (err[:-1] <= SENSOR_BAND_M) & (err[1:] <= SENSOR_BAND_M)
+    if in_band is not None:
+        inside &= in_band
+    return float(np.sum(dp * inside) / np.sum(dp)) if np.sum(dp) > 0 else float("nan")
+
+
+# Metrics measured against the ground that are also reported against the DEM (key + DEM_SUFFIX) when the true
+# ground is not the DEM.
+GROUND_KEYS = ("min_clearance_m", "steps_below_h_min", "below_terrain", "clearance_error_rms_m",
+               "clearance_error_max_m", "within_2m_share")
+
+
+def dem_key(key: str) -> str:
+    """The name of a ground metric measured against the DEM: min_clearance_m -> min_clearance_dem_m."""
+    for unit in ("_m", "_share"):
+        if key.endswith(unit):
+            return key[: -len(unit)] + "_dem" + unit
+    return key + "_dem"
 
 
 def unsafe(metrics: dict) -> str:
@@ -148,8 +178,10 @@ def constrained_inputs(config, x, u, pitch_offset_rad=None) -> tuple[np.ndarray,
     return T, lim.T_lo, lim.T_hi
 
 
-def metrics_for_run(log, fit, config) -> dict:
-    """Metrics of a core RunLog flown over TerrainFit `fit` with Config `config`.
+def metrics_for_run(log, fit, config, ground=None) -> dict:
+    """Metrics of a core RunLog flown over TerrainFit `fit` with Config `config`. `ground` (a
+    core/terrain/ground.py GroundProfile, when the true ground is not the DEM) is what clearance and sensor
+    height are measured against; the GROUND_KEYS are then also reported against the DEM (dem_key).
 
     With guidance.input_constraints = "exact" the bound metrics (on bound, violation) are those of
     the thrusts T(x, u) at the logged state against Table 1's limits, not of u against eq (26)-(27).
@@ -164,12 +196,20 @@ def metrics_for_run(log, fit, config) -> dict:
     # the pitch metrics belong to a guidance with a pitch input (the envelope model's band or escape)
     pitch = getattr(log, "pitch_offset_rad", None) if has_pitch_input(config.guidance) else None
     u, u_lo, u_hi = constrained_inputs(config, log.x, log.u, pitch)
-    m = compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, dem_elevation_along(fit, p_x),
-                        log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
-                        clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
-                        floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None),
-                        adjusted=getattr(log, "adjusted", None),
-                        pitch_offset_rad=pitch, pitch_band_rad=config.guidance.pitch_band_rad)
+
+    def measured(h_ground):
+        return compute_metrics(p_x, log.x[:, 1], log.x[:, 2], u, h_r, h_ground,
+                               log.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
+                               clearance_m=config.guidance.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
+                               floor_slack_m=getattr(log, "floor_slack_m", None), modes=getattr(log, "modes", None),
+                               adjusted=getattr(log, "adjusted", None),
+                               pitch_offset_rad=pitch, pitch_band_rad=config.guidance.pitch_band_rad)
+
+    h_dem = dem_elevation_along(fit, p_x)
+    m = measured(h_dem if ground is None else ground.at(p_x))
+    if ground is not None:
+        on_dem = measured(h_dem)
+        m.update({dem_key(k): on_dem[k] for k in GROUND_KEYS if k in on_dem})
     m.update(status_counts(log.success, log.status))
     m["reached_end"] = bool(log.reached_end)
     m["flight_time_s"] = float(log.t[-1])
@@ -226,10 +266,16 @@ _LABELS = [
     ("altitude_error_rms_m", "|h - h_r| RMS", "m", "{:.3f}"),
     ("altitude_error_p95_m", "|h - h_r| p95", "m", "{:.3f}"),
     ("altitude_error_max_m", "|h - h_r| max", "m", "{:.3f}"),
-    ("min_clearance_m", "min clearance above DEM", "m", "{:.2f}"),
+    ("min_clearance_m", "min clearance above ground", "m", "{:.2f}"),
+    ("min_clearance_dem_m", "min clearance above DEM", "m", "{:.2f}"),
     ("steps_below_h_min", "ticks below h_min", "", "{}"),
+    ("steps_below_h_min_dem", "ticks below h_min above DEM", "", "{}"),
     ("floor_slack_max_m", "max floor slack", "m", "{:.3f}"),
-    ("within_2m_share", "path within +-2 m of h_r", "", "{:.1%}"),
+    ("clearance_error_rms_m", "sensor height error RMS", "m", "{:.3f}"),
+    ("clearance_error_rms_dem_m", "sensor height err RMS (DEM)", "m", "{:.3f}"),
+    ("within_2m_share", "sensor within +-2 m of h_c", "", "{:.1%}"),
+    ("within_2m_dem_share", "... of h_c above DEM", "", "{:.1%}"),
+    ("within_2m_h_r_share", "path within +-2 m of h_r", "", "{:.1%}"),
     ("speed_min_mps", "V_T min", "m/s", "{:.3f}"),
     ("speed_max_mps", "V_T max", "m/s", "{:.3f}"),
     ("on_bound_fraction", "steps with u on a bound", "", "{:.1%}"),
