@@ -213,16 +213,21 @@ def _terrain_banner(fit, cfg) -> None:
           flush=True)
 
 
-def write_outputs(out: Path, log, fit, cfg, what: str, figures: bool, extra: dict | None = None) -> int:
+def write_outputs(out: Path, log, fit, cfg, what: str, figures: bool, extra: dict | None = None,
+                  flight=None, ground=None) -> int:
     """run.csv, metrics.json, printed metrics (+ figures) of a RunLog; the exit code of the run.
 
+    `ground` (the true ground, with truth.ground_*) is what clearance and sensor height are measured against;
+    `flight` (core/mission/ground_run.py GroundFlight) adds range.csv, the estimator's counts and fig_ground.
     1 if the run did not reach the end, violated a bound, or went below the terrain or h_min.
     """
     from ..core.mission.metrics import format_metrics, metrics_for_run, truth_metrics, unsafe
 
     h_r, h_dem, thrust = run_columns(log, fit, cfg)
     write_run_csv(out / "run.csv", log, h_r, h_dem, thrust)
-    metrics = {**metrics_for_run(log, fit, cfg), **(extra or {})}
+    metrics = {**metrics_for_run(log, fit, cfg, ground), **(extra or {})}
+    if flight is not None:
+        metrics.update(_ground_outputs(out, flight, fit, cfg, ground, figures and what == "closed-loop"))
     if getattr(log, "extra", None) is not None:
         metrics.update(truth_metrics(log, cfg))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
@@ -244,19 +249,43 @@ def write_outputs(out: Path, log, fit, cfg, what: str, figures: bool, extra: dic
     return 0 if log.reached_end and not metrics["bound_violated"] else 1
 
 
+def _ground_outputs(out: Path, flight, fit, cfg, ground, figure: bool) -> dict:
+    """range.csv (every reading) and fig_ground.png of a flight over the true ground; the estimator's counts."""
+    if len(flight.readings):
+        path = out / "range.csv"
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t_s", "p_x_m", "h_m", "beam", "range_m"])
+            for t, p, h, beam, r in flight.readings:
+                w.writerow([f"{t:.3f}", repr(float(p)), repr(float(h)), int(beam), repr(float(r))])
+    if figure:
+        from ..core.terrain.profile import dem_elevation_along
+        from ..plots.figures import fig_ground
+
+        p_x = flight.log.x[:, 0]
+        est = flight.estimates[:, [1, 4, 3]] if len(flight.estimates) else None
+        h_g = ground.at(p_x) if ground is not None else dem_elevation_along(fit, p_x)
+        made = fig_ground(out / "fig_ground.png", p_x, dem_elevation_along(fit, p_x), h_g, flight.log.x[:, 1],
+                          cfg.guidance.clearance_m, est)
+        print(f"figure: {made}")
+    return {k: v for k, v in flight.counters.items() if isinstance(v, (int, bool)) and not k.endswith("stamp_ns")}
+
+
 def cmd_run(args) -> int:
     from ..core.guidance.trajectory import initial_guidance_state
-    from ..core.mission.closed_loop import run_closed_loop
+    from ..core.mission.ground_run import fly_over_ground, run_ground
     from .progress import Progress
 
     cfg = _config(args)
     fit = _fit(cfg)
     _terrain_banner(fit, cfg)
+    ground = run_ground(fit, cfg)
     p_x0 = float(initial_guidance_state(cfg, fit.model)[0])
     with Progress("run", fit.model.length_m - p_x0, "m", enabled=not args.quiet) as progress:
-        log = run_closed_loop(cfg, fit.model, floor=_floor(cfg, fit),
-                              on_step=lambda t, x: progress.update(float(x[0]) - p_x0, sim_s=t))
-    return write_outputs(Path(args.out), log, fit, cfg, "closed-loop", not args.no_figures)
+        flight = fly_over_ground(cfg, fit, _floor(cfg, fit), ground.at,
+                                 on_step=lambda t, x: progress.update(float(x[0]) - p_x0, sim_s=t))
+    return write_outputs(Path(args.out), flight.log, fit, cfg, "closed-loop", not args.no_figures,
+                         flight=flight if flight.sensed else None, ground=ground if cfg.truth.ground_model else None)
 
 
 def cmd_optimum(args) -> int:

@@ -64,6 +64,34 @@ def fig_inputs(out: Path, p_x_m, u_n, u_lo_n, u_hi_n) -> Path:
     return _save(fig, out)
 
 
+def fig_ground(out: Path, p_x_m, h_dem_m, h_ground_m, h_m, clearance_m: float, estimate=None,
+               title: str = "") -> Path:
+    """The ground is not the DEM: the DEM and the true ground under the flight with the estimate of the
+    terrain estimator (mean +- 2 sigma at each tick's state; `estimate` (K, 3): p_x, g_hat, sigma), and the
+    sensor's height above the true ground against h_c +- 2 m."""
+    p_x_m, h_dem_m, h_ground_m, h_m = (np.asarray(a, dtype=float) for a in (p_x_m, h_dem_m, h_ground_m, h_m))
+    fig, axs = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    axs[0].plot(p_x_m, h_dem_m, color="0.55", lw=1.2, label="DEM")
+    axs[0].plot(p_x_m, h_ground_m, color="C2", lw=1.2, label="true ground")
+    if estimate is not None and len(estimate):
+        e = np.asarray(estimate, dtype=float)
+        axs[0].plot(e[:, 0], e[:, 1], "--", color="C1", lw=1.0, label="estimate")
+        axs[0].fill_between(e[:, 0], e[:, 1] - 2 * e[:, 2], e[:, 1] + 2 * e[:, 2], color="C1", alpha=0.2, lw=0)
+    axs[0].set_ylabel("elevation [m]")
+    axs[0].legend()
+    axs[1].plot(p_x_m, h_m - h_ground_m, color="C0", lw=1.2, label="sensor height above the true ground")
+    axs[1].plot(p_x_m, h_m - h_dem_m, color="0.55", lw=0.8, label="... above the DEM")
+    for v in (clearance_m - 2.0, clearance_m + 2.0):
+        axs[1].axhline(v, color="C3", ls=":", lw=1)
+    axs[1].set_ylabel("height [m]")
+    axs[1].set_xlabel("downrange p_x [m]")
+    axs[1].legend()
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    axs[0].set_title(title or "DEM, true ground, estimate and the flown sensor height")
+    return _save(fig, out)
+
+
 def _save(fig, out: Path) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,7 @@ from ..terrain.ground_filter import GroundPrior, dem_profile
 from ..vehicle.range_sensor import RangeSensor
 from .closed_loop import guidance_controller, run_closed_loop
 
-__all__ = ["RangeFlight", "GroundGuidance", "GroundFlight", "fly_over_ground", "prior_for_fit"]
+__all__ = ["RangeFlight", "GroundGuidance", "GroundFlight", "fly_over_ground", "prior_for_fit", "run_ground"]
 
 
 def prior_for_fit(fit, floor) -> GroundPrior:
@@ -117,6 +117,19 @@ class GroundFlight:
     estimates: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))  # (t, p, delta, sigma, g_hat)
     counters: dict = field(default_factory=dict)
     sensor_outliers: int = 0
+
+    @property
+    def sensed(self) -> bool:
+        """The flight had the range sensor or the estimator."""
+        return bool(len(self.readings) or len(self.estimates))
+
+
+def run_ground(fit, config):
+    """The ground a run flies over: the true ground of truth.ground_* along the fit's path, else the DEM's
+    own profile (core/terrain/ground.py GroundProfile either way)."""
+    from ..terrain.ground import GroundProfile, ground_for_fit
+
+    return ground_for_fit(fit, config) if config.truth.ground_model else GroundProfile(fit.dem, fit.path)
 
 
 def fly_over_ground(config, fit, floor, ground_at, model=None, x0=None, end_m: float | None = None,
