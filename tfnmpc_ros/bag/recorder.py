@@ -71,6 +71,7 @@ DEFAULT_TOPICS: dict[str, str] = {
     cv.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
     cv.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
     cv.TRUTH_STATE_TOPIC: "sensor_msgs/msg/JointState",
+    cv.RANGE_TOPIC: "sensor_msgs/msg/Range",
     cv.PARAMETER_EVENTS_TOPIC: "rcl_interfaces/msg/ParameterEvent",
 }
 _NEVER_RECORDED = ("/rosout",)

@@ -17,7 +17,9 @@ at or past the end of the path, as the core closed loop counts them):
   h_r    reference_altitude() with the /tfnmpc/terrain_model in force at each tick (the last model
          received before the command; the first model for commands recorded before any model),
   h_dem  the true DEM elevation under the vehicle, dem_elevation_along() on the fit rebuilt from the
-         params files (the bag has no DEM). The rebuilt coefficients are checked against the bag's
+         params files (the bag has no DEM); with truth.ground_* in the params the true ground the sim flew
+         over is rebuilt too (core/terrain/ground.py) and clearance and sensor height are measured against it
+         (and, as *_dem keys, against the DEM). The rebuilt coefficients are checked against the bag's
          last terrain model (1e-9); a mismatch is warned about (BagWarning): fig 2 and h_dem then
          describe another path than the one flown.
 Errors (unreadable file, missing states / commands / terrain model) raise BagError naming the file
@@ -442,21 +444,37 @@ def check_terrain(run: RunData, fit, config) -> list[str]:
     return problems
 
 
-def run_metrics(run: RunData, config, h_dem) -> dict:
-    """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
+def run_metrics(run: RunData, config, h_dem, h_ground=None) -> dict:
+    """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run);
+    with `h_ground` (the true ground of truth.ground_* under each tick) clearance and sensor height are measured
+    against it and, as *_dem keys, against the DEM."""
     from ..core.guidance.model import has_pitch_input
-    from ..core.mission.metrics import compute_metrics, constrained_inputs, held_pitch, status_counts
+    from ..core.mission.metrics import (
+        GROUND_KEYS,
+        compute_metrics,
+        constrained_inputs,
+        dem_key,
+        held_pitch,
+        status_counts,
+    )
 
     pitch = None  # the pitch offsets flown, when the guidance had them and the bag has its references
     if has_pitch_input(config.guidance) and run.attitude_rad is not None and np.isfinite(run.attitude_rad).all():
         pitch = run.attitude_rad - held_pitch(config)
     u, u_lo, u_hi = constrained_inputs(config, run.x, run.u, pitch)
-    m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], u, reference_along(run), h_dem,
-                        run.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
-                        clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
-                        floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
-                        else np.nan_to_num(run.floor_slack_m), modes=run.modes, pitch_offset_rad=pitch,
-                        pitch_band_rad=config.guidance.pitch_band_rad)
+
+    def measured(ground):
+        return compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], u, reference_along(run), ground,
+                               run.solve_time_s, u_lo, u_hi, config.vehicle.min_speed_mps,
+                               clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
+                               floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
+                               else np.nan_to_num(run.floor_slack_m), modes=run.modes, pitch_offset_rad=pitch,
+                               pitch_band_rad=config.guidance.pitch_band_rad)
+
+    m = measured(h_dem if h_ground is None else h_ground)
+    if h_ground is not None:
+        on_dem = measured(h_dem)
+        m.update({dem_key(k): on_dem[k] for k in GROUND_KEYS if k in on_dem})
     m.update(status_counts(run.success, run.status))
     m["reached_end"] = bool(run.reached_end) if run.reached_end is not None else \
         bool(run.x[-1, 0] >= run.terrain_models[run.model_index[-1]].length_m)
@@ -495,7 +513,12 @@ def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: b
         h_dem = dem_elevation_along(fit, run.x[:, 0])
     else:
         h_dem = np.full(len(run.x), np.nan)
-    metrics = run_metrics(run, config, h_dem)
+    h_ground = None
+    if fit is not None and config.truth.ground_model:  # the true ground the sim flew over (truth.ground_*)
+        from ..core.terrain.ground import ground_for_fit
+
+        h_ground = ground_for_fit(fit, config).at(run.x[:, 0])
+    metrics = run_metrics(run, config, h_dem, h_ground)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     written = []

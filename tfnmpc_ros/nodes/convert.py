@@ -32,6 +32,10 @@ STATE_SUB_QOS, which matches reliable and best-effort publishers alike):
   /tfnmpc/truth_state     sensor_msgs/JointState      volatile depth 10   sim, truth model only: stamp =
       that of the /tfnmpc/state it goes with; name[] = theta, q, delta_e, T_R, T_F, alpha, wind_x,
       wind_h; position[] = their values (rad, rad/s, rad, N, N, rad, m/s, m/s; true, noise-free)
+  /tfnmpc/range           sensor_msgs/Range           volatile depth 10   sim (range.enabled) -> guidance (estimator),
+      recorder: one message per beam and reading, frame RANGE_FRAMES[beam] (the main beam, the forward beam),
+      stamp = the sim time of the reading (that of a /tfnmpc/state), range in m (+inf: no return, REP 117),
+      radiation_type INFRARED (a laser), min_range / max_range / variance of range.*
   /diagnostics            diagnostic_msgs/DiagnosticArray
   /clock                  rosgraph_msgs/Clock         (sim, accelerated mode)
 """
@@ -46,7 +50,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..core.guidance.tick import STAMP_TOL_NS, s_to_ns  # noqa: F401 - one definition, re-exported
@@ -72,6 +76,7 @@ FLOOR_PATH_TOPIC = "/tfnmpc/floor_path"
 FLYABILITY_TOPIC = "/tfnmpc/flyability"
 SET_PATH_TOPIC = "/tfnmpc/set_path"
 TRUTH_STATE_TOPIC = "/tfnmpc/truth_state"
+RANGE_TOPIC = "/tfnmpc/range"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
 # Every node's parameter changes (rclpy's ParameterEvent, one per accepted set): recorded so that a replay
@@ -89,6 +94,10 @@ STATE_SUB_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliabilit
 SENSOR_QOS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
 # Latched: a late subscriber still gets the current terrain model / reference profile.
+# The guidance's range subscription: best effort (matches every publisher), deep enough for the readings of
+# several ticks (two beams at up to 50 Hz).
+RANGE_SUB_QOS = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+                           durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
@@ -177,6 +186,35 @@ def truth_state_to_msg(names, values, stamp_ns: int) -> JointState:
 def msg_to_truth_state(msg: JointState) -> tuple[dict, int]:
     """JointState -> ({name: value}, stamp_ns)."""
     return dict(zip(msg.name, (float(v) for v in msg.position))), time_to_ns(msg.header.stamp)
+
+
+# --- range sensor ----------------------------------------------------------------------------
+# The frame of each beam (core RangeReading.beam): body-fixed, x along the beam (at range.mount_angle_rad and
+# range.forward_angle_rad from nadir at the held attitude, forward positive).
+RANGE_FRAMES = ("tfnmpc_range", "tfnmpc_range_forward")
+RANGE_FIELD_OF_VIEW_RAD = 0.003  # a laser's beam divergence: the footprint is a point at these ranges
+
+
+def reading_to_range(reading, sensor) -> Range:
+    """A core RangeReading (stamp, beam, range) -> sensor_msgs/Range with the limits of range.* `sensor`."""
+    msg = Range()
+    msg.header.stamp = ns_to_time(reading.stamp_ns)
+    msg.header.frame_id = RANGE_FRAMES[reading.beam]
+    msg.radiation_type = Range.INFRARED
+    msg.field_of_view = RANGE_FIELD_OF_VIEW_RAD
+    msg.min_range, msg.max_range = float(sensor.min_range_m), float(sensor.max_range_m)
+    msg.range = float(reading.range_m)
+    msg.variance = float(sensor.noise_m) ** 2
+    return msg
+
+
+def range_to_reading(msg: Range):
+    """sensor_msgs/Range -> a core RangeReading; ValueError for a frame that is none of RANGE_FRAMES."""
+    from ..core.terrain.estimator import RangeReading
+
+    if msg.header.frame_id not in RANGE_FRAMES:
+        raise ValueError(f"range frame {msg.header.frame_id!r} is none of {RANGE_FRAMES}")
+    return RangeReading(time_to_ns(msg.header.stamp), RANGE_FRAMES.index(msg.header.frame_id), float(msg.range))
 
 
 # --- command / thrust -------------------------------------------------------------------------
@@ -277,18 +315,21 @@ _MODEL_LABELS = ["length_m", "clearance_m", "coefficients"]
 _FLOOR_LABELS = ["floor_spacing_m", "floor"]
 _LEG_LABELS = ["map_origin", "leg_en_m"]
 _DATUM_LABELS = ["vertical_datum"]
+_DEM_LABELS = ["dem_profile"]
 # Every layout a terrain model message has had: older bags stay decodable.
 _LAYOUTS = (_MODEL_LABELS, _MODEL_LABELS + _FLOOR_LABELS, _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS,
-            _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS + _DATUM_LABELS)
+            _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS + _DATUM_LABELS,
+            _MODEL_LABELS + _FLOOR_LABELS + _LEG_LABELS + _DATUM_LABELS + _DEM_LABELS)
 
 
 def encode_terrain_model(length_m: float, clearance_m: float, coefficients, floor=None,
-                         leg=None, vertical_datum: str | None = None) -> Float64MultiArray:
+                         leg=None, vertical_datum: str | None = None, dem_profile=None) -> Float64MultiArray:
     """data = [L, h_c, c_0 .. c_n], then with a clearance floor (core.floor.FloorProfile)
     [ds, F_0 .. F_{K-1}], then with the path in the map frame (`leg` = (origin (x0, y0, h_0), vertices
     (J, 2) east/north in metres)) [x0, y0, h_0, E_0, N_0 .. E_{J-1}, N_{J-1}], then with the vertical
     datum the model (and h_0) is in [code] (core/terrain/datum.py DATUM_CODES: 0 undeclared, 1 WGS 84
-    ellipsoid, 2 EGM96 geoid, 3 another datum, named on /diagnostics); labelled layout dims.
+    ellipsoid, 2 EGM96 geoid, 3 another datum, named on /diagnostics), then with `dem_profile` the DEM's
+    elevation at the floor's samples [d_0 .. d_{K-1}] (the terrain estimator's prior); labelled layout dims.
     Model, floor and path geometry travel in one message, so a subscriber always switches all at once."""
     from ..core.terrain.datum import datum_code
 
@@ -306,6 +347,11 @@ def encode_terrain_model(length_m: float, clearance_m: float, coefficients, floo
         if leg is None:
             raise ValueError("a terrain model with a vertical datum needs its floor and map-frame path too")
         groups += [("vertical_datum", [float(datum_code(vertical_datum))])]
+    if dem_profile is not None:
+        d = [float(v) for v in np.asarray(dem_profile, dtype=float).reshape(-1)]
+        if vertical_datum is None or len(d) != len(floor.values):
+            raise ValueError("a terrain model's DEM profile needs the vertical datum and one value per floor sample")
+        groups += [("dem_profile", d)]
     msg = Float64MultiArray()
     total = sum(len(v) for _l, v in groups)
     for label, values in groups:
@@ -331,6 +377,8 @@ def _terrain_layout(msg: Float64MultiArray) -> dict[str, np.ndarray]:
                          f"got {sizes[5]} and {sizes[6]}")
     if len(sizes) > 7 and sizes[7] != 1:
         raise ValueError(f"terrain model vertical_datum needs 1 value, got {sizes[7]}")
+    if len(sizes) > 8 and sizes[8] != sizes[4]:
+        raise ValueError(f"terrain model dem_profile needs one value per floor sample ({sizes[4]}), got {sizes[8]}")
     if not np.all(np.isfinite(data)) or data[0] <= 0:
         raise ValueError(f"terrain model must be finite with L > 0, got L = {data[0]}")
     out, i = {}, 0
@@ -363,6 +411,18 @@ def decode_terrain_datum(msg: Float64MultiArray) -> str | None:
 
     d = _terrain_layout(msg)
     return datum_of_code(float(d["vertical_datum"][0])) if "vertical_datum" in d else None
+
+
+def decode_terrain_origin(msg: Float64MultiArray) -> tuple[float, float, float] | None:
+    """The map origin (x0, y0 in DEM coordinates, h_0) of a terrain model message, None if it has none."""
+    d = _terrain_layout(msg)
+    return tuple(float(v) for v in d["map_origin"]) if "map_origin" in d else None
+
+
+def decode_terrain_dem_profile(msg: Float64MultiArray) -> np.ndarray | None:
+    """The DEM's elevation at the floor's samples of a terrain model message, None if it has none."""
+    d = _terrain_layout(msg)
+    return d.get("dem_profile")
 
 
 def decode_terrain_leg(msg: Float64MultiArray):

@@ -84,6 +84,7 @@ from ..core.terrain.profile import TerrainModel
 from ..core.vehicle.point_mass import thrusts
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
+from .range_fusion import RangeFusion
 
 NAME = "guidance"
 DIAG_NAME = "tfnmpc/guidance"
@@ -199,6 +200,8 @@ class Guidance(Node):
             self.state_sub = self.create_subscription(Odometry, cv.STATE_TOPIC, self._on_state,
                                                       cv.STATE_SUB_QOS if best_effort else cv.STREAM_QOS)
         self.create_subscription(Float64MultiArray, cv.TERRAIN_MODEL_TOPIC, self._on_model, cv.LATCHED_QOS)
+        # the terrain estimator (estimator.enabled): /tfnmpc/range fused at each solve (nodes/range_fusion.py)
+        self.fusion = RangeFusion(self, config) if config.estimator.enabled else None
         # Re-armed after every call for the next decision (tick loop next_wake); the first at one period.
         self.tick_timer = self.create_timer(config.guidance.step_s, self._try_solve)
         # A /clock step wakes the deferred-solve check between ticks (the work runs in the executor).
@@ -310,6 +313,8 @@ class Guidance(Node):
     def _accept_state(self, x, stamp: int) -> None:
         rejected = self.loop.offer(x, stamp, self._now())
         if rejected is None:
+            if self.fusion is not None:
+                self.fusion.on_state(stamp, x)  # where the vehicle was when a range was read
             self._try_solve()
         elif rejected.kind == "state":
             self.get_logger().error(f"rejected state ({rejected.why}); rejected so far: {self.bad_states}",
@@ -332,6 +337,8 @@ class Guidance(Node):
         reset = self.settings.reset_on_new_terrain
         self.session.background_plan = self.bounded()
         changed = self.session.set_terrain(model, h_c, floor, reset)
+        if self.fusion is not None:
+            self.fusion.on_model(msg, model, floor, changed)
         if changed and reset:
             self.loop.fallback.forget()  # a plan over the old terrain must not outlive it
         self.loop.new_path = self.loop.new_path or changed
@@ -388,6 +395,9 @@ class Guidance(Node):
             self._reset_time(behind)
         if self.missing():
             return
+        if self.fusion is not None and self.loop.state is not None and self.fusion.waiting(
+                self.loop.state_ns, self.get_clock().ros_time_is_active):
+            return  # lockstep: the range reading of this state's instant is on its way (nodes/range_fusion.py)
         tick = self.loop.due(now)
         if tick is None:
             return
@@ -421,8 +431,12 @@ class Guidance(Node):
             self._fly_without_solve(f"no time left for a solve in this tick ({budget * 1e3:.0f} ms)", "no_time",
                                     stamp, tick)
             return
+        if self.fusion is not None:  # the estimated ground of this solve: never a new terrain model
+            s.ground = self.fusion.ground_for(stamp, loop.state)
         result = loop.solve(lambda x: s.solve(x, self.solve_fn, budget_s=budget), s.inputs)
         d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.escaping)
+        if self.fusion is not None:
+            self.fusion.after(d)
         change = s.after(d, result.sol, stamp * 1e-9)
         if change is not None and change.entered:  # rclpy: one severity per call site
             self.get_logger().error("ESCAPE: " + change.why)
@@ -546,8 +560,11 @@ class Guidance(Node):
         s = self.session
         h_r = float(reference_altitude(p_x, s.terrain.length_m, s.clearance_m, s.terrain.coefficients))
         out = {"p_x_m": p_x, "h_m": h, "V_T_mps": V_T, "h_r_m": h_r, "clearance_m": h - (h_r - s.clearance_m)}
-        if s.floor is not None:
-            out["floor_clearance_m"] = h - float(s.floor.at(p_x))
+        if s.ground is not None:  # the reference flown: h_c above the estimated ground
+            out["h_r_m"] = h_r + float(s.ground.offset_at(p_x))
+        floor = s.floor if s.ground is None else s.ground.floor
+        if floor is not None:
+            out["floor_clearance_m"] = h - float(floor.at(p_x))
         return out
 
     def _publish_prediction(self, sol, stamp: int) -> None:
@@ -557,8 +574,11 @@ class Guidance(Node):
         self.pred_pub.publish(self._pred_buf.fill(sol.X[:, 0], sol.X[:, 1], stamp + self._pred_offsets))
 
     def _counters(self, values: dict) -> dict:
-        return dict(values, mode=self.mode, **self.loop.counters.values(), parameter_set=self.parameter_set,
-                    node=self.get_fully_qualified_name())
+        out = dict(values, mode=self.mode, **self.loop.counters.values(), parameter_set=self.parameter_set,
+                   node=self.get_fully_qualified_name())
+        if self.fusion is not None:
+            out.update(self.fusion.values())
+        return out
 
     def _report_waiting(self) -> None:
         missing = self.missing()
@@ -569,6 +589,8 @@ class Guidance(Node):
         self._diag(cv.WARN, why, {"solves": self.solves})
 
     def _diag(self, level, message: str, values: dict) -> None:
+        if self.fusion is not None and self.fusion.status[0] == "warn":  # no returns, stuck, DEM mismatch
+            level, message = max(level, cv.WARN), f"{message}; {self.fusion.status[1]}"
         self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values, self._now()))
 
 

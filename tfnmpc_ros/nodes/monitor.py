@@ -23,7 +23,7 @@ from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray
 
 from ..core.guidance.transcription import reference_altitude
@@ -39,10 +39,10 @@ _DEEP_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 # forwarded: the sim of a survey starts once the odometry has a subscriber, and that must be the guidance.
 FORWARDED_TOPICS = (cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.TERRAIN_MODEL_TOPIC,
                     cv.THRUST_TOPIC, cv.PREDICTED_PATH_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.FLOOR_PATH_TOPIC,
-                    cv.TRUTH_STATE_TOPIC, cv.ATTITUDE_REFERENCE_TOPIC, cv.FLYABILITY_TOPIC)
+                    cv.TRUTH_STATE_TOPIC, cv.ATTITUDE_REFERENCE_TOPIC, cv.FLYABILITY_TOPIC, cv.RANGE_TOPIC)
 _RAW_FORWARDED = {cv.THRUST_TOPIC: (WrenchStamped, _DEEP_QOS), cv.PREDICTED_PATH_TOPIC: (Path, _DEEP_QOS),
                   cv.REFERENCE_PATH_TOPIC: (Path, cv.LATCHED_QOS), cv.FLOOR_PATH_TOPIC: (Path, cv.LATCHED_QOS),
-                  cv.TRUTH_STATE_TOPIC: (JointState, _DEEP_QOS),
+                  cv.TRUTH_STATE_TOPIC: (JointState, _DEEP_QOS), cv.RANGE_TOPIC: (Range, _DEEP_QOS),
                   cv.ATTITUDE_REFERENCE_TOPIC: (QuaternionStamped, _DEEP_QOS),
                   cv.FLYABILITY_TOPIC: (DiagnosticStatus, cv.LATCHED_QOS)}
 

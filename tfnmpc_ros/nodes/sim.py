@@ -28,6 +28,10 @@ sensor-data QoS. Survey (node.legs = K >= 1): at the end of each leg but the las
 terrain model of a different path arrives (plus 0.2 wall s, so the other nodes have it too); then the turn
 is flown as core survey.climb_and_hold describes and the next leg starts. Diagnostics add leg, legs_completed,
 between_legs and leg_start_ns.
+True ground and range sensor (truth.ground_*, range.enabled; core/mission/ground_run.py SimGround): the sim loads
+the DEM itself and flies over the true ground along each terrain model's path (starting h_c above it); the laser
+altimeter's readings go out on /tfnmpc/range (sensor_msgs/Range, one per beam) at range.rate_hz, just before the
+state of the same stamp, computed from the true state (sent again unchanged with a state sent again).
 When p_x >= L at a tick (of the last leg) it logs the end, publishes a final diagnostic and sets `finished`
 (exit code 0; 1 if sim.max_time_s passed first). Diagnostics: tfnmpc/sim (mode, sim time, lockstep
 waits/timeouts) every node.diagnostics_period_s wall seconds.
@@ -56,14 +60,17 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray
 
 from ..core.guidance.fallback import safe_command
 from ..core.guidance.trajectory import initial_guidance_state
+from ..core.mission.ground_run import SimGround
 from ..core.mission.survey import climb_and_hold
 from ..core.params import ConfigError, param
-from ..core.terrain.profile import TerrainModel
+from ..core.terrain.dem import DemError
+from ..core.terrain.profile import TerrainError, TerrainModel
+from ..core.vehicle.range_sensor import RangeSensor
 from ..core.vehicle.simulator import Simulator, make_model
 from . import convert as cv
 from .common import declare_node_parameters, load_node_config, overrides, run_node
@@ -162,12 +169,15 @@ class Sim(Node):
         self.cmd_wall = -math.inf     # wall time (monotonic s) the held command arrived
         self.command_timeouts = 0     # realtime: periods flown on the safe command
         self.on_safe = False
+        self._init_ground(name)
 
         self.state_pub = self.create_publisher(Odometry, cv.STATE_TOPIC, cv.STREAM_QOS)
         self.map_pub = (self.create_publisher(Odometry, cv.MAP_ODOMETRY_TOPIC, cv.SENSOR_QOS)
                         if self.settings.map_odometry else None)
         self.truth_pub = (self.create_publisher(JointState, cv.TRUTH_STATE_TOPIC, cv.STREAM_QOS)
                           if self._extra is not None else None)
+        self.range_pub = (self.create_publisher(Range, cv.RANGE_TOPIC, cv.STREAM_QOS)
+                          if self.sensor is not None else None)
         self.clock_pub = self.create_publisher(ClockMsg, cv.CLOCK_TOPIC, cv.CLOCK_QOS) if self.accelerated else None
         self.diag_pub = self.create_publisher(DiagnosticArray, cv.DIAGNOSTICS_TOPIC, 10)
         # the attitude reference before the command: with both waiting, the executor takes them in this order
@@ -184,6 +194,54 @@ class Sim(Node):
                                f"state at {self.settings.publish_rate_hz} Hz); "
                                "waiting for the terrain model")
 
+    def _init_ground(self, name: str) -> None:
+        """The true ground (truth.ground_*) and the range sensor (range.enabled): both need the DEM."""
+        c = self.config
+        self.ground_src = self.sensor = self.ground = None
+        self._ranges = None  # (sim time ns, the messages of that reading): sent again with its state
+        if not (c.truth.ground_model or c.range.enabled):
+            return
+        try:
+            self.ground_src = SimGround(c)
+        except (DemError, ConfigError, OSError) as exc:
+            raise ConfigError(f"node {name}: terrain.dem_file / truth.ground_dem_file: {exc}") from None
+        if c.range.enabled:
+            self.sensor = RangeSensor(c.range, None)
+            period = self.pub_steps * self.h_ns
+            if self.sensor.period_ns % period:
+                raise ConfigError(f"node {name}: range.rate_hz = {c.range.rate_hz}: its period must be a whole number "
+                                  f"of state periods (1 / node.publish_rate_hz = {period * 1e-9} s)")
+
+    def _ground_for(self, msg: Float64MultiArray, leg) -> bool:
+        """The ground along the model's path (true ground, or the DEM for the range sensor); False if bad."""
+        if self.ground_src is None:
+            return True
+        try:
+            origin = cv.decode_terrain_origin(msg)
+            self.ground = (self.ground_src.along_leg(origin, leg.P) if leg is not None
+                           else self.ground_src.along(self.config.terrain.waypoint_array()))
+        except (DemError, TerrainError, ValueError) as exc:
+            self.get_logger().error(f"ignoring a terrain model whose path is not on the DEM: {exc}")
+            return False
+        if self.sensor is not None:
+            self.sensor.ground_at = self.ground.at
+        return True
+
+    def _publish_range(self, stamp: int) -> None:
+        """The range sensor's readings at this state, if it reads now (before the state: the estimator has them
+        when the state of the tick arrives)."""
+        t_ns = self._t_ns()
+        if self.sensor is None or self.ground is None or t_ns % self.sensor.period_ns:
+            return
+        if self._ranges is None or self._ranges[0] != t_ns:
+            x_g = self.sim.model.guidance_state(self.x)
+            dev = self.dtheta if self.theta_hold is None else float(self._extra(self.x)[0]) - self.theta_hold
+            readings = self.sensor.read(t_ns // self.sensor.period_ns, float(x_g[0]), float(x_g[1]), dev)
+            self._ranges = (t_ns, [cv.reading_to_range(dataclasses.replace(r, stamp_ns=stamp), self.config.range)
+                                   for r in readings])
+        for m in self._ranges[1]:
+            self.range_pub.publish(m)
+
     # --- inputs ---------------------------------------------------------------------------------
     def _on_model(self, msg: Float64MultiArray) -> None:
         try:
@@ -196,6 +254,8 @@ class Sim(Node):
         if (self.settings.map_odometry or self.settings.legs) and leg is None:
             self.get_logger().error("ignoring a terrain model without a map-frame path: node.map_odometry and "
                                     "node.legs need one")
+            return
+        if not self._ground_for(msg, leg):
             return
         if self.between_legs:
             if np.array_equal(leg.P, self._finished_leg[0].P):
@@ -257,7 +317,10 @@ class Sim(Node):
 
     def _start(self) -> None:
         cfg = self.config.replace(guidance=dataclasses.replace(self.config.guidance, clearance_m=self.clearance_m))
-        self.x = self.sim.model.initial_state(initial_guidance_state(cfg, self.terrain))
+        x_g = initial_guidance_state(cfg, self.terrain)
+        if self.config.truth.ground_model:  # h_c above the true ground, as the core loop starts
+            x_g[1] += float(self.ground.at(0.0)) - float(self.terrain.h_t(0.0))
+        self.x = self.sim.model.initial_state(x_g)
         self.started = True
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
         self.t0_ns = 0 if self.accelerated else self._system.now().nanoseconds
@@ -299,6 +362,7 @@ class Sim(Node):
     def _publish_state(self) -> None:
         self._last_pub = time.monotonic()
         stamp = self.t0_ns + self._t_ns()
+        self._publish_range(stamp)
         measured = self._measure(self.x)
         self.state_pub.publish(cv.state_to_odometry(measured, stamp))
         if self.map_pub is not None:

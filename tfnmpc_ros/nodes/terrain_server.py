@@ -2,8 +2,9 @@
 
 Publishes (reliable, transient_local, depth 1):
   /tfnmpc/terrain_model   std_msgs/Float64MultiArray  [L (m), h_c (m), c_0 .. c_n (m), ds (m), F_0 .. (m),
-                          x0, y0, h_0, E_0, N_0 ..]: the model, the clearance floor of the true DEM
-                          (core/terrain/floor.py) and the path in the map frame (core/mission/leg.py), one message
+                          x0, y0, h_0, E_0, N_0 .., datum, d_0 .. (m)]: the model, the clearance floor of the
+                          DEM (core/terrain/floor.py), the path in the map frame (core/mission/leg.py) and the
+                          DEM's elevation at the floor's samples (the terrain estimator's prior), one message
   /tfnmpc/floor_path      nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_floor every ds (no h_min added)
   /tfnmpc/reference_path  nav_msgs/Path  frame tfnmpc_path, x = p_x, z = h_r = h_t + h_c (m) at the
                           fit's dense check points (spacing <= terrain.check_spacing_m)
@@ -55,6 +56,7 @@ from ..core.params import ConfigError, param
 from ..core.terrain.datum import dem_in_vehicle_datum, describe
 from ..core.terrain.dem import DemError, load_dem
 from ..core.terrain.floor import floor_for_fit
+from ..core.terrain.ground_filter import dem_profile
 from ..core.terrain.profile import TerrainError, fit_terrain
 from . import convert as cv
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
@@ -153,7 +155,8 @@ class TerrainServer(Node):
         fit, h_c = self.fit, self.config.guidance.clearance_m
         self.model_pub.publish(cv.encode_terrain_model(fit.model.length_m, h_c, fit.model.coefficients,
                                                        self.floor, (self.origin, self.leg.P),
-                                                       vertical_datum=self.datum.model_datum))
+                                                       vertical_datum=self.datum.model_datum,
+                                                       dem_profile=dem_profile(fit, self.floor)))
         stamp = self.get_clock().now().nanoseconds
         self.reference_pub.publish(cv.profile_to_path(fit.dense_p_x_m, fit.dense_model_m + h_c, stamp))
         self.floor_pub.publish(cv.profile_to_path(self.floor.p_x_m, self.floor.values, stamp))

@@ -75,6 +75,9 @@ class GuidanceSession:
         self.terrain = None              # core.terrain.profile.TerrainModel in force
         self.clearance_m = config.guidance.clearance_m  # h_c: comes with the terrain model
         self.floor = None                # core.terrain.floor.FloorProfile of the terrain model, or None
+        # the terrain estimator's ground for the next solve (core/terrain/ground_filter.py GroundEstimate), set
+        # by the caller each tick; None: the DEM. Never a new terrain model: no cold start, no re-plan.
+        self.ground = None
         self.path_plan = None            # core.guidance.plan.PlanProfile (guidance.plan_enabled)
         self.warm = False
         self.parameter_updates = 0
@@ -191,8 +194,10 @@ class GuidanceSession:
         return self.path_plan is not None and self.path_plan.success
 
     def required_altitude(self, p_x):
-        """h_floor(p_x) + h_min of the floor in force: the floor function of the safe command."""
-        return self.floor.at(p_x) + self.config.guidance.min_clearance_m
+        """h_floor(p_x) + h_min of the floor in force (the estimated ground's when there is one): the floor
+        function of the safe command."""
+        floor = self.floor if self.ground is None else self.ground.floor
+        return floor.at(p_x) + self.config.guidance.min_clearance_m
 
     @property
     def floor_fn(self):
@@ -204,8 +209,12 @@ class GuidanceSession:
         return self.ocp.input_set
 
     def solve_ocp(self, x, terrain, use_plan: bool = True, **kwargs):
-        """ocp.solve with the plan in force (the solver call the node's solve_fn hook wraps)."""
-        return self.ocp.solve(x, terrain, plan=self.path_plan if use_plan else None, **kwargs)
+        """ocp.solve with the plan in force (the solver call the node's solve_fn hook wraps); with an
+        estimated ground (`ground`) the plan is moved onto it."""
+        plan = self.path_plan if use_plan else None
+        if kwargs.get("ground") is not None:
+            plan = kwargs["ground"].shifted_plan(plan)
+        return self.ocp.solve(x, terrain, plan=plan, **kwargs)
 
     def solve(self, x, solve_fn=None, budget_s: float | None = None, use_plan: bool = True):
         """Solve from x with the terrain model in force (h_c and floor from it, h_min of the guidance),
@@ -215,7 +224,10 @@ class GuidanceSession:
         self.ocp.set_pitch_band(self.escape.band_rad)  # the band, or the escape's
         if budget_s is not None:
             kwargs["budget_s"] = budget_s
-        return (solve_fn or self.solve_ocp)(x, self.terrain, clearance_m=self.clearance_m, floor=self.floor,
+        floor = self.floor
+        if self.ground is not None:  # the estimated ground: its floor, and its offset on h_r
+            floor, kwargs["ground"] = self.ground.floor, self.ground
+        return (solve_fn or self.solve_ocp)(x, self.terrain, clearance_m=self.clearance_m, floor=floor,
                                              min_clearance_m=self.config.guidance.min_clearance_m, **kwargs)
 
     def reset(self) -> None:

@@ -30,7 +30,8 @@ from ..terrain.ground_filter import GroundPrior, dem_profile
 from ..vehicle.range_sensor import RangeSensor
 from .closed_loop import guidance_controller, run_closed_loop
 
-__all__ = ["RangeFlight", "GroundGuidance", "GroundFlight", "fly_over_ground", "prior_for_fit", "run_ground"]
+__all__ = ["RangeFlight", "GroundGuidance", "GroundFlight", "fly_over_ground", "prior_for_fit", "run_ground",
+           "SimGround"]
 
 
 def prior_for_fit(fit, floor) -> GroundPrior:
@@ -122,6 +123,34 @@ class GroundFlight:
     def sensed(self) -> bool:
         """The flight had the range sensor or the estimator."""
         return bool(len(self.readings) or len(self.estimates))
+
+
+class SimGround:
+    """What a simulator knows of the ground: the DEM (in the vehicle's datum), the true ground of
+    truth.ground_* over it (None with the ground model off) and, for a path, the ground profile along it."""
+
+    def __init__(self, config, base_dir=None):
+        from ..terrain.ground import true_ground
+        from ..terrain.profile import load_terrain_dem
+
+        self.dem, _plan = load_terrain_dem(config.terrain, base_dir)
+        self.truth = true_ground(self.dem, config, base_dir)
+
+    def along(self, waypoints):
+        """The GroundProfile along the path through `waypoints` (DEM coordinates)."""
+        from ..terrain.ground import GroundProfile
+        from ..terrain.profile import HorizontalPath
+
+        path = HorizontalPath.on_dem(self.dem, waypoints)
+        return GroundProfile(self.dem if self.truth is None else self.truth.around(path.waypoints), path)
+
+    def along_leg(self, origin, vertices_en):
+        """The GroundProfile along a path given in the map frame about `origin` (x0, y0 in DEM coordinates),
+        as a terrain model message carries it (core/mission/leg.py leg_in_map, inverted)."""
+        frame = self.dem.local_frame(origin[0], origin[1])
+        P = np.asarray(vertices_en, dtype=float).reshape(-1, 2)
+        x, y = frame.inverse(P[:, 0], P[:, 1])
+        return self.along(np.column_stack([x, y]))
 
 
 def run_ground(fit, config):

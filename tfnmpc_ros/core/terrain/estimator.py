@@ -7,7 +7,8 @@ Feeding (times are integer ns of one clock: the returns' and the states' stamps)
                          kept, the rest of the state goes back to the prior)
   add_pose(stamp, x)     the vehicle's states [p_x, h, V_T, gamma] as they come; a return is placed at the newest
                          pose at or before its stamp, moved on by that pose's velocity
-  add_reading(r)         a RangeReading (stamp, beam, range), held until fused
+  add_reading(r)         a RangeReading (stamp, beam, range), held until fused (one not newer than its beam's
+                         newest, e.g. sent again with its state, is dropped)
   estimate(stamp, x)     fuses every held reading stamped <= stamp in stamp order, runs the monitors and returns
                          the estimate at the vehicle's state x: what the solve of that tick flies over
   pitch_offset_rad       the pitch offset flown (set after each tick's decision): the beams turn with it
@@ -95,6 +96,7 @@ class TerrainEstimator:
         self._stamps: list[int] = []
         self._poses: list[np.ndarray] = []
         self._held: list[RangeReading] = []
+        self._newest = [NO_STAMP] * len(self.angles)  # each beam's newest reading held
         self._runs: list[list[tuple]] = [[] for _ in self.angles]   # each beam's outliers in a row
         self._stuck = [_Stuck() for _ in self.angles]
         self.fused_stamp_ns = NO_STAMP       # newest reading considered (the replay fuses up to it)
@@ -127,7 +129,9 @@ class TerrainEstimator:
             del self._stamps[:_POSES_KEPT], self._poses[:_POSES_KEPT]
 
     def add_reading(self, reading: RangeReading) -> None:
-        if 0 <= reading.beam < len(self.angles):
+        """Hold a reading; one not newer than its beam's newest (a reading sent again) is dropped."""
+        if 0 <= reading.beam < len(self.angles) and reading.stamp_ns > self._newest[reading.beam]:
+            self._newest[reading.beam] = reading.stamp_ns
             self._held.append(reading)
 
     def _pose_at(self, stamp_ns: int):

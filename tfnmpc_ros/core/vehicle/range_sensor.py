@@ -16,7 +16,8 @@ Readings at t_j = j / range.rate_hz, every beam at each; a reading is, in this o
   dropout    within the first dropout_duration_s of every dropout_period_s (after the first period): +inf
   outlier    with probability outlier_probability: uniform in [min_range_m, r) (an early return: canopy, dust)
   else       r + N(0, noise_m^2)
-  and +inf when the result is beyond max_range_m or below min_range_m (no return).
+  and +inf when the result is beyond max_range_m or below min_range_m (no return); a reading is a float32, as
+  sensor_msgs/Range carries it.
 The draws come from one generator seeded by range.seed, a fixed number per reading, so a run's readings depend
 on its states only: the core loop and the sim node give the same readings for the same flight.
 """
@@ -102,6 +103,7 @@ class RangeSensor:
                     value = r + p.noise_m * noise
                 if not p.min_range_m <= value <= p.max_range_m:
                     value = math.inf
+                value = float(np.float32(value))  # what sensor_msgs/Range carries
             self.last[beam] = value
-            out.append(RangeReading(stamp, beam, float(value)))
+            out.append(RangeReading(stamp, beam, value))
         return out
