@@ -12,9 +12,10 @@ this class subscribes, decodes and logs.
   values(), status          the diagnostic values (range_*, ground_*, dem_mismatch) and ("ok" | "warn", why)
   waiting(stamp, sim_time)  lockstep on sim time: the sim publishes each reading just before the state of the same
                             stamp, but two topics are not delivered in order; a solve from a state waits for
-                            every beam's reading of the last reading instant at or before the state's stamp (at most RANGE_WAIT_S of wall time, then it
-                            goes on without it, counted `range_waits_timed_out`), so every command comes from the
-                            same readings as in the core closed loop. On the wall clock nothing waits.
+                            every beam's reading of the last reading instant at or before the state's stamp (at
+                            most RANGE_WAIT_S of wall time, then it goes on without it, counted
+                            `range_waits_timed_out`), so every command comes from the same readings as in the core
+                            closed loop. On the wall clock nothing waits.
 """
 
 from __future__ import annotations
