@@ -25,6 +25,9 @@ machine of core/guidance/fallback.py, tick by tick as the node ran them:
     tick its diagnostics name (`parameter_set`, the number of the set in force) with a new OCP and, when
     the plan depends on them, a new plan. A set in force that the bag lacks makes the replay incomplete
     (`missing_parameter_sets`);
+  - with estimator.enabled the guidance node's terrain estimator is replayed too: the bag's states and
+    /tfnmpc/range readings feed it, each tick up to the newest reading the node had fused then (its tick
+    diagnostic's range_stamp_ns), and the replayed solves fly its estimate as the node did;
   - what is compared is the command flown: each published /tfnmpc/command against the replayed fallback
     decision (made exact by the OCP's input set: clipped into the input box, or projected onto the exact
     thrust limits).
@@ -207,6 +210,7 @@ class _Replay:
         self.model = None
         self.in_force = 0
         self.resets = self.followed = self.missing_sets = self.failures = 0
+        self.ranges = _RangeReplay(run, config) if config.estimator.enabled else None
 
     def terrain(self, model) -> None:
         """The terrain model in force for this command (as the node's terrain model callback)."""
@@ -216,6 +220,8 @@ class _Replay:
             return
         terrain = TerrainModel(length_m=model.length_m, coefficients=np.array(model.coefficients))
         changed = self.session.set_terrain(terrain, model.clearance_m, model.floor, self.reset_on_new_terrain)
+        if self.ranges is not None and model.floor is not None:
+            self.ranges.prior(terrain, model)
         if changed and self.reset_on_new_terrain:
             self.loop.fallback.forget()
             self.resets += self.model is not None
@@ -238,11 +244,14 @@ class _Replay:
         self.session.take_over(self.session.build(guidance), guidance)
         self.in_force = number
 
-    def tick(self, x, stamp: int, recorded_mode: str, plan_in_force: int = -1):
+    def tick(self, x, stamp: int, recorded_mode: str, plan_in_force: int = -1, range_stamp: int | None = None):
         """One solve tick: the node's solve, its verdict (a recorded failure or budget cut is followed),
-        the fallback. plan_in_force 0: the node solved this tick without its path plan."""
+        the fallback. plan_in_force 0: the node solved this tick without its path plan; range_stamp: the newest
+        range reading the node had fused (the terrain estimator)."""
         s, loop = self.session, self.loop
         loop.state, loop.state_ns = np.asarray(x, dtype=float), int(stamp)
+        if self.ranges is not None:
+            s.ground = self.ranges.ground(loop.state_ns, loop.state, range_stamp)
         result = loop.solve(lambda x_: s.solve(x_, use_plan=plan_in_force != 0), s.inputs)
         if result.why is not None:
             self.failures += 1
@@ -255,7 +264,46 @@ class _Replay:
             result = dataclasses.replace(result, why="the node's solve failed here (recorded)")
         d = loop.fly_solved(result, s.floor_fn, s.inputs, escape=s.escape.escaping)
         s.after(d, result.sol, loop.state_ns * 1e-9)
+        if self.ranges is not None:
+            self.ranges.estimator.pitch_offset_rad = float(d.pitch_offset_rad)
         return d
+
+
+class _RangeReplay:
+    """The guidance node's terrain estimator fed the bag's states and /tfnmpc/range readings: at each tick the
+    states up to its stamp and the readings up to the newest one the node had fused (its diagnostic's
+    range_stamp_ns), so the estimate is the node's."""
+
+    def __init__(self, run, config):
+        from ..core.terrain.estimator import TerrainEstimator
+
+        self.run, self.estimator = run, TerrainEstimator(config)
+        self._state, self._reading = 0, 0
+        if not run.ranges:
+            import warnings
+
+            warnings.warn(f"{run.path}: the design replayed has estimator.enabled but the bag holds no "
+                          "/tfnmpc/range readings: the estimate falls back to the DEM", BagWarning, stacklevel=3)
+
+    def prior(self, terrain, model) -> None:
+        from ..core.terrain.ground_filter import GroundPrior
+
+        if self.estimator.prior is not None and self.estimator.prior.terrain is terrain:
+            return
+        dem = model.dem_profile if model.dem_profile is not None else terrain.h_t(model.floor.p_x_m)
+        self.estimator.set_prior(GroundPrior(terrain, model.floor, dem))
+
+    def ground(self, stamp: int, x, range_stamp: int | None):
+        run, est = self.run, self.estimator
+        stamps = run.state_stamps_ns if run.state_stamps_ns is not None else np.zeros(0, dtype=np.int64)
+        while self._state < len(stamps) and stamps[self._state] <= stamp:
+            est.add_pose(int(stamps[self._state]), run.states[self._state])
+            self._state += 1
+        upto = stamp if range_stamp is None else min(stamp, int(range_stamp))
+        while self._reading < len(run.ranges) and run.ranges[self._reading].stamp_ns <= upto:
+            est.add_reading(run.ranges[self._reading])
+            self._reading += 1
+        return est.estimate(stamp, x) if est.prior is not None else None
 
 
 def replay_run(run, config, reset_on_new_terrain: bool = True, apply_parameter_sets: bool = True) -> ReplayResult:
@@ -267,12 +315,14 @@ def replay_run(run, config, reset_on_new_terrain: bool = True, apply_parameter_s
     modes_rec = run.modes if run.modes is not None else [""] * K
     sets_rec = run.parameter_sets if run.parameter_sets is not None else np.full(K, -1)
     planned_rec = run.plan_in_force if run.plan_in_force is not None else np.full(K, -1)
+    fused_rec = run.range_stamps_ns if run.range_stamps_ns is not None else [None] * K
     replayed = np.empty((K, 2))
     modes = []
     for k in range(K):
         replay.terrain(run.terrain_models[run.model_index[k]])
         replay.parameters(int(sets_rec[k]))
-        d = replay.tick(run.x[k], run.stamps_ns[k], modes_rec[k], int(planned_rec[k]))
+        d = replay.tick(run.x[k], run.stamps_ns[k], modes_rec[k], int(planned_rec[k]),
+                        None if fused_rec[k] is None else int(fused_rec[k]))
         replayed[k] = d.u
         modes.append(d.mode)
     diffs = _abs_diff(replayed, run.u)

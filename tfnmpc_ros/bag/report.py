@@ -77,6 +77,7 @@ class TerrainModelMsg:
     clearance_m: float
     coefficients: np.ndarray
     floor: object = None  # core.floor.FloorProfile or None
+    dem_profile: np.ndarray | None = None  # the DEM at the floor's samples (the terrain estimator's prior)
 
     def same_as(self, other: "TerrainModelMsg | None") -> bool:
         def floor_key(m):
@@ -130,6 +131,13 @@ class RunData:
     guidance_node: str | None = None  # the guidance node's name from its diagnostics (None: not recorded)
     parameter_events: list = field(default_factory=list)  # ParameterEventMsg in receive order
     attitude_rad: np.ndarray | None = None  # (K,) the attitude reference theta_ref of each command (NaN: none)
+    # the terrain estimator's inputs (a run with estimator.enabled): every /tfnmpc/range reading in receive order,
+    # every state (stamps, [p_x, h, V_T, gamma]) and, per tick, the newest reading stamp it had fused (range_stamp_ns
+    # of the guidance diagnostic; NO_STAMP when unknown)
+    ranges: list = field(default_factory=list)
+    state_stamps_ns: np.ndarray | None = None
+    states: np.ndarray | None = None
+    range_stamps_ns: np.ndarray | None = None
     warnings: list = field(default_factory=list)
 
     @property
@@ -162,7 +170,7 @@ class RunData:
         e = int(past[0])
         cut = {name: getattr(self, name)[:e] for name in
                ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
-        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force"):
+        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force", "range_stamps_ns"):
             cut[name] = None if getattr(self, name) is None else getattr(self, name)[:e]
         return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
                                    model_index=self.model_index[: e + 1], has_final_state=True, **cut)
@@ -240,6 +248,16 @@ def _diag_float(values: dict, key: str) -> float:
         return math.nan
 
 
+def _diag_stamp(values: dict, key: str) -> int:
+    """An ns stamp of a diagnostic (NO_STAMP when absent)."""
+    from ..core.terrain.estimator import NO_STAMP
+
+    try:
+        return int(values[key])
+    except (KeyError, ValueError):
+        return NO_STAMP
+
+
 def _diag_int(values: dict, key: str) -> int:
     try:
         return int(values[key])
@@ -255,12 +273,13 @@ def decode_terrain_models(bag_path, msgs: list) -> list[TerrainModelMsg]:
         try:
             L, h_c, c = cv.decode_terrain_model(msg)
             floor = cv.decode_terrain_floor(msg)
+            dem = cv.decode_terrain_dem_profile(msg)
         except ValueError as exc:
             warnings.warn(f"{bag_path}: skipping invalid {cv.TERRAIN_MODEL_TOPIC} message: {exc}",
                           BagWarning, stacklevel=3)
             continue
         c.setflags(write=False)
-        models.append(TerrainModelMsg(int(log_ns), L, h_c, c, floor))
+        models.append(TerrainModelMsg(int(log_ns), L, h_c, c, floor, dem))
     if not models:
         raise BagError(f"{bag_path}: bag has no valid terrain model (topic {cv.TERRAIN_MODEL_TOPIC})")
     return models
@@ -339,7 +358,8 @@ def load_run(bag_path) -> RunData:
 
     bag_path = Path(bag_path)
     topics = [cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.THRUST_TOPIC, cv.ATTITUDE_REFERENCE_TOPIC,
-              cv.TERRAIN_MODEL_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC]
+              cv.TERRAIN_MODEL_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC,
+              cv.RANGE_TOPIC]
     messages = read_messages(bag_path, topics)
     state_msgs = _require(bag_path, messages, cv.STATE_TOPIC, "vehicle states")
     command_msgs = _require(bag_path, messages, cv.COMMAND_TOPIC, "guidance commands")
@@ -355,7 +375,7 @@ def load_run(bag_path) -> RunData:
 
     thrusts, diags, (reached_end, end_stamp, guidance_node, survey_legs) = _per_stamp(messages, cv)
     stamps, logs, xs, us, ths, times, iters, stats, counts, slacks = [], [], [], [], [], [], [], [], [], []
-    modes, sets, planned, attitudes = [], [], [], []
+    modes, sets, planned, attitudes, fused = [], [], [], [], []
     missing = 0
     for log_ns, msg in command_msgs:
         u, stamp = cv.wrench_to_vector(msg)
@@ -380,6 +400,7 @@ def load_run(bag_path) -> RunData:
         modes.append(dv.get("mode", ""))
         sets.append(_diag_int(dv, "parameter_set"))
         planned.append(_diag_int(dv, "plan_in_force"))
+        fused.append(_diag_stamp(dv, "range_stamp_ns"))
     if not stamps:
         raise BagError(f"{bag_path}: none of the {len(command_msgs)} commands ({cv.COMMAND_TOPIC}) has its "
                        f"state ({cv.STATE_TOPIC}, same stamp) in the bag")
@@ -406,6 +427,11 @@ def load_run(bag_path) -> RunData:
                   warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
                   parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
                   plan_in_force=np.array(planned, dtype=int), attitude_rad=np.array(attitudes, dtype=float),
+                  ranges=[cv.range_to_reading(m) for _l, m in messages[cv.RANGE_TOPIC]
+                          if m.header.frame_id in cv.RANGE_FRAMES],
+                  state_stamps_ns=np.array(sorted(states), dtype=np.int64),
+                  states=np.array([states[k] for k in sorted(states)]).reshape(-1, 4),
+                  range_stamps_ns=np.array(fused, dtype=np.int64),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
