@@ -127,4 +127,9 @@ def leg_metrics_from(collector, leg_starts, k, plan, fits, config, modes=None) -
     track = leg_tracks(collector, leg_starts, len(plan.legs), modes)[k]
     if track is None:
         raise ValueError(f"no samples of leg {k}")
-    return leg_metrics(track, fits[k], plan.legs[k].surveyed_from_m, plan.survey.clearance_m, config)
+    h_ground = None
+    if config.truth.ground_model:  # the true ground the sim flies over (core/terrain/ground.py)
+        from ..core.terrain.ground import ground_profiles
+
+        h_ground = ground_profiles(fits[k].dem, config, [fits[k].path])[0].at(track.x[:, 0])
+    return leg_metrics(track, fits[k], plan.legs[k].surveyed_from_m, plan.survey.clearance_m, config, h_ground)

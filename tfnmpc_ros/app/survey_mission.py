@@ -173,20 +173,24 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
         turn_arc,
         turn_clearance,
     )
+    from ..core.terrain.ground import ground_profiles
     from ..core.terrain.profile import dem_elevation_along
     from ..plots.figures import fig_survey_map
 
     out_dir.mkdir(parents=True, exist_ok=True)
     s, h_c = plan.survey, plan.survey.clearance_m
     legs, turns, map_legs, turn_paths, rows, pieces = [], [], [], [], [], []
+    # the ground the sim flew over: the true ground of truth.ground_* (the DEM without a ground model)
+    grounds = ground_profiles(fits[0].dem, config, [f.path for f in fits]) if config.truth.ground_model else None
     for k, (leg, fit, track) in enumerate(zip(plan.legs, fits, tracks)):
         if track is None:
             break
-        m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config)
-        legs.append(dict(m, leg=k))
         p_x = track.x[:, 0]
+        h_ground = None if grounds is None else grounds[k].at(p_x)
+        m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config, h_ground)
+        legs.append(dict(m, leg=k))
         pts = fit.path.point_at(np.clip(p_x, 0.0, fit.model.length_m))
-        h_dem = dem_elevation_along(fit, p_x)
+        h_dem = dem_elevation_along(fit, p_x) if h_ground is None else h_ground
         err = track.x[:, 1] - h_dem - h_c
         map_legs.append((pts, err, str(k + 1)))
         pieces.append(TrackPiece(leg=k, points=pts, clearance_error_m=err, altitude_m=track.x[:, 1]))

@@ -46,14 +46,16 @@ def _surveyed_lengths(p_x: np.ndarray, s_0: float, L: float) -> np.ndarray:
     return np.maximum(b - a, 0.0)
 
 
-def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float, config) -> dict:
+def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float, config, h_ground=None) -> dict:
     """Metrics of one leg flown over TerrainFit `fit` (module docstring); core metrics plus the
-    surveyed-stretch ones (`surveyed_*`, `within_1m_dem_share`, ...)."""
+    surveyed-stretch ones (`surveyed_*`, `within_1m_dem_share`, ...). `h_ground` (K+1,): the true ground under
+    the ticks (truth.ground_*, core/terrain/ground.py), what clearance and sensor height are then measured
+    against in place of the DEM."""
     x = np.asarray(track.x, dtype=float)
     p_x, h = x[:, 0], x[:, 1]
     L = fit.model.length_m
     h_r = reference_altitude(p_x, L, clearance_m, fit.model.coefficients)
-    h_dem = dem_elevation_along(fit, p_x)
+    h_dem = dem_elevation_along(fit, p_x) if h_ground is None else np.asarray(h_ground, dtype=float)
     # the bounds the OCP has: u against eq (26)-(27), or the exact thrusts against Table 1's limits
     u, u_lo, u_hi = constrained_inputs(config, x, track.u)
     m = compute_metrics(p_x, h, x[:, 2], u, h_r, h_dem, track.solve_time_s, u_lo, u_hi,

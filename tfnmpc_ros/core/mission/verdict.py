@@ -7,8 +7,9 @@ the best any guidance can do along a path with the terrain known in advance. Its
 above the DEM along the path, c_held with the attitude held (pitch band 0) and c_escape with the
 pitch free within guidance.escape_pitch_rad (the stall margin on alpha kept), decides:
 
-  flyable     c_held >= h_min + verdict_margin_m   (the margin covers what the truth model's lags and
-                                                    the receding horizon lose against the optimum)
+  flyable     c_held >= h_min + verdict_margin_m + terrain.dem_accuracy_m   (the margin covers what the
+                 truth model's lags and the receding horizon lose against the optimum; the DEM's stated
+                 accuracy what the ground may stand above the DEM)
   marginal    h_min <= c_held < h_min + verdict_margin_m
   escape      c_held < h_min <= c_escape: flyable only by leaving the held attitude
   unflyable   c_escape < h_min: not even with the pitch free
@@ -42,6 +43,7 @@ class Verdict:
     margin_m: float
     speed_max_mps: float            # the held-attitude optimum's largest V_T
     suggestions: tuple = ()         # ("h_c", value) / ("pitch_band_rad", value) that make it flyable
+    dem_accuracy_m: float = 0.0     # the DEM's stated accuracy (terrain.dem_accuracy_m), part of margin_m
 
     @property
     def refused(self) -> bool:
@@ -50,7 +52,11 @@ class Verdict:
 
     def line(self, name: str = "path") -> str:
         held = f"held-attitude optimum keeps {self.min_clearance_m:.1f} m (h_min {self.min_clearance_floor_m:.0f} m"
-        held += f" + margin {self.margin_m:.0f} m)"
+        if self.dem_accuracy_m > 0:  # the margin is widened by what the DEM itself may be wrong by
+            held += (f" + margin {self.margin_m - self.dem_accuracy_m:.0f} m + DEM accuracy "
+                     f"{self.dem_accuracy_m:.1f} m)")
+        else:
+            held += f" + margin {self.margin_m:.0f} m)"
         text = f"{name}: {self.level.upper()}: {held}"
         if math.isfinite(self.min_clearance_escape_m):
             text += f"; with the pitch free {self.min_clearance_escape_m:.1f} m"
@@ -85,7 +91,9 @@ def optimum_clearance(config: Config, fit, floor) -> tuple[float, float]:
 def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
     """The flyability of the path of `fit` (module docstring)."""
     g = config.guidance
-    h_min, margin = g.min_clearance_m, g.verdict_margin_m
+    # the DEM's stated accuracy (terrain.dem_accuracy_m) widens the margin: the ground may be that much higher
+    accuracy = config.terrain.dem_accuracy_m
+    h_min, margin = g.min_clearance_m, g.verdict_margin_m + accuracy
     held, v_max = optimum_clearance(envelope_config(config), fit, floor)
     escape = math.nan
     if held >= h_min + margin:
@@ -96,7 +104,7 @@ def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
         escape, _ = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
         level = ESCAPE if escape >= h_min else UNFLYABLE
     found = _suggestions(config, fit, floor, h_min + margin) if suggest and level != FLYABLE else ()
-    return Verdict(level, held, escape, h_min, margin, v_max, found)
+    return Verdict(level, held, escape, h_min, margin, v_max, found, accuracy)
 
 
 def _suggestions(config: Config, fit, floor, need_m: float) -> tuple:

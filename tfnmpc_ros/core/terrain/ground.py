@@ -44,7 +44,8 @@ import numpy as np
 
 from .dem import Dem, DemError, load_dem
 
-__all__ = ["TrueGround", "GroundProfile", "ground_dem", "ground_for_fit", "GRID_M", "TILE_M", "FEATURES"]
+__all__ = ["TrueGround", "GroundProfile", "ground_dem", "ground_for_fit", "ground_profiles", "true_ground", "GRID_M",
+           "TILE_M", "FEATURES"]
 
 GRID_M = 5.0          # largest sub-cell of the ground's lattice (m)
 TILE_M = 500.0        # side of the patch lattice's tiles (m)
@@ -190,6 +191,13 @@ class GroundProfile:
         p_x = np.clip(np.asarray(p_x, dtype=float), 0.0, self.path.length_m)
         pts = self.path.point_at(p_x)
         return self.ground.elevation_at(pts[..., 0], pts[..., 1])
+
+
+def ground_profiles(dem: Dem, config, paths) -> list:
+    """The ground along each terrain.HorizontalPath of `paths` (a survey's legs) from one TrueGround: the DEM's
+    own profiles with the ground model off."""
+    ground = true_ground(dem, config, config.base_dir)
+    return [GroundProfile(dem if ground is None else ground.around(p.waypoints), p) for p in paths]
 
 
 def true_ground(dem: Dem, config, base_dir: Path | None = None) -> TrueGround | None:
