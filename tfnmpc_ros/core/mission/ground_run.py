@@ -98,11 +98,19 @@ class GroundGuidance:
         self.estimator = estimator
         estimator.set_prior(prior)
         self.history: list[tuple] = []
+        self.flags: list[tuple] = []       # (dropout, stuck, mismatch) of the estimator at each tick
+        self.estimates: list = []          # each tick's GroundEstimate, with keep_estimates
+
+    keep_estimates = False
 
     def estimate(self, t: float, x_g):
-        est = self.estimator.estimate(s_to_ns(t), x_g)
+        e = self.estimator
+        est = e.estimate(s_to_ns(t), x_g)
         p = float(x_g[0])
         self.history.append((t, p, float(est.delta_at(p)), float(est.sigma_at(p)), float(est.ground_at(p))))
+        self.flags.append((e.dropout, e.stuck, e.mismatch))
+        if self.keep_estimates:
+            self.estimates.append(est)
         return est
 
     def after(self, decision) -> None:
@@ -118,6 +126,7 @@ class GroundFlight:
     estimates: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))  # (t, p, delta, sigma, g_hat)
     counters: dict = field(default_factory=dict)
     sensor_outliers: int = 0
+    guidance: GroundGuidance | None = None   # the estimator's side (flags, kept estimates)
 
     @property
     def sensed(self) -> bool:
@@ -162,9 +171,10 @@ def run_ground(fit, config):
 
 
 def fly_over_ground(config, fit, floor, ground_at, model=None, x0=None, end_m: float | None = None,
-                    tick_budget: bool = False, on_step=None) -> GroundFlight:
+                    tick_budget: bool = False, on_step=None, keep_estimates: bool = False) -> GroundFlight:
     """The closed loop of `config` with the guidance given `fit` and `floor` over the true ground `ground_at`
-    (p_x -> elevation), with the range sensor (range.enabled) and the estimator (estimator.enabled)."""
+    (p_x -> elevation), with the range sensor (range.enabled) and the estimator (estimator.enabled);
+    keep_estimates: GroundFlight.guidance.estimates holds every tick's GroundEstimate (tests)."""
     if x0 is None and config.truth.ground_model:
         # the vehicle enters the path h_c above the true ground (plus sim.initial_altitude_offset_m)
         from ..guidance.trajectory import initial_guidance_state
@@ -174,10 +184,12 @@ def fly_over_ground(config, fit, floor, ground_at, model=None, x0=None, end_m: f
     estimator = TerrainEstimator(config) if config.estimator.enabled else None
     sensor = RangeFlight(config, ground_at, estimator) if config.range.enabled else None
     ground = GroundGuidance(estimator, prior_for_fit(fit, floor)) if estimator is not None else None
+    if ground is not None:
+        ground.keep_estimates = keep_estimates
     controller = guidance_controller(config, fit.model, floor, tick_budget, ground=ground)
     log = run_closed_loop(config, fit.model, controller=controller, model=model, x0=x0, end_m=end_m, floor=floor,
                           tick_budget=tick_budget, on_step=on_step, sensor=sensor)
-    out = GroundFlight(log)
+    out = GroundFlight(log, guidance=ground)
     if sensor is not None and sensor.readings:
         out.readings, out.sensor_outliers = np.array(sensor.readings), sensor.sensor.outliers
     if ground is not None:

@@ -103,10 +103,11 @@ class EstimatorParams:
                                                "is not averaged", lo=0.0, hi=10000.0)
     dropout_warn_s: float = param(0.5, "no valid return for this long (s) is a WARN (the estimate falls back "
                                        "to the DEM)", lo=0.0, hi=3600.0)
-    stuck_count: int = param(10, "this many identical readings while the predicted range moved by more than "
-                                 "stuck_tolerance_m is a stuck sensor, >= 2", lo=2, hi=100000)
-    stuck_tolerance_m: float = param(0.5, "movement (m) of the predicted range that a working sensor follows",
-                                     lo=0.0, hi=1000.0)
+    stuck_count: int = param(10, "this many identical readings in a row are a stuck sensor (one without noise, "
+                                 "range.noise_m = 0: only while the predicted range moved by more than "
+                                 "stuck_tolerance_m), >= 2", lo=2, hi=100000)
+    stuck_tolerance_m: float = param(0.5, "movement (m) of the predicted range that a working noise-free sensor "
+                                          "follows", lo=0.0, hi=1000.0)
     mismatch_sigmas: float = param(3.0, "the estimated DEM error beyond this many times the DEM's stated "
                                         "accuracy (terrain.dem_accuracy_m, or the prior's RMS when not stated) "
                                         "is a mismatch, > 0", lo=0.0, hi=1000.0)

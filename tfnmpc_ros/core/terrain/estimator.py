@@ -15,8 +15,10 @@ Feeding (times are integer ns of one clock: the returns' and the states' stamps)
 Each reading, beam angle beta = range.beam_angles_rad[beam] + the pitch offset:
   +inf                   no return: counted (`no_returns`)
   finite, outside [range.min_range_m, range.max_range_m]: out of range, not used (`out_of_range`)
-  stuck                  the same value stuck_count times in a row while the height predicted from the estimate
-                         moved by more than stuck_tolerance_m: not used while the value repeats (`stuck_readings`)
+  repeated               the same value as the beam's last: not used (it adds nothing); stuck_count of them in a
+                         row are a stuck sensor (for a sensor without noise, range.noise_m = 0, only if the height
+                         predicted from the estimate moved by more than stuck_tolerance_m meanwhile): WARN,
+                         counted (`stuck_readings`) until the value changes
   footprint outside the estimator's window: not used (`unplaced`, as a return older than every state)
   beyond the gate        an outlier, rejected (`outliers`); step_count outliers of one beam in a row whose
                          implied DEM errors agree within step_tolerance_m are a step of the ground (canopy, an
@@ -168,8 +170,9 @@ class TerrainEstimator:
         p_v, h_v = pose
         self.filter.propagate(p_v)
         beta = self.angles[r.beam] + self.pitch_offset_rad
-        if self._is_stuck(r, h_v - self._ground_now(p_v)):
-            c.stuck_readings += 1
+        repeat = self._is_repeat(r, h_v - self._ground_now(p_v))
+        if repeat:  # a value repeated adds nothing; repeated while the ground moved, the sensor is stuck
+            c.stuck_readings += self._stuck[r.beam].stuck
             return
         self.last_valid_ns = r.stamp_ns
         p_m = p_v + r.range_m * math.sin(beta)
@@ -200,7 +203,7 @@ class TerrainEstimator:
             return
         f = self.filter
         mean_nu = float(np.mean([y - h @ f.z[idx] for y, _p, idx, h, _v in last]))
-        f.widen(min(v[1] for v in last), max(v[1] for v in last), mean_nu * mean_nu)
+        f.widen(min(v[1] for v in last), mean_nu * mean_nu)
         for y, _p, idx, h, var in last:
             f.update(*f.innovation(y, idx, h, var))
         self.counters.steps += 1
@@ -211,15 +214,18 @@ class TerrainEstimator:
     def _ground_now(self, p_v: float) -> float:
         return float(self.prior.dem_at(p_v)) + self.filter.delta_at_vehicle(p_v)
 
-    def _is_stuck(self, r: RangeReading, height_m: float) -> bool:
+    def _is_repeat(self, r: RangeReading, height_m: float) -> bool:
+        """Whether r repeats its beam's last value exactly (then it is not fused); stuck_count of them are a stuck
+        beam when the sensor is noisy (range.noise_m > 0: a working one never repeats that often), else when the
+        height predicted from the estimate moved by more than stuck_tolerance_m meanwhile."""
         st = self._stuck[r.beam]
         if r.range_m != st.value:
             self._stuck[r.beam] = _Stuck(r.range_m, 1, height_m)
             return False
         st.count += 1
         if not st.stuck and st.count >= self.params.stuck_count:
-            st.stuck = abs(height_m - st.height0_m) > self.params.stuck_tolerance_m
-        return st.stuck
+            st.stuck = self.sensor.noise_m > 0 or abs(height_m - st.height0_m) > self.params.stuck_tolerance_m
+        return True
 
     # --- output ---------------------------------------------------------------------------------
     def estimate(self, stamp_ns: int, x) -> GroundEstimate:

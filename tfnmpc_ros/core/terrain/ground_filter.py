@@ -28,9 +28,9 @@ Math names:
   Update:        nu = y - H z_hat, S = H P H' + R; nu^2 > gamma^2 S is an outlier (gate, estimator.gate_sigma);
                  else with P h = P H': z_hat += (P h) nu / S, P -= (P h)(P h)' / S
   Step:          a run of rejected returns of one beam that agree (estimator.py) is a step of the ground (canopy,
-                 an offset of the DEM) over its footprints: the nodes from one before the first footprint to one
-                 after the last take a common variance of the run's mean innovation squared
-                 (P += nu_bar^2 on that block) and the run is fused
+                 an offset of the DEM): the nodes from one before its first footprint to the end of the window
+                 take a common variance of the run's mean innovation squared (P += nu_bar^2 on that block: the
+                 step is taken to go on ahead until returns from there say otherwise) and the run is fused
   Estimate:      at a node delta_hat_j = b_hat + e_hat_j, sigma_j^2 = P_bb + 2 P_bj + P_jj, linear between nodes;
                  beyond the window at D from its end node k (ahead, or behind the first):
                  delta_hat = rho_b(D) b_hat + rho_e(D) e_hat_k,
@@ -178,14 +178,12 @@ class WindowFilter:
         self.z = self.z + ph * (nu / S)
         self.P = self.P - np.outer(ph, ph) / S
 
-    def widen(self, p_lo: float, p_hi: float, var_m2: float) -> None:
-        """A step of the ground over [p_lo, p_hi]: the nodes from one before to one after take var_m2 more,
-        in common."""
-        lo = max(0, math.floor(p_lo / self.ds) - self.j0 - 1)
-        hi = min(self.n - 1, math.ceil(p_hi / self.ds) - self.j0 + 1)
-        if hi >= lo:
-            sel = np.arange(lo, hi + 1) + 1
-            self.P[np.ix_(sel, sel)] += var_m2
+    def widen(self, p_lo: float, var_m2: float) -> None:
+        """A step of the ground from p_lo on: the nodes from one before it to the end of the window take var_m2
+        more, in common (the step is taken to go on ahead until returns from there say otherwise)."""
+        lo = min(max(0, math.floor(p_lo / self.ds) - self.j0 - 1), self.n - 1)
+        sel = np.arange(lo, self.n) + 1
+        self.P[np.ix_(sel, sel)] += var_m2
 
     def delta_at_vehicle(self, p_v: float) -> float:
         obs = self.observation(p_v)
