@@ -9,7 +9,7 @@ import pytest
 
 from tfnmpc_ros.core.params import Config, ConfigError, load_config
 from tfnmpc_ros.core.params.sensing import EstimatorParams, RangeParams
-from tfnmpc_ros.core.terrain.dem import Dem, DemError
+from tfnmpc_ros.core.terrain.dem import DemError
 from tfnmpc_ros.core.terrain.estimator import RangeReading, TerrainEstimator
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.ground import TrueGround, _Field, ground_dem, ground_for_fit
