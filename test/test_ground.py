@@ -93,10 +93,9 @@ def test_a_second_dem_is_the_true_ground_and_must_share_the_crs(tmp_path):
     x = np.arange(0.0, 1000.0, 10.0)
     dem = _npz(tmp_path / "dem.npz", np.tile(100.0 + 0.0 * x, (100, 1)))
     lidar = _npz(tmp_path / "lidar.npz", np.tile(100.0 + 3.0 * np.sin(x / 50.0), (100, 1)))
-    config = load_config([]).replace()
-    config = config.replace(terrain=dataclasses.replace(config.terrain, dem_file=str(dem), waypoints=(100.0, 500.0,
-                                                                                                          900.0, 500.0)),
-                            truth=dataclasses.replace(config.truth, ground_dem_file=str(lidar)))
+    config = load_config([])
+    terrain = dataclasses.replace(config.terrain, dem_file=str(dem), waypoints=(100.0, 500.0, 900.0, 500.0))
+    config = config.replace(terrain=terrain, truth=dataclasses.replace(config.truth, ground_dem_file=str(lidar)))
     fit = fit_from_params(config.terrain)
     g = ground_for_fit(fit, config)
     p = np.linspace(0.0, 800.0, 81)
