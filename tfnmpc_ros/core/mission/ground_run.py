@@ -31,7 +31,7 @@ from ..vehicle.range_sensor import RangeSensor
 from .closed_loop import guidance_controller, run_closed_loop
 
 __all__ = ["RangeFlight", "GroundGuidance", "GroundFlight", "fly_over_ground", "prior_for_fit", "run_ground",
-           "SimGround"]
+           "SimGround", "perfect_knowledge"]
 
 
 def prior_for_fit(fit, floor) -> GroundPrior:
@@ -160,6 +160,17 @@ class SimGround:
         P = np.asarray(vertices_en, dtype=float).reshape(-1, 2)
         x, y = frame.inverse(P[:, 0], P[:, 1])
         return self.along(np.column_stack([x, y]))
+
+
+def perfect_knowledge(fit, config, ground):
+    """(fit, floor) of the guidance given the true ground as its DEM: the terrain model and the clearance floor
+    fitted to `ground` (a GroundProfile of core/terrain/ground.py) along the same path."""
+    from ..terrain.floor import floor_for_fit
+    from ..terrain.profile import fit_terrain
+
+    tp = config.terrain
+    known = fit_terrain(ground.ground, fit.path.waypoints, tp.num_samples, tp.order, tp.check_spacing_m)
+    return known, floor_for_fit(known, tp)
 
 
 def run_ground(fit, config):
