@@ -3,6 +3,7 @@
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -147,3 +148,32 @@ def test_the_estimator_holds_the_sensor_height_on_scenario_s(scenario_s_runs, co
     assert m["within_2m_share"] > 0.85 > dem_only["within_2m_share"]
     assert m["min_clearance_dem_m"] < m["min_clearance_m"]   # the DEM's clearance is reported beside it
     assert math.isfinite(m["within_2m_dem_share"])
+
+
+SHARED_10M = Path(__file__).resolve().parents[2] / "shared" / "dems" / "alpine_arzleralm_dem.tif"
+
+
+@pytest.mark.skipif(not SHARED_10M.exists(), reason="the shared 10 m DEM is not here")
+def test_a_30_m_dem_over_its_10_m_ground_with_the_estimator(tmp_path):
+    """The realistic pair of scripts/make_ground_pair.py: a 10 m DEM as the ground, the same smoothed to 30 m plus
+    2 m as the guidance's; an 800 m path of the Arzler Alm crop with little relief."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("pair", Path(__file__).resolve().parents[1] / "scripts" /
+                                                  "make_ground_pair.py")
+    pair = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pair)
+    ground_file, dem_file, rms, _worst = pair.make_pair(SHARED_10M, tmp_path)
+    assert 2.0 < rms < 10.0                       # the coarse DEM is metres off the ground
+    out = {}
+    for name, on in (("dem", False), ("estimator", True)):
+        c = configured({"ground_dem_file": str(ground_file)}, sensor=on, estimator=on)
+        c = c.replace(terrain=dataclasses.replace(c.terrain, dem_file=str(dem_file), vertical_datum="egm96",
+                                                  waypoints=(80170.2, 239397.0, 80933.2, 239637.4)))
+        fit = fit_from_params(c.terrain)
+        floor = floor_for_fit(fit, c.terrain)
+        ground = ground_for_fit(fit, c)
+        out[name] = metrics_for_run(fly_over_ground(c, fit, floor, ground.at).log, fit, c, ground)
+    assert out["estimator"]["steps_below_h_min"] == 0 and out["estimator"]["reached_end"]
+    assert out["estimator"]["clearance_error_rms_m"] < 0.6 * out["dem"]["clearance_error_rms_m"], out
+    assert out["estimator"]["within_2m_share"] > out["dem"]["within_2m_share"] + 0.2
