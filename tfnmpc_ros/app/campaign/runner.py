@@ -117,8 +117,8 @@ def fly(task: dict) -> dict:
     """One run (a dict of campaign_spec.expand_runs: plain data and a Config) -> its table row.
     Errors are recorded in the row, not raised: one failed run must not end the campaign."""
     from ...core.guidance.optimum import whole_path_optimum
-    from ...core.mission.closed_loop import run_closed_loop
-    from ...core.mission.metrics import metrics_for_run
+    from ...core.mission.ground_run import fly_over_ground, run_ground
+    from ...core.mission.metrics import GROUND_KEYS, dem_key, metrics_for_run
     from ...core.terrain.floor import floor_for_fit
     from ...core.terrain.profile import fit_terrain
 
@@ -131,14 +131,17 @@ def fly(task: dict) -> dict:
                           tp.order, tp.check_spacing_m)
         row.update(length_m=fit.model.length_m, relief_m=float(np.ptp(fit.dense_dem_m)), fit_rms_m=fit.rms_error_m)
         floor = floor_for_fit(fit, tp)
+        ground = run_ground(fit, cfg)  # the true ground of truth.ground_* (the DEM without a ground model)
         if task["design"] == "optimum":
             log, row["optimum_solve_s"] = whole_path_optimum(cfg, fit.model,
                                                              floor if cfg.guidance.floor_enabled else None)
         else:
             # The paper design flies without a floor (its fallback has none either), as before settings.
             use_floor = task["design"] != "paper" or cfg.guidance.floor_enabled
-            log = run_closed_loop(cfg, fit.model, floor=floor if use_floor else None)
-        m = metrics_for_run(log, fit, cfg)
+            log = fly_over_ground(cfg, fit, floor if use_floor else None, ground.at).log
+        m = metrics_for_run(log, fit, cfg, ground if cfg.truth.ground_model else None)
+        for key in GROUND_KEYS:  # without a ground model the ground is the DEM: the same values
+            m.setdefault(dem_key(key), m.get(key))
         row.update({k: m.get(k) for k in METRIC_COLUMNS + TIMING_COLUMNS if k in m})
     except Exception as exc:  # noqa: BLE001
         row["error"] = f"{type(exc).__name__}: {exc}"

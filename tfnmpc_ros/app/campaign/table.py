@@ -35,7 +35,7 @@ INPUT_TYPES = {
     "y1": pa.float64(), "vertices": pa.int64(), "length_m": pa.float64(), "relief_m": pa.float64(),
     "fit_rms_m": pa.float64(),
 }
-_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures")
+_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures", "steps_below_h_min_dem")
 _BOOL_METRICS = ("below_terrain", "bound_violated", "reached_end")
 METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if name in _BOOL_METRICS
                        else pa.float64()) for name in (
@@ -43,7 +43,9 @@ METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if nam
     "below_terrain", "clearance_error_rms_m", "floor_slack_max_m", "within_2m_share", "speed_min_mps",
     "speed_max_mps", "on_bound_fraction", "on_bound_fraction_u1", "on_bound_fraction_u2", "max_input_violation_n",
     "max_speed_violation_mps", "bound_violated", "solver_failures", "steps", "distance_m", "flight_time_s",
-    "reached_end")}
+    "reached_end",
+    # with truth.ground_* the clearance metrics above are against the true ground; these against the DEM
+    "min_clearance_dem_m", "steps_below_h_min_dem", "within_2m_dem_share")}
 TIMING_TYPES = {"solve_time_median_ms": pa.float64(), "solve_time_p99_ms": pa.float64(),
                 "solve_time_max_ms": pa.float64(), "optimum_solve_s": pa.float64(), "wall_s": pa.float64()}
 TYPES = {**INPUT_TYPES, **METRIC_TYPES, **TIMING_TYPES, "error": pa.string()}

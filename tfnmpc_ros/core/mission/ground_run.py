@@ -192,6 +192,11 @@ def fly_over_ground(config, fit, floor, ground_at, model=None, x0=None, end_m: f
 
         x0 = initial_guidance_state(config, fit.model)
         x0[1] += float(ground_at(0.0)) - float(fit.model.h_t(0.0))
+    if config.estimator.enabled and floor is None:
+        from ..params import ConfigError
+
+        raise ConfigError("estimator.enabled needs the clearance floor (guidance.floor_enabled): the estimate is "
+                          "kept on its samples")
     estimator = TerrainEstimator(config) if config.estimator.enabled else None
     sensor = RangeFlight(config, ground_at, estimator) if config.range.enabled else None
     ground = GroundGuidance(estimator, prior_for_fit(fit, floor)) if estimator is not None else None
