@@ -203,7 +203,7 @@ def test_report_metrics_equal_core_metrics_and_figures(run, bag, tmp_path, capsy
         assert (tmp_path / "out" / name).stat().st_size > 10_000
     assert json.loads((tmp_path / "out" / "metrics.json").read_text())["steps"] == len(run.log.u)
     out = capsys.readouterr().out
-    assert "|h - h_r| RMS" in out and "min clearance above DEM" in out
+    assert "|h - h_r| RMS" in out and "min clearance above ground" in out
     # the path and the flown track for a GIS (test_gis.py reads each format back): GeoJSON here, its
     # clearance error being the run's h - h_dem - h_c
     feats = json.loads((tmp_path / "out" / "flight.geojson").read_text())["features"]

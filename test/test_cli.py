@@ -33,7 +33,7 @@ def test_run_on_bundled_dem(tmp_path, capsys):
     rc = main(["run", "--out", str(tmp_path)])
     text = capsys.readouterr().out
     assert rc == 0
-    assert "|h - h_r| RMS" in text and "min clearance above DEM" in text and "solve time p99" in text
+    assert "|h - h_r| RMS" in text and "min clearance above ground" in text and "solve time p99" in text
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["reached_end"] and not metrics["bound_violated"]
     assert metrics["speed_min_mps"] >= 22.0 - 1e-6

@@ -25,6 +25,7 @@ from test_system import SHORT_WAYPOINTS
 
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS, import_message_type
 from tfnmpc_ros.bag.schema import message_definition
+from tfnmpc_ros.core.terrain.estimator import ESTIMATE_KEYS
 
 websockets = pytest.importorskip("websockets")
 
@@ -117,8 +118,8 @@ def test_layout_paths_exist_in_the_bag_messages():
         assert what in titles
     for panel in ("DiagnosticSummary!summary", "DiagnosticStatusPanel!guidance"):
         assert doc["configById"][panel]["topicToRender"] == "/diagnostics"
-    assert {"p_x_m", "h_m", "h_r_m", "clearance_m", "floor_clearance_m", "V_T_mps", "solve_time_ms"} \
-        == _guidance_keys(doc)
+    assert {"p_x_m", "h_m", "h_r_m", "clearance_m", "floor_clearance_m", "V_T_mps", "solve_time_ms",
+            *ESTIMATE_KEYS} == _guidance_keys(doc)
 
 
 def test_the_path_checker_rejects_wrong_fields():
@@ -214,7 +215,9 @@ def test_live_view_streams_every_topic_with_the_bag_schema(tmp_path):
     ref = deserialize_message(first["/tfnmpc/reference_path"], import_message_type("nav_msgs/msg/Path"))
     assert len(ref.poses) > 10 and ref.poses[-1].pose.position.x == pytest.approx(300.0, abs=1.0)
     # every guidance value the layout plots is in the guidance's diagnostic
-    assert _guidance_keys(json.loads(LAYOUT.read_text())) <= first["guidance_keys"], first["guidance_keys"]
+    # (the terrain estimator's only with it: this mission flies without)
+    assert _guidance_keys(json.loads(LAYOUT.read_text())) - set(ESTIMATE_KEYS) <= first["guidance_keys"], \
+        first["guidance_keys"]
     # the same schemas as the recorded bag, topic for topic
     from mcap.reader import make_reader
 

@@ -44,7 +44,11 @@ import numpy as np
 
 from .ground_filter import GroundEstimate, GroundPrior, WindowFilter
 
-__all__ = ["RangeReading", "EstimatorCounters", "TerrainEstimator", "NO_STAMP"]
+__all__ = ["RangeReading", "EstimatorCounters", "TerrainEstimator", "NO_STAMP", "ESTIMATE_KEYS"]
+
+# The estimate's diagnostic keys (after the first estimate): the ground under the vehicle, its offset from the DEM
+# and its std dev (m), and each beam's last reading (m; the forward beam's only with one)
+ESTIMATE_KEYS = ("ground_m", "ground_offset_m", "ground_sigma_m", "range_main_m", "range_forward_m")
 
 NO_STAMP = -(1 << 62)
 _POSES_KEPT = 512       # states held for placing returns (10 s at 50 Hz)
@@ -287,6 +291,7 @@ class TerrainEstimator:
                    range_stuck=self.stuck, dem_mismatch=self.mismatch, ground_floor_margin_m=self.margin_m)
         if self.last is not None:
             p = float(self._x[0])
-            out.update(ground_offset_m=float(self.last.delta_at(p)), ground_sigma_m=float(self.last.sigma_at(p)),
-                       ground_m=float(self.last.ground_at(p)))
+            values = (float(self.last.ground_at(p)), float(self.last.delta_at(p)), float(self.last.sigma_at(p)),
+                      *(st.value for st in self._stuck))
+            out.update(zip(ESTIMATE_KEYS, values))
         return out
