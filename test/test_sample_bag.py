@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from tfnmpc_ros.bag.recorder import DEFAULT_TOPICS
-from tfnmpc_ros.nodes.convert import MAP_ODOMETRY_TOPIC, SET_PATH_TOPIC, TRUTH_STATE_TOPIC
+from tfnmpc_ros.nodes.convert import MAP_ODOMETRY_TOPIC, RANGE_TOPIC, SET_PATH_TOPIC, TRUTH_STATE_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "bags" / "sample_mission.mcap"   # the paper's design
@@ -35,9 +35,9 @@ def test_sample_bag_is_small_and_a_rosbag2_mcap(bag):
         summary = reader.get_summary()
     assert summary is not None and summary.statistics.message_count > 10_000
     channels = {c.topic: c for c in summary.channels.values()}
-    # One path on the point-mass model: no truth-model states, no map-frame odometry, no path change (the
-    # recorder records what is published); every other default topic.
-    absent = (TRUTH_STATE_TOPIC, MAP_ODOMETRY_TOPIC, SET_PATH_TOPIC)
+    # One path on the point-mass model: no truth-model states, no map-frame odometry, no path change, no range
+    # sensor (the recorder records what is published); every other default topic.
+    absent = (TRUTH_STATE_TOPIC, MAP_ODOMETRY_TOPIC, SET_PATH_TOPIC, RANGE_TOPIC)
     expected = {t: ty for t, ty in DEFAULT_TOPICS.items() if t not in absent}
     assert set(channels) == set(expected)
     for topic in ("/tfnmpc/terrain_model", "/tfnmpc/reference_path"):
