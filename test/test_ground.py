@@ -226,3 +226,19 @@ def test_a_stuck_sensor_is_detected_and_its_readings_are_not_used(fit):
     assert stuck[(t > 3.0 + 0.5) & (t < 5.0)].all() and not stuck[t < 3.0].any() and not stuck[t > 5.2].any()
     assert est.counters.stuck_readings > 30
     assert est.values()["range_stuck"] is False     # working again at the end
+
+
+def test_the_dem_accuracy_widens_the_verdict_margin_and_the_line_says_so(fit):
+    from tfnmpc_ros.core.mission.verdict import FLYABLE, MARGINAL, Verdict, verdict
+
+    line = Verdict(FLYABLE, 29.2, math.nan, 10.0, 8.0, 25.0, (), 6.0).line()
+    assert line == "path: FLYABLE: held-attitude optimum keeps 29.2 m (h_min 10 m + margin 2 m + DEM accuracy 6.0 m)"
+    assert "DEM accuracy" not in Verdict(FLYABLE, 29.2, math.nan, 10.0, 2.0, 25.0).line()
+    c = Config()
+    stated = c.replace(terrain=dataclasses.replace(c.terrain, dem_accuracy_m=18.0))
+    floor = floor_for_fit(fit, c.terrain)
+    plain, wide = verdict(c, fit, floor), verdict(stated, fit, floor)
+    assert plain.level == FLYABLE and wide.min_clearance_m == pytest.approx(plain.min_clearance_m)
+    assert wide.margin_m == pytest.approx(plain.margin_m + 18.0)
+    # the default path keeps about 29 m: flyable with 2 m of margin, marginal once 18 m of DEM error are stated
+    assert wide.level == MARGINAL and "DEM accuracy 18.0 m" in wide.line()

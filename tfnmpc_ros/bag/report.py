@@ -352,6 +352,16 @@ def _with_final_state(states, stamps_a, xs, model_index, cv):
     return xs, stamps_x, model_index, has_final
 
 
+def _estimator_inputs(messages, states: dict, fused: list, cv) -> dict:
+    """RunData's terrain-estimator fields: the readings, every state by stamp, the newest reading fused per tick."""
+    stamps = sorted(states)
+    return {"ranges": [cv.range_to_reading(m) for _l, m in messages[cv.RANGE_TOPIC]
+                       if m.header.frame_id in cv.RANGE_FRAMES],
+            "state_stamps_ns": np.array(stamps, dtype=np.int64),
+            "states": np.array([states[k] for k in stamps]).reshape(-1, 4),
+            "range_stamps_ns": np.array(fused, dtype=np.int64)}
+
+
 def load_run(bag_path) -> RunData:
     """Decode a bag into RunData (see the module doc). Raises BagError."""
     from ..nodes import convert as cv
@@ -427,11 +437,7 @@ def load_run(bag_path) -> RunData:
                   warnings=notes, survey_legs=max(survey_legs, 0), modes=modes,
                   parameter_sets=np.array(sets, dtype=int), guidance_node=guidance_node,
                   plan_in_force=np.array(planned, dtype=int), attitude_rad=np.array(attitudes, dtype=float),
-                  ranges=[cv.range_to_reading(m) for _l, m in messages[cv.RANGE_TOPIC]
-                          if m.header.frame_id in cv.RANGE_FRAMES],
-                  state_stamps_ns=np.array(sorted(states), dtype=np.int64),
-                  states=np.array([states[k] for k in sorted(states)]).reshape(-1, 4),
-                  range_stamps_ns=np.array(fused, dtype=np.int64),
+                  **_estimator_inputs(messages, states, fused, cv),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
