@@ -242,3 +242,25 @@ def test_the_dem_accuracy_widens_the_verdict_margin_and_the_line_says_so(fit):
     assert wide.margin_m == pytest.approx(plain.margin_m + 18.0)
     # the default path keeps about 29 m: flyable with 2 m of margin, marginal once 18 m of DEM error are stated
     assert wide.level == MARGINAL and "DEM accuracy 18.0 m" in wide.line()
+
+
+def test_survey_legs_are_measured_against_the_true_ground():
+    from tfnmpc_ros.core.mission.survey_metrics import LegTrack, leg_metrics
+    from tfnmpc_ros.core.terrain.dem import load_dem
+    from tfnmpc_ros.core.terrain.ground import ground_profiles
+    from tfnmpc_ros.core.terrain.profile import fit_terrain
+
+    tp = Config().terrain
+    dem = load_dem(Config().dem_path())
+    legs = [fit_terrain(dem, wp, tp.num_samples, tp.order, tp.check_spacing_m)
+            for wp in ([[-84.1720, 36.6000], [-84.1686, 36.6000]], [[-84.1686, 36.6010], [-84.1720, 36.6010]])]
+    config = with_truth(ground_bias_m=4.0)
+    grounds = ground_profiles(dem, config, [f.path for f in legs])
+    for fit, ground in zip(legs, grounds):
+        p = np.arange(0.0, fit.model.length_m, 2.5)
+        x = np.column_stack([p, dem_elevation_along(fit, p) + 30.0, np.full_like(p, 25.0), np.zeros_like(p)])
+        track = LegTrack(t_s=p / 25.0, x=x, u=np.zeros((len(p) - 1, 2)), solve_time_s=np.full(len(p) - 1, 1e-3))
+        over_dem = leg_metrics(track, fit, 0.0, 30.0, config)
+        over_ground = leg_metrics(track, fit, 0.0, 30.0, config, ground.at(p))
+        assert over_dem["min_clearance_m"] - over_ground["min_clearance_m"] == pytest.approx(4.0, abs=1e-6)
+        assert over_dem["within_2m_dem_share"] == 1.0 and over_ground["within_2m_dem_share"] == 0.0
