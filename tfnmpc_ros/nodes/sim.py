@@ -206,7 +206,10 @@ class Sim(Node):
         except (DemError, ConfigError, OSError) as exc:
             raise ConfigError(f"node {name}: terrain.dem_file / truth.ground_dem_file: {exc}") from None
         if c.range.enabled:
+            from ..core.mission.metrics import held_pitch
+
             self.sensor = RangeSensor(c.range, None)
+            self._held_pitch, self._range_dtheta, self._range_att_ns = held_pitch(c), 0.0, -(1 << 62)
             period = self.pub_steps * self.h_ns
             if self.sensor.period_ns % period:
                 raise ConfigError(f"node {name}: range.rate_hz = {c.range.rate_hz}: its period must be a whole number "
@@ -235,7 +238,7 @@ class Sim(Node):
             return
         if self._ranges is None or self._ranges[0] != t_ns:
             x_g = self.sim.model.guidance_state(self.x)
-            dev = self.dtheta if self.theta_hold is None else float(self._extra(self.x)[0]) - self.theta_hold
+            dev = self._range_dtheta if self.theta_hold is None else float(self._extra(self.x)[0]) - self.theta_hold
             readings = self.sensor.read(t_ns // self.sensor.period_ns, float(x_g[0]), float(x_g[1]), dev)
             self._ranges = (t_ns, [cv.reading_to_range(dataclasses.replace(r, stamp_ns=stamp), self.config.range)
                                    for r in readings])
@@ -267,6 +270,9 @@ class Sim(Node):
 
     def _on_attitude(self, msg: QuaternionStamped) -> None:
         theta, stamp = cv.quaternion_to_pitch(msg)
+        if self.sensor is not None and self.theta_hold is None and stamp >= self._range_att_ns and math.isfinite(theta):
+            # the point mass has no attitude: its beams turn with the pitch offset commanded, as in the core loop
+            self._range_dtheta, self._range_att_ns = theta - self._held_pitch, stamp
         if stamp < self.att_ns or not math.isfinite(theta) or self.theta_hold is None:
             return  # out of order, invalid, or a model without attitude (the point mass)
         self.dtheta, self.att_ns = theta - self.theta_hold, stamp
