@@ -174,7 +174,8 @@ class TerrainEstimator:
         p_v, h_v = pose
         self.filter.propagate(p_v)
         beta = self.angles[r.beam] + self.pitch_offset_rad
-        repeat = self._is_repeat(r, h_v - self._ground_now(p_v))
+        # the predicted height matters only to a sensor without noise (_is_repeat): not computed otherwise
+        repeat = self._is_repeat(r, h_v - self._ground_now(p_v) if self.sensor.noise_m == 0 else 0.0)
         if repeat:  # a value repeated adds nothing; repeated while the ground moved, the sensor is stuck
             c.stuck_readings += self._stuck[r.beam].stuck
             return

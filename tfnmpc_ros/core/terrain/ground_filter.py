@@ -126,12 +126,13 @@ class WindowFilter:
         self.j0 = math.floor(p_v / self.ds) - BACK_NODES
 
     def propagate(self, p_v: float) -> None:
-        rb = math.exp(-abs(p_v - self.p_k) / self.length[0])
-        self.z[0] *= rb
-        self.P[0, :] *= rb
-        self.P[:, 0] *= rb
-        self.P[0, 0] += self.sigma[0] ** 2 * (1.0 - rb * rb)
-        self.p_k = float(p_v)
+        if p_v != self.p_k:  # (the beams of one instant share p_v: nothing moves between them)
+            rb = math.exp(-abs(p_v - self.p_k) / self.length[0])
+            self.z[0] *= rb
+            self.P[0, :] *= rb
+            self.P[:, 0] *= rb
+            self.P[0, 0] += self.sigma[0] ** 2 * (1.0 - rb * rb)
+            self.p_k = float(p_v)
         shift = math.floor(p_v / self.ds) - BACK_NODES - self.j0
         if shift == 0:
             return
@@ -175,8 +176,8 @@ class WindowFilter:
         return float(y - h @ self.z[idx]), float(h @ ph[idx] + var), ph
 
     def update(self, nu: float, S: float, ph: np.ndarray) -> None:
-        self.z = self.z + ph * (nu / S)
-        self.P = self.P - np.outer(ph, ph) / S
+        self.z += ph * (nu / S)
+        self.P -= np.outer(ph, ph) / S
 
     def widen(self, p_lo: float, var_m2: float) -> None:
         """A step of the ground from p_lo on: the nodes from one before it to the end of the window take var_m2
