@@ -291,7 +291,8 @@ class Vehicle:
 
     def finish(self, why: str) -> int:
         from ..core.guidance.trajectory import RunLog
-        from ..core.mission.metrics import format_metrics, metrics_for_run, unsafe
+        from ..core.mission.metrics import format_metrics, metrics_for_run
+        from ..core.mission.outcome import terrain_failures
 
         n = len(self.log_u)
         log = RunLog(t=np.array(self.log_t[:n + 1]), x=np.array(self.log_x[:n + 1]),
@@ -307,7 +308,7 @@ class Vehicle:
                    "track": {"t_s": log.t.tolist(), "p_x_m": log.x[:, 0].tolist(), "h_m": log.x[:, 1].tolist(),
                              "h_r_m": (self.fit.model.h_t(log.x[:, 0]) + self.config.guidance.clearance_m).tolist()}}
             self.args.out.write_text(json.dumps(doc, default=float) + "\n")
-        bad = unsafe(metrics)
+        bad = "; ".join(terrain_failures(metrics))
         if bad:
             print(f"mavlink vehicle: FAILED: {bad}", flush=True)
         return 0 if why == "end" and not bad else 1

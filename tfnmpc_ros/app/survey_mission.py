@@ -199,7 +199,7 @@ def _leg_ticks(k, track, fit, sensor, rule, h_c: float, to_lonlat) -> list:
         u = track.u[i] if i < len(track.u) else (math.nan, math.nan)
         st = track.solve_time_s[i] * 1e3 if i < len(track.solve_time_s) else math.nan
         rows.append([k + 1, track.t_s[i], f"{lon[i]:.8f}", f"{lat[i]:.8f}", *sensor.east_north_m[i], *track.x[i],
-                     h_r[i], h_dem[i], track.x[i, 1] - h_dem[i] - h_c, sensor.pitch_offset_rad[i], int(valid[i]),
+                     h_r[i], h_dem[i], sensor.height_above_ground_m[i] - h_c, sensor.pitch_offset_rad[i], int(valid[i]),
                      u[0], u[1], st])
     return rows
 
@@ -236,6 +236,7 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
     from ..core.mission.coverage import SensorRule
     from ..core.mission.gis_export import TrackPiece, write_flight_files
     from ..core.mission.survey_metrics import leg_metrics, survey_failure, survey_notes, survey_totals
+    from ..core.terrain.ground import ground_profiles
     from ..plots.survey_maps import Basemap, fig_survey_map
     from .survey_outputs import coverage_outputs, sensor_tracks
 
@@ -243,11 +244,14 @@ def write_report(out_dir: Path, plan, fits, tracks, config, dem, heading_choice=
     s, h_c = plan.survey, plan.survey.clearance_m
     rule, f = SensorRule.of(s), to_lonlat(dem)
     flown = [t for t in tracks if t is not None]
-    sensor = sensor_tracks(plan, fits, tracks, theta_hold)
+    # the ground the sim flew over: the true ground of truth.ground_* (the DEM without a ground model)
+    grounds = ground_profiles(fits[0].dem, config, [f.path for f in fits]) if config.truth.ground_model else None
+    sensor = sensor_tracks(plan, fits, tracks, theta_hold, grounds)
     legs, turns, map_legs, turn_paths, rows, pieces = [], [], [], [], [], []
     for k, (leg, fit, track, seen) in enumerate(zip(plan.legs, fits, flown, sensor)):
         end = fit.model.length_m - leg.lead_out_m
-        m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config, end)
+        h_ground = None if grounds is None else grounds[k].at(track.x[:, 0])
+        m = leg_metrics(track, fit, leg.surveyed_from_m, h_c, config, end, h_ground=h_ground)
         oot = rule.out_of_tolerance_m(track.x[:, 0], seen.height_above_ground_m, seen.pitch_offset_rad,
                                       leg.surveyed_from_m, end)
         legs.append(dict(m, leg=k + 1, lead_in_m=leg.surveyed_from_m, lead_out_m=leg.lead_out_m,

@@ -131,9 +131,10 @@ def theta_hold_rad(config) -> float:
     return float(calibrate(config.vehicle, config.aero).theta_trim + config.truth.pitch_offset_rad)
 
 
-def sensor_tracks(plan, fits, tracks, theta_hold: float = 0.0) -> list:
+def sensor_tracks(plan, fits, tracks, theta_hold: float = 0.0, grounds=None) -> list:
     """A coverage.SensorTrack per flown leg (module docstring): the pitch offset from the recorded pitch
-    (the truth model's), 0 where none was recorded."""
+    (the truth model's), 0 where none was recorded. `grounds` (a GroundProfile per leg, core/terrain/ground.py:
+    with truth.ground_*) is the true ground the sensor's height counts above; None: the DEM."""
     from ..core.mission.coverage import SensorTrack
     from ..core.terrain.profile import dem_elevation_along
 
@@ -144,7 +145,8 @@ def sensor_tracks(plan, fits, tracks, theta_hold: float = 0.0) -> list:
         p_x = track.x[:, 0]
         pts = fit.path.point_at(np.clip(p_x, 0.0, fit.model.length_m))
         en = np.column_stack(plan.frame.forward(pts[:, 0], pts[:, 1]))
-        ground = dem_elevation_along(fit, p_x)  # the ground the survey is judged against: the true DEM
+        # the ground the survey is judged against: the true ground the sim flew over (the DEM without one)
+        ground = dem_elevation_along(fit, p_x) if grounds is None else grounds[k].at(p_x)
         theta = getattr(track, "pitch_rad", None)
         pitch = np.zeros(len(p_x)) if theta is None else np.asarray(theta, dtype=float) - theta_hold
         out.append(SensorTrack(k + 1, en, track.x[:, 1] - ground, pitch))

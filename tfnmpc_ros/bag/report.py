@@ -17,7 +17,9 @@ at or past the end of the path, as the core closed loop counts them):
   h_r    reference_altitude() with the /tfnmpc/terrain_model in force at each tick (the last model
          received before the command; the first model for commands recorded before any model),
   h_dem  the true DEM elevation under the vehicle, dem_elevation_along() on the fit rebuilt from the
-         params files (the bag has no DEM). The rebuilt coefficients are checked against the bag's
+         params files (the bag has no DEM); with truth.ground_* in the params the true ground the sim flew
+         over is rebuilt too (core/terrain/ground.py) and clearance and sensor height are measured against it
+         (and, as *_dem keys, against the DEM). The rebuilt coefficients are checked against the bag's
          last terrain model (1e-9); a mismatch is warned about (BagWarning): fig 2 and h_dem then
          describe another path than the one flown.
 Errors (unreadable file, missing states / commands / terrain model) raise BagError naming the file
@@ -74,6 +76,7 @@ class TerrainModelMsg:
     clearance_m: float
     coefficients: np.ndarray
     floor: object = None  # core.floor.FloorProfile or None
+    dem_profile: np.ndarray | None = None  # the DEM at the floor's samples (the terrain estimator's prior)
 
     def same_as(self, other: "TerrainModelMsg | None") -> bool:
         def floor_key(m):
@@ -128,6 +131,13 @@ class RunData:
     parameter_events: list = field(default_factory=list)  # ParameterEventMsg in receive order
     attitude_rad: np.ndarray | None = None  # (K,) the attitude reference theta_ref of each command (NaN: none)
     adjusted: np.ndarray | None = None  # (K,) bool: a good solve flown with another u0 (command_adjusted)
+    # the terrain estimator's inputs (a run with estimator.enabled): every /tfnmpc/range reading in receive order,
+    # every state (stamps, [p_x, h, V_T, gamma]) and, per tick, the newest reading stamp it had fused (range_stamp_ns
+    # of the guidance diagnostic; NO_STAMP when unknown)
+    ranges: list = field(default_factory=list)
+    state_stamps_ns: np.ndarray | None = None
+    states: np.ndarray | None = None
+    range_stamps_ns: np.ndarray | None = None
     warnings: list = field(default_factory=list)
 
     @property
@@ -160,7 +170,8 @@ class RunData:
         e = int(past[0])
         cut = {name: getattr(self, name)[:e] for name in
                ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
-        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force", "adjusted"):
+        for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force", "adjusted",
+                     "range_stamps_ns"):
             cut[name] = None if getattr(self, name) is None else getattr(self, name)[:e]
         return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
                                    model_index=self.model_index[: e + 1], has_final_state=True, **cut)
@@ -236,12 +247,13 @@ def decode_terrain_models(bag_path, msgs: list) -> list[TerrainModelMsg]:
         try:
             L, h_c, c = cv.decode_terrain_model(msg)
             floor = cv.decode_terrain_floor(msg)
+            dem = cv.decode_terrain_dem_profile(msg)
         except ValueError as exc:
             warnings.warn(f"{bag_path}: skipping invalid {cv.TERRAIN_MODEL_TOPIC} message: {exc}",
                           BagWarning, stacklevel=3)
             continue
         c.setflags(write=False)
-        models.append(TerrainModelMsg(int(log_ns), L, h_c, c, floor))
+        models.append(TerrainModelMsg(int(log_ns), L, h_c, c, floor, dem))
     if not models:
         raise BagError(f"{bag_path}: bag has no valid terrain model (topic {cv.TERRAIN_MODEL_TOPIC})")
     return models
@@ -268,13 +280,24 @@ def models_in_force(models: list[TerrainModelMsg], log_times_ns) -> np.ndarray:
     return np.maximum(idx, 0)
 
 
+def _estimator_inputs(messages, states: dict, fused: list, cv) -> dict:
+    """RunData's terrain-estimator fields: the readings, every state by stamp, the newest reading fused per tick."""
+    stamps = sorted(states)
+    return {"ranges": [cv.range_to_reading(m) for _l, m in messages[cv.RANGE_TOPIC]
+                       if m.header.frame_id in cv.RANGE_FRAMES],
+            "state_stamps_ns": np.array(stamps, dtype=np.int64),
+            "states": np.array([states[k] for k in stamps]).reshape(-1, 4),
+            "range_stamps_ns": np.array(fused, dtype=np.int64)}
+
+
 def load_run(bag_path) -> RunData:
     """Decode a bag into RunData (see the module doc). Raises BagError."""
     from ..nodes import convert as cv
 
     bag_path = Path(bag_path)
     topics = [cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.THRUST_TOPIC, cv.ATTITUDE_REFERENCE_TOPIC,
-              cv.TERRAIN_MODEL_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC]
+              cv.TERRAIN_MODEL_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC,
+              cv.RANGE_TOPIC]
     messages = read_messages(bag_path, topics)
     state_msgs = _require(bag_path, messages, cv.STATE_TOPIC, "vehicle states")
     command_msgs = _require(bag_path, messages, cv.COMMAND_TOPIC, "guidance commands")
@@ -320,7 +343,7 @@ def load_run(bag_path) -> RunData:
                   warnings=notes, survey_legs=max(survey_legs, 0), modes=c.modes,
                   parameter_sets=np.array(c.sets, dtype=int), guidance_node=guidance_node,
                   plan_in_force=np.array(c.planned, dtype=int), attitude_rad=np.array(c.attitudes, dtype=float),
-                  adjusted=np.array(c.adjusted, dtype=bool),
+                  adjusted=np.array(c.adjusted, dtype=bool), **_estimator_inputs(messages, states, c.fused, cv),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)
@@ -359,12 +382,16 @@ def check_terrain(run: RunData, fit, config) -> list[str]:
     return problems
 
 
-def run_metrics(run: RunData, config, h_dem) -> dict:
-    """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run)."""
+def run_metrics(run: RunData, config, h_dem, h_ground=None) -> dict:
+    """compute_metrics of a RunData, plus solver_failures, reached_end, flight_time_s (as metrics_for_run);
+    with `h_ground` (the true ground of truth.ground_* under each tick) clearance and sensor height are measured
+    against it and, as *_dem keys, against the DEM."""
     from ..core.guidance.model import has_pitch_input
     from ..core.mission.metrics import (
+        GROUND_KEYS,
         compute_metrics,
         constrained_inputs,
+        dem_key,
         held_pitch,
         soft_speed_max,
         status_counts,
@@ -375,14 +402,20 @@ def run_metrics(run: RunData, config, h_dem) -> dict:
         pitch = run.attitude_rad - held_pitch(config)
     # the bound metrics on what the guidance commanded: u, or the thrusts it published (/tfnmpc/thrust)
     b = constrained_inputs(config, run.x, run.u, pitch, run.thrust)
-    m = compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], b.values, reference_along(run), h_dem,
-                        run.solve_time_s, b.lo, b.hi, config.vehicle.min_speed_mps,
-                        clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
-                        floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
-                        else np.nan_to_num(run.floor_slack_m), modes=run.modes, adjusted=run.adjusted,
-                        pitch_offset_rad=pitch,
-                        pitch_band_rad=config.guidance.pitch_band_rad, input_names=b.names,
-                        V_max=soft_speed_max(config))
+
+    def measured(ground):
+        return compute_metrics(run.x[:, 0], run.x[:, 1], run.x[:, 2], b.values, reference_along(run), ground,
+                               run.solve_time_s, b.lo, b.hi, config.vehicle.min_speed_mps,
+                               clearance_m=run.terrain.clearance_m, min_clearance_m=config.guidance.min_clearance_m,
+                               floor_slack_m=None if run.floor_slack_m is None or np.all(np.isnan(run.floor_slack_m))
+                               else np.nan_to_num(run.floor_slack_m), modes=run.modes, adjusted=run.adjusted,
+                               pitch_offset_rad=pitch, pitch_band_rad=config.guidance.pitch_band_rad,
+                               input_names=b.names, V_max=soft_speed_max(config))
+
+    m = measured(h_dem if h_ground is None else h_ground)
+    if h_ground is not None:
+        on_dem = measured(h_dem)
+        m.update({dem_key(k): on_dem[k] for k in GROUND_KEYS if k in on_dem})
     m.update(status_counts(run.success, run.status))
     m["reached_end"] = bool(run.reached_end) if run.reached_end is not None else \
         bool(run.x[-1, 0] >= run.terrain_models[run.model_index[-1]].length_m)
@@ -421,7 +454,12 @@ def report(bag_path, out_dir, params_files=(), *, figures: bool = True, quiet: b
         h_dem = dem_elevation_along(fit, run.x[:, 0])
     else:
         h_dem = np.full(len(run.x), np.nan)
-    metrics = run_metrics(run, config, h_dem)
+    h_ground = None
+    if fit is not None and config.truth.ground_model:  # the true ground the sim flew over (truth.ground_*)
+        from ..core.terrain.ground import ground_for_fit
+
+        h_ground = ground_for_fit(fit, config).at(run.x[:, 0])
+    metrics = run_metrics(run, config, h_dem, h_ground)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     written = []

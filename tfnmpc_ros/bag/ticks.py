@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.terrain.estimator import NO_STAMP
 from ..nodes import diag_keys as dk
 
 
@@ -30,6 +31,14 @@ def diag_int(values: dict, key: str) -> int:
         return int(values[key])
     except (KeyError, ValueError):
         return -1
+
+
+def diag_stamp(values: dict, key: str) -> int:
+    """An ns stamp of a diagnostic (NO_STAMP when absent)."""
+    try:
+        return int(values[key])
+    except (KeyError, ValueError):
+        return NO_STAMP
 
 
 def per_stamp(messages, cv):
@@ -103,6 +112,7 @@ class Paired:
     sets: list = field(default_factory=list)
     planned: list = field(default_factory=list)
     adjusted: list = field(default_factory=list)
+    fused: list = field(default_factory=list)  # the newest range reading each tick had fused (NO_STAMP: none)
     missing: int = 0
 
 
@@ -134,4 +144,5 @@ def pair_commands(command_msgs, states: dict, thrusts: dict, diags: dict, cv) ->
         c.sets.append(diag_int(dv, G.PARAMETER_SET))
         c.planned.append(diag_int(dv, G.PLAN_IN_FORCE))
         c.adjusted.append(dv.get(G.COMMAND_ADJUSTED) == dk.TRUE)  # written on solved ticks; absent: not adjusted
+        c.fused.append(diag_stamp(dv, G.RANGE_STAMP_NS))
     return c

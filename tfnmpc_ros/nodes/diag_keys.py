@@ -10,6 +10,8 @@ solved, Sim.SURVEY on a survey's sim status).
 
 from __future__ import annotations
 
+from ..core.terrain.estimator import ESTIMATE_KEYS, RANGE_STAMP_KEY
+
 GUIDANCE = "tfnmpc/guidance"
 SIM = "tfnmpc/sim"
 TERRAIN_SERVER = "tfnmpc/terrain_server"
@@ -48,6 +50,9 @@ class Guidance:
     CLEARANCE_M = "clearance_m"            # h - h_t(p_x), above the terrain model
     FLOOR_CLEARANCE_M = "floor_clearance_m"  # h - h_floor(p_x), above the clearance floor
     CLOCK_RESETS = "clock_resets"
+    # with estimator.enabled (the terrain estimator's own keys, core/terrain/estimator.py)
+    RANGE_STAMP_NS = RANGE_STAMP_KEY       # the newest range reading the tick had fused
+    ESTIMATE = ESTIMATE_KEYS               # ground_m, ground_offset_m, ground_sigma_m, range_main_m, range_forward_m
 
     TICK = (STAMP_NS, MODE, STATUS, SOLVES, PARAMETER_SET, NODE, PLAN_IN_FORCE)
     SOLVE = (SOLVE_TIME_MS, ITERATIONS, COST, FLOOR_SLACK_MAX_M, SPEED_SLACK_MAX_MPS)

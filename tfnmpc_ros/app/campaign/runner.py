@@ -120,8 +120,8 @@ def fly(task: dict) -> dict:
     """One run (a dict of campaign_spec.expand_runs: plain data and a Config) -> its table row.
     Errors are recorded in the row, not raised: one failed run must not end the campaign."""
     from ...core.guidance.optimum import whole_path_optimum
-    from ...core.mission.closed_loop import run_closed_loop
-    from ...core.mission.metrics import metrics_for_run
+    from ...core.mission.ground_run import fly_over_ground, run_ground
+    from ...core.mission.metrics import GROUND_KEYS, dem_key, metrics_for_run
     from ...core.terrain.floor import floor_for_fit
     from ...core.terrain.profile import fit_terrain
 
@@ -137,15 +137,18 @@ def fly(task: dict) -> dict:
         if task["design"] == "verdict":
             row.update(_verdict_row(cfg, fit, floor))
         else:
+            ground = run_ground(fit, cfg)  # the true ground of truth.ground_* (the DEM without a ground model)
             if task["design"] == "optimum":
                 log, row["optimum_solve_s"] = whole_path_optimum(cfg, fit.model,
                                                                  floor if cfg.guidance.floor_enabled else None)
             else:
                 # The paper design flies without a floor (its fallback has none either), as before settings.
                 use_floor = task["design"] != "paper" or cfg.guidance.floor_enabled
-                log = run_closed_loop(cfg, fit.model, floor=floor if use_floor else None,
-                                      tick_budget=task.get("tick_budget", "off"))
-            m = metrics_for_run(log, fit, cfg)
+                log = fly_over_ground(cfg, fit, floor if use_floor else None, ground.at,
+                                      tick_budget=task.get("tick_budget", "off")).log
+            m = metrics_for_run(log, fit, cfg, ground if cfg.truth.ground_model else None)
+            for key in GROUND_KEYS:  # without a ground model the ground is the DEM: the same values
+                m.setdefault(dem_key(key), m.get(key))
             row.update({k: m.get(k) for k in METRIC_COLUMNS + OPTIONAL_METRIC_COLUMNS + TIMING_COLUMNS if k in m})
     except Exception as exc:  # noqa: BLE001
         row["error"] = f"{type(exc).__name__}: {exc}"

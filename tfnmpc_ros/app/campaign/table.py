@@ -39,7 +39,7 @@ INPUT_TYPES = {
     "y1": pa.float64(), "vertices": pa.int64(), "length_m": pa.float64(), "relief_m": pa.float64(),
     "fit_rms_m": pa.float64(),
 }
-_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures", "budget_cuts")
+_INT_METRICS = ("steps", "steps_below_h_min", "solver_failures", "budget_cuts", "steps_below_h_min_dem")
 _BOOL_METRICS = ("below_terrain", "bound_violated", "reached_end")
 METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if name in _BOOL_METRICS
                        else pa.float64()) for name in (
@@ -47,7 +47,9 @@ METRIC_TYPES = {name: (pa.int64() if name in _INT_METRICS else pa.bool_() if nam
     "below_terrain", "clearance_error_rms_m", "floor_slack_max_m", "within_2m_share", "speed_min_mps",
     "speed_max_mps", "on_bound_fraction", "on_bound_fraction_u1", "on_bound_fraction_u2", "max_input_violation_n",
     "max_speed_violation_mps", "bound_violated", "solver_failures", "steps", "distance_m", "flight_time_s",
-    "reached_end", "budget_cuts")}
+    "reached_end", "budget_cuts",
+    # with truth.ground_* the clearance metrics above are against the true ground; these against the DEM
+    "min_clearance_dem_m", "steps_below_h_min_dem", "within_2m_dem_share")}
 # Metrics only some runs have (the fallback's modes: closed loops; a pitch input; an emulated tick
 # budget): null elsewhere.
 OPTIONAL_METRIC_TYPES = {**{f"ticks_{m}": pa.int64() for m in ("escape", "track", "shifted", "plan", "safe")},

@@ -54,18 +54,26 @@ def _speed_findings(metrics: dict, V_min: float, V_max: float | None, on: str) -
     return out
 
 
+def terrain_failures(metrics: dict, on: str = "") -> list[str]:
+    """The terrain-safety part of `failures`: below the ground, or below h_min above it (the true ground
+    when the run flew over one, metrics' *_dem keys; else the DEM)."""
+    ground = "the ground" if "min_clearance_dem_m" in metrics else "the DEM"
+    if metrics.get("below_terrain"):
+        return [f"below the terrain: clearance {metrics['min_clearance_m']:.2f} m above {ground}"
+                f"{_where(metrics, 'min_clearance_at_m', on)}"]
+    if metrics.get("steps_below_h_min", 0) > 0:
+        return [f"clearance {metrics['min_clearance_m']:.2f} m above {ground} below h_min "
+                f"{metrics['min_clearance_floor_m']:g} m{_where(metrics, 'min_clearance_at_m', on)} "
+                f"({metrics['steps_below_h_min']} ticks below it)"]
+    return []
+
+
 def failures(metrics: dict, config, on: str = "") -> list[str]:
     """Why the run failed (module docstring), [] if it passed. `on`: " on leg K" for a survey leg."""
     out = []
     if not metrics.get("reached_end", False):
         out.append(f"the end of the path was not reached{on} (flown {metrics.get('distance_m', 0.0):.0f} m)")
-    if metrics.get("below_terrain"):
-        out.append(f"below the terrain: clearance {metrics['min_clearance_m']:.2f} m above the DEM"
-                   f"{_where(metrics, 'min_clearance_at_m', on)}")
-    elif metrics.get("steps_below_h_min", 0) > 0:
-        out.append(f"clearance {metrics['min_clearance_m']:.2f} m above the DEM below h_min "
-                   f"{metrics['min_clearance_floor_m']:g} m{_where(metrics, 'min_clearance_at_m', on)} "
-                   f"({metrics['steps_below_h_min']} ticks below it)")
+    out += terrain_failures(metrics, on)
     if metrics.get("bound_violated"):
         name, value, limit = (metrics.get(k) for k in ("input_violation_name", "input_violation_value",
                                                         "input_violation_limit"))

@@ -50,16 +50,17 @@ def _surveyed_lengths(p_x: np.ndarray, s_0: float, L: float) -> np.ndarray:
 
 
 def leg_metrics(track: LegTrack, fit, surveyed_from_m: float, clearance_m: float, config,
-                surveyed_to_m: float | None = None) -> dict:
+                surveyed_to_m: float | None = None, *, h_ground=None) -> dict:
     """Metrics of one leg flown over TerrainFit `fit` (module docstring); core metrics plus the
     surveyed-stretch ones (`surveyed_*`, `within_1m_dem_share`, ...) over [surveyed_from_m, surveyed_to_m]
-    (default: to the leg's end L)."""
+    (default: to the leg's end L). `h_ground` (K+1,): the true ground under the ticks (truth.ground_*,
+    core/terrain/ground.py), what clearance and sensor height are then measured against in place of the DEM."""
     x = np.asarray(track.x, dtype=float)
     p_x, h = x[:, 0], x[:, 1]
     L = fit.model.length_m
     end = L if surveyed_to_m is None else float(surveyed_to_m)
     h_r = reference_altitude(p_x, L, clearance_m, fit.model.coefficients)
-    h_dem = dem_elevation_along(fit, p_x)
+    h_dem = dem_elevation_along(fit, p_x) if h_ground is None else np.asarray(h_ground, dtype=float)
     # the bounds of what the guidance commanded: u against eq (26)-(27), or the thrusts it published
     b = constrained_inputs(config, x, track.u, thrust=track.thrust)
     m = compute_metrics(p_x, h, x[:, 2], b.values, h_r, h_dem, track.solve_time_s, b.lo, b.hi,

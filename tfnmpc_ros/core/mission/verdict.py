@@ -7,8 +7,9 @@ the best any guidance can do along a path with the terrain known in advance. Its
 above the DEM along the path, c_held with the attitude held (pitch band 0) and c_escape with the
 pitch free within guidance.escape_pitch_rad (the stall margin on alpha kept), decides:
 
-  flyable     c_held >= h_min + verdict_margin_m   (the margin covers what the truth model's lags and
-                                                    the receding horizon lose against the optimum)
+  flyable     c_held >= h_min + verdict_margin_m + terrain.dem_accuracy_m   (the margin covers what the
+                 truth model's lags and the receding horizon lose against the optimum; the DEM's stated
+                 accuracy what the ground may stand above the DEM)
   marginal    h_min <= c_held < h_min + verdict_margin_m
   escape      c_held < h_min, c_escape >= h_min + escape_margin_m: flyable only by leaving the held
               attitude (escape_margin_m: what the closed loop with the escape loses, from campaigns)
@@ -54,6 +55,7 @@ class Verdict:
     escape_margin_m: float = 0.0    # guidance.escape_margin_m: an escape path's pitch-free optimum keeps h_min + this
     rms_held_m: float = math.nan    # RMS |h - h_r| of the held-attitude optimum (the closed loop's yardstick)
     rms_escape_m: float = math.nan  # RMS |h - h_r| of the pitch-free optimum (nan when not computed)
+    dem_accuracy_m: float = 0.0     # the DEM's stated accuracy (terrain.dem_accuracy_m), part of margin_m
 
     @property
     def refused(self) -> bool:
@@ -61,7 +63,11 @@ class Verdict:
         return self.level == UNFLYABLE
 
     def line(self, name: str = "path") -> str:
-        floor = f"(h_min {self.min_clearance_floor_m:.0f} m + margin {self.margin_m:.0f} m)"
+        if self.dem_accuracy_m > 0:  # the margin is widened by what the DEM itself may be wrong by
+            floor = (f"(h_min {self.min_clearance_floor_m:.0f} m + margin {self.margin_m - self.dem_accuracy_m:.0f} m"
+                     f" + DEM accuracy {self.dem_accuracy_m:.1f} m)")
+        else:
+            floor = f"(h_min {self.min_clearance_floor_m:.0f} m + margin {self.margin_m:.0f} m)"
         held = (f"held-attitude optimum failed ({self.held_status}) {floor}" if self.held_status
                 else f"held-attitude optimum keeps {self.min_clearance_m:.1f} m {floor}")
         text = f"{name}: {self.level.upper()}: {held}"
@@ -117,7 +123,9 @@ def optimum_clearance(config: Config, fit, floor) -> Optimum:
 def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
     """The flyability of the path of `fit` (module docstring)."""
     g = config.guidance
-    h_min, margin = g.min_clearance_m, g.verdict_margin_m
+    # the DEM's stated accuracy (terrain.dem_accuracy_m) widens the margins: the ground may be that much higher
+    accuracy = config.terrain.dem_accuracy_m
+    h_min, margin = g.min_clearance_m, g.verdict_margin_m + accuracy
     held = optimum_clearance(envelope_config(config), fit, floor)
     escape = Optimum(math.nan, math.nan, math.nan)
     if not held.status and held.clearance_m >= h_min + margin:
@@ -126,10 +134,11 @@ def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
         level = MARGINAL
     else:
         escape = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
-        level = ESCAPE if not escape.status and escape.clearance_m >= h_min + g.escape_margin_m else UNFLYABLE
+        level = (ESCAPE if not escape.status and escape.clearance_m >= h_min + g.escape_margin_m + accuracy
+                 else UNFLYABLE)
     found = _suggestions(config, fit, floor, h_min + margin) if suggest and level != FLYABLE else ()
     return Verdict(level, held.clearance_m, escape.clearance_m, h_min, margin, held.speed_max_mps, found, held.status,
-                   escape.status, g.escape_margin_m, held.rms_m, escape.rms_m)
+                   escape.status, g.escape_margin_m, held.rms_m, escape.rms_m, accuracy)
 
 
 def _suggestions(config: Config, fit, floor, need_m: float) -> tuple:
