@@ -195,8 +195,12 @@ def main() -> int:
                      f"{counts_before}).\n\n" + setting_table(mine, h_min) + "\n\n"
                      + target_table(targets(mine, h_min), budget_ms))
     jobs = args.jobs or os.cpu_count()
-    foot = (f"{len(rows)} runs in {wall / 60:.1f} min ({jobs} local workers on {os.cpu_count()} cores), "
-            f"config/campaign_steep.yaml. DEMs: the bundled SRTM crop (USGS, public domain); "
+    first = f", the first {args.paths} random paths of each DEM" if args.paths is not None else ""
+    work_h = sum(_f(r.get("wall_s")) for r in rows if math.isfinite(_f(r.get("wall_s")))) / 3600.0
+    kept = ", the runs of earlier invocations kept by --resume" if args.resume else ""
+    foot = (f"{len(rows)} runs, {work_h:.1f} h of worker time (this invocation {wall / 60:.1f} min, {jobs} local "
+            f"workers on {os.cpu_count()} cores{kept}), config/campaign_steep.yaml{first}. "
+            f"DEMs: the bundled SRTM crop (USGS, public domain); "
             f"Arzler Alm, Tyrol (Land Tirol, data.tirol.gv.at, CC BY 4.0); Exploradores glacier, ASTER "
             f"(NASA/JAXA, via geoutils-data).")
     summary = target_table(all_t, budget_ms) + "\n\n" + foot

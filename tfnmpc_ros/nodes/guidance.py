@@ -68,7 +68,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
-from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
+from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -84,6 +84,7 @@ from . import convert as cv
 from . import diag_keys as dk
 from .common import add_dynamic_callback, declare_node_parameters, load_node_config, overrides, run_node
 from .guidance_settings import GuidanceNodeSettings
+from .guidance_status import clock_event, solve_values
 from .range_fusion import RangeFusion
 
 __all__ = ["Guidance", "GuidanceNodeSettings", "DYNAMIC", "FOREIGN_DYNAMIC", "solve_values", "clock_event", "main"]
@@ -559,36 +560,6 @@ class Guidance(Node):
         if self.fusion is not None and self.fusion.status[0] == "warn":  # no returns, stuck, DEM mismatch
             level, message = max(level, cv.WARN), f"{message}; {self.fusion.status[1]}"
         self.diag_pub.publish(cv.diagnostic(DIAG_NAME, level, message, values, self._now()))
-
-
-def clock_event(jump) -> str | None:
-    """What a clock jump calls for: a reset after a clock-source switch or a backward jump, else None."""
-    change = getattr(jump, "clock_change", None)
-    if change is None and isinstance(jump, dict):
-        change = jump.get("clock_change")
-    delta = getattr(jump, "delta", None)
-    if delta is None and isinstance(jump, dict):
-        delta = jump.get("delta")
-    delta_ns = getattr(delta, "nanoseconds", delta) or 0
-    if change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
-        return f"clock source changed ({ClockChange(change).name})"
-    if delta_ns < 0:
-        return f"clock jumped back by {-delta_ns * 1e-9:.3f} s"
-    return None
-
-
-def solve_values(sol, stamp: int, age_s: float, warm: bool, solves: int, leg_state=None) -> dict:
-    """The diagnostic values of one solve (sol None: the solver raised)."""
-    values = {G.STAMP_NS: stamp, G.STATE_AGE_S: age_s, G.START: "warm" if warm else "cold", G.SOLVES: solves}
-    if leg_state is not None:
-        values.update({G.CROSS_TRACK_M: leg_state.cross_track_m, G.CROSS_SPEED_MPS: leg_state.cross_speed_mps})
-    if sol is not None:
-        values.update({G.SOLVE_TIME_MS: sol.solve_time_s * 1e3, G.STATUS: sol.status, G.ITERATIONS: sol.iterations,
-                       G.COST: sol.cost, G.FLOOR_SLACK_MAX_M: sol.floor_slack_max_m,
-                       G.SPEED_SLACK_MAX_MPS: sol.speed_slack_max_mps})
-    else:
-        values[G.STATUS] = "solver_raised"
-    return values
 
 
 def _forward(path: str, names) -> None:

@@ -108,11 +108,7 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
         "solve_time_p99_ms": _pct(times, 99) * 1e3,
         "solve_time_max_ms": float(np.max(times)) * 1e3 if times.size else float("nan"),
     }
-    if V_max is not None:
-        metrics["speed_over_max_mps"] = max(0.0, float(np.max(V_T)) - V_max)
-        metrics["speed_max_at_m"] = float(p_x[int(np.argmax(V_T))])
-    if u_violation > VIOLATION_TOL:
-        metrics.update(_worst_input(p_x, u, u_lo, u_hi, input_names))
+    metrics.update(_worst_places(p_x, V_T, V_max, u, u_lo, u_hi, input_names, u_violation))
     # Share of the distance flown (not of the ticks) with the sensor within SENSOR_BAND_M of its height
     # h_c above the ground (or of h_r): each tick interval counts with its downrange length, as within the
     # band when both ends are, and only when flown inside the pitch band (the sensor faces the ground).
@@ -136,6 +132,17 @@ def compute_metrics(p_x, h, V_T, u, h_r, h_dem, solve_time_s, u_lo, u_hi, V_min,
         metrics["floor_slack_max_m"] = float(np.max(slack, initial=0.0))
     metrics.update(mode_counts(modes, adjusted))
     return metrics
+
+
+def _worst_places(p_x, V_T, V_max, u, u_lo, u_hi, names, u_violation: float) -> dict:
+    """How far V_T went above V_max and where (with a V_max), and the worst commanded input beyond its bound."""
+    out = {}
+    if V_max is not None:
+        out["speed_over_max_mps"] = max(0.0, float(np.max(V_T)) - V_max)
+        out["speed_max_at_m"] = float(p_x[int(np.argmax(V_T))])
+    if u_violation > VIOLATION_TOL:
+        out.update(_worst_input(p_x, u, u_lo, u_hi, names))
+    return out
 
 
 def _worst_input(p_x, u, u_lo, u_hi, names) -> dict:
