@@ -133,40 +133,7 @@ def test_survey_of_six_legs_flies_end_to_end_on_map_odometry(tmp_path):
         # flown level at the next leg's start altitude: measured 29.28-29.84 m above the highest DEM
         assert turn["clearance_m"] >= 10.0 and turn["clearance_m"] == pytest.approx(30.0, abs=1.5)
     _check_files(tmp_path)
-    # The guidance flew from the map-frame odometry: it is in the bag, and every solve's diagnostic has
-    # the adapter's cross-track distance (0: the sim flies on the path).
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.serialization import deserialize_message
-
-    from tfnmpc_ros.bag.reader import read_bag
-    from tfnmpc_ros.nodes import convert as cv
-
-    (bag,) = sorted((tmp_path / "bags").glob("survey_*.mcap"))
-    odometry = cross = 0
-    for m in read_bag(bag, [cv.MAP_ODOMETRY_TOPIC, cv.DIAGNOSTICS_TOPIC]):
-        if m.topic == cv.MAP_ODOMETRY_TOPIC:
-            odometry += 1
-            continue
-        for s in deserialize_message(m.data, DiagnosticArray).status:
-            v = cv.diagnostic_values(s)
-            if s.name == "tfnmpc/guidance" and "solve_time_ms" in v:
-                assert abs(float(v["cross_track_m"])) < 1e-6
-                cross += 1
-    steps = sum(leg["steps"] for leg in report["legs"])
-    # 50 Hz odometry (5 per 0.1 s tick) and a diagnostic per solve, plus at most one of each per leg at its
-    # ends: measured 4246 odometry = 5 * 848 steps + 6 and 854 solves = 848 + 6.
-    assert 5 * steps <= odometry <= 5 * steps + 6 * 5 and steps <= cross <= steps + 6, (odometry, cross, steps)
-    # A fresh guidance reproduces the survey's commands from its bag, legs and cold starts included;
-    # the one-path report refuses the bag instead of mixing the legs.
-    from tfnmpc_ros.bag.replay_check import replay_check, replay_tolerance_n
-    from tfnmpc_ros.bag.report import BagError
-    from tfnmpc_ros.bag.report import report as bag_report
-
-    result = replay_check(bag, params_files=[ROOT / "config" / "vehicle.yaml"])
-    assert result.complete and result.num_commands >= steps
-    assert result.max_abs_diff_n <= replay_tolerance_n()
-    with pytest.raises(BagError, match="survey of 6 legs"):
-        bag_report(bag, tmp_path / "report")
+    _check_bag(tmp_path, report)
 
 
 def test_bad_survey_is_an_input_error_naming_the_file_and_field(tmp_path, capsys):

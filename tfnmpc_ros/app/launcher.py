@@ -53,16 +53,22 @@ SIGTERM_WAIT_S = 3.0
 MATCH_TIMEOUT_S = 60.0
 
 
-def parse_args(argv):
-    p = argparse.ArgumentParser(prog="tfnmpc mission", description=__doc__.splitlines()[0])
-    p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated",
-                   help="accelerated: sim publishes /clock, lockstep with the guidance (default)")
+def add_graph_arguments(p) -> None:
+    """--domain-id, --config-dir and --params-file: the node graph's options, alike in mission, survey and
+    mavlink."""
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID for all nodes (0..101); refused when another tfnmpc graph is on it. Default: "
                         "the first free domain from $ROS_DOMAIN_ID (app/domain.py)")
     p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
     p.add_argument("--params-file", action="append", default=[], type=Path,
                    help="extra ROS params file for every node (repeatable, applied after the defaults)")
+
+
+def parse_args(argv):
+    p = argparse.ArgumentParser(prog="tfnmpc mission", description=__doc__.splitlines()[0])
+    p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated",
+                   help="accelerated: sim publishes /clock, lockstep with the guidance (default)")
+    add_graph_arguments(p)
     p.add_argument("--waypoints", default=None,
                    help="path override: comma-separated x0,y0,x1,y1,... in DEM coordinates (lon,lat)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit of the mission (s)")

@@ -43,12 +43,7 @@ def parse_args(argv):
     p.add_argument("--loopback", action="store_true", help="fly the MAVLink vehicle on 127.0.0.1 behind the bridge")
     p.add_argument("--autopilot", choices=tuple(GUIDED), default="ardupilot", help="the loopback vehicle's flavour")
     p.add_argument("--out", type=Path, default=Path("out/mavlink"), help="folder of the loopback vehicle's JSON")
-    p.add_argument("--domain-id", type=int, default=None,
-                   help="ROS_DOMAIN_ID for all nodes (0..101), as for tfnmpc mission: refused when in use; default "
-                        "the first free domain from $ROS_DOMAIN_ID")
-    p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
-    p.add_argument("--params-file", action="append", default=[], type=Path,
-                   help="extra ROS params file for every node (repeatable)")
+    launcher.add_graph_arguments(p)
     p.add_argument("--waypoints", default=None, help="path override: x0,y0,x1,y1,... in DEM coordinates")
     p.add_argument("--timeout", type=float, default=None,
                    help="wall-clock limit of the run (s; default 900 with --loopback, none without)")

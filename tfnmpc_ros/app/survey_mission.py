@@ -86,12 +86,7 @@ def parse_args(argv):
     p.add_argument("--allow-gaps", action="store_true",
                    help="plan or fly a plan whose swaths leave part of the area uncovered (refused otherwise)")
     p.add_argument("--mode", choices=("accelerated", "realtime"), default="accelerated")
-    p.add_argument("--domain-id", type=int, default=None,
-                   help="ROS_DOMAIN_ID for all nodes (0..101), as for tfnmpc mission: refused when in use; default "
-                        "the first free domain from $ROS_DOMAIN_ID")
-    p.add_argument("--config-dir", type=Path, default=None, help="directory of vehicle.yaml and <node>.yaml")
-    p.add_argument("--params-file", action="append", default=[], type=Path,
-                   help="extra ROS params file for every node (repeatable)")
+    launcher.add_graph_arguments(p)
     p.add_argument("--timeout", type=float, default=3600.0, help="wall-clock limit (s)")
     p.add_argument("--bag-dir", type=Path, default=Path("bags"), help="folder for the bag (default bags/)")
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
