@@ -12,9 +12,9 @@ from ros_helpers import DOMAIN_ID
 from test_steep import ENVELOPE, shared_dems
 
 ROOT = Path(__file__).resolve().parents[1]
-# The steepest escape path of the steep-terrain campaign (config/campaign_steep.yaml, bench/bench_steep.py):
-# on the Exploradores DEM, held-attitude optimum -46 m, pitch-free 11 m. Flown there, back and there again
-# (8.1 km of terrain profile, about 5.5 min at 25 m/s).
+# A steep escape line on the Exploradores DEM: held-attitude optimum -46 m, pitch-free 11 m, steeper than
+# any escape path of the steep-terrain table (docs/envelope.md: the steepest there is a bundled-DEM line at
+# -20 m held). Flown there, back and there again (8.1 km of terrain profile, about 5.5 min at 25 m/s).
 A, B = (634076.58, 4849158.56), (632142.79, 4848648.24)
 
 
