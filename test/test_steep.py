@@ -84,13 +84,15 @@ def test_the_escape_plan_opens_the_band_before_the_reactive_escape(tmp_path):
 def test_the_emulated_budget_gives_the_same_run_twice_and_cuts_at_the_same_ticks(tmp_path):
     """The emulated work clock is a count of iterations: two runs are equal bit for bit, and a budget too
     small for some ticks cuts the same ticks in both (flown as the fallback says)."""
-    c = _step_config(tmp_path, 65.0, tick_budget_s=0.004)  # a tick of one RTI step (2.5 ms), not two
+    # The converged SQP (its iterations vary from tick to tick; an RTI tick is always one step) with 10 ms
+    # of emulated work: measured 51 of 264 ticks cut, the flight still above h_min.
+    c = _step_config(tmp_path, 65.0, tick_budget_s=0.010, solver="sqp")
     runs = [_fly(c, "emulated") for _ in range(2)]
     (a, ma), (b, mb) = runs
     assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u) and a.status == b.status
     assert ma["budget_cuts"] == mb["budget_cuts"] > 0, ma
-    step = WORK_COSTS["envelope"]["rti"]
-    assert np.nanmax(a.work_s) <= c.guidance.tick_budget_s + step  # never a step past the budget
+    step = max(WORK_COSTS["envelope"].values())
+    assert np.nanmax(a.work_s) <= c.guidance.tick_budget_s + step  # never an iteration past the budget
     cut = [k for k, s in enumerate(a.status) if s.endswith("budget_exceeded")]
     assert {a.modes[k] for k in cut} <= {"shifted", "track", "safe"}, {a.modes[k] for k in cut}
 
