@@ -43,11 +43,11 @@ from doc_table import write_markdown  # noqa: E402
 
 from tfnmpc_ros.app.campaign.runner import (  # noqa: E402
     CLEARANCE_TOLERANCE_M,
-    deterministic_table,
     run_campaign,
     summarise_by_dem,
 )
 from tfnmpc_ros.app.campaign.spec import Setting, load_campaign  # noqa: E402
+from tfnmpc_ros.app.campaign.table import deterministic_table  # noqa: E402
 
 
 def markdown(summary: dict, runs: int, wall_s: float | None, where: str, flyable: set | None = None) -> str:
