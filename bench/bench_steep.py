@@ -7,7 +7,7 @@ and the targets over all of them.
     python bench/bench_steep.py [--campaign config/campaign_steep.yaml] [--jobs J] [--out out/bench_steep]
                                 [--resume] [--paths K] [--markdown docs/envelope.md]
 
-Per DEM: the verdict counts (and those of the verdict's earlier rule, escape whenever the pitch-free
+Per DEM: the verdict counts (and those with no escape margin, escape whenever the pitch-free
 optimum keeps h_min), then per setting: median RMS |h - h_r| and ±2 m share, the worst minimum
 clearance, the runs below h_min - 0.5 m and below the terrain among the paths
 whose verdict is not unflyable, failed solves, budget cuts, the largest emulated tick and the solve
@@ -54,7 +54,7 @@ def _f(v) -> float:
 
 
 def verdict_counts(paths: dict, h_min: float) -> tuple[dict, dict]:
-    """({level: paths} of the verdict, {level: paths} of its earlier rule: escape when c_escape >= h_min)."""
+    """({level: paths} of the verdict, {level: paths} with no escape margin: escape when c_escape >= h_min)."""
     now, before = {}, {}
     for runs in paths.values():
         v = runs.get("verdict")
@@ -191,7 +191,7 @@ def main() -> int:
         counts = " / ".join(str(now.get(k, 0)) for k in ("flyable", "marginal", "escape", "unflyable"))
         counts_before = " / ".join(str(before.get(k, 0)) for k in ("flyable", "marginal", "escape", "unflyable"))
         parts.append(f"DEM `{dem}`: {len(mine)} paths; verdicts flyable / marginal / escape / unflyable "
-                     f"{counts} (with the earlier rule, escape whenever the pitch-free optimum keeps h_min: "
+                     f"{counts} (with no escape margin, escape whenever the pitch-free optimum keeps h_min: "
                      f"{counts_before}).\n\n" + setting_table(mine, h_min) + "\n\n"
                      + target_table(targets(mine, h_min), budget_ms))
     jobs = args.jobs or os.cpu_count()
