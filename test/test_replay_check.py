@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from test_bag_report import core_run, write_bag
@@ -127,7 +129,6 @@ def fly_nodes(tmp_path, name: str, on_guidance=None, on_clock=None):
 
     on_guidance(guidance) runs before the flight (e.g. to wrap its solve_fn); on_clock(guidance, t_ns)
     on every /clock step. Returns (bag, params file of the path, guidance node)."""
-    import time
 
     from ros_helpers import NO_VERDICT, add, ros_context
     from rosgraph_msgs.msg import Clock
@@ -218,6 +219,12 @@ def test_bag_with_an_in_flight_weight_change_replays_with_it(tmp_path):
     def on_clock(guidance, t_ns):
         if t_ns >= 4_000_000_000 and guidance.config.guidance.weight_altitude != 3.0 and not guidance._set_generation:
             assert guidance.set_parameters([Parameter("guidance.weight_altitude", value=3.0)])[0].successful
+            # The rebuild may first compile its solver code (tens of seconds in a fresh clone) while the
+            # lockstep flight runs on: hold the flight until the new solver is ready (a hang guard bounds
+            # it), so that it takes over before the path ends whatever the machine.
+            deadline = time.monotonic() + 300.0
+            while guidance._pending_ocp is None and guidance.parameter_updates == 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
 
     bag, params, g = fly_nodes(tmp_path, "weights", on_clock=on_clock)
     assert g.parameter_updates == 1 and g.ocp.weight_values["weight_altitude"] == 3.0
