@@ -144,7 +144,8 @@ def check(r, sim_s):
     assert g.plan_commands > 0
     assert g.bad_states + g.rejected_stamps >= 1
     # no command from a failed solve, of any of the four kinds: the command flown at a failed tick is the
-    # fallback's (the last good plan's input while it lasts, else the safe command), never the failed u0
+    # fallback's (the last good plan's input while it lasts, the path plan tracked, else the safe command),
+    # never the failed u0
     modes = [m for _s, m in g.command_modes]
     cmds = list(g.commands)
     lo, hi = input_bounds(Config().vehicle)
@@ -156,9 +157,10 @@ def check(r, sim_s):
     for rec in r["faulty"].failed:
         stamp, u = cmds[rec["index"]]
         mode = modes[rec["index"]]
-        assert stamp == rec["stamp"] and mode in ("plan", "safe"), (rec["kind"], mode)
-        expected = rec["plan_u"] if mode == "plan" else rec["safe_u"]
-        np.testing.assert_array_equal(u, np.clip(expected, lo, hi))
+        assert stamp == rec["stamp"] and mode in ("plan", "track", "safe"), (rec["kind"], mode)
+        if mode != "track":  # track: the path plan's tracking law (plan_tracking.py), checked in its own tests
+            expected = rec["plan_u"] if mode == "plan" else rec["safe_u"]
+            np.testing.assert_array_equal(u, np.clip(expected, lo, hi))
         assert not np.array_equal(u, np.clip(rec["u0"], lo, hi)), rec["kind"]  # NaN u0: never equal either
         kinds[rec["kind"]] = kinds.get(rec["kind"], 0) + 1
     print(f"failed solves compared with the command flown, by kind: {kinds}")
