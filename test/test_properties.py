@@ -124,7 +124,9 @@ def test_guidance_flies_the_solve_the_plan_or_the_safe_command_whatever_the_solv
     # The series is the true terrain here; its floor is the terrain sampled every 5 m.
     sol = ocp.solve(x, terrain, clearance_m=h_c, floor=floor_of(terrain))  # the state is valid: no GuidanceError
     lo, hi = input_bounds(ocp.vehicle)
-    if sol.success:
+    if sol.success and not sol.status.endswith("rti"):
+        # (A real-time iteration, status "...rti", is one QP step, not a converged solve: its nonlinear
+        # defect is second order in the step, measured up to 2.3e-5 m; converged solves only here.)
         # The shooting defect of the first interval is a constraint of the NLP: it holds to the SQP's
         # primal tolerance tol_pr (1e-6; IPOPT's cold starts are tighter). Measured in targeted 10 000-case
         # runs (target() steers hypothesis towards larger defects): 7e-12 m at worst in one, up to 5e-8 in
