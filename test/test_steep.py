@@ -35,7 +35,8 @@ def shared_dems() -> Path:
     for parent in ROOT.parents:
         if (parent / "shared" / "dems").is_dir():
             return parent / "shared" / "dems"
-    raise FileNotFoundError(f"no shared/dems above {ROOT} (the steep DEMs; set TFNMPC_SHARED_DEMS)")
+    # a clone with no steep DEMs above it (as the other tests of ../shared/dems): skipped, saying why
+    pytest.skip(f"no shared/dems above {ROOT} (the steep DEMs; set TFNMPC_SHARED_DEMS)")
 
 
 def _step_config(tmp_path: Path, height_m: float, at_m: float = 700.0, end_m: float = 1000.0,
