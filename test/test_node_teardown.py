@@ -1,31 +1,47 @@
-"""A node whose DDS teardown hangs still exits, with its result code and its stacks in the log."""
+"""A node whose DDS teardown hangs still exits, with its result code and its stacks in the log.
+
+The hang seen in the field sits inside rclpy's C++ with the GIL held; a hang in a C call made through
+ctypes.PyDLL (which keeps the GIL) reproduces it, one in time.sleep (which releases it) is the easy case.
+"""
 
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 HANGS = """
-import time
-from tfnmpc_ros.nodes.common import _bounded_teardown
+import ctypes, time
+from tfnmpc_ros.nodes.common import bounded_teardown
 
 class StuckNode:
     def destroy_node(self):
-        time.sleep(60)
+        {hang}
 
-_bounded_teardown(None, StuckNode(), "stuck", 3)
+bounded_teardown(None, StuckNode(), "stuck", 3)
 print("not reached")
 """
 
 
-def test_hung_teardown_is_bounded():
+@pytest.mark.parametrize("hang", ["time.sleep(60)", "ctypes.PyDLL(None).sleep(60)"], ids=["gil-free", "gil-held"])
+def test_hung_teardown_is_bounded(hang):
     t0 = time.monotonic()
-    proc = subprocess.run([sys.executable, "-c", HANGS], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    proc = subprocess.run([sys.executable, "-c", HANGS.format(hang=hang)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=40)
     elapsed = time.monotonic() - t0
-    assert proc.returncode == 3
-    assert "teardown took longer than 3.0 s" in proc.stderr
+    assert proc.returncode == 3, proc.stderr
+    assert "Timeout (0:00:03)!" in proc.stderr
     assert "destroy_node" in proc.stderr  # the stack of the hang
     assert "not reached" not in proc.stdout
-    assert elapsed < 20
+    assert elapsed < 30  # 60 s if the bound did not hold; 3.3 s plus start-up when it does
+
+
+def test_a_quick_teardown_cancels_the_bound():
+    quick = HANGS.format(hang="pass").replace('print("not reached")', 'time.sleep(4.0); print("went on")')
+    proc = subprocess.run([sys.executable, "-c", quick], cwd=ROOT, capture_output=True, text=True, timeout=40)
+    assert proc.returncode == 0, proc.stderr
+    assert "went on" in proc.stdout
+    assert "Timeout" not in proc.stderr

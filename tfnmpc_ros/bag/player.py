@@ -39,6 +39,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from ..nodes.common import bounded_teardown
 from . import qos as qos_mod
 from .reader import BagInfo, BagMessage, bag_info, read_bag
 from .recorder import import_message_type
@@ -255,9 +256,7 @@ def main(args: Optional[list] = None) -> int:
         for topic, count in sorted(result.items()):
             print(f"  {topic}: {count}", flush=True)
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        bounded_teardown(executor, node, "player", 0)
     return 0
 
 

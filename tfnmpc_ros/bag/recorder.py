@@ -46,7 +46,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..core.params import check_declared, param
 from ..nodes import convert as cv
-from ..nodes.common import descriptor
+from ..nodes.common import bounded_teardown, descriptor
 from . import qos as qos_mod
 from .schema import SchemaError, type_hash
 from .writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, BagWriter
@@ -368,6 +368,7 @@ def main(args: Optional[list] = None) -> int:
         signal.signal(signum, on_signal)
     node = None
     executor = SingleThreadedExecutor()
+    code = 0
     try:
         node = Recorder()
         executor.add_node(node)
@@ -377,18 +378,15 @@ def main(args: Optional[list] = None) -> int:
             drain(executor, node, abort=lambda: len(received) > 1)
     except (FileExistsError, ValueError) as exc:  # RecorderError is a ValueError
         print(f"recorder: {exc}", file=sys.stderr)
-        return 2
+        code = 2
     finally:
         if node is not None:
-            node.close()  # logs the per-topic counts
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            node.close()  # the bag is complete before DDS goes; logs the per-topic counts
     if node is not None and node.write_error is not None:
         print(f"recorder: {node.write_error} ({node.dropped} messages not recorded)", file=sys.stderr)
-        return 1
-    return 0
+        code = 1
+    bounded_teardown(executor, node, "recorder", code)
+    return code
 
 
 if __name__ == "__main__":

@@ -179,7 +179,8 @@ def run_node(factory, name: str, argv=None) -> int:
     configuration error. SIGUSR1 dumps every thread's stack to stderr (the launcher sends it to a node
     that ignores SIGINT, so the hang is in the log). Teardown is bounded: if destroying the node and the
     DDS participant takes longer than TEARDOWN_S (rarely seen on this middleware as peers vanish at
-    the same time), the stacks are dumped and the process exits with its result code anyway.
+    the same time, inside rclpy's C++ with the GIL held), the stacks are dumped and the process exits
+    with its result code anyway.
     """
     args = sys.argv if argv is None else argv
     faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -190,7 +191,7 @@ def run_node(factory, name: str, argv=None) -> int:
         return EXIT_CONFIG_ERROR
     handles: dict[str, Any] = {}
     code = _spin(factory, name, handles)
-    _bounded_teardown(handles.get("executor"), handles.get("node"), name, code)
+    bounded_teardown(handles.get("executor"), handles.get("node"), name, code)
     return code
 
 
@@ -225,17 +226,71 @@ def _spin(factory, name: str, handles: dict) -> int:
 TEARDOWN_S = 3.0
 
 
-def _bounded_teardown(executor, node, name: str, code: int) -> None:
-    done = threading.Event()
+class _ExitTimer:
+    """After `seconds`, `_exit(code)` from a thread of the C library's own: no Python, no GIL.
 
-    def watchdog():
-        if not done.wait(TEARDOWN_S):
-            print(f"{name}: teardown took longer than {TEARDOWN_S} s; stacks follow, forcing exit {code}",
-                  file=sys.stderr, flush=True)
-            faulthandler.dump_traceback(all_threads=True)
+    A DDS teardown that hangs does so inside rclpy's C++ with the GIL held, where no Python
+    watchdog thread can run. A POSIX timer whose notification calls `_exit` directly (its argument
+    travels as the timer's value) needs neither. Where the C library offers no such timer, a Python
+    thread is the fallback (it covers hangs that release the GIL).
+    """
+
+    def __init__(self, seconds: float, code: int):
+        self._timer = None
+        self._done = threading.Event()
+        try:
+            self._timer = self._posix_timer(seconds, code)
+        except (OSError, AttributeError):
+            threading.Thread(target=self._fallback, args=(seconds, code), daemon=True).start()
+
+    @staticmethod
+    def _posix_timer(seconds: float, code: int):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+
+        class SigEvent(ctypes.Structure):  # struct sigevent, SIGEV_THREAD member
+            _fields_ = [("value", ctypes.c_void_p), ("signo", ctypes.c_int), ("notify", ctypes.c_int),
+                        ("function", ctypes.c_void_p), ("attribute", ctypes.c_void_p),
+                        ("pad", ctypes.c_int * 8)]
+
+        class TimeSpec(ctypes.Structure):
+            _fields_ = [("sec", ctypes.c_long), ("nsec", ctypes.c_long)]
+
+        class ITimerSpec(ctypes.Structure):
+            _fields_ = [("interval", TimeSpec), ("value", TimeSpec)]
+
+        sigev_thread, clock_monotonic = 2, 1
+        ev = SigEvent(value=code & 0xFF, notify=sigev_thread,
+                      function=ctypes.cast(libc._exit, ctypes.c_void_p).value)
+        timer = ctypes.c_void_p()
+        if libc.timer_create(clock_monotonic, ctypes.byref(ev), ctypes.byref(timer)) != 0:
+            raise OSError(ctypes.get_errno(), "timer_create")
+        whole = int(seconds)
+        spec = ITimerSpec(value=TimeSpec(whole, int((seconds - whole) * 1e9)))
+        if libc.timer_settime(timer, 0, ctypes.byref(spec), None) != 0:
+            libc.timer_delete(timer)
+            raise OSError(ctypes.get_errno(), "timer_settime")
+        return libc, timer
+
+    def _fallback(self, seconds: float, code: int) -> None:
+        if not self._done.wait(seconds):
             os._exit(code)
 
-    threading.Thread(target=watchdog, daemon=True).start()
+    def cancel(self) -> None:
+        self._done.set()
+        if self._timer is not None:
+            libc, timer = self._timer
+            libc.timer_delete(timer)
+
+
+def bounded_teardown(executor, node, name: str, code: int) -> None:
+    """Destroy the node and shut rclpy down; past TEARDOWN_S, dump every stack and exit with `code`.
+
+    The dump starts with faulthandler's "Timeout (0:00:03)!"; the stack under it names the hang.
+    """
+    faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)  # GIL-free as well
+    stop = _ExitTimer(TEARDOWN_S + 0.3, code)
     try:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
@@ -243,7 +298,8 @@ def _bounded_teardown(executor, node, name: str, code: int) -> None:
             node.destroy_node()
         rclpy.try_shutdown()
     finally:
-        done.set()
+        faulthandler.cancel_dump_traceback_later()
+        stop.cancel()
 
 
 def package_root() -> Path:
