@@ -76,6 +76,7 @@ def test_steady_window_equals_the_truth_models_equilibrium(cfg, V):
 TERRAIN = SeriesTerrain(600.0, np.array([300.0, -4.0, 2.0]))
 
 
+@pytest.mark.slow
 def test_flown_thrusts_within_table_1_on_every_tick(cfg):
     """The command flown at each tick needs thrusts within Table 1's limits at that state (to 1e-9 N),
     and the truth model's rotors never saturate."""
@@ -89,6 +90,7 @@ def test_flown_thrusts_within_table_1_on_every_tick(cfg):
     assert set(log.modes) == {"nmpc"} and not log.adjusted.any()
 
 
+@pytest.mark.slow
 def test_sqp_agrees_with_ipopt_on_20_states(cfg):
     """The envelope OCP on sqp (compiled) and on IPOPT: the same u0 to 1e-4 N from 20 states."""
     floor = floor_of(TERRAIN)
@@ -108,6 +110,7 @@ def test_sqp_agrees_with_ipopt_on_20_states(cfg):
     assert worst < 1e-4, worst
 
 
+@pytest.mark.slow
 def test_a_tick_where_qrqp_cycles_is_solved_by_the_first_pass_as_ipopt_solves_it():
     """A tick of the reversed ridge on the truth model with the attitude held, recorded as the sqp
     chain met it (test/data/degenerate_envelope_tick.npz: the guess, parameters and multipliers of

@@ -19,6 +19,7 @@ from tfnmpc_ros.nodes.sim import Sim
 from tfnmpc_ros.nodes.terrain_server import TerrainServer
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)  # a hang guard: 241 s measured beside two CPU-bound processes
 def test_escape_is_an_error_diagnostic_and_the_sim_flies_the_attitude_reference(tmp_path):
     common = {"terrain.dem_file": str(step_dem(tmp_path / "step.npz", 65.0)), "terrain.vertical_datum": "EPSG:5773",

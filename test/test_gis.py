@@ -148,6 +148,7 @@ def test_flight_files_read_back_with_independent_readers(tmp_path):
     assert len(flown.segments[0].points) == 101 and flown.segments[0].points[0].elevation == pytest.approx(400.0)
 
 
+@pytest.mark.slow
 def test_survey_command_plans_from_the_shipped_area_file(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
     cmd = [sys.executable, "-m", "tfnmpc_ros.app.cli", "survey", "--survey", str(CONFIG / "survey_area.geojson"),

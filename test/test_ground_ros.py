@@ -47,6 +47,7 @@ def test_terrain_model_carries_the_dem_profile():
     assert cv.decode_terrain_dem_profile(older) is None and cv.decode_terrain_floor(older) is not None
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_launched_mission_carries_range_through_topics_and_bag_and_replays_with_the_estimator(tmp_path):
     from tfnmpc_ros.bag.replay_check import replay_check

@@ -29,6 +29,7 @@ def _core_max_error(model: str) -> float:
                            cfg)["altitude_error_max_m"]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_the_loopback_mission_flies_the_path_as_well_as_the_topics(monkeypatch, tmp_path):
     isolate_ros(monkeypatch, tmp_path, DOMAIN_ID + 50)

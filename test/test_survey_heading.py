@@ -154,6 +154,7 @@ def test_survey_plan_only_prints_the_table_and_writes_the_chosen_plan(field, cap
     assert all(np.ptp(leg[:, 0]) < 0.05 * np.ptp(leg[:, 1]) for leg in legs)
 
 
+@pytest.mark.slow
 def test_the_best_heading_unflyable_is_refused_before_takeoff_and_check_exits_1(field, capsys):
     from tfnmpc_ros.app import check, survey_mission
 

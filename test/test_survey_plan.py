@@ -22,6 +22,7 @@ def flight_config(*extra):
     return load_config([f for f in files if f.exists()] + [CONFIG_DIR / e for e in extra])
 
 
+@pytest.mark.slow
 def test_the_real_airframe_gets_the_lead_ins_it_needs_at_the_area_s_edge():
     """With its attitude held the airframe cannot come within the tolerance of h_c over the first 100 m of
     legs 1, 3 and 7 of the bundled field (flown: out of it over 193 m, 258 m and 50 m of the area). Sized
@@ -67,6 +68,7 @@ def test_the_real_airframe_gets_the_lead_ins_it_needs_at_the_area_s_edge():
     assert kept[0].out_of_tolerance_m > 100.0  # the 100 m lead-in leaves the start of leg 1 out of tolerance
 
 
+@pytest.mark.slow
 def test_plan_only_prints_the_summary_and_refuses_a_plan_with_gaps(tmp_path, capsys):
     narrow = tmp_path / "narrow.yaml"
     narrow.write_text(FIELD.read_text().replace("lead_in_m: 100.0", "lead_in_m: 100.0\n  swath_m: 60.0\n"

@@ -30,6 +30,7 @@ def wall_dem(path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_steep_ridge_paper_design_goes_below_h_min_terrain_safe_does_not(tmp_path, capsys):
     dem = wall_dem(tmp_path / "wall.npz")
