@@ -65,7 +65,8 @@ def test_recorded_success_statuses_of_all_back_ends():
         assert not recorded_solved(status), status
 
 
-@pytest.mark.parametrize("path", [pytest.param("default", marks=pytest.mark.slow), pytest.param("ridge", marks=[pytest.mark.slow, pytest.mark.xfail(
+@pytest.mark.parametrize("path", [pytest.param("default", marks=pytest.mark.slow), pytest.param(
+    "ridge", marks=[pytest.mark.slow, pytest.mark.xfail(
     strict=True, reason="not met: on the ridge IPOPT now ends many ticks at Maximum_Iterations_Exceeded (the stage "
     "reference and the plan's terrain-safe changes), so the back-ends no longer fly one closed loop there")])])
 def test_sqp_and_rti_fly_the_same_closed_loop_as_ipopt(path, paths):
