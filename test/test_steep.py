@@ -183,3 +183,44 @@ def test_the_exploradores_line_with_the_budget_emulated_keeps_h_min(tmp_path):
     assert log.reached_end and m["solver_failures"] == 0, m
     assert m["min_clearance_m"] >= c.guidance.min_clearance_m - 0.5, m
     assert m["work_time_max_ms"] <= c.guidance.tick_budget_s * 1e3 + 6.0, m
+
+
+def test_an_optimum_started_from_its_own_flight_is_that_optimum():
+    """The verdict's retry starts the whole-path optimum from another flight of the path (`guess`): from
+    its own optimum it converges back to it, within the solver's tolerance (the slow test below shows a
+    guess finding what the reference does not)."""
+    from tfnmpc_ros.core.guidance.optimum import whole_path_optimum
+    from tfnmpc_ros.core.mission.verdict import envelope_config
+
+    c = envelope_config(load_config([str(ROOT / "config" / "ridge_reversed_path.yaml")]))
+    fit = fit_from_params(c.terrain, c.base_dir)
+    floor = floor_for_fit(fit, c.terrain)
+    g = c.guidance
+    first, _ = whole_path_optimum(c, fit.model, floor, step_s=g.plan_step_s, tol=1e-6,
+                                  max_iterations=g.plan_max_iterations)
+    again, _ = whole_path_optimum(c, fit.model, floor, step_s=g.plan_step_s, tol=1e-6,
+                                  max_iterations=g.plan_max_iterations, guess=first)
+    assert first.success.all() and again.success.all(), (first.status[0], again.status[0])
+    assert again.iterations[0] != first.iterations[0]  # it did start elsewhere (29 and 21 measured)
+    assert again.x.shape == first.x.shape
+    assert np.max(np.abs(again.x[:, 1] - first.x[:, 1])) < 1e-5  # m: the same optimum (9e-8 m measured, tol 1e-6)
+
+
+@pytest.mark.slow
+def test_a_pitch_free_optimum_that_fails_from_the_reference_is_found_from_the_held_flight():
+    """Exploradores line 29 of the steep campaign: from the reference the pitch-free optimum ends at its
+    iteration limit; started from the held-attitude optimum's flight it keeps 11.5 m (the closed loop
+    with the escape keeps 10.9 m, h_min 10 m), so the verdict says escape instead of refusing the path."""
+    from tfnmpc_ros.core.mission.verdict import ESCAPE, envelope_config, optimum_clearance, verdict
+
+    c = load_config([])
+    c = c.replace(terrain=dataclasses.replace(
+        c.terrain, dem_file=str(shared_dems() / "patagonia_exploradores_dem.tif"),
+        waypoints=(630391.5629575151, 4851649.877851154, 633087.7194557339, 4851505.863486895)))
+    fit = fit_from_params(c.terrain, c.base_dir)
+    floor = floor_for_fit(fit, c.terrain)
+    from_reference = optimum_clearance(envelope_config(c, c.guidance.escape_pitch_rad), fit, floor)
+    v = verdict(c, fit, floor)
+    assert from_reference.status, from_reference  # what the retry is for
+    assert v.level == ESCAPE and not v.escape_status, v.line()
+    assert v.min_clearance_escape_m >= c.guidance.min_clearance_m, v.line()

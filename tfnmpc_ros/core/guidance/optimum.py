@@ -59,9 +59,31 @@ def _built(config: Config, dt: float, K: int, nc: int, nf: int, tol: float, max_
         return _BUILT[key]
 
 
+def _initial_states(config: Config, t: np.ndarray, x0: np.ndarray, L: float, c: np.ndarray, floor,
+                    guess: RunLog | None) -> np.ndarray:
+    """The states of the initial guess on the grid times `t`: flying V_bar on the reference lifted onto the
+    floor, or a previous flight of the same path (`guess`, continued at its last speed on the reference)."""
+    g = config.guidance
+    if guess is None:
+        p_x = x0[0] + config.vehicle.nominal_speed_mps * t
+        V = np.full(t.size, config.vehicle.nominal_speed_mps)
+    else:
+        tg, xg = np.asarray(guess.t, dtype=float), np.asarray(guess.x, dtype=float)
+        beyond = np.maximum(t - tg[-1], 0.0)
+        p_x = np.interp(t, tg, xg[:, 0]) + xg[-1, 2] * beyond
+        V = np.interp(t, tg, xg[:, 2])
+    h = reference_altitude(p_x, L, g.clearance_m, c)
+    if floor is not None:
+        h = np.maximum(h, floor.at(p_x) + g.min_clearance_m)
+    if guess is not None:
+        h = np.where(t <= tg[-1], np.interp(t, tg, xg[:, 1]), h)
+    return np.column_stack([p_x, h, V, np.gradient(h, p_x)])
+
+
 def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterations: int = 3000,
                        step_s: float | None = None, tol: float = 1e-8,
-                       on_iteration=None, escape_band_rad: float | None = None) -> tuple[RunLog, float]:
+                       on_iteration=None, escape_band_rad: float | None = None,
+                       guess: RunLog | None = None) -> tuple[RunLog, float]:
     """Solve the whole flight offline: (RunLog like `run_closed_loop`, solver wall time in s).
 
     `step_s` (default guidance.step_s) is the interval of the grid; the path plan (plan.py) uses a
@@ -69,7 +91,8 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     The optimum keeps to the pitch band guidance.pitch_band_rad; with `escape_band_rad` (the envelope
     model) the pitch is free within that wider band, and |dtheta| beyond the pitch band costs
     guidance.plan_pitch_excess_weight per rad (L1): the escape plan, which leaves the band only where
-    the floor needs it and only as far (plan.py)."""
+    the floor needs it and only as far (plan.py). `guess`, a previous flight of the path (another
+    optimum's log), is the initial guess instead of the reference lifted onto the floor."""
     band = config.guidance.pitch_band_rad
     excess = escape_band_rad is not None
     # The escape is a closed-loop decision: the optimum (and the path plan) keep to their band.
@@ -99,14 +122,7 @@ def whole_path_optimum(config: Config, terrain, floor=None, x0=None, max_iterati
     if tr.excess:
         values["pitch_band_p"] = band
     p = tr.layout.pack(values)
-    # Initial guess: fly at V_bar on the reference, lifted onto the floor where it lies below.
-    t = tr.t[1:]
-    p_x = x0[0] + config.vehicle.nominal_speed_mps * t
-    h = reference_altitude(p_x, L, g.clearance_m, c)
-    if use_floor:
-        h = np.maximum(h, floor.at(p_x) + g.min_clearance_m)
-    X = np.column_stack([p_x, h, np.full(K, config.vehicle.nominal_speed_mps),
-                         np.gradient(h, p_x)])
+    X = _initial_states(config, tr.t[1:], x0, L, c, floor if use_floor else None, guess)
     w0 = tr.join(tr.inputs.inputs_for(np.vstack([x0, X[:-1]]), np.zeros((K, NU))), X, np.zeros(K), np.zeros(K))
     with _SOLVE_LOCK:
         if solver.watch is not None:

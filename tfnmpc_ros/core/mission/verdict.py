@@ -17,7 +17,9 @@ pitch free within guidance.escape_pitch_rad (the stall margin on alpha kept), de
 
 An optimum that does not converge (or does not reach the end of the path) says nothing about the path:
 it counts as not keeping its clearance, and the verdict line reports its solver status instead of a
-number.
+number. Where the pitch-free optimum fails or falls short of its clearance, it is solved again from the
+held-attitude optimum's flight as the initial guess (the NLP is non-convex; that flight already climbs
+where the terrain does), and the better converged one counts.
 
 `mission` and `survey` refuse an unflyable path before the vehicle starts (a flag flies it anyway, for
 a test flight). For a path that is not flyable with the attitude held, `suggest` tries a small grid
@@ -104,20 +106,44 @@ class Optimum:
 def optimum_clearance(config: Config, fit, floor) -> Optimum:
     """The whole-path optimum of `config` (module docstring); failed when it did not converge or did not
     reach the end: nothing then says the path can be flown."""
+    return _optimum(config, fit, floor)[0]
+
+
+def _optimum(config: Config, fit, floor, guess=None):
+    """(Optimum, its RunLog) of `config`, from the initial guess `guess` (a RunLog) if given."""
     from ..guidance.optimum import whole_path_optimum
     from ..guidance.transcription import reference_altitude
 
     g = config.guidance
     # on the path plan's grid (plan.py): the same coarse optimum the guidance plans with, seconds to solve
     log, _ = whole_path_optimum(config, fit.model, floor if g.floor_enabled else None, step_s=g.plan_step_s,
-                                tol=1e-6, max_iterations=g.plan_max_iterations)
+                                tol=1e-6, max_iterations=g.plan_max_iterations, guess=guess)
     if not bool(log.success.all()) or not log.reached_end:
         status = log.status[0] if log.status else "no optimum"
         status = status if log.reached_end else f"{status}, end of path not reached"
-        return Optimum(math.nan, math.nan, math.nan, status)
+        return Optimum(math.nan, math.nan, math.nan, status), log
     clearance = log.x[:, 1] - dem_elevation_along(fit, log.x[:, 0])
     h_r = reference_altitude(log.x[:, 0], fit.model.length_m, g.clearance_m, fit.model.coefficients)
-    return Optimum(float(clearance.min()), float(log.x[:, 2].max()), float(np.sqrt(np.mean((log.x[:, 1] - h_r) ** 2))))
+    rms = float(np.sqrt(np.mean((log.x[:, 1] - h_r) ** 2)))
+    return Optimum(float(clearance.min()), float(log.x[:, 2].max()), rms), log
+
+
+def _keeps(o: Optimum, need_m: float) -> bool:
+    return not o.status and o.clearance_m >= need_m
+
+
+def _escape_optimum(config: Config, fit, floor, need_m: float, held_log) -> Optimum:
+    """The pitch-free optimum; where it fails or falls short of `need_m` from the reference as the
+    initial guess, solved again from the held-attitude optimum's flight (module docstring), and the
+    better converged one is what the verdict reads."""
+    cfg = envelope_config(config, config.guidance.escape_pitch_rad)
+    best, _ = _optimum(cfg, fit, floor)
+    if _keeps(best, need_m) or held_log is None:
+        return best
+    again, _ = _optimum(cfg, fit, floor, guess=held_log)
+    if not again.status and (best.status or again.clearance_m > best.clearance_m):
+        return again
+    return best
 
 
 def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
@@ -126,16 +152,16 @@ def verdict(config: Config, fit, floor, suggest: bool = False) -> Verdict:
     # the DEM's stated accuracy (terrain.dem_accuracy_m) widens the margins: the ground may be that much higher
     accuracy = config.terrain.dem_accuracy_m
     h_min, margin = g.min_clearance_m, g.verdict_margin_m + accuracy
-    held = optimum_clearance(envelope_config(config), fit, floor)
+    held, held_log = _optimum(envelope_config(config), fit, floor)
     escape = Optimum(math.nan, math.nan, math.nan)
-    if not held.status and held.clearance_m >= h_min + margin:
+    if _keeps(held, h_min + margin):
         level = FLYABLE
-    elif not held.status and held.clearance_m >= h_min:
+    elif _keeps(held, h_min):
         level = MARGINAL
     else:
-        escape = optimum_clearance(envelope_config(config, g.escape_pitch_rad), fit, floor)
-        level = (ESCAPE if not escape.status and escape.clearance_m >= h_min + g.escape_margin_m + accuracy
-                 else UNFLYABLE)
+        need = h_min + g.escape_margin_m + accuracy
+        escape = _escape_optimum(config, fit, floor, need, held_log)
+        level = ESCAPE if _keeps(escape, need) else UNFLYABLE
     found = _suggestions(config, fit, floor, h_min + margin) if suggest and level != FLYABLE else ()
     return Verdict(level, held.clearance_m, escape.clearance_m, h_min, margin, held.speed_max_mps, found, held.status,
                    escape.status, g.escape_margin_m, held.rms_m, escape.rms_m, accuracy)
