@@ -388,6 +388,10 @@ FULL_ARGV = ("play", "record")
 
 
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:  # the command line: the process is ours (a hung teardown may end it, app/launcher.py)
+        from . import launcher
+
+        launcher.OWNS_PROCESS = True
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in PASS_THROUGH:
         import importlib

@@ -47,6 +47,9 @@ PROCESSES = [
     ("sim", "tfnmpc_ros.nodes.sim", []),
 ]
 SIGINT_WAIT_S = 5.0
+# Set by the command-line entry points (cli.main without argv, `python -m` of a launcher module): the
+# process is the launcher's, so a monitor teardown that hangs may end it.
+OWNS_PROCESS = False
 SIGTERM_WAIT_S = 3.0
 # The guidance subscribes after building its solver: on the first use of a problem shape that includes
 # compiling its C code (tens of seconds, docs/design-and-equations.md "Solver back-ends"), later runs load it in ms.
@@ -213,11 +216,17 @@ class _Monitor:
         except Exception:  # shutdown races end the thread quietly
             pass
 
-    def close(self) -> None:
+    def close(self, code: int = 0) -> None:
+        """Stop the monitor. In a process of the launcher's own (OWNS_PROCESS), a DDS teardown that hangs
+        ends it with `code` (nodes/common.exit_if_stuck); called in another program, it is that program's
+        to bound."""
+        from ..nodes.common import exit_if_stuck
+
         self.ctx.try_shutdown()
         self.thread.join(timeout=5.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
+        with exit_if_stuck(code) if OWNS_PROCESS else contextlib.nullcontext():
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
 
 
 def main(argv=None, extra=None) -> int:
@@ -458,10 +467,13 @@ def _fly(args, commands, config, report_metrics, on_monitor, env, lock, monitor,
             ok = _report(monitor, config) and ok
         if on_monitor is not None:
             ok = on_monitor(monitor.node) and ok
-        monitor.close()
     if reason == "interrupted" and all(code == 0 for code in rc.values()):
-        return 130  # stopped cleanly by Ctrl-C / SIGTERM before the end of the path
-    return 0 if ok else 1
+        code = 130  # stopped cleanly by Ctrl-C / SIGTERM before the end of the path
+    else:
+        code = 0 if ok else 1
+    if monitor is not None:
+        monitor.close(code)
+    return code
 
 
 def _report(monitor, config) -> bool:
@@ -483,4 +495,5 @@ def _report(monitor, config) -> bool:
 
 
 if __name__ == "__main__":
+    OWNS_PROCESS = True
     raise SystemExit(main())

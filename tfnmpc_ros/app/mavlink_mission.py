@@ -109,4 +109,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    from tfnmpc_ros.app import launcher as _launcher
+
+    _launcher.OWNS_PROCESS = True
     raise SystemExit(main())

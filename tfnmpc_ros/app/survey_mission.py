@@ -485,4 +485,7 @@ def _survey(args, view) -> int:
 
 
 if __name__ == "__main__":
+    from tfnmpc_ros.app import launcher as _launcher
+
+    _launcher.OWNS_PROCESS = True
     raise SystemExit(main())

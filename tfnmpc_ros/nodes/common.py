@@ -13,6 +13,7 @@ code 2.
 from __future__ import annotations
 
 import array
+import contextlib
 import dataclasses
 import faulthandler
 import os
@@ -284,22 +285,29 @@ class _ExitTimer:
             libc.timer_delete(timer)
 
 
-def bounded_teardown(executor, node, name: str, code: int) -> None:
-    """Destroy the node and shut rclpy down; past TEARDOWN_S, dump every stack and exit with `code`.
+@contextlib.contextmanager
+def exit_if_stuck(code: int, seconds: float = TEARDOWN_S):
+    """Past `seconds` inside the block, dump every stack and exit the process with `code`.
 
-    The dump starts with faulthandler's "Timeout (0:00:03)!"; the stack under it names the hang.
-    """
-    faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)  # GIL-free as well
-    stop = _ExitTimer(TEARDOWN_S + 0.3, code)
+    The dump starts with faulthandler's "Timeout (0:00:03)!" (its timer is GIL-free as well); the stack
+    under it names the hang, and the exit follows 0.3 s later."""
+    faulthandler.dump_traceback_later(seconds, exit=False)
+    stop = _ExitTimer(seconds + 0.3, code)
     try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        stop.cancel()
+
+
+def bounded_teardown(executor, node, name: str, code: int) -> None:
+    """Destroy the node and shut rclpy down, within exit_if_stuck(code) (`name` for the caller's log)."""
+    with exit_if_stuck(code):
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    finally:
-        faulthandler.cancel_dump_traceback_later()
-        stop.cancel()
 
 
 def package_root() -> Path:
