@@ -75,6 +75,7 @@ def stop(proc: subprocess.Popen) -> None:
         pass
 
 
+@pytest.mark.slow
 def test_dask_scheduler_and_worker_processes_give_the_local_pools_table(tmp_path):
     env = clean_env(tmp_path)
     where = installed_package(env, tmp_path)
