@@ -21,7 +21,7 @@ class StuckNode:
     def destroy_node(self):
         {hang}
 
-bounded_teardown(None, StuckNode(), "stuck", 3)
+bounded_teardown(None, StuckNode(), 3)
 print("not reached")
 """
 

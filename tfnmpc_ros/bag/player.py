@@ -256,7 +256,7 @@ def main(args: Optional[list] = None) -> int:
         for topic, count in sorted(result.items()):
             print(f"  {topic}: {count}", flush=True)
     finally:
-        bounded_teardown(executor, node, "player", 0)
+        bounded_teardown(executor, node, 0)
     return 0
 
 

@@ -385,7 +385,7 @@ def main(args: Optional[list] = None) -> int:
     if node is not None and node.write_error is not None:
         print(f"recorder: {node.write_error} ({node.dropped} messages not recorded)", file=sys.stderr)
         code = 1
-    bounded_teardown(executor, node, "recorder", code)
+    bounded_teardown(executor, node, code)
     return code
 
 

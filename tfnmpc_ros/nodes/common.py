@@ -192,7 +192,7 @@ def run_node(factory, name: str, argv=None) -> int:
         return EXIT_CONFIG_ERROR
     handles: dict[str, Any] = {}
     code = _spin(factory, name, handles)
-    bounded_teardown(handles.get("executor"), handles.get("node"), name, code)
+    bounded_teardown(handles.get("executor"), handles.get("node"), code)
     return code
 
 
@@ -300,8 +300,8 @@ def exit_if_stuck(code: int, seconds: float = TEARDOWN_S):
         stop.cancel()
 
 
-def bounded_teardown(executor, node, name: str, code: int) -> None:
-    """Destroy the node and shut rclpy down, within exit_if_stuck(code) (`name` for the caller's log)."""
+def bounded_teardown(executor, node, code: int) -> None:
+    """Destroy the node and shut rclpy down, within exit_if_stuck(code)."""
     with exit_if_stuck(code):
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
