@@ -10,7 +10,7 @@ import pytest
 from tfnmpc_ros.core.params import Config, ConfigError, load_config
 from tfnmpc_ros.core.params.sensing import EstimatorParams, RangeParams
 from tfnmpc_ros.core.terrain.dem import DemError
-from tfnmpc_ros.core.terrain.estimator import RangeReading, TerrainEstimator
+from tfnmpc_ros.core.terrain.estimator import RangeReading, TerrainEstimator, beam_angle
 from tfnmpc_ros.core.terrain.floor import floor_for_fit
 from tfnmpc_ros.core.terrain.ground import TrueGround, _Field, ground_dem, ground_for_fit
 from tfnmpc_ros.core.terrain.ground_filter import GroundPrior, dem_profile
@@ -156,6 +156,26 @@ def test_sensor_faults_dropouts_stuck_and_outliers_as_set():
     assert [again.read(j, 0.0, h, 0.0)[0].range_m for j, h in enumerate(heights)] == out  # seeded
 
 
+
+def test_an_aimed_forward_beam_looks_up_a_climb_that_a_body_fixed_one_meets_close_ahead():
+    slope = math.tan(math.radians(35.0))
+    ramp = lambda p: 100.0 + slope * np.maximum(np.asarray(p, dtype=float), 0.0)  # noqa: E731
+    h_v = float(ramp(0.0)) + 20.0
+    fixed = RangeParams(enabled=True, forward_beam=True, noise_m=0.0)
+    aimed = dataclasses.replace(fixed, forward_aim_m=150.0)
+    # the body-fixed beam, 20 deg below the horizon, meets the 35 deg slope 20 / (tan 20 + tan 35) ahead
+    r = RangeSensor(fixed, ramp).read(0, 0.0, h_v, 0.0)[1].range_m
+    assert r * math.sin(fixed.forward_angle_rad) == pytest.approx(20.0 / (0.36397 + slope), abs=0.05)
+    # aimed at the terrain model's ground 150 m ahead (the model is the ground here): it lands there, looking
+    # up past the horizon, whatever the pitch
+    for pitch in (0.0, 0.3):
+        beta = beam_angle(aimed, 1, pitch, ramp, 0.0, h_v)
+        assert beta > math.pi / 2
+        r = RangeSensor(aimed, ramp, ramp).read(0, 0.0, h_v, pitch)[1].range_m
+        assert r * math.sin(beta) == pytest.approx(150.0, abs=0.05)
+    # the main beam is not aimed: nadir, the pitch turns it
+    assert beam_angle(aimed, 0, 0.3, ramp, 0.0, h_v) == pytest.approx(0.3)
+
 # --- the estimator, fed directly ---------------------------------------------------------------------------
 def estimator_over(fit, config):
     floor = floor_for_fit(fit, config.terrain)
@@ -167,7 +187,7 @@ def estimator_over(fit, config):
 def fly_straight(est, ground, sensor_params, seconds: float, h_above_dem: float, fit, dt_s: float = 0.1):
     """The vehicle at 25 m/s along the path at DEM + h_above_dem, the estimator fed the sensor's readings and
     estimated every tick; the estimator's (dropout, stuck, mismatch) and delta_hat at the vehicle per tick."""
-    sensor = RangeSensor(sensor_params, ground.at)
+    sensor = RangeSensor(sensor_params, ground.at, fit.model.h_t)
     out = []
     for j in range(int(seconds * sensor_params.rate_hz) + 1):
         t = j * sensor.period_s
@@ -215,6 +235,34 @@ def test_dem_mismatch_does_not_warn_on_the_scenario_s_field(fit):
                        fit.model.length_m / 25.0, 30.0, fit)
     assert not run[:, 3].any() and est.counters.mismatches == 0
     assert np.ptp(run[:, 4]) > 10.0   # the field was there, and followed
+
+
+def test_the_estimator_places_an_aimed_beams_returns_where_the_sensor_aimed_them(fit):
+    # a pure bias seen by the aimed forward beam alone (the main beam's returns too close to count): every return is
+    # fused (none off by an angle the sensor and the estimator disagree on) and the bias is found, ahead too
+    config = with_truth(ground_bias_m=-6.0)
+    config = config.replace(range=RangeParams(enabled=True, forward_beam=True, forward_aim_m=150.0, min_range_m=40.0))
+    est = estimator_over(fit, config)
+    run = fly_straight(est, ground_for_fit(fit, config), config.range, 6.0, 30.0, fit)
+    c = est.counters
+    assert c.outliers == 0 and c.fused == c.no_returns == 6.0 * config.range.rate_hz + 1
+    p_v = 25.0 * run[-1, 0]
+    assert float(est.last.delta_at(p_v + 150.0)) == pytest.approx(-6.0, abs=0.2)
+
+
+def test_the_floor_keeps_the_unseen_allowance_only_over_ground_not_yet_seen(fit):
+    config = with_truth(**SCENARIO_S)
+    sensor = RangeParams(enabled=True, forward_beam=True)
+    margins = {}
+    for allowance in (0.0, 15.0):
+        c = config.replace(estimator=dataclasses.replace(config.estimator, unseen_allowance_m=allowance))
+        est = estimator_over(fit, c)
+        fly_straight(est, ground_for_fit(fit, c), sensor, 8.0, 30.0, fit)
+        p_v = 25.0 * 8.0
+        margins[allowance] = est.last.floor_margin_at(np.array([p_v, p_v + 2000.0]))
+    extra = margins[15.0] - margins[0.0]
+    assert extra[0] < 1.0              # over the ground the beams see, about nothing
+    assert extra[1] > 0.8 * 15.0       # far ahead of every return, nearly all of it
 
 
 def test_a_stuck_sensor_is_detected_and_its_readings_are_not_used(fit):

@@ -106,3 +106,27 @@ def test_dem_mismatch_warns_on_diagnostics_and_the_floor_margin_grows():
     margins = [float(cv.diagnostic_values(s)["ground_floor_margin_m"]) for s in late]
     assert margins[-1] > margins[0] and all(np.diff(margins) >= 0)
     assert sim.reached_end
+
+
+@pytest.mark.timeout(180)
+def test_an_aimed_forward_beam_through_the_nodes_is_fused_where_the_sim_aimed_it():
+    from tfnmpc_ros.nodes.guidance import Guidance
+    from tfnmpc_ros.nodes.sim import Sim
+    from tfnmpc_ros.nodes.terrain_server import TerrainServer
+
+    # the sim aims the beam over the terrain model it was sent, the guidance's estimator over its own copy: a
+    # return placed anywhere else than where it was aimed would be off the 4 m bias by metres and rejected
+    common = {**WITH_RANGE, "truth.ground_bias_m": -4.0, "terrain.waypoints": SHORT_WAYPOINTS,
+              "range.forward_aim_m": 150.0}
+    with ros_context() as (ctx, ex, nodes):
+        add(ex, nodes, TerrainServer(context=ctx, parameters={**NO_VERDICT, "terrain.waypoints": SHORT_WAYPOINTS}))
+        guidance = add(ex, nodes, Guidance(context=ctx, parameters={**common, "use_sim_time": True}))
+        sim = add(ex, nodes, Sim(context=ctx, parameters={**common, "use_sim_time": True, "node.mode": "accelerated"}))
+        assert spin_until(ex, lambda: sim.finished, 150)
+    est = guidance.fusion.estimator
+    c = est.counters
+    assert sim.reached_end and c.outliers == 0 and c.steps == 0
+    assert c.fused > 2 * 25 * 10.0          # both beams, over the ~12 s of flight
+    p_v = float(est._x[0])
+    assert float(est.last.delta_at(p_v)) == pytest.approx(-4.0, abs=0.3)
+    assert float(est.last.delta_at(p_v + 150.0)) == pytest.approx(-4.0, abs=0.3)

@@ -264,6 +264,8 @@ class Sim(Node):
         elif self.started:
             self.get_logger().info(f"terrain model updated in flight: L = {L:.1f} m")
         self.terrain, self.clearance_m, self.leg = model, h_c, leg
+        if self.sensor is not None:
+            self.sensor.terrain_at = model.h_t  # an aimed forward beam looks at the model's ground ahead
 
     def _on_attitude(self, msg: QuaternionStamped) -> None:
         theta, stamp = cv.quaternion_to_pitch(msg)

@@ -42,8 +42,8 @@ def prior_for_fit(fit, floor) -> GroundPrior:
 class RangeFlight:
     """The range sensor in process (module docstring); `readings` keeps (t_s, p_v, h_v, beam, range_m)."""
 
-    def __init__(self, config, ground_at, estimator: TerrainEstimator | None = None):
-        self.sensor = RangeSensor(config.range, ground_at)
+    def __init__(self, config, ground_at, estimator: TerrainEstimator | None = None, terrain_at=None):
+        self.sensor = RangeSensor(config.range, ground_at, terrain_at)
         self.estimator = estimator
         h = config.guidance.step_s / config.sim.substeps
         steps = self.sensor.period_s / h
@@ -198,7 +198,7 @@ def fly_over_ground(config, fit, floor, ground_at, model=None, x0=None, end_m: f
         raise ConfigError("estimator.enabled needs the clearance floor (guidance.floor_enabled): the estimate is "
                           "kept on its samples")
     estimator = TerrainEstimator(config) if config.estimator.enabled else None
-    sensor = RangeFlight(config, ground_at, estimator) if config.range.enabled else None
+    sensor = RangeFlight(config, ground_at, estimator, fit.model.h_t) if config.range.enabled else None
     ground = GroundGuidance(estimator, prior_for_fit(fit, floor)) if estimator is not None else None
     if ground is not None:
         ground.keep_estimates = keep_estimates

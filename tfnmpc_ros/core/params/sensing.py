@@ -16,9 +16,9 @@ from .base import ConfigError, check_declared, param
 @dataclass(frozen=True)
 class RangeParams:
     """A body-fixed laser altimeter: one beam at mount_angle_rad from nadir at the held attitude (forward
-    positive), optionally a second beam tilted forward; slant range to the true ground in the path's vertical
-    plane, with noise, a maximum range, dropouts, outliers (early returns, e.g. from canopy) and a stuck fault.
-    A reading without a return is +inf (REP 117)."""
+    positive), optionally a second beam tilted forward (body-fixed, or stabilised and aimed ahead); slant range
+    to the true ground in the path's vertical plane, with noise, a maximum range, dropouts, outliers (early
+    returns, e.g. from canopy) and a stuck fault. A reading without a return is +inf (REP 117)."""
 
     SECTION = "range"
     enabled: bool = param(False, "the simulators fly the laser altimeter and publish it on /tfnmpc/range")
@@ -30,6 +30,10 @@ class RangeParams:
                                       "ahead")
     forward_angle_rad: float = param(1.2217, "angle of the second beam from nadir at the held attitude (rad, "
                                              "forward positive; 70 deg)", lo=0.0, hi=1.5)
+    forward_aim_m: float = param(0.0, "> 0: the second beam is stabilised and aimed at the terrain model's ground "
+                                      "this far ahead of the vehicle (m along the path; it looks up a climb that a "
+                                      "body-fixed beam meets a few metres ahead); 0: body-fixed at "
+                                      "forward_angle_rad", lo=0.0, hi=10000.0)
     noise_m: float = param(0.05, "std dev of the range noise (m)", lo=0.0, hi=100.0)
     min_range_m: float = param(0.5, "shortest range the sensor reports (m); a return closer is none",
                                lo=0.0, hi=10000.0)
@@ -84,6 +88,10 @@ class EstimatorParams:
     step_tolerance_m: float = param(1.0, "spread (m) within which rejected returns agree", lo=0.0, hi=1000.0)
     floor_sigma_factor: float = param(2.0, "the clearance floor keeps this many standard deviations of the "
                                            "estimate on top of h_min, >= 0", lo=0.0, hi=100.0)
+    unseen_allowance_m: float = param(0.0, "the floor keeps this much more (m) over ground the returns have not "
+                                           "seen: room for canopy or obstacles the DEM misses, scaled at each point "
+                                           "by the share of the prior's std dev the estimate still has there",
+                                      lo=0.0, hi=1000.0)
     reference_smoothing_m: float = param(40.0, "h_r follows the estimated ground averaged over this length (m): "
                                                "detail shorter than the vehicle can follow is left out; the floor "
                                                "is not averaged", lo=0.0, hi=10000.0)

@@ -12,7 +12,8 @@ Feeding (times are integer ns of one clock: the returns' and the states' stamps)
   estimate(stamp, x)     fuses every held reading stamped <= stamp in stamp order, runs the monitors and returns
                          the estimate at the vehicle's state x: what the solve of that tick flies over
   pitch_offset_rad       the pitch offset flown (set after each tick's decision): the beams turn with it
-Each reading, beam angle beta = range.beam_angles_rad[beam] + the pitch offset:
+Each reading, beam angle beta = range.beam_angles_rad[beam] + the pitch offset (the forward beam aimed,
+range.forward_aim_m = a > 0: atan2(a, h_v - h_t(p_v + a)) whatever the pitch; `beam_angle`, the sensor's too):
   +inf                   no return: counted (`no_returns`)
   finite, outside [range.min_range_m, range.max_range_m]: out of range, not used (`out_of_range`)
   repeated               the same value as the beam's last: not used (it adds nothing); stuck_count of them in a
@@ -44,7 +45,8 @@ import numpy as np
 
 from .ground_filter import GroundEstimate, GroundPrior, WindowFilter
 
-__all__ = ["RangeReading", "EstimatorCounters", "TerrainEstimator", "NO_STAMP", "ESTIMATE_KEYS", "RANGE_STAMP_KEY"]
+__all__ = ["RangeReading", "EstimatorCounters", "TerrainEstimator", "NO_STAMP", "ESTIMATE_KEYS", "RANGE_STAMP_KEY",
+           "beam_angle"]
 
 # The estimate's diagnostic keys (after the first estimate): the ground under the vehicle, its offset from the DEM
 # and its std dev (m), and each beam's last reading (m; the forward beam's only with one)
@@ -54,6 +56,17 @@ RANGE_STAMP_KEY = "range_stamp_ns"
 
 NO_STAMP = -(1 << 62)
 _POSES_KEPT = 512       # states held for placing returns (10 s at 50 Hz)
+
+
+def beam_angle(sensor, beam: int, pitch_dev_rad: float, h_t, p_v: float, h_v: float) -> float:
+    """Beam `beam`'s angle from nadir (rad, forward positive) for the vehicle at (p_v, h_v): its mounting
+    (range.* `sensor`) plus the pitch's deviation from the held attitude; the forward beam aimed
+    (forward_aim_m = a > 0) looks at the terrain model's ground a ahead whatever the pitch, past 90 deg where
+    that ground is above the vehicle. The sensor and the estimator both take a beam's angle from here."""
+    a = sensor.forward_aim_m
+    if beam == 1 and a > 0.0:
+        return math.atan2(a, h_v - float(h_t(p_v + a)))
+    return sensor.beam_angles_rad[beam] + pitch_dev_rad
 
 
 @dataclass(frozen=True)
@@ -175,7 +188,7 @@ class TerrainEstimator:
             return
         p_v, h_v = pose
         self.filter.propagate(p_v)
-        beta = self.angles[r.beam] + self.pitch_offset_rad
+        beta = beam_angle(self.sensor, r.beam, self.pitch_offset_rad, self.prior.terrain.h_t, p_v, h_v)
         # the predicted height matters only to a sensor without noise (_is_repeat): not computed otherwise
         repeat = self._is_repeat(r, h_v - self._ground_now(p_v) if self.sensor.noise_m == 0 else 0.0)
         if repeat:  # a value repeated adds nothing; repeated while the ground moved, the sensor is stuck
@@ -246,10 +259,11 @@ class TerrainEstimator:
         f = self.filter
         state = f.snapshot()
         k, smooth = self.params.floor_sigma_factor, self.params.reference_smoothing_m
-        est = GroundEstimate(self.prior, state, f.sigma, f.length, k, 0.0, smooth)
+        unseen = self.params.unseen_allowance_m
+        est = GroundEstimate(self.prior, state, f.sigma, f.length, k, 0.0, smooth, unseen)
         self._monitor(stamp_ns, float(est.delta_at(float(x[0]))))
         if self.margin_m:
-            est = GroundEstimate(self.prior, state, f.sigma, f.length, k, self.margin_m, smooth)
+            est = GroundEstimate(self.prior, state, f.sigma, f.length, k, self.margin_m, smooth, unseen)
         self.last = est
         self._x = np.asarray(x, dtype=float)
         return est

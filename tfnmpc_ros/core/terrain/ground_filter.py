@@ -226,6 +226,7 @@ class GroundEstimate:
     floor_sigma_factor: float
     margin_m: float = 0.0
     smoothing_m: float = 0.0   # the width of the average G takes (estimator.reference_smoothing_m)
+    unseen_m: float = 0.0      # a (estimator.unseen_allowance_m): kept over ground not yet seen
 
     def _terms(self, p) -> tuple[np.ndarray, np.ndarray]:
         shape = np.shape(p)
@@ -265,9 +266,12 @@ class GroundEstimate:
         return (self.prior.residual_at(q) + self.delta_at(q)).mean(axis=-1)
 
     def floor_margin_at(self, p) -> np.ndarray:
-        """delta_hat(p) + k sigma(p) + m: what the estimated floor adds to the DEM's."""
+        """delta_hat(p) + k sigma(p) + m + a u(p): what the estimated floor adds to the DEM's."""
         delta, sigma = self._terms(p)
-        return delta + self.floor_sigma_factor * sigma + self.margin_m
+        out = delta + self.floor_sigma_factor * sigma + self.margin_m
+        if self.unseen_m:
+            out = out + self.unseen_m * np.minimum(sigma / math.hypot(*self.sigma), 1.0)
+        return out
 
     @property
     def floor(self) -> "EstimatedFloor":

@@ -4,7 +4,9 @@ Math names:
   p_v, h_v        the vehicle's downrange and altitude (m, the true state)
   beta            a beam's angle from nadir (rad, forward positive): its mounting at the held attitude
                   (range.beam_angles_rad) plus the pitch's deviation from the held attitude (the truth model's
-                  theta - theta_hold; for the point mass, which has no attitude, the pitch offset commanded)
+                  theta - theta_hold; for the point mass, which has no attitude, the pitch offset commanded);
+                  the forward beam aimed (range.forward_aim_m = a > 0), atan2(a, h_v - h_t(p_v + a)) over the
+                  guidance's terrain model h_t (terrain/estimator.py beam_angle: the estimator's angle too)
   g(p)            the true ground along the path (core/terrain/ground.py GroundProfile.at)
   r               the slant range: the first r >= 0 with h_v - r cos(beta) <= g(p_v + r sin(beta)), the beam
                   in the path's vertical plane. Nadir (beta = 0): r = h_v - g(p_v). Otherwise the beam is
@@ -28,7 +30,7 @@ import math
 
 import numpy as np
 
-from ..terrain.estimator import RangeReading
+from ..terrain.estimator import RangeReading, beam_angle
 
 __all__ = ["RangeSensor", "slant_range", "STEP_M"]
 
@@ -64,10 +66,11 @@ def slant_range(ground_at, p_v: float, h_v: float, beta: float, max_range_m: flo
 
 
 class RangeSensor:
-    """The sensor of the module docstring over a ground profile (callable p -> g(p), vectorised)."""
+    """The sensor of the module docstring over a ground profile (callable p -> g(p), vectorised); an aimed
+    forward beam needs the terrain model's h_t (`terrain_at`) too."""
 
-    def __init__(self, params, ground_at):
-        self.params, self.ground_at = params, ground_at
+    def __init__(self, params, ground_at, terrain_at=None):
+        self.params, self.ground_at, self.terrain_at = params, ground_at, terrain_at
         self.period_ns = int(round(1e9 / params.rate_hz))
         self.period_s = self.period_ns * 1e-9
         self.rng = np.random.default_rng(np.random.SeedSequence([params.seed, 3]))
@@ -91,11 +94,12 @@ class RangeSensor:
         p, stamp = self.params, j * self.period_ns
         t_s = stamp * 1e-9
         out = []
-        for beam, mount in enumerate(p.beam_angles_rad):
+        for beam in range(len(p.beam_angles_rad)):
             u_out, u_val, noise = self.rng.uniform(), self.rng.uniform(), self.rng.standard_normal()
             value = self._faulty(t_s, beam)
             if value is None:
-                r = slant_range(self.ground_at, p_v, h_v, mount + pitch_dev_rad, p.max_range_m)
+                beta = beam_angle(p, beam, pitch_dev_rad, self.terrain_at, p_v, h_v)
+                r = slant_range(self.ground_at, p_v, h_v, beta, p.max_range_m)
                 if math.isfinite(r) and u_out < p.outlier_probability:
                     value = p.min_range_m + u_val * max(r - p.min_range_m, 0.0)
                     self.outliers += 1
