@@ -9,7 +9,8 @@ random paths x random error fields on the bundled DEM.
 
 Rows per case: DEM-only (no sensor: the guidance of today), estimator (config/range_sensor.yaml: nadir and
 forward beam), estimator with the main beam only, estimator with faults (5 % outliers and a 1 s dropout every
-20 s), perfect knowledge (config/range_sensor.yaml over the true ground as the DEM). Every variant starts h_c
+20 s), estimator looking ahead (the forward beam aimed AIM_M ahead, ALLOWANCE_M kept over ground not yet seen),
+perfect knowledge (config/range_sensor.yaml over the true ground as the DEM). Every variant starts h_c
 above the true ground. Metrics are the run metrics against the true ground: the sensor height error RMS
 (h - ground - h_c), the share of the path within +-2 m of h_c, the smallest clearance and the ticks below h_min.
 The campaign draws per path the error field's RMS in [3, 8] m, its correlation length in [200, 500] m, the bias
@@ -42,9 +43,15 @@ from tfnmpc_ros.core.params import load_config  # noqa: E402
 CONFIG = ROOT / "config"
 VEHICLES = {"point mass": [], "real airframe": [CONFIG / "truth_model.yaml", CONFIG / "envelope.yaml"]}
 PATHS = {"default": [], "ridge": [CONFIG / "ridge_path.yaml"]}
-VARIANTS = ("dem", "estimator", "main_beam", "faults", "perfect")
+VARIANTS = ("dem", "estimator", "main_beam", "faults", "look_ahead", "perfect")
+# The look-ahead variant: the forward beam aimed this far ahead (range.forward_aim_m) and room kept over ground
+# not yet seen for the campaign's tallest canopy (estimator.unseen_allowance_m)
+AIM_M, ALLOWANCE_M = 150.0, 15.0
 LABELS = {"dem": "DEM only", "estimator": "estimator", "main_beam": "estimator, main beam only",
-          "faults": "estimator, 5 % outliers + 1 s dropouts / 20 s", "perfect": "perfect knowledge"}
+          "faults": "estimator, 5 % outliers + 1 s dropouts / 20 s",
+          "look_ahead": f"estimator, forward beam aimed {AIM_M:g} m ahead, {ALLOWANCE_M:g} m unseen allowance",
+          "perfect": "perfect knowledge"}
+CAMPAIGN_VARIANTS = ("dem", "estimator", "faults", "look_ahead", "perfect")
 KEYS = ("clearance_error_rms_m", "within_2m_share", "min_clearance_m", "steps_below_h_min", "solve_time_median_ms",
         "solve_time_p99_ms", "solver_failures", "reached_end")
 
@@ -57,6 +64,9 @@ def variant_config(config, variant: str):
     rng = dict(enabled=True, forward_beam=variant != "main_beam")
     if variant == "faults":
         rng.update(outlier_probability=0.05, dropout_period_s=20.0, dropout_duration_s=1.0)
+    if variant == "look_ahead":
+        rng.update(forward_aim_m=AIM_M)
+        on = on.replace(estimator=dataclasses.replace(on.estimator, unseen_allowance_m=ALLOWANCE_M))
     return on.replace(range=dataclasses.replace(config.range, **rng))
 
 
@@ -136,7 +146,7 @@ def campaign_task(task: dict) -> dict:
                                      max_iterations=g.plan_max_iterations)
         keeps = float(np.min(log.x[:, 1] - ground.at(log.x[:, 0]))) if log.reached_end else -np.inf
         out.update(optimum_min_clearance_m=keeps, eligible=bool(keeps >= g.min_clearance_m + 2.0),
-                   runs=fly_variants(config, fit, ("dem", "estimator", "faults", "perfect")))
+                   runs=fly_variants(config, fit, CAMPAIGN_VARIANTS))
     except Exception as exc:  # noqa: BLE001 - one bad path is recorded, not fatal
         out["error"] = f"{type(exc).__name__}: {exc}"
     return out
@@ -184,7 +194,7 @@ def campaign_summary(rows: list[dict]) -> tuple[str, dict]:
              "| guidance knows | paths with ticks below h_min (eligible) | ticks below h_min (eligible) | "
              "median sensor height error RMS (m) | median share within ±2 m | smallest clearance (m) |",
              "|---|---|---|---|---|---|"]
-    for v in ("dem", "estimator", "faults", "perfect"):
+    for v in CAMPAIGN_VARIANTS:
         runs = [r["runs"][v] for r in eligible]
         if not runs:
             continue
@@ -216,7 +226,7 @@ def targets(scenario: list[dict], camp: dict) -> tuple[str, list]:
             out.append((f"{row['vehicle']}, {LABELS[v]}: ±2 m share ≥ 0.85 × perfect{' / 1.1' if slack > 1 else ''}",
                         f"{100 * r['within_2m_share']:.1f} %", f"{100 * share_bound:.1f} %",
                         r["within_2m_share"] >= share_bound))
-    for v in ("estimator", "faults"):
+    for v in ("estimator", "faults", "look_ahead"):
         if v in camp:
             out.append((f"campaign, {LABELS[v]}: ticks below h_min on the eligible paths = 0",
                         str(camp[v]["ticks_low"]), "0", camp[v]["ticks_low"] == 0))
