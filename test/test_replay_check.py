@@ -234,3 +234,34 @@ def test_bag_with_an_in_flight_weight_change_replays_with_it(tmp_path):
     ignored = replay_check(bag, [params], apply_parameter_sets=False)  # measured 7.7 N
     print(f"\nweights: {result.summary()}\nset ignored: max |du| = {ignored.max_abs_diff_n} N")
     assert ignored.max_abs_diff_n > 1e3 * TOL and not ignored.passed(TOL)
+
+
+def test_a_tick_solved_from_map_odometry_replays_from_the_nodes_projection():
+    """On map-frame odometry (node.state_input = map) the node solves from its own projection of the odometry
+    onto the leg, which may differ from the sim's path-frame state in the last bits; the replay solves from the
+    same projection (a survey's bag then replays bit for bit, test_survey_mission.py)."""
+    from types import SimpleNamespace
+
+    from tfnmpc_ros.bag.report import _map_solved_states
+    from tfnmpc_ros.bag.ticks import Paired
+    from tfnmpc_ros.core.mission.leg import Leg
+    from tfnmpc_ros.nodes import convert as cv
+
+    leg = Leg([[0.0, 0.0], [300.0, 0.0], [500.0, 150.0]], origin_altitude_m=250.0, path_length_m=550.55)
+    truth = np.array([[120.0, 400.0, 25.0, 0.05], [140.0, 401.0, 25.0, 0.05]])
+    odometry = []
+    for stamp, x in zip((100, 200), truth):
+        r, v = leg.map_state(x, cross_track_m=0.4)
+        odometry.append((stamp, cv.map_state_to_odometry(r, v, 0.0, stamp)))
+    sim_states = truth + np.array([1e-9, 0.0, 0.0, 0.0])          # the sim's path frame: off in the last bits
+    c = Paired(stamps=[100, 200], xs=list(sim_states), map_input=[True, False])
+    messages = {cv.MAP_ODOMETRY_TOPIC: odometry}
+    models = [SimpleNamespace(leg=leg)]
+    solved = _map_solved_states(messages, c, models, [0, 0], cv)
+    r, v, _stamp = cv.odometry_to_map_state(odometry[0][1])
+    np.testing.assert_array_equal(solved[0], leg.project(r, v).x)    # the node's state, exactly
+    assert np.max(np.abs(solved[0] - truth[0])) < 1e-9               # (the same flight)
+    np.testing.assert_array_equal(solved[1], sim_states[1])          # a tick not on map input keeps the sim's
+    assert _map_solved_states({cv.MAP_ODOMETRY_TOPIC: []}, c, models, [0, 0], cv) is None
+    assert _map_solved_states(messages, Paired(stamps=[100], xs=[sim_states[0]], map_input=[False]), models, [0],
+                              cv) is None

@@ -80,7 +80,7 @@ def _check_bag(tmp_path, report) -> None:
     assert 5 * steps <= odometry <= 5 * steps + 6 * 5 and steps <= cross <= steps + 6, (odometry, cross, steps)
     # A fresh guidance reproduces the survey's commands from its bag, legs and cold starts included;
     # the one-path report refuses the bag instead of mixing the legs.
-    from tfnmpc_ros.bag.replay_check import replay_check, replay_tolerance_n
+    from tfnmpc_ros.bag.replay_check import replay_check
     from tfnmpc_ros.bag.report import BagError
     from tfnmpc_ros.bag.report import report as bag_report
 
@@ -88,11 +88,8 @@ def _check_bag(tmp_path, report) -> None:
     assert result.complete and result.num_commands >= steps
     with pytest.raises(BagError, match="survey of 6 legs"):
         bag_report(bag, tmp_path / "report")
-    if result.max_abs_diff_n > replay_tolerance_n():
-        # Known and open: measured 1.73 N on this survey with the real-time iteration as the default solver
-        # (a single path replays bit for bit, test_replay_check.py). Everything above is checked all the same.
-        pytest.xfail(f"the six-leg survey's bag replays to {result.max_abs_diff_n:.3g} N, not within "
-                     f"{replay_tolerance_n():g} N")
+    # the node solved each tick from its projection of the map odometry onto the leg; the replay from the same
+    assert result.max_abs_diff_n == 0.0, result.summary()
 
 
 @pytest.mark.slow

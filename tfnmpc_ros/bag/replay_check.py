@@ -325,7 +325,8 @@ def replay_run(run, config, reset_on_new_terrain: bool = True, apply_parameter_s
     for k in range(K):
         replay.terrain(run.terrain_models[run.model_index[k]])
         replay.parameters(int(sets_rec[k]))
-        d = replay.tick(run.x[k], run.stamps_ns[k], modes_rec[k], int(planned_rec[k]),
+        x = run.x[k] if run.solved_x is None else run.solved_x[k]  # what the node solved from
+        d = replay.tick(x, run.stamps_ns[k], modes_rec[k], int(planned_rec[k]),
                         run.status[k] if k < len(run.status) else "",
                         None if fused_rec[k] is None else int(fused_rec[k]))
         replayed[k] = d.u

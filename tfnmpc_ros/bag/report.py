@@ -77,6 +77,7 @@ class TerrainModelMsg:
     coefficients: np.ndarray
     floor: object = None  # core.floor.FloorProfile or None
     dem_profile: np.ndarray | None = None  # the DEM at the floor's samples (the terrain estimator's prior)
+    leg: object = None  # core.mission.leg path in the map frame (node.legs, map odometry), or None
 
     def same_as(self, other: "TerrainModelMsg | None") -> bool:
         def floor_key(m):
@@ -138,6 +139,10 @@ class RunData:
     state_stamps_ns: np.ndarray | None = None
     states: np.ndarray | None = None
     range_stamps_ns: np.ndarray | None = None
+    # (K, 4) the state each tick solved from, where the guidance flew on map-frame odometry (node.state_input =
+    # map: its diagnostics carry cross_track_m): the recorded odometry projected onto the path in force, as the
+    # node projects it (it may differ from the sim's path-frame state, x, in the last bits); None: x itself
+    solved_x: np.ndarray | None = None
     warnings: list = field(default_factory=list)
 
     @property
@@ -171,7 +176,7 @@ class RunData:
         cut = {name: getattr(self, name)[:e] for name in
                ("stamps_ns", "command_log_ns", "u", "thrust", "solve_time_s", "iterations", "status")}
         for name in ("solve_counts", "floor_slack_m", "modes", "parameter_sets", "plan_in_force", "adjusted",
-                     "range_stamps_ns"):
+                     "range_stamps_ns", "solved_x"):
             cut[name] = None if getattr(self, name) is None else getattr(self, name)[:e]
         return dataclasses.replace(self, x=self.x[: e + 1], t_s=self.t_s[: e + 1],
                                    model_index=self.model_index[: e + 1], has_final_state=True, **cut)
@@ -248,12 +253,13 @@ def decode_terrain_models(bag_path, msgs: list) -> list[TerrainModelMsg]:
             L, h_c, c = cv.decode_terrain_model(msg)
             floor = cv.decode_terrain_floor(msg)
             dem = cv.decode_terrain_dem_profile(msg)
+            leg = cv.decode_terrain_leg(msg)
         except ValueError as exc:
             warnings.warn(f"{bag_path}: skipping invalid {cv.TERRAIN_MODEL_TOPIC} message: {exc}",
                           BagWarning, stacklevel=3)
             continue
         c.setflags(write=False)
-        models.append(TerrainModelMsg(int(log_ns), L, h_c, c, floor, dem))
+        models.append(TerrainModelMsg(int(log_ns), L, h_c, c, floor, dem, leg))
     if not models:
         raise BagError(f"{bag_path}: bag has no valid terrain model (topic {cv.TERRAIN_MODEL_TOPIC})")
     return models
@@ -290,6 +296,24 @@ def _estimator_inputs(messages, states: dict, fused: list, cv) -> dict:
             "range_stamps_ns": np.array(fused, dtype=np.int64)}
 
 
+def _map_solved_states(messages, c, models, model_index, cv) -> np.ndarray | None:
+    """RunData.solved_x: each map-input tick's recorded map odometry (same stamp) projected onto the path of
+    the model in force; None when no tick solved from map odometry or the odometry was not recorded."""
+    odometry = messages.get(cv.MAP_ODOMETRY_TOPIC) or []
+    if not any(c.map_input) or not odometry:
+        return None
+    measured = {}
+    for _log_ns, msg in odometry:
+        r, v, stamp = cv.odometry_to_map_state(msg)
+        measured[stamp] = (r, v)  # the newest of a stamp, as the node keeps it
+    out = np.array(c.xs, dtype=float).reshape(-1, 4)
+    for k, (stamp, on_map) in enumerate(zip(c.stamps, c.map_input)):
+        leg = models[model_index[k]].leg
+        if on_map and leg is not None and stamp in measured:
+            out[k] = leg.project(*measured[stamp]).x
+    return out
+
+
 def load_run(bag_path) -> RunData:
     """Decode a bag into RunData (see the module doc). Raises BagError."""
     from ..nodes import convert as cv
@@ -297,7 +321,7 @@ def load_run(bag_path) -> RunData:
     bag_path = Path(bag_path)
     topics = [cv.STATE_TOPIC, cv.COMMAND_TOPIC, cv.THRUST_TOPIC, cv.ATTITUDE_REFERENCE_TOPIC,
               cv.TERRAIN_MODEL_TOPIC, cv.REFERENCE_PATH_TOPIC, cv.DIAGNOSTICS_TOPIC, cv.PARAMETER_EVENTS_TOPIC,
-              cv.RANGE_TOPIC]
+              cv.RANGE_TOPIC, cv.MAP_ODOMETRY_TOPIC]
     messages = read_messages(bag_path, topics)
     state_msgs = _require(bag_path, messages, cv.STATE_TOPIC, "vehicle states")
     command_msgs = _require(bag_path, messages, cv.COMMAND_TOPIC, "guidance commands")
@@ -344,6 +368,7 @@ def load_run(bag_path) -> RunData:
                   parameter_sets=np.array(c.sets, dtype=int), guidance_node=guidance_node,
                   plan_in_force=np.array(c.planned, dtype=int), attitude_rad=np.array(c.attitudes, dtype=float),
                   adjusted=np.array(c.adjusted, dtype=bool), **_estimator_inputs(messages, states, c.fused, cv),
+                  solved_x=_map_solved_states(messages, c, models, model_index, cv),
                   parameter_events=decode_parameter_events(messages[cv.PARAMETER_EVENTS_TOPIC]))
     for note in notes:
         warnings.warn(f"{bag_path}: {note}", BagWarning, stacklevel=2)

@@ -113,6 +113,7 @@ class Paired:
     planned: list = field(default_factory=list)
     adjusted: list = field(default_factory=list)
     fused: list = field(default_factory=list)  # the newest range reading each tick had fused (NO_STAMP: none)
+    map_input: list = field(default_factory=list)  # the tick solved from map-frame odometry (cross_track_m written)
     missing: int = 0
 
 
@@ -145,4 +146,5 @@ def pair_commands(command_msgs, states: dict, thrusts: dict, diags: dict, cv) ->
         c.planned.append(diag_int(dv, G.PLAN_IN_FORCE))
         c.adjusted.append(dv.get(G.COMMAND_ADJUSTED) == dk.TRUE)  # written on solved ticks; absent: not adjusted
         c.fused.append(diag_stamp(dv, G.RANGE_STAMP_NS))
+        c.map_input.append(G.CROSS_TRACK_M in dv)
     return c
