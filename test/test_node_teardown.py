@@ -45,3 +45,44 @@ def test_a_quick_teardown_cancels_the_bound():
     assert proc.returncode == 0, proc.stderr
     assert "went on" in proc.stdout
     assert "Timeout" not in proc.stderr
+
+
+FAILS = """
+import os, signal, threading
+from rclpy.node import Node
+from tfnmpc_ros.nodes.common import run_node
+
+SIGNAL_AFTER_S = {signal_after_s}
+
+def fail():
+    if SIGNAL_AFTER_S is not None:  # SIGINT shortly after the error, as when rclpy tears down mid-callback
+        threading.Timer(SIGNAL_AFTER_S, os.kill, (os.getpid(), signal.SIGINT)).start()
+    raise RuntimeError("take failed")
+
+def factory():
+    node = Node("failing")
+    node.create_timer(0.05, fail)
+    return node
+
+raise SystemExit(run_node(factory, "failing", ["failing"]))
+"""
+
+
+def _run_failing(signal_after_s, tmp_path):
+    env = {**__import__("os").environ, "ROS_LOG_DIR": str(tmp_path), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    return subprocess.run([sys.executable, "-c", FAILS.format(signal_after_s=signal_after_s)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_an_error_the_shutdown_follows_is_a_clean_stop(tmp_path):
+    proc = _run_failing(0.1, tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "failed:" not in proc.stdout + proc.stderr
+
+
+def test_an_error_without_a_shutdown_exits_1_with_its_traceback(tmp_path):
+    proc = _run_failing(None, tmp_path)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 1, out
+    assert "failed: RuntimeError: take failed" in out
+    assert 'in fail' in out  # the traceback names the callback

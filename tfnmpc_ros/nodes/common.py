@@ -20,6 +20,8 @@ import os
 import signal
 import sys
 import threading
+import time
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -177,11 +179,12 @@ def run_node(factory, name: str, argv=None) -> int:
     """Entry point: init rclpy from argv, build the node, spin a SingleThreadedExecutor.
 
     Exits 0 on SIGINT/SIGTERM or when the node sets `finished` (its `exit_code` is returned), 2 on a
-    configuration error. SIGUSR1 dumps every thread's stack to stderr (the launcher sends it to a node
-    that ignores SIGINT, so the hang is in the log). Teardown is bounded: if destroying the node and the
-    DDS participant takes longer than TEARDOWN_S (rarely seen on this middleware as peers vanish at
-    the same time, inside rclpy's C++ with the GIL held), the stacks are dumped and the process exits
-    with its result code anyway.
+    configuration error, 1 on an error a callback raised (logged with its traceback; one the shutdown
+    follows within SHUTDOWN_GRACE_S is part of the stop). SIGUSR1 dumps every thread's stack to stderr
+    (the launcher sends it to a node that ignores SIGINT, so the hang is in the log). Teardown is
+    bounded: if destroying the node and the DDS participant takes longer than TEARDOWN_S (rarely seen
+    on this middleware as peers vanish at the same time, inside rclpy's C++ with the GIL held), the
+    stacks are dumped and the process exits with its result code anyway.
     """
     args = sys.argv if argv is None else argv
     faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -218,10 +221,32 @@ def _spin(factory, name: str, handles: dict) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     except Exception as exc:  # noqa: BLE001
-        if not rclpy.ok():
-            return 0  # a callback was mid-publish when SIGINT shut the context down: a clean stop
-        logger.error(f"failed: {type(exc).__name__}: {exc}")
+        if _shutting_down(SHUTDOWN_GRACE_S):
+            return 0  # a callback was mid-call when SIGINT shut the context down: a clean stop
+        logger.error(f"failed: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
         return 1
+
+
+SHUTDOWN_GRACE_S = 0.5
+
+
+def _shutting_down(grace_s: float) -> bool:
+    """Whether the context is shut down now or within `grace_s`.
+
+    rclpy shuts the context down on SIGINT from a thread of its own, after it has woken the executor: a
+    callback can fail on the half-torn-down middleware (a take whose message no longer converts) while
+    `rclpy.ok()` still holds. An error followed within the grace by the shutdown is part of the stop; a
+    real failure exits 1 after the grace.
+    """
+    deadline = time.monotonic() + grace_s
+    try:
+        while rclpy.ok():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
+    except KeyboardInterrupt:  # rclpy passes SIGINT on to Python's handler too
+        pass
+    return True
 
 
 TEARDOWN_S = 3.0
