@@ -45,8 +45,9 @@ VEHICLES = {"point mass": [], "real airframe": [CONFIG / "truth_model.yaml", CON
 PATHS = {"default": [], "ridge": [CONFIG / "ridge_path.yaml"]}
 VARIANTS = ("dem", "estimator", "main_beam", "faults", "look_ahead", "perfect")
 # The look-ahead variant: the forward beam aimed this far ahead (range.forward_aim_m) and room kept over ground
-# not yet seen for the campaign's tallest canopy (estimator.unseen_allowance_m)
-AIM_M, ALLOWANCE_M = 150.0, 15.0
+# not yet seen, for the campaign's tallest canopy and DEM error, where the DEM climbs too steeply for the vehicle
+# to climb over what the beam finds (estimator.unseen_allowance_m, estimator.unseen_grade)
+AIM_M, ALLOWANCE_M = 150.0, 20.0
 LABELS = {"dem": "DEM only", "estimator": "estimator", "main_beam": "estimator, main beam only",
           "faults": "estimator, 5 % outliers + 1 s dropouts / 20 s",
           "look_ahead": f"estimator, forward beam aimed {AIM_M:g} m ahead, {ALLOWANCE_M:g} m unseen allowance",

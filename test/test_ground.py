@@ -265,6 +265,27 @@ def test_the_floor_keeps_the_unseen_allowance_only_over_ground_not_yet_seen(fit)
     assert extra[1] > 0.8 * 15.0       # far ahead of every return, nearly all of it
 
 
+def test_the_unseen_allowance_is_kept_whole_on_steep_climbs_and_spared_where_the_beam_leaves_climb(fit):
+    # a DEM profile flat, then climbing at grades 0.2 and 0.3: with the forward beam aimed 150 m ahead the vehicle
+    # can still climb 150 m x (0.25 - grade) over what the beam finds, so the 20 m allowance is spared on the
+    # flat, reduced on the gentle climb and kept whole on the steep one; without a forward beam it is kept whole
+    floor = floor_for_fit(fit, Config().terrain)
+    p = floor.p_x_m
+    grade = np.select([(p > 800.0) & (p <= 1300.0), (p > 1300.0) & (p <= 1800.0)], [0.2, 0.3], 0.0)
+    dem = np.concatenate([[0.0], np.cumsum(grade[1:] * np.diff(p))])
+    at = np.array([400.0, 1050.0, 1550.0])
+    kept = {}
+    for name, sensor in (("aimed", RangeParams(enabled=True, forward_beam=True, forward_aim_m=150.0)),
+                         ("nadir", RangeParams(enabled=True))):
+        c = Config()
+        c = c.replace(range=sensor, estimator=dataclasses.replace(c.estimator, enabled=True, unseen_allowance_m=20.0))
+        est = TerrainEstimator(c)
+        est.set_prior(GroundPrior(fit.model, floor, dem))
+        kept[name] = est.estimate(0, np.array([0.0, 30.0, 25.0, 0.0])).unseen_allowance_at(at)
+    assert kept["aimed"] == pytest.approx([0.0, 20.0 - 150.0 * 0.05, 20.0], abs=1e-6)
+    assert kept["nadir"] == pytest.approx([20.0, 20.0, 20.0])
+
+
 def test_a_stuck_sensor_is_detected_and_its_readings_are_not_used(fit):
     config = with_truth(**SCENARIO_S)
     est = estimator_over(fit, config)

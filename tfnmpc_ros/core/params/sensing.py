@@ -88,10 +88,15 @@ class EstimatorParams:
     step_tolerance_m: float = param(1.0, "spread (m) within which rejected returns agree", lo=0.0, hi=1000.0)
     floor_sigma_factor: float = param(2.0, "the clearance floor keeps this many standard deviations of the "
                                            "estimate on top of h_min, >= 0", lo=0.0, hi=100.0)
-    unseen_allowance_m: float = param(0.0, "the floor keeps this much more (m) over ground the returns have not "
-                                           "seen: room for canopy or obstacles the DEM misses, scaled at each point "
-                                           "by the share of the prior's std dev the estimate still has there",
-                                      lo=0.0, hi=1000.0)
+    unseen_allowance_m: float = param(0.0, "the floor keeps up to this much more (m) over ground the returns have "
+                                           "not seen: room for canopy or obstacles the DEM misses, scaled at each "
+                                           "point by the share of the prior's std dev the estimate still has there, "
+                                           "less the climb the vehicle can still make once the forward beam sees "
+                                           "that ground (unseen_grade)", lo=0.0, hi=1000.0)
+    unseen_grade: float = param(0.25, "the unseen allowance is kept whole where the DEM climbs at this grade "
+                                      "(rise over run) or steeper; over gentler ground it is reduced by the forward "
+                                      "beam's reach times the grade to spare (without a forward beam it is kept "
+                                      "whole everywhere)", lo=0.0, hi=100.0)
     reference_smoothing_m: float = param(40.0, "h_r follows the estimated ground averaged over this length (m): "
                                                "detail shorter than the vehicle can follow is left out; the floor "
                                                "is not averaged", lo=0.0, hi=10000.0)

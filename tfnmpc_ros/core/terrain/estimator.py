@@ -69,6 +69,16 @@ def beam_angle(sensor, beam: int, pitch_dev_rad: float, h_t, p_v: float, h_v: fl
     return sensor.beam_angles_rad[beam] + pitch_dev_rad
 
 
+def forward_reach_m(sensor, clearance_m: float) -> float:
+    """How far ahead of the vehicle the forward beam sees the ground (m; 0 without one): its aim point, or
+    for a body-fixed beam where it meets level ground from h_c = clearance_m; no farther than its range."""
+    if not sensor.forward_beam:
+        return 0.0
+    a = sensor.forward_aim_m
+    reach = a if a > 0.0 else clearance_m * math.tan(min(sensor.forward_angle_rad, math.radians(89.0)))
+    return min(reach, sensor.max_range_m)
+
+
 @dataclass(frozen=True)
 class RangeReading:
     stamp_ns: int
@@ -109,6 +119,7 @@ class TerrainEstimator:
     def __init__(self, config):
         self.params, self.sensor = config.estimator, config.range
         self.accuracy_m = config.terrain.dem_accuracy_m or self.params.prior_sigma_m
+        self.reach_m = forward_reach_m(self.sensor, config.guidance.clearance_m)
         self.angles = self.sensor.beam_angles_rad
         self.filter: WindowFilter | None = None
         self.prior: GroundPrior | None = None
@@ -259,11 +270,11 @@ class TerrainEstimator:
         f = self.filter
         state = f.snapshot()
         k, smooth = self.params.floor_sigma_factor, self.params.reference_smoothing_m
-        unseen = self.params.unseen_allowance_m
-        est = GroundEstimate(self.prior, state, f.sigma, f.length, k, 0.0, smooth, unseen)
+        unseen = (self.params.unseen_allowance_m, self.reach_m, self.params.unseen_grade)
+        est = GroundEstimate(self.prior, state, f.sigma, f.length, k, 0.0, smooth, *unseen)
         self._monitor(stamp_ns, float(est.delta_at(float(x[0]))))
         if self.margin_m:
-            est = GroundEstimate(self.prior, state, f.sigma, f.length, k, self.margin_m, smooth, unseen)
+            est = GroundEstimate(self.prior, state, f.sigma, f.length, k, self.margin_m, smooth, *unseen)
         self.last = est
         self._x = np.asarray(x, dtype=float)
         return est

@@ -41,6 +41,12 @@ Math names:
                  F_hat(p) = F(p) + delta_hat(p) + k sigma(p) + m, k = estimator.floor_sigma_factor and m the
                  margin of a DEM mismatch (estimator.py): the floor keeps h_min plus k standard deviations of the
                  estimate at every point ahead. The path plan's altitudes move by G too (`shifted_plan`).
+  Unseen ground: the floor adds a_u(p) min(1, sigma(p) / sigma_0) (sigma_0 the prior's RMS), with
+                 a_u(p) = clip(a - R max(s_g - s(p), 0), 0, a): a = estimator.unseen_allowance_m, R the forward
+                 beam's reach ahead (estimator.py), s_g = estimator.unseen_grade, s(p) the DEM's grade over
+                 GRADE_BASE_M around p. Ground the beam first sees R ahead leaves the vehicle R to climb over
+                 what it finds there; where the terrain already climbs at s_g or more the vehicle has no such
+                 climb to spare, so the floor keeps the whole allowance on the DEM's steep climbs only.
 """
 
 from __future__ import annotations
@@ -49,6 +55,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+# The base (m) of the DEM grade s(p) the unseen allowance looks at: about a 90 m DEM's cell, so one
+# cell's noise does not decide it.
+GRADE_BASE_M = 100.0
 
 __all__ = ["GroundPrior", "WindowFilter", "WindowState", "GroundEstimate", "EstimatedFloor", "dem_profile"]
 
@@ -227,6 +237,8 @@ class GroundEstimate:
     margin_m: float = 0.0
     smoothing_m: float = 0.0   # the width of the average G takes (estimator.reference_smoothing_m)
     unseen_m: float = 0.0      # a (estimator.unseen_allowance_m): kept over ground not yet seen
+    reach_m: float = 0.0       # R: how far ahead the forward beam sees the ground (0: no forward beam)
+    unseen_grade: float = 0.0  # s_g (estimator.unseen_grade)
 
     def _terms(self, p) -> tuple[np.ndarray, np.ndarray]:
         shape = np.shape(p)
@@ -266,12 +278,21 @@ class GroundEstimate:
         return (self.prior.residual_at(q) + self.delta_at(q)).mean(axis=-1)
 
     def floor_margin_at(self, p) -> np.ndarray:
-        """delta_hat(p) + k sigma(p) + m + a u(p): what the estimated floor adds to the DEM's."""
+        """delta_hat(p) + k sigma(p) + m + a_u(p) min(1, sigma / sigma_0): what the estimated floor adds to the
+        DEM's."""
         delta, sigma = self._terms(p)
         out = delta + self.floor_sigma_factor * sigma + self.margin_m
         if self.unseen_m:
-            out = out + self.unseen_m * np.minimum(sigma / math.hypot(*self.sigma), 1.0)
+            out = out + self.unseen_allowance_at(p) * np.minimum(sigma / math.hypot(*self.sigma), 1.0)
         return out
+
+    def unseen_allowance_at(self, p) -> np.ndarray:
+        """a_u(p) (module docstring): the allowance over unseen ground at p before its sigma scaling."""
+        p = np.asarray(p, dtype=float)
+        half = 0.5 * GRADE_BASE_M
+        grade = (self.prior.dem_at(p + half) - self.prior.dem_at(p - half)) / GRADE_BASE_M
+        spare = self.reach_m * np.maximum(self.unseen_grade - grade, 0.0)
+        return np.clip(self.unseen_m - spare, 0.0, self.unseen_m)
 
     @property
     def floor(self) -> "EstimatedFloor":
