@@ -43,16 +43,19 @@ from tfnmpc_ros.core.params import load_config  # noqa: E402
 CONFIG = ROOT / "config"
 VEHICLES = {"point mass": [], "real airframe": [CONFIG / "truth_model.yaml", CONFIG / "envelope.yaml"]}
 PATHS = {"default": [], "ridge": [CONFIG / "ridge_path.yaml"]}
-VARIANTS = ("dem", "estimator", "main_beam", "faults", "look_ahead", "perfect")
-# The look-ahead variant: the forward beam aimed this far ahead (range.forward_aim_m) and room kept over ground
-# not yet seen, for the campaign's tallest canopy and DEM error, where the DEM climbs too steeply for the vehicle
-# to climb over what the beam finds (estimator.unseen_allowance_m, estimator.unseen_grade)
-AIM_M, ALLOWANCE_M = 150.0, 20.0
+VARIANTS = ("dem", "estimator", "main_beam", "faults", "look_ahead", "look_ahead_faults", "perfect")
+# The look-ahead variants: config/look_ahead.yaml's forward beam aimed ahead (range.forward_aim_m) and room kept
+# over unseen ground where the DEM climbs too steeply for the vehicle to climb over what the beam finds
+# (estimator.unseen_allowance_m, estimator.unseen_grade)
+LOOK_AHEAD = load_config([CONFIG / "look_ahead.yaml"])
+AIM_M, ALLOWANCE_M = LOOK_AHEAD.range.forward_aim_m, LOOK_AHEAD.estimator.unseen_allowance_m
 LABELS = {"dem": "DEM only", "estimator": "estimator", "main_beam": "estimator, main beam only",
           "faults": "estimator, 5 % outliers + 1 s dropouts / 20 s",
           "look_ahead": f"estimator, forward beam aimed {AIM_M:g} m ahead, {ALLOWANCE_M:g} m unseen allowance",
+          "look_ahead_faults": f"estimator, forward beam aimed {AIM_M:g} m ahead, {ALLOWANCE_M:g} m unseen "
+                               "allowance, 5 % outliers + 1 s dropouts / 20 s",
           "perfect": "perfect knowledge"}
-CAMPAIGN_VARIANTS = ("dem", "estimator", "faults", "look_ahead", "perfect")
+CAMPAIGN_VARIANTS = ("dem", "estimator", "faults", "look_ahead", "look_ahead_faults", "perfect")
 KEYS = ("clearance_error_rms_m", "within_2m_share", "min_clearance_m", "steps_below_h_min", "solve_time_median_ms",
         "solve_time_p99_ms", "solver_failures", "reached_end")
 
@@ -63,9 +66,9 @@ def variant_config(config, variant: str):
         return config
     on = config.replace(estimator=dataclasses.replace(config.estimator, enabled=True))
     rng = dict(enabled=True, forward_beam=variant != "main_beam")
-    if variant == "faults":
+    if variant in ("faults", "look_ahead_faults"):
         rng.update(outlier_probability=0.05, dropout_period_s=20.0, dropout_duration_s=1.0)
-    if variant == "look_ahead":
+    if variant in ("look_ahead", "look_ahead_faults"):
         rng.update(forward_aim_m=AIM_M)
         on = on.replace(estimator=dataclasses.replace(on.estimator, unseen_allowance_m=ALLOWANCE_M))
     return on.replace(range=dataclasses.replace(config.range, **rng))
@@ -217,7 +220,7 @@ def targets(scenario: list[dict], camp: dict) -> tuple[str, list]:
         if row["path"] != "default":
             continue
         pk, runs = row["runs"]["perfect"], row["runs"]
-        for v, slack in (("estimator", 1.0), ("faults", 1.1)):
+        for v, slack in (("estimator", 1.0), ("faults", 1.1), ("look_ahead", 1.0), ("look_ahead_faults", 1.1)):
             rms_bound = slack * (1.5 * pk["clearance_error_rms_m"] + 0.3)
             share_bound = 0.85 * pk["within_2m_share"] / slack
             r = runs[v]
@@ -227,7 +230,7 @@ def targets(scenario: list[dict], camp: dict) -> tuple[str, list]:
             out.append((f"{row['vehicle']}, {LABELS[v]}: ±2 m share ≥ 0.85 × perfect{' / 1.1' if slack > 1 else ''}",
                         f"{100 * r['within_2m_share']:.1f} %", f"{100 * share_bound:.1f} %",
                         r["within_2m_share"] >= share_bound))
-    for v in ("estimator", "faults", "look_ahead"):
+    for v in ("estimator", "faults", "look_ahead", "look_ahead_faults"):
         if v in camp:
             out.append((f"campaign, {LABELS[v]}: ticks below h_min on the eligible paths = 0",
                         str(camp[v]["ticks_low"]), "0", camp[v]["ticks_low"] == 0))
